@@ -23,5 +23,8 @@ demo: $(STAMP)
 test: $(STAMP)
 	UDF_FAST=1 $(PY) -m pytest tests notebooks --nbval-lax --nbval-current-env -p no:cacheprovider
 
+exercises: $(STAMP)
+	$(PY) notebooks/make_exercises.py
+
 clean-venv:
 	rm -rf $(VENV)
