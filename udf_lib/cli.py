@@ -41,6 +41,20 @@ def _add_info(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_cmd_info)
 
 
+def _cmd_demo(args: argparse.Namespace) -> int:
+    """The main job of the README's `make demo`. It grows with the package: today it prints the
+    environment; once the world and training land it renders, trains, evaluates and reports."""
+    print("udf demo: the environment")
+    _cmd_info(args)
+    return 0
+
+
+def _add_demo(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("demo", help="the main job (make demo)")
+    p.add_argument("--out", default="runs/demo", help="output folder")
+    p.set_defaults(func=_cmd_demo)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="udf", description="UnDepthflow for teaching: optical flow, stereo depth and ego-motion.")
@@ -51,7 +65,7 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-_COMMANDS = [_add_info]
+_COMMANDS = [_add_info, _add_demo]
 
 
 def main(argv: Sequence[str] | None = None) -> int:
