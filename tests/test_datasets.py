@@ -1,0 +1,435 @@
+"""Tests of udf_lib.data.datasets on tiny folders written with udf_lib.data.kitti."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+import torch
+from torch.utils.data import DataLoader
+
+from udf_lib.data import kitti
+from udf_lib.data.datasets import (
+    DatasetError,
+    Kitti2015Eval,
+    OdometrySequence,
+    RawPairs,
+    mirror_intrinsics,
+    stereo_mirror_swap,
+)
+
+W, H = 64, 32
+K_A = np.array([[40.0, 0.0, 21.0], [0.0, 42.0, 15.0], [0.0, 0.0, 1.0]])
+K_B = np.array([[50.0, 0.0, 30.5], [0.0, 50.0, 14.5], [0.0, 0.0, 1.0]])
+
+
+def random_image(rng: np.random.Generator, w: int = W, h: int = H) -> np.ndarray:
+    return rng.integers(0, 256, (h, w, 3), dtype=np.uint8)
+
+
+def make_raw(root: Path, drives: dict[str, dict[int, int]], seed: int = 0) -> None:
+    """``drives = {date: {drive number: frame count}}``; date 0 gets K_A, baseline 0.5, the
+    next K_B, baseline 0.6."""
+    rng = np.random.default_rng(seed)
+    for (date, by_drive), K, b in zip(drives.items(), (K_A, K_B), (0.5, 0.6)):
+        kitti.write_calib_cam_to_cam(root / date / "calib_cam_to_cam.txt", K, b, (W, H))
+        for drive, frames in by_drive.items():
+            folder = root / date / f"{date}_drive_{drive:04d}_sync"
+            for i in range(frames):
+                for cam in ("image_02", "image_03"):
+                    kitti.write_image(folder / cam / "data" / f"{i:010d}.png", random_image(rng))
+
+
+@pytest.fixture
+def raw_root(tmp_path: Path) -> Path:
+    make_raw(tmp_path / "raw", {"2011_09_26": {1: 3, 5: 4}, "2011_09_28": {2: 2}})
+    return tmp_path / "raw"
+
+
+def frame_path(root: Path, date: str, drive: int, cam: int, i: int) -> Path:
+    drive_folder = root / date / f"{date}_drive_{drive:04d}_sync"
+    return drive_folder / f"image_0{cam}" / "data" / f"{i:010d}.png"
+
+
+# ----------------------------------------------------------------------------------- RawPairs
+
+
+def test_raw_pairs_count_shapes_calib(raw_root: Path) -> None:
+    ds = RawPairs(raw_root, size=(32, 16))
+    assert len(ds) == 2 + 3 + 1  # consecutive pairs of drives with 3, 4 and 2 frames
+    for i in range(len(ds)):
+        item = ds[i]
+        for key in ("L1", "R1", "L2", "R2"):
+            assert item[key].shape == (3, 16, 32) and item[key].dtype == torch.float32
+            assert 0.0 <= item[key].min() and item[key].max() <= 1.0
+        assert item["K"].dtype == torch.float32 and item["baseline"].shape == ()
+        K, b = (K_A, 0.5) if i < 5 else (K_B, 0.6)  # the calibration of the drive's date
+        expected = K * np.array([[0.5], [0.5], [1.0]])
+        np.testing.assert_allclose(item["K"].numpy(), expected, rtol=1e-6)
+        assert item["baseline"].item() == pytest.approx(b, rel=1e-6)
+        assert not item["mirrored"] and not item["time_swapped"]
+
+
+def test_raw_pairs_images_are_consecutive_frames_resized_like_opencv(raw_root: Path) -> None:
+    date = "2011_09_26"
+    # A non-integer factor: at exactly 1/2, bilinear and area averaging coincide.
+    ds_down, ds_up, ds_same = (RawPairs(raw_root, size=s) for s in ((40, 20), (96, 48), None))
+    item_down, item_up, item_same = ds_down[3], ds_up[3], ds_same[3]  # drive 5, frames 1 -> 2
+    for key, cam, i in (("L1", 2, 1), ("R1", 3, 1), ("L2", 2, 2), ("R2", 3, 2)):
+        rgb = kitti.read_image(frame_path(raw_root, date, 5, cam, i)).astype(np.float32) / 255
+        np.testing.assert_array_equal(item_same[key].permute(1, 2, 0).numpy(), rgb)
+        area = cv2.resize(rgb, (40, 20), interpolation=cv2.INTER_AREA)
+        np.testing.assert_allclose(item_down[key].permute(1, 2, 0).numpy(), area, atol=1e-6)
+        linear = cv2.resize(rgb, (96, 48), interpolation=cv2.INTER_LINEAR)
+        np.testing.assert_allclose(item_up[key].permute(1, 2, 0).numpy(), linear, atol=1e-6)
+    np.testing.assert_allclose(item_same["K"].numpy(), K_A, rtol=1e-7)
+
+
+def test_raw_pairs_K_scaled_anisotropically(raw_root: Path) -> None:
+    K = RawPairs(raw_root, size=(48, 8))[0]["K"].numpy()
+    expected = [[40.0 * 0.75, 0.0, 21.0 * 0.75], [0.0, 42.0 * 0.25, 15.0 * 0.25], [0, 0, 1]]
+    np.testing.assert_allclose(K, expected, rtol=1e-6)
+
+
+def test_gap_in_frame_numbers_breaks_pairs(raw_root: Path) -> None:
+    for cam in (2, 3):
+        frame_path(raw_root, "2011_09_26", 5, cam, 2).unlink()  # drive 5 keeps frames 0, 1, 3
+    assert len(RawPairs(raw_root, size=None)) == 2 + 1 + 1
+
+
+def flags(ds: RawPairs) -> list[tuple[bool, bool]]:
+    return [(bool(ds[i]["mirrored"]), bool(ds[i]["time_swapped"])) for i in range(len(ds))]
+
+
+def test_augmentation_reproducible_and_epoch_dependent(raw_root: Path) -> None:
+    a = RawPairs(raw_root, size=(32, 16), augment=True, seed=3)
+    b = RawPairs(raw_root, size=(32, 16), augment=True, seed=3)
+    for i in range(len(a)):
+        for key, value in a[i].items():
+            assert torch.equal(value, b[i][key]), key
+    by_epoch = []
+    for epoch in range(4):
+        a.set_epoch(epoch)
+        by_epoch.append(flags(a))
+    assert len({tuple(f) for f in by_epoch}) > 1  # the epoch changes the draws
+    a.set_epoch(0)
+    assert flags(a) == by_epoch[0]  # and returning to an epoch repeats them
+    other = RawPairs(raw_root, size=(32, 16), augment=True, seed=4)
+    assert flags(other) != by_epoch[0]
+    every = [f for epoch_flags in by_epoch for f in epoch_flags]
+    assert {m for m, _ in every} == {True, False} and {t for _, t in every} == {True, False}
+
+
+def find_item(ds: RawPairs, index: int, mirrored: bool, time_swapped: bool) -> dict:
+    for epoch in range(100):
+        ds.set_epoch(epoch)
+        item = ds[index]
+        if bool(item["mirrored"]) == mirrored and bool(item["time_swapped"]) == time_swapped:
+            return item
+    raise AssertionError("no epoch with the wanted augmentation")
+
+
+def test_time_swap_really_swaps(raw_root: Path) -> None:
+    plain = RawPairs(raw_root, size=(32, 16))[2]
+    aug = RawPairs(raw_root, size=(32, 16), augment=True)
+    swapped = find_item(aug, 2, mirrored=False, time_swapped=True)
+    for new, old in (("L1", "L2"), ("R1", "R2"), ("L2", "L1"), ("R2", "R1")):
+        assert torch.equal(swapped[new], plain[old]), new
+    assert torch.equal(swapped["K"], plain["K"])
+    untouched = find_item(aug, 2, mirrored=False, time_swapped=False)
+    assert all(torch.equal(untouched[k], plain[k]) for k in ("L1", "R1", "L2", "R2", "K"))
+
+
+def test_mirror_swap_images(raw_root: Path) -> None:
+    plain = RawPairs(raw_root, size=(32, 16))[1]
+    both = find_item(RawPairs(raw_root, size=(32, 16), augment=True), 1, True, True)
+    for new, old in (("L1", "R2"), ("R1", "L2"), ("L2", "R1"), ("R2", "L1")):
+        assert torch.equal(both[new], plain[old].flip(-1)), new
+
+
+def point_image(u: int, v: int) -> np.ndarray:
+    image = np.zeros((H, W, 3), np.uint8)
+    image[v, u] = 255
+    return image
+
+
+def bright_pixel(image: torch.Tensor) -> tuple[int, int]:
+    v, u = np.unravel_index(int(image.sum(0).argmax()), image.shape[1:])
+    return int(u), int(v)
+
+
+# Two scene points, one per frame, in left-camera coordinates (metres): (x, y, z).
+# With fx = 40, cx = 21, fy = 42, cy = 15, baseline 0.5 they project to integer pixels.
+POINTS = {"1": np.array([0.9, -10 / 21, 4.0]), "2": np.array([1.2, 10 / 42, 2.0])}
+
+
+def project(K: np.ndarray, X: np.ndarray) -> np.ndarray:
+    p = K @ X
+    return p[:2] / p[2]
+
+
+@pytest.fixture
+def point_root(tmp_path: Path) -> Path:
+    """A drive of 2 frames, each showing one bright scene point in both cameras."""
+    root = tmp_path / "points"
+    date = "2011_09_26"
+    kitti.write_calib_cam_to_cam(root / date / "calib_cam_to_cam.txt", K_A, 0.5, (W, H))
+    for t, X in POINTS.items():
+        frame = int(t) - 1
+        for cam, offset in ((2, 0.0), (3, 0.5)):  # the right camera is at +baseline along x
+            u, v = np.round(project(K_A, X - [offset, 0.0, 0.0])).astype(int)
+            kitti.write_image(frame_path(root, date, 1, cam, frame), point_image(u, v))
+    return root
+
+
+def test_point_scene_is_a_valid_stereo_pair(point_root: Path) -> None:
+    item = RawPairs(point_root, size=None)[0]
+    K, b = item["K"].double().numpy(), item["baseline"].item()
+    for t, X in POINTS.items():
+        np.testing.assert_allclose(bright_pixel(item[f"L{t}"]), project(K, X), atol=1e-9)
+        np.testing.assert_allclose(bright_pixel(item[f"R{t}"]), project(K, X - [b, 0, 0]),
+                                   atol=1e-9)
+
+
+@pytest.mark.parametrize("time_swapped", [False, True])
+def test_mirror_swap_is_a_valid_stereo_pair(point_root: Path, time_swapped: bool) -> None:
+    """After the mirror-swap, the new left camera is the mirrored original right camera: it
+    sees X' = mirror(X - b e_x) = (b - x, y, z) with the mirrored K, and the new right camera
+    sits at +baseline from it (it sees mirror(X)): positive disparities."""
+    ds = RawPairs(point_root, size=None, augment=True)
+    item = find_item(ds, 0, mirrored=True, time_swapped=time_swapped)
+    K, b = item["K"].double().numpy(), item["baseline"].item()
+    assert b == pytest.approx(0.5)
+    assert K[0, 2] == pytest.approx(W - 1 - 21.0)
+    for t in "12":
+        X = (POINTS[("2" if t == "1" else "1") if time_swapped else t] - [b, 0.0, 0.0]) \
+            * [-1.0, 1.0, 1.0]
+        uL, vL = bright_pixel(item[f"L{t}"])
+        uR, vR = bright_pixel(item[f"R{t}"])
+        assert vL == vR and uL - uR == pytest.approx(K[0, 0] * b / X[2])  # d > 0
+        np.testing.assert_allclose((uL, vL), project(K, X), atol=1e-9)
+        np.testing.assert_allclose((uR, vR), project(K, X - [b, 0, 0]), atol=1e-9)
+
+
+def test_mirror_without_cx_reproduces_original_code(point_root: Path) -> None:
+    ds = RawPairs(point_root, size=None, augment=True, mirror_cx=False)
+    item = find_item(ds, 0, mirrored=True, time_swapped=False)
+    K = item["K"].double().numpy()
+    np.testing.assert_allclose(K, K_A, rtol=1e-7)  # K untouched, as in the original code
+    X = (POINTS["1"] - [0.5, 0.0, 0.0]) * [-1.0, 1.0, 1.0]
+    u_seen, _ = bright_pixel(item["L1"])
+    assert u_seen - project(K, X)[0] == pytest.approx(W - 1 - 2 * 21.0)  # off by W-1-2cx
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_mirror_intrinsics_matches_flipped_projection(dtype: torch.dtype) -> None:
+    """Projecting mirrored points with the mirrored K equals flipping the projections."""
+    K = torch.tensor([[[40.0, 0.3, 21.0], [0.0, 42.0, 15.0], [0.0, 0.0, 1.0]],
+                      [[50.0, 0.0, 30.5], [0.0, 50.0, 14.5], [0.0, 0.0, 1.0]]], dtype=dtype)
+    X = torch.rand(2, 3, 5, dtype=dtype) + torch.tensor([[-0.5], [-0.5], [2.0]], dtype=dtype)
+    Km = mirror_intrinsics(K, W)
+    p = K @ X
+    pm = Km @ (X * torch.tensor([[-1.0], [1.0], [1.0]], dtype=dtype))
+    torch.testing.assert_close(pm[:, 0] / pm[:, 2], W - 1 - p[:, 0] / p[:, 2])
+    torch.testing.assert_close(pm[:, 1] / pm[:, 2], p[:, 1] / p[:, 2])
+
+
+def test_stereo_mirror_swap_batched() -> None:
+    batch = {k: torch.rand(2, 3, 4, 6) for k in ("L1", "R1", "L2", "R2")}
+    batch["K"] = torch.eye(3).repeat(2, 1, 1)
+    out = stereo_mirror_swap(batch)
+    assert torch.equal(out["L1"], batch["R1"].flip(-1))
+    assert torch.equal(out["K"][:, 0, 2], torch.full((2,), 5.0))
+    assert torch.equal(batch["K"][:, 0, 2], torch.zeros(2))  # the input is not modified
+
+
+def test_dataloader_two_workers_reproducible(raw_root: Path) -> None:
+    ds = RawPairs(raw_root, size=(32, 16), augment=True, seed=1)
+    ds.set_epoch(2)
+    serial = list(DataLoader(ds, batch_size=2, num_workers=0))
+    parallel = list(DataLoader(ds, batch_size=2, num_workers=2))
+    assert len(parallel) == 3 and parallel[0]["L1"].shape == (2, 3, 16, 32)
+    for a, b in zip(serial, parallel):
+        for key in a:
+            assert torch.equal(a[key], b[key]), key
+
+
+def test_raw_missing_right_frame_named(raw_root: Path) -> None:
+    missing = frame_path(raw_root, "2011_09_26", 5, 3, 2)
+    missing.unlink()
+    with pytest.raises(DatasetError, match=str(missing)):
+        RawPairs(raw_root)
+
+
+def test_raw_missing_calib_named(raw_root: Path) -> None:
+    (raw_root / "2011_09_28" / "calib_cam_to_cam.txt").unlink()
+    with pytest.raises(DatasetError, match=r"2011_09_28/calib_cam_to_cam\.txt"):
+        RawPairs(raw_root)
+
+
+def test_raw_missing_folders(raw_root: Path, tmp_path: Path) -> None:
+    drive = raw_root / "2011_09_28" / "2011_09_28_drive_0002_sync"
+    for f in (drive / "image_03" / "data").iterdir():
+        f.unlink()
+    (drive / "image_03" / "data").rmdir()
+    with pytest.raises(DatasetError, match=r"2011_09_28_drive_0002_sync/image_03/data"):
+        RawPairs(raw_root)
+    with pytest.raises(DatasetError, match="nowhere"):
+        RawPairs(tmp_path / "nowhere")
+    (tmp_path / "empty" / "2011_01_01").mkdir(parents=True)
+    with pytest.raises(DatasetError, match="empty.*no DATE/DATE_drive_NNNN_sync"):
+        RawPairs(tmp_path / "empty")
+    with pytest.raises(FileNotFoundError):  # DatasetError is a FileNotFoundError
+        RawPairs(tmp_path / "nowhere")
+
+
+# ------------------------------------------------------------------------------ Kitti2015Eval
+
+
+def make_kitti2015(root: Path, sizes: list[tuple[int, int]], extras: bool) -> dict[str, dict]:
+    """Frames of the given (W, H) sizes in the kitti2015 layout; returns the written GT."""
+    rng = np.random.default_rng(9)
+    written = {}
+    for n, (w, h) in enumerate(sizes):
+        i = f"{n:06d}"
+        for cam in (2, 3):
+            for t in ("10", "11"):
+                kitti.write_image(root / f"image_{cam}" / f"{i}_{t}.png", random_image(rng, w, h))
+        flow = rng.integers(-64 * 20, 64 * 20, (h, w, 2)) / 64
+        occ, noc = rng.random((h, w)) > 0.2, rng.random((h, w)) > 0.5
+        disp = rng.integers(1, 256 * 40, (h, w)) / 256
+        K = K_A * np.array([[w / W], [h / H], [1.0]])
+        kitti.write_flow_png(root / "flow_occ" / f"{i}_10.png", flow, occ)
+        kitti.write_flow_png(root / "flow_noc" / f"{i}_10.png", flow, occ & noc)
+        kitti.write_disparity_png(root / "disp_occ_0" / f"{i}_10.png", disp, occ)
+        kitti.write_disparity_png(root / "disp_noc_0" / f"{i}_10.png", disp, occ & noc)
+        kitti.write_calib_cam_to_cam(root / "calib_cam_to_cam" / f"{i}.txt", K, 0.54, (w, h))
+        gt = {"flow": flow, "occ": occ, "noc": occ & noc, "disp": disp, "K": K}
+        if extras:
+            gt["obj"] = rng.integers(0, 3, (h, w))
+            gt["depth"] = rng.uniform(2, 50, (h, w)).astype(np.float32)
+            T = np.eye(4)
+            T[:3, 3] = [0.0, 0.01 * n, 0.8]
+            gt["T12"] = T
+            kitti.write_obj_map(root / "obj_map" / f"{i}_10.png", gt["obj"])
+            kitti.write_depth_npy(root / "depth" / f"{i}_10.npy", gt["depth"])
+            kitti.write_pose_matrix(root / "pose" / f"{i}.txt", T)
+        written[i] = gt
+    return written
+
+
+def test_kitti2015_items_and_collate(tmp_path: Path) -> None:
+    sizes = [(64, 32), (62, 30)]  # real KITTI frames differ in size too
+    gt = make_kitti2015(tmp_path / "k15", sizes, extras=True)
+    ds = Kitti2015Eval(tmp_path / "k15", size=(32, 16))
+    assert len(ds) == 2 and ds.frame_ids == ["000000", "000001"]
+    for n, (w, h) in enumerate(sizes):
+        item, g = ds[n], gt[f"{n:06d}"]
+        assert item["frame_id"] == f"{n:06d}"
+        assert item["L1"].shape == (3, 16, 32)
+        np.testing.assert_array_equal(item["flow_occ"], np.where(g["occ"][..., None], g["flow"], 0))
+        np.testing.assert_array_equal(item["flow_occ_valid"], g["occ"])
+        np.testing.assert_array_equal(item["flow_noc_valid"], g["noc"])
+        np.testing.assert_array_equal(item["disp_occ"], np.where(g["occ"], g["disp"], 0))
+        np.testing.assert_array_equal(item["disp_occ_valid"], g["occ"])
+        np.testing.assert_array_equal(item["disp_noc_valid"], g["noc"])
+        np.testing.assert_array_equal(item["obj_map"], g["obj"])
+        np.testing.assert_array_equal(item["depth"], g["depth"])
+        np.testing.assert_array_equal(item["T12"], g["T12"])
+        np.testing.assert_array_equal(item["K_orig"], g["K"])
+        expected_K = g["K"] * np.array([[32 / w], [16 / h], [1.0]])
+        np.testing.assert_allclose(item["K"].numpy(), expected_K, rtol=1e-6)
+        assert item["flow_occ"].shape == (h, w, 2) and item["disp_occ"].shape == (h, w)
+    batch = next(iter(DataLoader(ds, batch_size=2, collate_fn=Kitti2015Eval.collate)))
+    assert batch["L1"].shape == (2, 3, 16, 32) and batch["K"].shape == (2, 3, 3)
+    assert batch["baseline"].shape == (2,)
+    assert batch["frame_id"] == ["000000", "000001"]
+    assert [d.shape for d in batch["disp_occ"]] == [(32, 64), (30, 62)]
+
+
+def test_kitti2015_without_optional_folders(tmp_path: Path) -> None:
+    make_kitti2015(tmp_path / "k15", [(64, 32)], extras=False)
+    item = Kitti2015Eval(tmp_path / "k15", size=(32, 16))[0]
+    assert item["obj_map"] is None and item["depth"] is None and item["T12"] is None
+    batch = Kitti2015Eval.collate([item])
+    assert batch["obj_map"] == [None]
+
+
+def test_kitti2015_missing_files_named(tmp_path: Path) -> None:
+    root = tmp_path / "k15"
+    make_kitti2015(root, [(64, 32), (64, 32)], extras=True)
+    (root / "depth" / "000001_10.npy").unlink()
+    with pytest.raises(DatasetError, match=r"depth/000001_10\.npy"):
+        Kitti2015Eval(root)
+    kitti.write_depth_npy(root / "depth" / "000001_10.npy", np.ones((32, 64)))
+    (root / "flow_noc" / "000000_10.png").unlink()
+    with pytest.raises(DatasetError, match=r"flow_noc/000000_10\.png"):
+        Kitti2015Eval(root)
+    kitti.write_flow_png(root / "flow_noc" / "000000_10.png", np.zeros((32, 64, 2)))
+    (root / "image_3" / "000001_11.png").unlink()
+    with pytest.raises(DatasetError, match=r"image_3/000001_11\.png"):
+        Kitti2015Eval(root)
+    kitti.write_image(root / "image_3" / "000001_11.png", random_image(np.random.default_rng()))
+    Kitti2015Eval(root)  # complete again
+    for f in (root / "calib_cam_to_cam").iterdir():
+        f.unlink()
+    (root / "calib_cam_to_cam").rmdir()
+    with pytest.raises(DatasetError, match=r"k15/calib_cam_to_cam: missing folder"):
+        Kitti2015Eval(root)
+
+
+# --------------------------------------------------------------------------- OdometrySequence
+
+
+def make_odometry(root: Path, frames: int, with_poses: bool) -> np.ndarray:
+    """Sequence 03 with known relative motions; returns T_{i,i+1} of every pair."""
+    rng = np.random.default_rng(10)
+    folder = root / "sequences" / "03"
+    kitti.write_odometry_calib(folder / "calib.txt", K_B, 0.54)
+    for i in range(frames):
+        for cam in (2, 3):
+            kitti.write_image(folder / f"image_{cam}" / f"{i:06d}.png", random_image(rng))
+    relative = np.tile(np.eye(4), (frames - 1, 1, 1))
+    for T in relative:
+        T[:3, :3], _ = cv2.Rodrigues(rng.normal(size=3) * 0.05)
+        T[:3, 3] = rng.normal(size=3) * [0.1, 0.02, 1.0]
+    # Camera-to-world poses: P_0 = I, X_i = T_{i,i+1}^-1 X_{i+1}, so P_{i+1} = P_i T_{i,i+1}^-1.
+    poses = [np.eye(4)]
+    for T in relative:
+        poses.append(poses[-1] @ np.linalg.inv(T))
+    if with_poses:
+        kitti.write_odometry_poses(root / "poses" / "03.txt", np.stack(poses))
+    return relative
+
+
+def test_odometry_sequence_pairs_and_relative_poses(tmp_path: Path) -> None:
+    relative = make_odometry(tmp_path / "odo", 4, with_poses=True)
+    ds = OdometrySequence(tmp_path / "odo", 3, size=(32, 16))
+    assert len(ds) == 3 and ds.poses.shape == (4, 4, 4)
+    np.testing.assert_allclose(ds.poses[0], np.eye(4), atol=1e-12)
+    for i in range(3):
+        item = ds[i]
+        assert item["index"].item() == i and item["L2"].shape == (3, 16, 32)
+        np.testing.assert_allclose(item["T12"].numpy(), relative[i], atol=1e-6)
+        np.testing.assert_allclose(item["K"].numpy(), K_B * [[0.5], [0.5], [1]], rtol=1e-6)
+        assert item["baseline"].item() == pytest.approx(0.54, rel=1e-6)
+    rgb = kitti.read_image(tmp_path / "odo" / "sequences" / "03" / "image_3" / "000002.png")
+    area = cv2.resize(rgb.astype(np.float32) / 255, (32, 16), interpolation=cv2.INTER_AREA)
+    np.testing.assert_allclose(ds[1]["R2"].permute(1, 2, 0).numpy(), area, atol=1e-6)
+    batch = next(iter(DataLoader(ds, batch_size=3, num_workers=0)))
+    assert batch["T12"].shape == (3, 4, 4)
+
+
+def test_odometry_without_poses_and_errors(tmp_path: Path) -> None:
+    make_odometry(tmp_path / "odo", 3, with_poses=False)
+    ds = OdometrySequence(tmp_path / "odo", "03", size=None)
+    assert ds.poses is None and "T12" not in ds[0] and ds[0]["L1"].shape == (3, H, W)
+    with pytest.raises(DatasetError, match=r"sequences/04"):
+        OdometrySequence(tmp_path / "odo", 4)
+    kitti.write_odometry_poses(tmp_path / "odo" / "poses" / "03.txt", np.tile(np.eye(4), (2, 1, 1)))
+    with pytest.raises(DatasetError, match=r"03\.txt: 2 poses, but frame 2"):
+        OdometrySequence(tmp_path / "odo", 3)
+    (tmp_path / "odo" / "sequences" / "03" / "calib.txt").unlink()
+    with pytest.raises(DatasetError, match=r"sequences/03/calib\.txt"):
+        OdometrySequence(tmp_path / "odo", 3)
