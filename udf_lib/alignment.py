@@ -1,0 +1,206 @@
+"""The rigid alignment module (paper Eq. 3-4): refine the MotionNet pose with depth and flow.
+
+Two point clouds of frame-1 pixels, both expressed in camera-2 coordinates, should agree on the
+static, non-occluded part of the scene:
+
+* ``Q^1 = T12 Q1``: frame-1 points (Eq. 1, from ``D1``) moved by the MotionNet pose;
+* ``Q~1``: frame-2 points (from ``D2``) backward-warped to frame 1 with the optical flow (Eq. 2).
+
+:func:`rigid_align` picks the region ``R`` where the two clouds are closest and solves
+``dT = argmin sum_R ||dT Q^1 - Q~1||^2`` in closed form by SVD (Besl & McKay 1992; Kabsch);
+:func:`refine_pose` builds the clouds and returns ``T'12 = dT T12`` (Eq. 4).
+
+Nothing here is differentiable: the module runs under ``torch.no_grad`` and its outputs never
+carry gradient (the original code wraps ``T'12`` in ``stop_gradient``).
+
+Where the original code differs (``shared/reference/original_code_notes.md`` section 3):
+
+* region: the paper takes "25% of the points in the non-occluded area" (``selection="paper"``:
+  the ``fraction`` of the *valid* points, exactly ``ceil(fraction * n_valid)`` of them). The code
+  multiplies the distance of occluded pixels (``O < 0.75``) by 10000 and keeps the pixels strictly
+  below the 25th percentile over *all* pixels (nearest rank, as TF's
+  ``percentile(..., interpolation='nearest')``) - ``selection="original"``. When fewer than a
+  quarter of the pixels are visible that region contains occluded pixels.
+* rotation: the code takes ``dR = V U^T`` with no reflection check; by default the sign of the
+  last singular direction is fixed so that ``det(dR) = +1`` (``proper_rotation=False`` reproduces
+  the code).
+"""
+from __future__ import annotations
+
+import math
+from typing import Literal
+
+import torch
+from torch import Tensor
+
+from .geometry import backproject, transform_points
+from .warp import backward_warp
+
+__all__ = [
+    "ALIGN_FRACTION",
+    "ALIGN_VISIBLE_THRESHOLD",
+    "ORIGINAL_OCCLUDED_FACTOR",
+    "rigid_align",
+    "refine_pose",
+]
+
+#: Fraction of the points used for the alignment (paper: 25%).
+ALIGN_FRACTION = 0.25
+#: A pixel counts as non-occluded when its soft visibility ``O1 >= 0.75`` (the original code's
+#: threshold for the alignment; the motion mask uses 0.5).
+ALIGN_VISIBLE_THRESHOLD = 0.75
+#: The original code's penalty factor on the distance of occluded pixels.
+ORIGINAL_OCCLUDED_FACTOR = 1e4
+#: Smallest number of points for which the rigid transform is determined.
+_MIN_POINTS = 3
+#: Relative size of the second singular value below which the points are collinear (degenerate).
+_RANK_TOL = 1e-9
+
+Selection = Literal["paper", "original"]
+
+
+def _check_points(x: Tensor, name: str) -> None:
+    if x.dim() != 4 or x.shape[1] != 3:
+        raise ValueError(f"{name} must have shape (B, 3, H, W), got {tuple(x.shape)}")
+
+
+def _select_region(dist: Tensor, valid: Tensor, fraction: float, selection: Selection) -> Tensor:
+    """Boolean ``(B, N)`` region ``R`` from distances ``(B, N)`` and boolean validity ``(B, N)``."""
+    b, n = dist.shape
+    if selection == "paper":
+        n_valid = valid.sum(dim=1)
+        k = torch.ceil(fraction * n_valid.to(torch.float64)).long()
+        order = torch.where(valid, dist, torch.full_like(dist, math.inf)).argsort(dim=1)
+        rank = torch.empty_like(order)
+        rank.scatter_(1, order, torch.arange(n, device=dist.device).expand(b, n))
+        return (rank < k.unsqueeze(1)) & valid
+    penalised = torch.where(valid, dist, dist * ORIGINAL_OCCLUDED_FACTOR)
+    index = (n - 1) - round((n - 1) * (1.0 - fraction))
+    threshold = penalised.sort(dim=1).values[:, index:index + 1]
+    return penalised < threshold
+
+
+def _kabsch(x: Tensor, y: Tensor, w: Tensor, proper_rotation: bool) -> Tensor:
+    """Weighted least-squares rigid transform ``y ~ R x + t``.
+
+    Args:
+        x, y: ``(B, 3, N)`` corresponding points (float64).
+        w: ``(B, N)`` weights in ``{0, 1}``.
+        proper_rotation: fix the sign of the last singular direction so that ``det(R) = +1``.
+
+    Returns:
+        ``(B, 4, 4)``; identity for images with fewer than 3 points or collinear points.
+    """
+    n = w.sum(dim=1)
+    wn = (w / n.clamp(min=1.0).unsqueeze(1)).unsqueeze(1)
+    cx = (x * wn).sum(dim=2, keepdim=True)
+    cy = (y * wn).sum(dim=2, keepdim=True)
+    cov = ((x - cx) * w.unsqueeze(1)) @ (y - cy).transpose(1, 2)
+    U, S, Vh = torch.linalg.svd(cov)
+    V = Vh.transpose(1, 2)
+    if proper_rotation:
+        sign = torch.linalg.det(V @ U.transpose(1, 2)).sign()
+        sign = torch.where(sign == 0, torch.ones_like(sign), sign)
+        fix = torch.ones_like(S)
+        fix[:, 2] = sign
+        V = V * fix.unsqueeze(1)
+    R = V @ U.transpose(1, 2)
+    t = cy - R @ cx
+    ok = (n >= _MIN_POINTS) & (S[:, 1] > _RANK_TOL * S[:, 0])
+    eye = torch.eye(3, dtype=x.dtype, device=x.device).expand_as(R)
+    R = torch.where(ok.view(-1, 1, 1), R, eye)
+    t = torch.where(ok.view(-1, 1, 1), t, torch.zeros_like(t))
+    T = torch.zeros(x.shape[0], 4, 4, dtype=x.dtype, device=x.device)
+    T[:, :3, :3] = R
+    T[:, :3, 3:] = t
+    T[:, 3, 3] = 1.0
+    return T
+
+
+@torch.no_grad()
+def rigid_align(q_hat: Tensor, q_tilde: Tensor, valid: Tensor, fraction: float = ALIGN_FRACTION,
+                proper_rotation: bool = True, *,
+                visible_threshold: float = ALIGN_VISIBLE_THRESHOLD,
+                selection: Selection = "paper") -> tuple[Tensor, Tensor]:
+    """Refinement pose ``dT = argmin_dT sum_R ||dT Q^1 - Q~1||^2``, paper Eq. 3, per image.
+
+    The region ``R`` is the ``fraction`` of the valid pixels with the smallest ``||Q^1 - Q~1||``
+    (see the module docstring for ``selection="original"``). The transform is the closed-form
+    least-squares solution (centroids, cross-covariance, SVD), computed in float64.
+
+    Args:
+        q_hat: ``(B, 3, H, W)`` points ``Q^1 = T12 Q1`` in camera-2 coordinates, metres.
+        q_tilde: ``(B, 3, H, W)`` corresponding points ``Q~1`` (warped ``Q2``), metres.
+        valid: ``(B, 1, H, W)`` visibility ``O1``, soft in ``[0, 1]`` or binary; a pixel is valid
+            when ``valid >= visible_threshold``. Pixels with non-finite points are never valid.
+        fraction: fraction of the valid points kept in ``R``, in ``(0, 1]``.
+        proper_rotation: guard against reflections (``det(dR) = +1``); ``False`` reproduces the
+            original ``dR = V U^T``.
+        visible_threshold: threshold on ``valid`` (original code: 0.75).
+        selection: ``"paper"`` or ``"original"`` (percentile over all pixels, occluded ones
+            pushed up by a factor of 10000).
+
+    Returns:
+        ``delta_T``: ``(B, 4, 4)`` in the dtype of ``q_hat``, mapping ``Q^1`` onto ``Q~1``; the
+        identity for an image whose region has fewer than 3 points or only collinear points.
+        ``region``: ``(B, 1, H, W)`` float, 1 on ``R``.
+    """
+    _check_points(q_hat, "q_hat")
+    _check_points(q_tilde, "q_tilde")
+    if q_hat.shape != q_tilde.shape:
+        raise ValueError(f"q_hat {tuple(q_hat.shape)} and q_tilde {tuple(q_tilde.shape)} differ")
+    b, _, h, w = q_hat.shape
+    if valid.shape != (b, 1, h, w):
+        raise ValueError(f"valid must have shape {(b, 1, h, w)}, got {tuple(valid.shape)}")
+    if not 0.0 < fraction <= 1.0:
+        raise ValueError(f"fraction must be in (0, 1], got {fraction}")
+    if selection not in ("paper", "original"):
+        raise ValueError(f"selection must be 'paper' or 'original', got {selection!r}")
+    x = q_hat.detach().reshape(b, 3, -1).to(torch.float64)
+    y = q_tilde.detach().reshape(b, 3, -1).to(torch.float64)
+    finite = torch.isfinite(x).all(dim=1) & torch.isfinite(y).all(dim=1)
+    x = torch.where(finite.unsqueeze(1), x, torch.zeros_like(x))
+    y = torch.where(finite.unsqueeze(1), y, torch.zeros_like(y))
+    is_valid = (valid.detach().reshape(b, -1) >= visible_threshold) & finite
+    dist = (x - y).norm(dim=1)
+    region = _select_region(dist, is_valid, fraction, selection) & finite
+    delta_T = _kabsch(x, y, region.to(torch.float64), proper_rotation)
+    return delta_T.to(q_hat.dtype), region.reshape(b, 1, h, w).to(q_hat.dtype)
+
+
+@torch.no_grad()
+def refine_pose(depth1: Tensor, depth2: Tensor, T12: Tensor, K: Tensor, flow12: Tensor,
+                visible: Tensor, fraction: float = ALIGN_FRACTION, proper_rotation: bool = True,
+                *, visible_threshold: float = ALIGN_VISIBLE_THRESHOLD,
+                selection: Selection = "paper") -> tuple[Tensor, Tensor]:
+    """The rigid alignment module: ``T'12 = dT T12``, paper Eq. 1-4.
+
+    ``Q1 = D1 K^-1 P`` (Eq. 1), ``Q^1 = T12 Q1``, ``Q~1 = warp(Q2, F12)`` (Eq. 2, border
+    padding as in the original), ``dT`` from :func:`rigid_align` (Eq. 3), ``T'12 = dT T12`` (Eq.
+    4). Pixels whose flow points outside frame 2 are never valid (their ``Q~1`` is a clamped
+    border value); the original relied on ``O1`` alone, which is ~0 there anyway. The original
+    runs the module at the finest scale only.
+
+    Args:
+        depth1, depth2: ``(B, 1, H, W)`` depths of frames 1 and 2, metres.
+        T12: ``(B, 4, 4)`` initial pose (MotionNet), camera-1 to camera-2 coordinates.
+        K: ``(B, 3, 3)`` intrinsics in pixels at ``H x W`` (the same camera for both frames).
+        flow12: ``(B, 2, H, W)`` optical flow frame 1 -> 2, pixels.
+        visible: ``(B, 1, H, W)`` visibility ``O1`` of frame-1 pixels in frame 2 (soft or binary).
+        fraction, proper_rotation, visible_threshold, selection: as in :func:`rigid_align`.
+
+    Returns:
+        ``T12_refined``: ``(B, 4, 4)`` without gradient; ``region``: ``(B, 1, H, W)`` float ``R``.
+    """
+    if depth2.shape != depth1.shape:
+        raise ValueError(f"depth2 {tuple(depth2.shape)} differs from depth1 {tuple(depth1.shape)}")
+    if visible.shape != depth1.shape:
+        raise ValueError(f"visible must have the shape of depth1 {tuple(depth1.shape)}, got "
+                         f"{tuple(visible.shape)}")
+    T12 = T12.detach()
+    q_hat = transform_points(backproject(depth1.detach(), K), T12)
+    q_tilde, in_bounds = backward_warp(backproject(depth2.detach(), K), flow12.detach())
+    delta_T, region = rigid_align(q_hat, q_tilde, visible.detach() * in_bounds, fraction,
+                                  proper_rotation, visible_threshold=visible_threshold,
+                                  selection=selection)
+    return delta_T @ T12, region
