@@ -438,3 +438,21 @@ def test_ground_truth_as_prediction_is_perfect_everywhere(conv):
     assert ate_over_snippets(c(P), c(P))["ate_mean"] == pytest.approx(0.0, abs=1e-5)
     o = kitti_odometry_errors(c(P), c(P), first=0)
     assert o["t_err"] == pytest.approx(0.0, abs=1e-4) and o["r_err"] == pytest.approx(0.0, abs=1e-3)
+
+
+def test_snippet_ate_of_a_standing_prediction_is_the_gt_path_length_term():
+    """A prediction that never moves (identity poses) has no scale to fit: s = 0 and the ATE is
+    sqrt(sum ||gt_j||^2) / N on every snippet. Without an exact origin the fitted scale becomes
+    rounding noise over rounding noise."""
+    from udf_lib.metrics import ate_over_snippets
+    n = 12
+    gt = np.tile(np.eye(4), (n, 1, 1))
+    yaw = np.linspace(0, 0.5, n)
+    gt[:, 0, 0], gt[:, 0, 2], gt[:, 2, 0], gt[:, 2, 2] = np.cos(yaw), np.sin(yaw), -np.sin(yaw), np.cos(yaw)
+    gt[:, 0, 3], gt[:, 2, 3] = np.cumsum(np.sin(yaw)), np.cumsum(np.cos(yaw))
+    pred = np.tile(np.eye(4), (n, 1, 1))
+    res = ate_over_snippets(gt, pred)
+    from udf_lib.metrics import trajectory_snippets
+    snip = trajectory_snippets(gt)
+    expected = np.sqrt((snip ** 2).sum(axis=(1, 2))) / 5
+    assert res["ate_mean"] == pytest.approx(expected.mean(), rel=1e-9)

@@ -577,7 +577,9 @@ def trajectory_snippets(poses: ArrayLike, length: int = 5) -> np.ndarray:
     n = P.shape[0] - length + 1
     idx = np.arange(n)[:, None] + np.arange(length)[None, :]
     local = np.linalg.inv(P[:n])[:, None] @ P[idx]
-    return local[..., :3, 3]
+    xyz = local[..., :3, 3]
+    xyz[:, 0] = 0.0   # exactly the origin, as in the snippet files (inv(P) P leaves ~1e-16 m)
+    return xyz
 
 
 def snippet_ate(gt_xyz: ArrayLike, pred_xyz: ArrayLike) -> float:
