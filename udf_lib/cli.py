@@ -55,6 +55,188 @@ def _add_demo(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_cmd_demo)
 
 
+def _parse_size(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(x) for x in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--size must be WxH, e.g. 416x128, got {text!r}") from None
+    if w < 2 or h < 2:
+        raise argparse.ArgumentTypeError(f"--size must be at least 2x2, got {text!r}")
+    return w, h
+
+
+def _parse_indices(text: str) -> list[int]:
+    try:
+        return [int(x) for x in text.split(",") if x]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--only must be comma-separated integers, got {text!r}") \
+            from None
+
+
+def _cmd_render(args: argparse.Namespace) -> int:
+    from .data import layouts
+
+    defaults = {"raw": (0, 200), "kitti2015": (1, 20), "odometry": (2, 1000)}[args.layout]
+    seed = defaults[0] if args.seed is None else args.seed
+    count = defaults[1] if args.count is None else args.count
+    common = dict(seed=seed, count=count, size=args.size, only=args.only,
+                  progress=not args.no_progress)
+    if args.layout == "raw":
+        out = layouts.write_raw(args.out, drive=args.drive, **common)
+    elif args.layout == "kitti2015":
+        out = layouts.write_kitti2015(args.out, **common)
+    else:
+        out = layouts.write_odometry(args.out, sequence=args.sequence, **common)
+    print(f"udf render {args.layout}: wrote {out}")
+    return 0
+
+
+def _add_render(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("render", help="render the synthetic world in a KITTI layout",
+                       description="Render the procedural stereo world (udf_lib.data.synthetic) in "
+                                   "KITTI's raw, 2015 scene-flow or odometry layout.")
+    p.add_argument("layout", choices=["raw", "kitti2015", "odometry"])
+    p.add_argument("out", help="output folder")
+    p.add_argument("--size", type=_parse_size, default=(416, 128), help="WxH (default 416x128)")
+    p.add_argument("--seed", type=int, default=None,
+                   help="world seed (default: raw 0, kitti2015 1, odometry 2)")
+    p.add_argument("--count", type=int, default=None,
+                   help="frames (raw, odometry) or pairs (kitti2015); default 200 / 20 / 1000")
+    p.add_argument("--only", type=_parse_indices, default=None,
+                   help="render only these frame / pair indices, e.g. 0,5,9 (others skipped)")
+    p.add_argument("--drive", type=int, default=1, help="raw: drive number (default 1)")
+    p.add_argument("--sequence", type=int, default=0, help="odometry: sequence number (default 0)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_render)
+
+
+def _predictor_from_args(args: argparse.Namespace):
+    from . import evaluate
+
+    if args.checkpoint is not None:
+        return evaluate.load_predictor(args.checkpoint, align=not args.no_align)
+    return evaluate.make_predictor(args.method)
+
+
+def _add_method_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--data", required=True, help="dataset folder in the --layout")
+    p.add_argument("--layout", choices=["kitti2015", "odometry"], default="kitti2015")
+    p.add_argument("--sequence", default=None, help="odometry: sequence number, e.g. 09")
+    p.add_argument("--method", default="opencv",
+                   help="gt | zero | opencv (DIS medium + SGBM) | dis_medium | dis_fast | "
+                        "farneback | sgbm | bm | FLOW+STEREO (default opencv)")
+    p.add_argument("--checkpoint", default=None, help="a trained run folder or file (overrides "
+                                                      "--method)")
+    p.add_argument("--no-align", action="store_true",
+                   help="with --checkpoint: skip the rigid alignment (no Ego+align row)")
+    p.add_argument("--size", type=_parse_size, default=None,
+                   help="network input WxH (default: the method's, 832x256 for checkpoints, "
+                        "the original resolution for the others)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _size_arg(args: argparse.Namespace):
+    return "auto" if args.size is None else args.size
+
+
+def _need_sequence(args: argparse.Namespace) -> None:
+    if args.layout == "odometry" and args.sequence is None:
+        raise ValueError("--layout odometry needs --sequence SS")
+
+
+def _reporting_errors(command):
+    """Run ``command(args)``; a bad input (missing file, size mismatch, unknown method) is
+    printed as ``udf NAME: error: ...`` on stderr with exit status 2 instead of a traceback."""
+    def run(args: argparse.Namespace) -> int:
+        try:
+            return command(args)
+        except (FileNotFoundError, ValueError, NotImplementedError) as e:
+            print(f"udf {args.command}: error: {e}", file=sys.stderr)
+            return 2
+    return run
+
+
+def _cmd_predict(args: argparse.Namespace) -> int:
+    from . import evaluate
+
+    _need_sequence(args)
+    predictor = _predictor_from_args(args)
+    progress = not args.no_progress
+    if args.layout == "kitti2015":
+        n = evaluate.write_kitti2015_predictions(predictor, args.data, args.out,
+                                                 _size_arg(args), progress)
+        print(f"udf predict: {predictor.name}, {n} frames written to {args.out}")
+    else:
+        path = evaluate.write_odometry_predictions(predictor, args.data, args.sequence,
+                                                   args.out, _size_arg(args), progress)
+        print(f"udf predict: {predictor.name}, trajectory written to {path}")
+    return 0
+
+
+def _add_predict(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("predict", help="write predictions in KITTI's formats",
+                       description="Write OUT/flow/, OUT/disp_0/, OUT/mask/ (kitti2015) or "
+                                   "OUT/SS.txt (odometry) from any method.")
+    _add_method_args(p)
+    p.add_argument("--out", required=True, help="output folder")
+    p.set_defaults(func=_reporting_errors(_cmd_predict))
+
+
+def _cmd_evaluate(args: argparse.Namespace) -> int:
+    from . import evaluate
+
+    _need_sequence(args)
+    progress = not args.no_progress
+    if args.predictions is not None:
+        label = f"predictions {args.predictions}"
+        if args.layout == "kitti2015":
+            results = evaluate.evaluate_kitti2015(
+                evaluate.FilePredictor(args.predictions), args.data, None,
+                evaluate.EvalConfig(pooled=args.pooled), progress=progress)
+        else:
+            results = evaluate.evaluate_odometry_file(args.data, args.sequence, args.predictions)
+    else:
+        predictor = _predictor_from_args(args)
+        label = predictor.name
+        if args.layout == "kitti2015":
+            results = evaluate.evaluate_kitti2015(predictor, args.data, _size_arg(args),
+                                                  evaluate.EvalConfig(pooled=args.pooled),
+                                                  progress=progress)
+        else:
+            results = evaluate.evaluate_odometry(predictor, args.data, args.sequence,
+                                                 _size_arg(args), progress)
+    if args.json is not None:
+        evaluate.write_json(args.json, results)
+    rows = evaluate.rows_from_results(results, label)
+    if args.layout == "kitti2015":
+        print("\n".join([evaluate.format_table1(rows), evaluate.format_table2(rows),
+                         evaluate.format_table5(rows)]))
+        if args.predictions is None:
+            print(f"time per frame: {1e3 * results['time.per_frame_s']:.1f} ms ({label})")
+    else:
+        seq = f"{int(args.sequence):02d}" if str(args.sequence).isdigit() else args.sequence
+        by_seq = {k: {seq: v} for k, v in rows.items()}
+        print("\n".join([evaluate.format_table3(by_seq, (seq,)),
+                         evaluate.format_table4(by_seq, (seq,))]))
+    return 0
+
+
+def _add_evaluate(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("evaluate", help="score a method or a predictions folder (paper tables)",
+                       description="Compute the metrics of the paper's Tables 1, 2, 5 "
+                                   "(kitti2015) or 3, 4 (odometry) and print them in the "
+                                   "paper's layout beside the paper's KITTI numbers.")
+    _add_method_args(p)
+    p.add_argument("--predictions", default=None,
+                   help="score files instead of a method: a folder written by `udf predict` "
+                        "(kitti2015) or a poses file OUT/SS.txt (odometry)")
+    p.add_argument("--pooled", action="store_true",
+                   help="pool pixels over images (KITTI devkit) instead of the paper's "
+                        "per-image mean")
+    p.add_argument("--json", default=None, help="write every number to this JSON file")
+    p.set_defaults(func=_reporting_errors(_cmd_evaluate))
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="udf", description="UnDepthflow for teaching: optical flow, stereo depth and ego-motion.")
@@ -65,7 +247,7 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-_COMMANDS = [_add_info, _add_demo]
+_COMMANDS = [_add_info, _add_demo, _add_render, _add_evaluate, _add_predict]
 
 
 def main(argv: Sequence[str] | None = None) -> int:

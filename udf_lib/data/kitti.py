@@ -88,6 +88,7 @@ def _atomic_write_bytes(path: PathLike, data: bytes) -> None:
     try:
         with os.fdopen(fd, "wb") as f:
             f.write(data)
+        os.chmod(tmp, 0o644)   # mkstemp creates 0600; written files are ordinary data files
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
@@ -96,7 +97,9 @@ def _atomic_write_bytes(path: PathLike, data: bytes) -> None:
 
 
 def _write_png(path: PathLike, array: np.ndarray) -> None:
-    ok, buf = cv2.imencode(".png", array)
+    # Level 9: the slowest, smallest encoding (about half the size of OpenCV's default level 1
+    # on the rendered world); the pixels are identical at any level.
+    ok, buf = cv2.imencode(".png", array, [cv2.IMWRITE_PNG_COMPRESSION, 9])
     if not ok:
         raise OSError(f"{path}: OpenCV could not encode a PNG from an array of shape "
                       f"{array.shape} and dtype {array.dtype}")
