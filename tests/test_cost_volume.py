@@ -1,0 +1,102 @@
+"""udf_lib.models.cost_volume: the fast banded cost volume against the shift-loop reference
+(values and gradients), and both against hand-computed dot products and known shifts."""
+import pytest
+import torch
+
+from udf_lib.models.cost_volume import cost_volume, cost_volume_1d, cost_volume_reference
+
+DTYPES = [torch.float32, torch.float64]
+RADII = [(4, 4), (4, 0), (2, 1), (0, 3)]  # (radius_x, radius_y): 2-D flow, 1-D disparity, odd
+
+
+def _features(b, c, h, w, dtype, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    f1 = torch.randn(b, c, h, w, generator=g, dtype=dtype, requires_grad=True)
+    f2 = torch.randn(b, c, h, w, generator=g, dtype=dtype, requires_grad=True)
+    return f1, f2
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+@pytest.mark.parametrize("radii", RADII)
+@pytest.mark.parametrize("band", [1, 5, 16])
+def test_fast_matches_reference_values_and_gradients(dtype, radii, band):
+    rx, ry = radii
+    f1, f2 = _features(3, 6, 9, 23, dtype)
+    fast = cost_volume(f1, f2, rx, ry, band=band)
+    ref = cost_volume_reference(f1, f2, rx, ry)
+    assert fast.shape == ref.shape == (3, (2 * rx + 1) * (2 * ry + 1), 9, 23)
+    assert fast.dtype == dtype
+    torch.testing.assert_close(fast, ref, atol=1e-5, rtol=0)
+    grad = torch.randn_like(ref)
+    g_fast = torch.autograd.grad(fast, (f1, f2), grad)
+    g_ref = torch.autograd.grad(ref, (f1, f2), grad)
+    for a, b in zip(g_fast, g_ref):
+        torch.testing.assert_close(a, b, atol=1e-5, rtol=0)
+
+
+def test_reference_matches_explicit_dot_products():
+    f1, f2 = _features(2, 4, 6, 7, torch.float64)
+    cv = cost_volume_reference(f1, f2)
+    b, y, x = 1, 2, 3
+    for dy in range(-4, 5):
+        for dx in range(-4, 5):
+            yy, xx = y + dy, x + dx
+            inside = 0 <= yy < 6 and 0 <= xx < 7
+            want = (f1[b, :, y, x] * f2[b, :, yy, xx]).mean() if inside else torch.tensor(0.0)
+            got = cv[b, (dy + 4) * 9 + dx + 4, y, x]
+            assert torch.allclose(got, want.to(got.dtype)), (dy, dx)
+
+
+@pytest.mark.parametrize("shift", [(2, -3), (-4, 1), (0, 0)])
+def test_peak_at_the_true_shift(shift):
+    """f2(p + (dx, dy)) = f1(p): the channel of offset (dx, dy) is the largest (unit feature
+    vectors, so the match is the only dot product equal to 1)."""
+    dx, dy = shift
+    g = torch.Generator().manual_seed(1)
+    base = torch.nn.functional.normalize(torch.randn(2, 16, 30, 40, generator=g), dim=1)
+    f1 = base[:, :, 8:20, 8:28]
+    f2 = base[:, :, 8 - dy:20 - dy, 8 - dx:28 - dx]
+    cv = cost_volume(f1, f2)
+    want = (dy + 4) * 9 + dx + 4
+    assert (cv[:, :, 4:-4, 4:-4].argmax(dim=1) == want).all()
+
+
+def test_1d_is_the_middle_row_of_2d():
+    f1, f2 = _features(2, 5, 8, 12, torch.float64)
+    full = cost_volume(f1, f2)
+    torch.testing.assert_close(cost_volume_1d(f1, f2), full[:, 36:45])
+
+
+def test_gradcheck_float64():
+    f1, f2 = _features(2, 3, 4, 6, torch.float64)
+    assert torch.autograd.gradcheck(lambda a, b: cost_volume(a, b, 2, 1, band=4), (f1, f2))
+
+
+def test_non_contiguous_and_channels_last_inputs():
+    f1, f2 = _features(2, 8, 10, 14, torch.float32)
+    ref = cost_volume_reference(f1, f2)
+    cl = cost_volume(f1.contiguous(memory_format=torch.channels_last),
+                     f2.contiguous(memory_format=torch.channels_last))
+    torch.testing.assert_close(cl, ref, atol=1e-5, rtol=0)
+    t = cost_volume(f1.transpose(2, 3), f2.transpose(2, 3))
+    torch.testing.assert_close(t, cost_volume_reference(f1.transpose(2, 3), f2.transpose(2, 3)),
+                               atol=1e-5, rtol=0)
+
+
+def test_bf16_autocast_close_to_fp32():
+    f1, f2 = _features(2, 32, 8, 20, torch.float32)
+    ref = cost_volume_reference(f1, f2)
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        low = cost_volume(f1, f2)
+    assert low.dtype == torch.bfloat16
+    assert (low.float() - ref).abs().max() < 0.02 * ref.abs().max()
+    low.float().sum().backward()
+    assert f1.grad is not None and f1.grad.dtype == torch.float32
+
+
+def test_bad_input_raises():
+    f1, f2 = _features(1, 2, 5, 5, torch.float32)
+    with pytest.raises(ValueError, match="f1 and f2"):
+        cost_volume(f1, f2[:, :1])
+    with pytest.raises(ValueError, match="radii"):
+        cost_volume(f1, f2, -1, 2)

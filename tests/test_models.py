@@ -1,0 +1,242 @@
+"""udf_lib.models: PWC-Flow, PWC-Disp and MotionNet — shapes and units at any input size, the
+original's layer sizes, sign constraints, gradients, bf16 / channels_last, and a learning smoke
+test on synthetic shifted textures."""
+import pytest
+import torch
+import torch.nn.functional as F
+
+from udf_lib.geometry import pose_vec_to_mat
+from udf_lib.models import (MotionNet, PWCDisp, PWCDispConfig, PWCFlow, PWCFlowConfig,
+                            cost_volume_1d, count_parameters, disparity_flows,
+                            normalised_disparity, output_sizes)
+from udf_lib.models.pwc import resize_flow
+from udf_lib.warp import backward_warp
+
+SIZES = [(37, 100), (64, 64), (128, 416)]
+
+
+def _images(b, h, w, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    return torch.rand(b, 3, h, w, generator=g), torch.rand(b, 3, h, w, generator=g)
+
+
+def _texture(b, h, w, g):
+    """Random smooth RGB textures in [0, 1]: bilinear upsampled noise at 1/2, 1/4, 1/8 size."""
+    t = sum(F.interpolate(torch.rand(b, 3, h >> k, w >> k, generator=g), size=(h, w),
+                          mode="bilinear", align_corners=False) for k in (1, 2, 3))
+    lo, hi = t.amin((1, 2, 3), keepdim=True), t.amax((1, 2, 3), keepdim=True)
+    return (t - lo) / (hi - lo)
+
+
+def _shifted_pairs(b, size, max_shift, g):
+    """(img1, img2, flow): img2 is img1's texture moved by an integer (u, v), so F12 = (u, v)."""
+    m = max_shift
+    t = _texture(b, size + 2 * m, size + 2 * m, g)
+    uv = torch.randint(-m, m + 1, (b, 2), generator=g)
+    img1 = t[:, :, m:m + size, m:m + size]
+    img2 = torch.stack([t[i, :, m - v:m - v + size, m - u:m - u + size]
+                        for i, (u, v) in enumerate(uv.tolist())])
+    return img1, img2, uv.float()
+
+
+# ----------------------------------------------------------------------------- shapes and units
+
+@pytest.mark.parametrize("h, w", SIZES)
+def test_output_shapes_at_any_size(h, w):
+    img1, img2 = _images(2, h, w)
+    want = [(2, 2, hs, ws) for hs, ws in output_sizes(h, w)]
+    assert want[0][2:] == (h, w)
+    with torch.no_grad():
+        assert [tuple(f.shape) for f in PWCFlow()(img1, img2)] == want
+        assert [tuple(d.shape) for d in PWCDisp()(img1, img2)] == want
+        assert tuple(MotionNet()(img1, img2).shape) == (2, 6)
+
+
+def test_paper_preset_shapes():
+    img1, img2 = _images(1, 64, 96)
+    with torch.no_grad():
+        flows = PWCFlow("paper")(img1, img2)
+    assert [tuple(f.shape[-2:]) for f in flows] == [(64, 96), (32, 48), (16, 24), (8, 12)]
+
+
+@pytest.mark.parametrize("preset", ["paper", "tutorial"])
+def test_outputs_are_in_pixels_of_their_scale(preset):
+    """A motion of (12, -8) input pixels everywhere is (12, -8) / 2**s at scale s, whatever level
+    it is read from, and cropping the padding does not change it."""
+    net = PWCFlow(preset)
+    finest, levels = net.config.finest_level, net.config.num_levels
+    h, w = 37, 100
+    hp, wp = 64, 128  # padded to the pyramid multiple (32 or 64)
+    motion = torch.tensor([12.0, -8.0]).view(1, 2, 1, 1)
+    flows = {l: (motion / 2 ** l).expand(2, 2, hp >> l, wp >> l)
+             for l in range(finest, levels + 1)}
+    outs = net.flow.outputs(flows, (h, w))
+    for s, (out, size) in enumerate(zip(outs, output_sizes(h, w))):
+        assert tuple(out.shape[-2:]) == size
+        torch.testing.assert_close(out, (motion / 2 ** s).expand_as(out))
+
+
+@pytest.mark.parametrize("mode", ["half_pixel", "tf_legacy"])
+def test_resize_flow_scales_values(mode):
+    flow = torch.randn(2, 2, 1, 1).expand(2, 2, 5, 7)
+    out = resize_flow(flow, (20, 14), mode)
+    torch.testing.assert_close(out, (flow[:, :, :1, :1] * torch.tensor([2.0, 4.0]).view(1, 2, 1, 1))
+                               .expand(2, 2, 20, 14))
+
+
+def test_tf_legacy_resize_is_asymmetric():
+    """TF1 legacy bilinear: output pixel i samples input position i * in / out."""
+    x = torch.arange(4.0).view(1, 1, 1, 4).expand(1, 2, 1, 4)
+    out = resize_flow(x, (1, 8), "tf_legacy") / 2.0  # undo the x-value scaling of channel 0
+    torch.testing.assert_close(out[0, 0, 0], torch.tensor([0, .5, 1, 1.5, 2, 2.5, 3, 3]))
+
+
+# ------------------------------------------------------------------ the original's layer sizes
+
+def test_paper_preset_is_the_original():
+    assert PWCFlowConfig.preset("paper") == PWCFlowConfig()
+    net, disp = PWCFlow("paper"), PWCDisp("paper")
+    assert [lvl[1][0].out_channels for lvl in net.pyramid.levels] == [16, 32, 64, 96, 128, 192]
+    assert [lvl[0][0].stride for lvl in net.pyramid.levels] == [(2, 2)] * 6
+    # decoder input channels (original_code_notes §1.4): CV (81 / 9) + f1 + up-flow
+    flow_in = {l: net.flow.decoders[str(l)].c1[0].in_channels for l in range(2, 7)}
+    assert flow_in == {6: 81, 5: 211, 4: 179, 3: 147, 2: 115}
+    disp_in = {l: disp.left.decoders[str(l)].c1[0].in_channels for l in range(2, 7)}
+    assert disp_in == {6: 9, 5: 138, 4: 106, 3: 74, 2: 42}
+    dec = net.flow.decoders["2"]
+    assert [dec.c1[0].out_channels, dec.c2[0].out_channels, dec.c3[0].in_channels,
+            dec.c4[0].in_channels, dec.c5[0].in_channels, dec.out.in_channels] == \
+        [128, 128, 256, 224, 160, 96]
+    ctx = [m for m in net.flow.context.modules() if isinstance(m, torch.nn.Conv2d)]
+    assert ctx[0].in_channels == 34 and disp.left.context.net[0][0].in_channels == 33
+    assert [m.dilation[0] for m in ctx] == [1, 2, 4, 8, 16, 1, 1]
+    assert [m.out_channels for m in ctx] == [128, 128, 128, 96, 64, 32, 2]
+    pose = [m for m in MotionNet("paper").modules() if isinstance(m, torch.nn.Conv2d)]
+    assert [m.out_channels for m in pose[:-1:2]] == [16, 32, 64, 128, 256, 256, 256]
+    assert [m.kernel_size[0] for m in pose[:-1:2]] == [7, 5, 3, 3, 3, 3, 3]
+    assert pose[-1].kernel_size == (1, 1) and pose[-1].out_channels == 6
+    assert count_parameters(PWCFlow("tutorial")) < count_parameters(net) / 4
+
+
+def test_config_errors():
+    with pytest.raises(ValueError, match="unknown preset"):
+        PWCFlow("huge")
+    with pytest.raises(TypeError, match="PWCFlowConfig"):
+        PWCFlow(PWCDispConfig())
+    with pytest.raises(ValueError, match="finest_level"):
+        PWCFlowConfig(num_levels=4)
+    with pytest.raises(ValueError, match="img2"):
+        PWCFlow()(torch.rand(1, 3, 32, 32), torch.rand(1, 1, 32, 32))
+
+
+# ------------------------------------------------------------------------------------ PWC-Disp
+
+@pytest.mark.parametrize("preset", ["paper", "tutorial"])
+def test_disparity_never_negative_and_flow_signs(preset):
+    torch.manual_seed(0)
+    net = PWCDisp(preset)
+    left, right = _images(2, 37, 100, seed=3)
+    with torch.no_grad():
+        flow_lr, flow_rl = net.flows(left, right)
+        disps = net(left, right)
+    for lr, rl, d in zip(flow_lr, flow_rl, disps):
+        assert (lr[:, 0] <= 0).all() and (rl[:, 0] >= 0).all()
+        assert (lr[:, 1] == 0).all() and (rl[:, 1] == 0).all()
+        assert (d >= 0).all()
+        torch.testing.assert_close(d, torch.cat([-lr[:, :1], rl[:, :1]], 1))
+    assert (flow_lr[0][:, 0] < 0).any() and (flow_rl[0][:, 0] > 0).any()  # not all clamped
+
+
+def test_shifted_stereo_pair_sign():
+    """right(u) = left(u + d) (the right camera sits to the right): disparity d > 0, the match of
+    a left pixel lies at u - d, the 1-D cost volume peaks at dx = -d, and warping the right
+    image with disparity_flows' left->right flow (-d, 0) gives back the left image."""
+    d = 3
+    g = torch.Generator().manual_seed(0)
+    scene = _texture(2, 32, 64 + d, g)
+    left, right = scene[..., :64], scene[..., d:]
+    disp = torch.full((2, 2, 32, 64), float(d))
+    flow_lr, flow_rl = disparity_flows(disp)
+    assert (flow_lr[:, 0] == -d).all() and (flow_rl[:, 0] == d).all()
+    rebuilt, _ = backward_warp(right, flow_lr)
+    torch.testing.assert_close(rebuilt[..., d:], left[..., d:])
+    feat_l, feat_r = (x - x.mean((2, 3), keepdim=True) for x in (left, right))
+    cv = cost_volume_1d(feat_l, feat_r)
+    assert cv[..., 4:-4].mean((0, 2, 3)).argmax().item() == 4 - d
+    torch.testing.assert_close(normalised_disparity(disp), disp / 64)
+
+
+# ---------------------------------------------------------------------------------- MotionNet
+
+def test_motion_net_scales_rotation_and_gives_T12():
+    net = MotionNet()
+    with torch.no_grad():
+        net.pose.weight.zero_()
+        net.pose.bias.copy_(torch.tensor([1.0, 2.0, 3.0, 4.0, 5.0, 6.0]))
+    img1, img2 = _images(3, 40, 50)
+    pose = net(img1, img2)
+    torch.testing.assert_close(pose, torch.tensor([[1.0, 2.0, 3.0, 0.04, 0.05, 0.06]] * 3))
+    torch.testing.assert_close(net.T12(img1, img2), pose_vec_to_mat(pose))
+
+
+# ------------------------------------------------------------------- gradients, bf16, layout
+
+@pytest.mark.parametrize("cls, preset", [(PWCFlow, "tutorial"), (PWCFlow, "paper"),
+                                         (PWCDisp, "tutorial"), (MotionNet, "tutorial")])
+def test_every_parameter_gets_a_gradient(cls, preset):
+    torch.manual_seed(0)
+    net = cls(preset)
+    img1, img2 = _images(2, 64, 64)
+    out = net(img1, img2)
+    loss = sum(o.square().mean() for o in out) if isinstance(out, list) else out.square().sum()
+    loss.backward()
+    missing = [n for n, p in net.named_parameters() if p.grad is None or not p.grad.abs().sum() > 0]
+    assert not missing
+
+
+@pytest.mark.parametrize("cls", [PWCFlow, PWCDisp, MotionNet])
+def test_bf16_autocast_and_channels_last_close_to_fp32(cls):
+    torch.manual_seed(0)
+    net = cls("tutorial")
+    img1, img2 = _images(2, 64, 96, seed=1)
+    with torch.no_grad():
+        ref = net(img1, img2)
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            low = net(img1, img2)
+        net_cl = net.to(memory_format=torch.channels_last)
+        cl = net_cl(img1.contiguous(memory_format=torch.channels_last),
+                    img2.contiguous(memory_format=torch.channels_last))
+    as_list = (lambda x: x if isinstance(x, list) else [x])
+    for r, lo, c in zip(as_list(ref), as_list(low), as_list(cl)):
+        scale = r.abs().max()
+        assert scale > 0
+        assert (lo.float() - r).abs().max() < 0.1 * scale
+        assert (c - r).abs().max() < 1e-4 * scale
+
+
+# ------------------------------------------------------------------------------ learning test
+
+def test_pwc_flow_learns_constant_shifts():
+    """300 Adam steps of supervised multi-scale EPE regression on 64 x 64 textures moved by a
+    random integer flow in [-12, 12]^2 bring the EPE well below that of zero flow."""
+    torch.manual_seed(1)
+    g = torch.Generator().manual_seed(1)
+    net = PWCFlow("tutorial")
+    opt = torch.optim.Adam(net.parameters(), lr=1e-3)
+    img1, img2, uv = _shifted_pairs(16, 64, 12, g)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # small tensors: one thread is as fast, deterministic, and robust
+    try:                      # on a shared CPU
+        for _ in range(300):
+            a, b, target = _shifted_pairs(8, 64, 12, g)
+            loss = sum((f - target[:, :, None, None] / 2 ** s).norm(dim=1).mean()
+                       for s, f in enumerate(net(a, b)))
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+        with torch.no_grad():
+            epe = (net(img1, img2)[0] - uv[:, :, None, None]).norm(dim=1).mean()
+    finally:
+        torch.set_num_threads(threads)
+    zero_epe = uv.norm(dim=1).mean()
+    assert epe < 0.7 * zero_epe, (epe, zero_epe)

@@ -1,0 +1,86 @@
+"""PWC-Disp: stereo disparity from a rectified pair (paper "PWC-Disp"; original
+``nets/pwc_disp.py``, ``original_code_notes.md`` §1.7).
+
+The PWC machinery of :mod:`.pwc` with three changes (paper §"Network Architecture"): the cost
+volume searches horizontally only (radius 4, 9 channels); only the horizontal flow is predicted
+(the vertical component is zero); and the flow's sign is forced by clamping after every level and
+after the context net. Two decoder stacks share one feature pyramid: left -> right (flow ``<= 0``:
+a left pixel's match lies to its left in the right image) and right -> left (flow ``>= 0``).
+
+Units: disparities are returned in **pixels of their scale**, ``d_L = -flow_x(L -> R)`` and
+``d_R = flow_x(R -> L)``, both ``>= 0`` (conventions.md: ``d = u_left - u_right``). The paper's
+normalised disparity is ``d / W`` with ``W`` the width of the same scale
+(:func:`normalised_disparity`); it is resolution independent, and the original adds ``1e-6`` to it.
+
+One difference from the original: its level-5 decoder also receives the (identically zero)
+vertical channel of the up-sampled flow (139 input channels instead of 138); here every decoder
+gets the horizontal channel only, which changes nothing but 1152 unused weights.
+"""
+from __future__ import annotations
+
+from typing import Union
+
+import torch
+from torch import Tensor, nn
+
+from .config import PWCDispConfig, resolve_config
+from .pwc import CoarseToFine, FeaturePyramid, check_images, pad_to_multiple
+
+__all__ = ["PWCDisp", "normalised_disparity", "disparity_flows"]
+
+
+def normalised_disparity(disp: Tensor) -> Tensor:
+    """Disparity in pixels ``(B, C, h, w)`` -> the paper's normalised disparity ``d / w``
+    (a fraction of the image width at that scale)."""
+    return disp / disp.shape[-1]
+
+
+def disparity_flows(disp: Tensor) -> tuple[Tensor, Tensor]:
+    """``(B, 2, h, w)`` [left, right] disparities in pixels -> the flows ``(flow_LR, flow_RL)``,
+    each ``(B, 2, h, w)``: ``(-d_L, 0)`` takes the left image to the right one and ``(d_R, 0)``
+    the right image to the left one (``backward_warp(right, flow_LR)`` reconstructs the left)."""
+    if disp.dim() != 4 or disp.shape[1] != 2:
+        raise ValueError(f"disp must have shape (B, 2, H, W), got {tuple(disp.shape)}")
+    zero = torch.zeros_like(disp[:, :1])
+    return torch.cat([-disp[:, :1], zero], 1), torch.cat([disp[:, 1:], zero], 1)
+
+
+class PWCDisp(nn.Module):
+    """Stereo network. ``PWCDisp(preset='tutorial' | 'paper' | PWCDispConfig, **overrides)``.
+
+    ``forward(left, right)`` takes ``(B, 3, H, W)`` rectified RGB images in ``[0, 1]`` of any size
+    and returns four disparity maps, finest first: ``(B, 2, H // 2**s, W // 2**s)`` for
+    ``s = 0 .. 3``; channel 0 is the left image's disparity, channel 1 the right image's, both
+    ``>= 0`` in pixels of that scale.
+
+    Example:
+        >>> net = PWCDisp("tutorial")
+        >>> disps = net(torch.rand(1, 3, 128, 416), torch.rand(1, 3, 128, 416))
+        >>> tuple(disps[0].shape), bool((disps[0] >= 0).all())
+        ((1, 2, 128, 416), True)
+    """
+
+    def __init__(self, preset: Union[str, PWCDispConfig, None] = "tutorial",
+                 **overrides: object) -> None:
+        super().__init__()
+        self.config: PWCDispConfig = resolve_config(preset, PWCDispConfig, **overrides)
+        cfg = self.config
+        self.pyramid = FeaturePyramid(cfg.channels(cfg.pyramid_channels[:cfg.num_levels]),
+                                      cfg.leaky_slope, init=cfg.weight_init)
+        self.left = CoarseToFine(cfg, cfg.search_radius, 0, out_channels=1, sign="negative")
+        self.right = CoarseToFine(cfg, cfg.search_radius, 0, out_channels=1, sign="positive")
+
+    def flows(self, left: Tensor, right: Tensor) -> tuple[list[Tensor], list[Tensor]]:
+        """The raw horizontal flows ``(flow_LR, flow_RL)``, four ``(B, 2, h_s, w_s)`` scales each,
+        vertical channel zero, ``flow_LR <= 0 <= flow_RL``, in pixels of their scale."""
+        check_images(left, right, ("left", "right"), 8)
+        feats = self.pyramid(pad_to_multiple(torch.cat([left, right], 0), self.config.multiple))
+        b = left.shape[0]
+        fl, fr = [f[:b] for f in feats], [f[b:] for f in feats]
+        size = left.shape[-2:]
+        return (self.left.outputs(self.left(fl, fr), size),
+                self.right.outputs(self.right(fr, fl), size))
+
+    def forward(self, left: Tensor, right: Tensor) -> list[Tensor]:
+        flow_lr, flow_rl = self.flows(left, right)
+        return [torch.cat([-lr[:, :1], rl[:, :1]], 1) for lr, rl in zip(flow_lr, flow_rl)]
