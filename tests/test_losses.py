@@ -449,3 +449,82 @@ def test_gradcheck_building_blocks():
     assert torch.autograd.gradcheck(lambda f: L.smoothness_loss(f, img, mask), (flow,))
     assert torch.autograd.gradcheck(lambda f: L.consistency_loss(f, rig, mask, "charbonnier"),
                                     (flow,))
+
+
+# ------------------------------------------------------------------ census (UnFlow)
+
+
+def _census_reference(img: np.ndarray, y: int, x: int, r: int) -> np.ndarray:
+    """Soft ternary signature of pixel (y, x) of an (3, H, W) image, by explicit loops."""
+    grey = 255.0 * (0.299 * img[0] + 0.587 * img[1] + 0.114 * img[2])
+    out = []
+    for dy in range(-r, r + 1):
+        for dx in range(-r, r + 1):
+            yy, xx = y + dy, x + dx
+            inside = 0 <= yy < grey.shape[0] and 0 <= xx < grey.shape[1]
+            d = (grey[yy, xx] if inside else 0.0) - grey[y, x]
+            out.append(d / np.sqrt(0.81 + d * d))
+    return np.array(out)
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_census_transform_matches_loops(dtype):
+    img = _rand(B, 3, 9, 11, seed=3, dtype=dtype)
+    t = L.census_transform(img, radius=2)
+    assert t.shape == (B, 25, 9, 11) and t.dtype == dtype
+    for b, y, x in [(0, 4, 5), (1, 0, 0), (1, 8, 10), (0, 2, 9)]:
+        ref = _census_reference(img[b].double().numpy(), y, x, 2)
+        np.testing.assert_allclose(t[b, :, y, x].double().numpy(), ref,
+                                   atol=1e-5 if dtype == torch.float32 else 1e-12)
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_census_loss_zero_for_identical_and_brightness_shifted_images(dtype):
+    img = _rand(B, 3, H, W, seed=4, dtype=dtype)
+    mask = torch.ones(B, 1, H, W, dtype=dtype)
+    assert L.census_loss(img, img, mask).item() == 0.0
+    brighter = img + 0.2
+    assert L.census_loss(img, brighter, mask).item() < 1e-6
+    assert L.photometric_loss(img, brighter, mask).item() > 0.01
+
+
+def test_census_loss_prefers_the_true_flow():
+    img2 = _smooth_image(seed=5, dtype=torch.float64)
+    flow = torch.zeros(B, 2, H, W, dtype=torch.float64)
+    flow[:, 0] = 2.0
+    flow[:, 1] = -1.0
+    img1, in_bounds = backward_warp(img2, flow)
+    mask = torch.ones(B, 1, H, W, dtype=torch.float64)
+    right = L.census_loss(img1, backward_warp(img2, flow)[0], in_bounds)
+    wrong = L.census_loss(img1, img2, mask)
+    assert right.item() < 1e-9
+    assert wrong.item() > 0.1
+    assert 0.0 <= wrong.item() < 1.0
+
+
+def test_census_loss_ignores_masked_and_border_pixels():
+    a = _rand(B, 3, H, W, seed=6)
+    b = a.clone()
+    b[..., :2, :] = _rand(B, 3, 2, W, seed=7)  # only inside the 3-pixel border band
+    mask = torch.ones(B, 1, H, W)
+    assert L.census_loss(a, b, mask, radius=3).item() > 0.0   # windows reach into the band
+    b2 = a.clone()
+    b2[..., 5:10, 5:10] = _rand(B, 3, 5, 5, seed=8)
+    region = torch.ones(B, 1, H, W)
+    region[..., 0:16, 0:18] = 0.0   # covers every window touching the changed block
+    assert L.census_loss(a, b2, region).item() == 0.0
+    zero = torch.zeros(B, 1, H, W)
+    recon = b2.clone().requires_grad_(True)
+    loss = L.census_loss(a, recon, zero)
+    loss.backward()
+    assert loss.item() == 0.0 and torch.all(recon.grad == 0)
+
+
+def test_census_loss_rejects_bad_input():
+    a = _rand(B, 3, H, W)
+    with pytest.raises(ValueError, match="differ"):
+        L.census_loss(a, a[..., :-1], torch.ones(B, 1, H, W - 1))
+    with pytest.raises(ValueError, match="census_loss needs"):
+        L.census_loss(a[..., :6, :], a[..., :6, :], torch.ones(B, 1, 6, W))
+    with pytest.raises(ValueError, match="image must have shape"):
+        L.census_transform(torch.rand(B, 2, H, W))

@@ -42,17 +42,96 @@ def _add_info(sub: argparse._SubParsersAction) -> None:
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
-    """The main job of the README's `make demo`. It grows with the package: today it prints the
-    environment; once the world and training land it renders, trains, evaluates and reports."""
-    print("udf demo: the environment")
-    _cmd_info(args)
+    """The main job of the README's `make demo`: train the three stages briefly, evaluate, and
+    write OUT/report.md (udf_lib.demo)."""
+    from .demo import run_demo
+
+    run_demo(args.out, fast=True if args.fast else None,
+             train_seconds=None if args.minutes is None else 60.0 * args.minutes,
+             progress=not args.no_progress)
     return 0
 
 
 def _add_demo(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("demo", help="the main job (make demo)")
-    p.add_argument("--out", default="runs/demo", help="output folder")
+    p = sub.add_parser("demo", help="the main job (make demo): train briefly, evaluate, report",
+                       description="Train the three stages with the tutorial recipe on a quick "
+                                   "schedule (data_samples/), evaluate and write "
+                                   "OUT/report.md; UDF_FAST=1 or --fast: a seconds-long smoke "
+                                   "version.")
+    p.add_argument("--out", default="runs/demo", help="output folder (default runs/demo)")
+    p.add_argument("--fast", action="store_true", help="the smoke version (as UDF_FAST=1)")
+    p.add_argument("--minutes", type=float, default=None,
+                   help="training budget in minutes (default 13)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.set_defaults(func=_cmd_demo)
+
+
+def _cmd_train(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
+    from . import train
+    from .demo import DATA_SAMPLES
+    from .train_config import load_config
+
+    config = load_config(args.config)
+    if args.seed is not None:
+        config = replace(config, seed=args.seed)
+    if args.bf16:
+        config = replace(config, bf16=True)
+    data = args.data or DATA_SAMPLES / "raw"
+    val = None if args.no_val else (args.val or DATA_SAMPLES / "kitti2015")
+    stages = train.STAGES if args.all else (args.stage,)
+    seconds = None if args.minutes is None else 60.0 * args.minutes
+    try:
+        if args.init is not None and not args.all:
+            train.run_stage(args.stage, config, data, val, args.out, init=args.init,
+                            resume=args.resume, device=args.device, max_steps=args.max_steps,
+                            seconds=seconds, progress=not args.no_progress)
+        else:
+            train.run_all(config, data, val, args.out, stages, resume=args.resume,
+                          device=args.device, max_steps=args.max_steps, seconds=seconds,
+                          progress=not args.no_progress)
+    except train.NonFiniteLossError as e:
+        print(f"udf train: error: {e}", file=sys.stderr)
+        return 1
+    finally:
+        train.shutdown_distributed()
+    return 0
+
+
+def _add_train(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("train", help="train stage 1, 2, 3 or all (paper, Training Details)",
+                       description="Unsupervised training: stage 1 PWC-Flow; stage 2 PWC-Disp "
+                                   "and MotionNet with the flow frozen; stage 3 everything. "
+                                   "Writes OUT/stageN/{last,best}.pt, log.csv, val.csv and "
+                                   "validation pictures. Runs under torchrun for DDP.")
+    which = p.add_mutually_exclusive_group(required=True)
+    which.add_argument("--stage", type=int, choices=(1, 2, 3), help="train one stage")
+    which.add_argument("--all", action="store_true", help="train stages 1, 2, 3 in sequence")
+    p.add_argument("--config", default="tutorial",
+                   help="training preset tutorial | paper, or a JSON config file such as a "
+                        "run's stage1/config.json (default tutorial)")
+    p.add_argument("--data", default=None,
+                   help="KITTI-raw-layout training folder (default data_samples/raw)")
+    p.add_argument("--val", default=None,
+                   help="KITTI-2015-layout validation folder (default data_samples/kitti2015)")
+    p.add_argument("--no-val", action="store_true", help="no validation (no best.pt)")
+    p.add_argument("--out", default="runs/train", help="run folder (default runs/train)")
+    p.add_argument("--init", default=None,
+                   help="--stage 2/3: checkpoint to start from (default OUT/stage{N-1}/best.pt)")
+    p.add_argument("--resume", action="store_true",
+                   help="continue from OUT/stageN/last.pt where it exists")
+    p.add_argument("--device", default=None, help="cpu, cuda, cuda:1 ... (default: cuda if "
+                                                  "available)")
+    p.add_argument("--bf16", action="store_true", help="bfloat16 autocast for the networks")
+    p.add_argument("--max-steps", type=int, default=None,
+                   help="stop each stage at this step (and save)")
+    p.add_argument("--minutes", type=float, default=None,
+                   help="stop after M minutes of training and save (--all: shared by the "
+                        "stages in proportion to their steps)")
+    p.add_argument("--seed", type=int, default=None, help="seed (default: the preset's, 0)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_reporting_errors(_cmd_train))
 
 
 def _parse_size(text: str) -> tuple[int, int]:
@@ -247,7 +326,7 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-_COMMANDS = [_add_info, _add_demo, _add_render, _add_evaluate, _add_predict]
+_COMMANDS = [_add_info, _add_demo, _add_render, _add_train, _add_evaluate, _add_predict]
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -516,23 +516,36 @@ class FilePredictor(Predictor):
         return rows
 
 
-def load_predictor(checkpoint: PathLike, align: bool = True) -> ModelPredictor:
+def load_predictor(checkpoint: PathLike, align: bool = True,
+                   device: torch.device | str | None = None) -> ModelPredictor:
     """A :class:`ModelPredictor` from a training checkpoint (a run folder or a file).
 
-    The hook that the training issue fills in: it builds the three networks from the
-    checkpoint's configs, loads their weights and returns
-    ``ModelPredictor(flow_net, disp_net, pose_net, align=align)``.
+    The networks are built from the checkpoint's config and loaded with
+    ``torch.load(weights_only=True)`` (:func:`udf_lib.train.load_checkpoint`). A run folder
+    gives its most advanced stage's ``best.pt`` (:func:`udf_lib.train.find_checkpoint`). A
+    stage-1 checkpoint predicts flow only (its disparity and pose networks are untrained); later
+    stages give all three networks, with the rigid alignment when ``align``. The input size is the
+    config's ``size``.
 
     Raises:
         FileNotFoundError: no checkpoint at ``checkpoint``.
-        NotImplementedError: until training (issue 6) defines the checkpoint format.
+        udf_lib.train.CheckpointError: a truncated, foreign or unsafe checkpoint file.
     """
+    from .train import find_checkpoint, load_checkpoint, networks_from_checkpoint
+
     path = Path(checkpoint)
     if not path.exists():
         raise FileNotFoundError(f"{path}: no such checkpoint file or run folder")
-    raise NotImplementedError(f"{path}: loading checkpoints arrives with training (issue 6); "
-                              f"until then evaluate a --method or build a ModelPredictor from "
-                              f"modules in Python")
+    ckpt = load_checkpoint(find_checkpoint(path))
+    nets, config = networks_from_checkpoint(ckpt)
+    if device is not None:
+        nets.to(device)
+    name = f"udf {config.name} stage {ckpt['stage']}"
+    if set(ckpt["trained"]) == {"flow"}:
+        return ModelPredictor(flow_net=nets.flow, size=config.size, delta=config.loss.delta,
+                              name=name)
+    return ModelPredictor(nets.flow, nets.disp, nets.pose, align=align, delta=config.loss.delta,
+                          selection=config.align_selection, size=config.size, name=name)
 
 
 def make_predictor(method: str) -> Predictor:

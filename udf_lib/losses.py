@@ -66,6 +66,9 @@ __all__ = [
     "stage1_loss",
     "stage2_loss",
     "stage3_loss",
+    "CENSUS_RADIUS",
+    "census_transform",
+    "census_loss",
 ]
 
 #: Floor of every normaliser ``sum(mask)``.
@@ -570,3 +573,94 @@ def stage3_loss(left1: Sequence[Tensor], right1: Sequence[Tensor], left2: Sequen
              + config.lambda_rig * rig + config.lambda_con * con)
     return total, {"opt_ph": opt_ph, "opt_sm": opt_sm, "st": st, **st_terms, "rig1": rig1,
                    "rig2": rig2, "rig": rig, "con": con, "total": total}
+
+
+# --------------------------------------------------------------------------- census (UnFlow)
+
+#: Half size of the census window (7 x 7, as UnFlow).
+CENSUS_RADIUS = 3
+#: Soft-sign and distance constants of UnFlow's ternary census (intensities in 0..255).
+CENSUS_SOFT_SIGN_EPS = 0.81
+CENSUS_DISTANCE_EPS = 0.1
+
+
+def census_transform(image: Tensor, radius: int = CENSUS_RADIUS) -> Tensor:
+    """Soft ternary census signature of every pixel (Meister et al., UnFlow, AAAI 2018).
+
+    The image is turned to grey ``g = 255 (0.299 R + 0.587 G + 0.114 B)``; for every offset
+    ``k`` of the ``(2 radius + 1)^2`` window, ``t_k = (g(p + k) - g(p)) / sqrt(0.81 +
+    (g(p + k) - g(p))^2)``, a soft sign in ``(-1, 1)``. Outside the image ``g`` is 0 (those
+    pixels are left out of :func:`census_loss`).
+
+    Args:
+        image: ``(B, 3, H, W)`` RGB in [0, 1] (or ``(B, 1, H, W)`` grey in [0, 1]).
+        radius: half window size (>= 1).
+
+    Returns:
+        ``(B, (2 radius + 1)^2, H, W)`` signature, offset ``(dy, dx)`` at index
+        ``(dy + r)(2 r + 1) + dx + r``; the centre channel is 0.
+    """
+    if image.dim() != 4 or image.shape[1] not in (1, 3):
+        raise ValueError(f"image must have shape (B, 3, H, W) or (B, 1, H, W), got "
+                         f"{tuple(image.shape)}")
+    if radius < 1:
+        raise ValueError(f"radius must be >= 1, got {radius}")
+    grey = _census_grey(image)
+    h, w = grey.shape[-2:]
+    padded = F.pad(grey, (radius, radius, radius, radius))
+    size = 2 * radius + 1
+    return torch.cat([_soft_sign(padded[..., i:i + h, j:j + w] - grey)
+                      for i in range(size) for j in range(size)], dim=1)
+
+
+def _census_grey(image: Tensor) -> Tensor:
+    """``(B, 3 | 1, H, W)`` in [0, 1] -> ``(B, 1, H, W)`` grey in 0..255."""
+    if image.shape[1] == 3:
+        weights = image.new_tensor([0.299, 0.587, 0.114]).view(1, 3, 1, 1)
+        image = (image * weights).sum(1, keepdim=True)
+    return 255.0 * image
+
+
+def _soft_sign(diff: Tensor) -> Tensor:
+    return diff / torch.sqrt(CENSUS_SOFT_SIGN_EPS + diff * diff)
+
+
+def census_loss(target: Tensor, recon: Tensor, mask: Tensor,
+                radius: int = CENSUS_RADIUS) -> Tensor:
+    """Ternary census photometric term of UnFlow (Meister, Hur and Roth, "UnFlow: Unsupervised
+    Learning of Optical Flow with a Bidirectional Census Loss", AAAI 2018).
+
+    Per pixel, the distance of the :func:`census_transform` signatures ``t``, ``t~`` of ``L1``
+    and its reconstruction ``L~1`` is ``mean_k (t_k - t~_k)^2 / (0.1 + (t_k - t~_k)^2)``, in
+    ``[0, 1)``; the term is its mean over ``mask`` and over the pixels whose whole window lies in
+    the image. UnFlow sums over the window (49 offsets) and applies ``(x^2 + 1e-4)^0.45``; here
+    the window is averaged, so the term has the scale of the SSIM term, with no extra penalty.
+    It is invariant to additive and nearly to multiplicative brightness changes.
+
+    Args:
+        target: ``(B, 3, H, W)`` image ``L1`` in [0, 1]; recon: ``(B, 3, H, W)`` ``L~1``.
+        mask: ``(B, 1, H, W)`` weights (e.g. ``O1``).
+        radius: half window size; ``H, W > 2 radius``.
+
+    Returns:
+        Scalar, 0 when ``recon`` equals ``target``; 0 for an all-zero mask.
+    """
+    if target.shape != recon.shape:
+        raise ValueError(f"target {tuple(target.shape)} and recon {tuple(recon.shape)} differ")
+    h, w = target.shape[-2:]
+    if min(h, w) <= 2 * radius:
+        raise ValueError(f"census_loss needs H, W > {2 * radius}, got {h}x{w}")
+    g1, g2 = _census_grey(target), _census_grey(recon)
+    p1 = F.pad(g1, (radius, radius, radius, radius))
+    p2 = F.pad(g2, (radius, radius, radius, radius))
+    size = 2 * radius + 1
+    distance = torch.zeros_like(g1)
+    for i in range(size):  # one offset at a time: small tensors, no (B, 49, H, W) buffers
+        for j in range(size):
+            d = _soft_sign(p1[..., i:i + h, j:j + w] - g1) - _soft_sign(p2[..., i:i + h, j:j + w] - g2)
+            d2 = d * d
+            distance = distance + d2 / (CENSUS_DISTANCE_EPS + d2)
+    distance = distance / (size * size)
+    interior = torch.zeros_like(mask)
+    interior[..., radius:h - radius, radius:w - radius] = 1.0
+    return masked_mean(distance, mask * interior)

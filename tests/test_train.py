@@ -1,0 +1,309 @@
+"""Tests of udf_lib.train: each stage learns, freezing, resume, checkpoints, non-finite losses,
+the CLI and the demo's smoke version. Tiny images (64 x 32) and quarter-width tutorial
+networks keep the file fast; one thread, because the CI machine's cores are shared."""
+from __future__ import annotations
+
+import csv
+import json
+import os
+import shutil
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from udf_lib import train
+from udf_lib.cli import main as cli_main
+from udf_lib.demo import DATA_SAMPLES, run_demo
+from udf_lib.evaluate import load_predictor
+from udf_lib.train_config import (Phase, StageConfig, TrainConfig, config_from_dict,
+                                  config_to_dict, load_config)
+
+RAW = DATA_SAMPLES / "raw"
+VAL = DATA_SAMPLES / "kitti2015"
+
+
+@pytest.fixture(autouse=True, scope="module")
+def one_thread():
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+@pytest.fixture(scope="module")
+def small_val(tmp_path_factory) -> Path:
+    """The first three pairs of the shipped evaluation set (validation is per image)."""
+    root = tmp_path_factory.mktemp("val")
+    for folder in VAL.iterdir():
+        (root / folder.name).mkdir()
+        for f in folder.iterdir():
+            if f.name[:6] in ("000000", "000001", "000002"):
+                shutil.copy(f, root / folder.name / f.name)
+    return root
+
+
+def tiny_config(steps: int = 4, phases=((0, 64, 32, 2),), lr: float = 1e-3,
+                checkpoint_every: int = 100, **kw) -> TrainConfig:
+    stage = StageConfig(steps, tuple(Phase(*p) for p in phases), lr=lr, val_every=0,
+                        checkpoint_every=checkpoint_every)
+    return replace(TrainConfig.preset("tutorial"), size=(64, 32), network_width=0.25,
+                   stage1=stage, stage2=stage, stage3=stage, **kw)
+
+
+def fixed_batch(size=(64, 32), n: int = 2) -> dict[str, torch.Tensor]:
+    dataset = train.RawPairs(RAW, size, augment=False)
+    return train.load_batch(dataset, [(i * 37, 0) for i in range(n)], torch.device("cpu"))
+
+
+def params_of(net: torch.nn.Module) -> list[torch.Tensor]:
+    return [p.detach().clone() for p in net.parameters()]
+
+
+def same(a: list[torch.Tensor], b: list[torch.Tensor]) -> bool:
+    return all(torch.equal(x, y) for x, y in zip(a, b))
+
+
+@pytest.mark.parametrize("stage", [1, 2, 3])
+def test_steps_lower_the_stage_loss_and_train_only_its_networks(stage):
+    config = tiny_config()
+    nets = train.build_networks(config)
+    batch = fixed_batch()
+    before = {n: params_of(getattr(nets, n)) for n in ("flow", "disp", "pose")}
+    objective = train.StageObjective(nets, stage, config)
+    optimizer = train.make_optimizer(train.set_trainable(nets, stage), 1e-3)
+    with torch.no_grad():
+        loss0 = float(train.compute_stage_loss(nets, batch, stage, config)[0])
+    for _ in range(6):
+        assert not train.train_step(objective, optimizer, batch, 1e-3).skipped
+    with torch.no_grad():
+        loss1 = float(train.compute_stage_loss(nets, batch, stage, config)[0])
+    assert loss1 < 0.97 * loss0, (loss0, loss1)
+    changed = {n for n in before if not same(before[n], params_of(getattr(nets, n)))}
+    assert changed == set(train.trainable_networks(stage))
+    assert changed == {1: {"flow"}, 2: {"disp", "pose"}, 3: {"flow", "disp", "pose"}}[stage]
+
+
+def test_stage1_options_add_their_terms():
+    config = tiny_config(flow_both_directions=True, census_weight=1.0)
+    nets = train.build_networks(config)
+    total, terms = train.compute_stage_loss(nets, fixed_batch(), 1, config)
+    expected = (terms["opt_ph"] + terms["opt_ph_bw"] + config.loss.lambda_sm
+                * (terms["opt_sm"] + terms["opt_sm_bw"]) + terms["census"])
+    assert torch.allclose(total, expected)
+    assert float(terms["census"].detach()) > 0
+
+
+def test_bf16_step_runs_and_is_close_to_fp32():
+    config = tiny_config()
+    nets = train.build_networks(config)
+    batch = fixed_batch()
+    with torch.no_grad():
+        fp32 = float(train.compute_stage_loss(nets, batch, 1, config)[0])
+        bf16 = float(train.compute_stage_loss(nets, batch, 1, replace(config, bf16=True))[0])
+    assert np.isfinite(bf16) and abs(bf16 - fp32) < 0.05 * fp32
+
+
+def test_stream_is_a_permutation_per_epoch_and_reproducible():
+    items = train.stream_items(10, 3, 1, 0, 25)
+    assert items == train.stream_items(10, 3, 1, 0, 25)
+    assert items[7:19] == train.stream_items(10, 3, 1, 7, 12)
+    for e in range(2):
+        assert sorted(i for i, ep in items if ep == e) == list(range(10))
+    assert [i for i, _ in items[:10]] != [i for i, _ in items[10:20]]
+    assert items != train.stream_items(10, 3, 2, 0, 25)
+
+
+def test_config_round_trip_and_presets():
+    for name in ("paper", "tutorial"):
+        config = TrainConfig.preset(name)
+        d = config_to_dict(config)
+        assert config_from_dict(d) == config
+    paper = TrainConfig.preset("paper")
+    assert paper.size == (832, 256) and paper.networks == "paper"
+    for s in (1, 2, 3):
+        sc = paper.stage(s)
+        assert (sc.steps, sc.lr, sc.warmup_steps, sc.phases) == (200_000, 1e-4, 0,
+                                                                  (Phase(0, 832, 256, 4),))
+    assert paper.loss == train.losses.LossConfig() and not paper.flow_both_directions
+    with pytest.raises(ValueError, match="unknown keys"):
+        config_from_dict({**config_to_dict(paper), "nonsense": 1})
+    with pytest.raises(ValueError, match="multiples of 8"):
+        Phase(0, 65, 32, 2)
+    sched = TrainConfig.preset("tutorial").stage1
+    assert sched.lr_at(0) == pytest.approx(sched.lr / sched.warmup_steps)
+    assert sched.lr_at(sched.warmup_steps) == sched.lr
+    assert sched.phase_at(sched.phases[-1].start_step).width == 416
+
+
+def read_rows(path: Path) -> list[dict[str, str]]:
+    with open(path, newline="") as f:
+        return [{k: v for k, v in r.items() if k not in ("step_s", "elapsed_s")}
+                for r in csv.DictReader(f)]
+
+
+def test_kill_and_resume_equals_uninterrupted(tmp_path, monkeypatch):
+    config = tiny_config(steps=5, phases=((0, 64, 32, 2), (3, 64, 48, 2)), checkpoint_every=2)
+    a = tmp_path / "a"
+    full = train.run_stage(1, config, RAW, None, a, progress=False, log=lambda m: None)
+    assert full.finished and full.step == 5
+
+    b = tmp_path / "b"
+    real_step = train.train_step
+    calls = {"n": 0}
+
+    def killed_at_step_4(*args, **kw):
+        calls["n"] += 1
+        if calls["n"] == 4:
+            raise KeyboardInterrupt  # a kill after the step-2 checkpoint and step 3
+        return real_step(*args, **kw)
+
+    monkeypatch.setattr(train, "train_step", killed_at_step_4)
+    with pytest.raises(KeyboardInterrupt):
+        train.run_stage(1, config, RAW, None, b, progress=False, log=lambda m: None)
+    assert train.load_checkpoint(b / "stage1" / "last.pt")["step"] == 2
+    monkeypatch.setattr(train, "train_step", real_step)
+    resumed = train.run_stage(1, config, RAW, None, b, resume=True, progress=False,
+                              log=lambda m: None)
+    assert resumed.finished and resumed.step == 5
+    ca, cb = (train.load_checkpoint(p / "stage1" / "last.pt") for p in (a, b))
+    for name in ("flow", "disp", "pose"):
+        for k, v in ca["models"][name].items():
+            assert torch.equal(v, cb["models"][name][k]), (name, k)
+    assert ca["position"] == cb["position"] == 10
+    assert read_rows(a / "stage1" / "log.csv") == read_rows(b / "stage1" / "log.csv")
+    # a finished stage returns at once on resume
+    again = train.run_stage(1, config, RAW, None, b, resume=True, progress=False)
+    assert again.finished and again.step == 5
+
+
+class _Evil:
+    def __init__(self, marker: str) -> None:
+        self.marker = marker
+
+    def __reduce__(self):
+        return (Path.touch, (Path(self.marker),))
+
+
+def test_checkpoint_with_python_objects_is_refused(tmp_path):
+    marker = tmp_path / "executed"
+    path = tmp_path / "evil.pt"
+    torch.save({"format": train.CHECKPOINT_FORMAT, "payload": _Evil(str(marker))}, path)
+    with pytest.raises(train.CheckpointError, match="refused"):
+        train.load_checkpoint(path)
+    with pytest.raises(train.CheckpointError, match="evil.pt"):
+        load_predictor(path)
+    assert not marker.exists()
+
+
+def test_truncated_checkpoint_and_interrupted_save(tmp_path, monkeypatch):
+    config = tiny_config(steps=1)
+    run = tmp_path / "run"
+    train.run_stage(1, config, RAW, None, run, progress=False, log=lambda m: None)
+    last = run / "stage1" / "last.pt"
+    good = last.read_bytes()
+    cut = tmp_path / "cut.pt"
+    cut.write_bytes(good[: len(good) // 2])
+    with pytest.raises(train.CheckpointError, match="cut.pt.*truncated"):
+        train.load_checkpoint(cut)
+
+    def crash_midway(obj, f, *a, **kw):
+        f.write(b"PK\x03\x04 half a checkpoint")
+        raise OSError("disk full")
+
+    monkeypatch.setattr(torch, "save", crash_midway)
+    with pytest.raises(OSError, match="disk full"):
+        train.save_checkpoint(last, {"format": train.CHECKPOINT_FORMAT})
+    monkeypatch.undo()
+    assert last.read_bytes() == good
+    assert train.load_checkpoint(last)["step"] == 1
+    assert sorted(p.name for p in last.parent.iterdir()) == ["config.json", "last.pt", "log.csv"]
+
+
+def test_non_finite_losses_are_skipped_then_stop_the_run(tmp_path, monkeypatch):
+    real = train.compute_stage_loss
+    calls = {"n": 0}
+
+    def nan_on_second_call(nets, batch, stage, config):
+        calls["n"] += 1
+        total, terms = real(nets, batch, stage, config)
+        if calls["n"] == 2:
+            total = total * float("nan")
+            terms = {**terms, "total": total}
+        return total, terms
+
+    monkeypatch.setattr(train, "compute_stage_loss", nan_on_second_call)
+    run = tmp_path / "run"
+    result = train.run_stage(1, tiny_config(steps=3), RAW, None, run, progress=False,
+                             log=lambda m: None)
+    assert result.finished and result.nonfinite == 1
+    rows = read_rows(run / "stage1" / "log.csv")
+    assert [r["skipped"] for r in rows] == ["0", "1", "0"]
+
+    def always_nan(nets, batch, stage, config):
+        total, terms = real(nets, batch, stage, config)
+        return total * float("inf"), terms
+
+    monkeypatch.setattr(train, "compute_stage_loss", always_nan)
+    nets0 = train.build_networks(tiny_config(), seed=1)
+    with pytest.raises(train.NonFiniteLossError, match="3 consecutive non-finite"):
+        train.run_stage(1, tiny_config(steps=10, max_nonfinite=3), RAW, None, tmp_path / "nan",
+                        progress=False, log=lambda m: None)
+    ckpt = train.load_checkpoint(tmp_path / "nan" / "stage1" / "last.pt")
+    assert ckpt["step"] == 3 and ckpt["nonfinite"] == 3
+    for k, v in nets0.flow.state_dict().items():  # never updated
+        assert torch.equal(v, ckpt["models"]["flow"][k])
+
+
+def test_stages_chain_through_best_checkpoints_and_load_predictor(tmp_path, small_val):
+    config = tiny_config(steps=2)
+    results = train.run_all(config, RAW, small_val, tmp_path / "run", progress=False,
+                            log=lambda m: None)
+    assert [r.step for r in results] == [2, 2, 2]
+    s1 = train.load_checkpoint(results[0].best_checkpoint)
+    s2 = train.load_checkpoint(tmp_path / "run" / "stage2" / "last.pt")
+    for k, v in s1["models"]["flow"].items():  # stage 2 kept stage 1's flow
+        assert torch.equal(v, s2["models"]["flow"][k])
+    for stage in (1, 2, 3):
+        folder = tmp_path / "run" / f"stage{stage}"
+        assert {"best.pt", "last.pt", "log.csv", "val.csv", "val_000002.png"} <= {
+            p.name for p in folder.iterdir()}
+    predictor = load_predictor(tmp_path / "run" / "stage1" / "best.pt")
+    assert predictor.disp_net is None and predictor.size == (64, 32)
+    predictor = load_predictor(tmp_path / "run")
+    assert predictor.align and predictor.pose_net is not None
+
+
+def test_cli_train_from_a_json_config_stops_and_resumes(tmp_path, capsys):
+    config_file = tmp_path / "tiny.json"
+    config_file.write_text(json.dumps(config_to_dict(tiny_config(steps=3))))
+    args = ["train", "--stage", "1", "--config", str(config_file), "--data", str(RAW),
+            "--no-val", "--out", str(tmp_path / "run"), "--no-progress", "--seed", "5"]
+    assert cli_main(args + ["--max-steps", "1"]) == 0
+    ckpt = train.load_checkpoint(tmp_path / "run" / "stage1" / "last.pt")
+    assert (ckpt["step"], ckpt["finished"], ckpt["config"]["seed"]) == (1, False, 5)
+    assert cli_main(args + ["--resume"]) == 0
+    ckpt = train.load_checkpoint(tmp_path / "run" / "stage1" / "last.pt")
+    assert (ckpt["step"], ckpt["finished"]) == (3, True)
+    saved = load_config(str(tmp_path / "run" / "stage1" / "config.json"))
+    assert saved == replace(tiny_config(steps=3), seed=5)
+    assert cli_main(["train", "--stage", "1", "--config", "nonsense"]) == 2
+    assert "nonsense" in capsys.readouterr().err
+
+
+def test_cli_train_reports_bad_input(tmp_path, capsys):
+    code = cli_main(["train", "--stage", "2", "--init", str(tmp_path / "missing.pt"),
+                     "--out", str(tmp_path / "run"), "--no-progress"])
+    assert code == 2
+    assert "missing.pt" in capsys.readouterr().err
+
+
+def test_demo_smoke_writes_a_report(tmp_path, small_val):
+    report = run_demo(tmp_path / "demo", fast=True, progress=False, data=(RAW, small_val),
+                      log=lambda m: None)
+    text = report.read_text()
+    assert "zero prediction" in text and "udf, demo" in text and "OpenCV" in text
+    assert (tmp_path / "demo" / "loss_curves.png").is_file()
+    assert os.path.exists(tmp_path / "demo" / "run" / "stage3" / "best.pt")

@@ -1,0 +1,229 @@
+"""The main job, ``make demo`` = ``udf demo``: train the three stages briefly, evaluate, report.
+
+:func:`run_demo` uses the shipped rendered world ``data_samples/`` (renders a small one into the
+output folder when it is missing), trains all three stages with the ``tutorial`` recipe on a
+quick schedule (:func:`demo_config`, at most :data:`DEMO_TRAIN_SECONDS` of training), evaluates
+the result on the held-out evaluation set beside a zero prediction and OpenCV (DIS + SGBM), and
+the shipped checkpoints ``data_samples/checkpoints/stage{1,2,3}.pt`` when they exist, and writes
+``OUT/report.md`` with the loss curves, a validation picture per stage and the paper's tables.
+
+``UDF_FAST=1`` in the environment (or ``fast=True``) runs a seconds-long smoke version: tiny
+images and networks, two steps per stage (the tests use it).
+"""
+from __future__ import annotations
+
+import csv
+import math
+import os
+import shutil
+import tempfile
+import time
+from dataclasses import replace
+from pathlib import Path
+from typing import Callable, Mapping, Union
+
+from . import evaluate, train
+from .train_config import STAGES, Phase, StageConfig, TrainConfig
+
+__all__ = ["DATA_SAMPLES", "DEMO_TRAIN_SECONDS", "fast_mode", "demo_config", "demo_data",
+           "run_demo"]
+
+PathLike = Union[str, os.PathLike]
+#: The shipped rendered world (``data_samples/README.md``).
+DATA_SAMPLES = Path(__file__).resolve().parent.parent / "data_samples"
+#: Training time of the quick schedule (the whole demo must stay under 15 minutes on 2 cores).
+DEMO_TRAIN_SECONDS = 13 * 60.0
+
+
+def fast_mode() -> bool:
+    """True when the environment asks for the smoke version (``UDF_FAST=1``)."""
+    return os.environ.get("UDF_FAST", "") not in ("", "0")
+
+
+def demo_config(fast: bool = False) -> TrainConfig:
+    """The ``tutorial`` recipe on the demo's quick schedule: a fifth of the tutorial steps
+    (with the time budget of :func:`run_demo` as the real limit). ``fast``: 64 x 32 images,
+    quarter-width networks, two steps per stage."""
+    config = TrainConfig.preset("tutorial").scaled_schedule(0.2)
+    if not fast:
+        return config
+    stage = StageConfig(2, (Phase(0, 64, 32, 2),), lr=1e-3, val_every=0, checkpoint_every=2)
+    return replace(config, name="tutorial (smoke)", size=(64, 32), network_width=0.25,
+                   stage1=stage, stage2=stage, stage3=stage)
+
+
+def demo_data(out: Path, log: Callable[[str], None] = print) -> tuple[Path, Path]:
+    """``(raw, kitti2015)`` folders: the shipped ``data_samples/`` ones, or a small world
+    rendered into ``out/world/`` when they are missing."""
+    raw, val = DATA_SAMPLES / "raw", DATA_SAMPLES / "kitti2015"
+    if raw.is_dir() and val.is_dir():
+        return raw, val
+    from .data import layouts
+
+    log(f"udf demo: {DATA_SAMPLES} is missing; rendering a small world into {out / 'world'}")
+    raw = layouts.write_raw(out / "world" / "raw", seed=0, count=100, progress=False)
+    val = layouts.write_kitti2015(out / "world" / "kitti2015", seed=1, count=10, progress=False)
+    return Path(raw), Path(val)
+
+
+def _read_log(path: Path) -> list[dict[str, float]]:
+    if not path.exists():
+        return []
+    with open(path, newline="") as f:
+        return [{k: float(v) for k, v in row.items() if v != ""} for row in csv.DictReader(f)]
+
+
+def _loss_summary(rows: list[dict[str, float]]) -> tuple[float, float, int]:
+    """Mean total loss of the first and the last tenth (at least 1 step) of the last curriculum
+    phase's steps, and that phase's step count (losses at different resolutions differ)."""
+    if not rows:
+        return math.nan, math.nan, 0
+    last = [r for r in rows if (r["width"], r["height"]) == (rows[-1]["width"],
+                                                            rows[-1]["height"])]
+    last = [r for r in last if not r.get("skipped")]
+    k = max(1, len(last) // 10)
+    first, final = last[:k], last[-k:]
+    return (sum(r["total"] for r in first) / k, sum(r["total"] for r in final) / k, len(last))
+
+
+def _plot_losses(folder: Path, out: Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 3, figsize=(12, 3.2))
+    for stage, ax in zip(STAGES, axes):
+        rows = _read_log(folder / f"stage{stage}" / "log.csv")
+        if rows:
+            steps, total = [r["step"] for r in rows], [r["total"] for r in rows]
+            k = max(1, len(rows) // 20)
+            smooth = [sum(total[max(0, i - k + 1):i + 1]) / len(total[max(0, i - k + 1):i + 1])
+                      for i in range(len(total))]
+            ax.plot(steps, total, lw=0.6, color="tab:blue", alpha=0.35, label="per step")
+            ax.plot(steps, smooth, lw=1.5, color="tab:blue", label=f"mean of {k}")
+            ax.legend(fontsize=8)
+            for r0, r1 in zip(rows, rows[1:]):
+                if (r0["width"], r0["height"]) != (r1["width"], r1["height"]):
+                    ax.axvline(r1["step"], color="grey", ls="--", lw=0.8)
+        ax.set_title(f"stage {stage} total loss")
+        ax.set_xlabel("step")
+    fig.tight_layout()
+    path = out / "loss_curves.png"
+    _save_figure(fig, path)
+    plt.close(fig)
+    return path
+
+
+def _save_figure(fig, path: Path) -> None:
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".png", dir=path.parent)
+    os.close(fd)
+    try:
+        fig.savefig(tmp, dpi=100)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+def _write_text(path: Path, text: str) -> None:
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    with os.fdopen(fd, "w") as f:
+        f.write(text)
+    os.replace(tmp, path)
+
+
+def _fmt(v: float, percent: bool = False) -> str:
+    if v is None or (isinstance(v, float) and math.isnan(v)):
+        return "--"
+    return f"{100 * v:.1f}%" if percent else f"{v:.3f}"
+
+
+def run_demo(out: PathLike = "runs/demo", fast: bool | None = None,
+             train_seconds: float | None = None, progress: bool = True,
+             data: tuple[PathLike, PathLike] | None = None,
+             log: Callable[[str], None] = print) -> Path:
+    """Train, evaluate and write ``out/report.md`` (see the module docstring); returns its path.
+
+    Args:
+        out: output folder (the run is ``out/run/``; an earlier run there is replaced).
+        fast: the smoke version (default: :func:`fast_mode`).
+        train_seconds: training budget of the three stages (default :data:`DEMO_TRAIN_SECONDS`).
+        progress: tqdm bars.
+        data: ``(raw, kitti2015)`` folders instead of :func:`demo_data`'s.
+        log: where progress messages go.
+    """
+    fast = fast_mode() if fast is None else fast
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    start = time.monotonic()
+    raw, val = demo_data(out, log) if data is None else (Path(data[0]), Path(data[1]))
+    config = demo_config(fast)
+    run = out / "run"
+    if run.exists():
+        shutil.rmtree(run)
+    budget = DEMO_TRAIN_SECONDS if train_seconds is None else train_seconds
+    log(f"udf demo: training the three stages ({config.name} recipe, at most "
+        f"{budget / 60:.1f} min) on {raw}")
+    results = train.run_all(config, raw, val, run, seconds=budget, progress=progress, log=log)
+    train_minutes = (time.monotonic() - start) / 60
+
+    log(f"udf demo: evaluating on {val}")
+    size = config.size
+    evaluated: dict[str, Mapping[str, float]] = {}
+    evaluated["zero prediction"] = evaluate.evaluate_kitti2015(
+        evaluate.ZeroPredictor(), val, size=None, progress=False)
+    evaluated["OpenCV DIS + SGBM"] = evaluate.evaluate_kitti2015(
+        evaluate.make_predictor("opencv"), val, size=None, progress=False)
+    evaluated[f"udf, demo ({train_minutes:.0f} min)"] = evaluate.evaluate_kitti2015(
+        evaluate.load_predictor(run), val, size=size, progress=False)
+    shipped = [DATA_SAMPLES / "checkpoints" / f"stage{s}.pt" for s in (1, 2, 3)]
+    for path in shipped:
+        if path.is_file():
+            evaluated[f"udf, shipped {path.stem} (full recipe)"] = evaluate.evaluate_kitti2015(
+                evaluate.load_predictor(path), val, size="auto", progress=False)
+
+    figure = _plot_losses(run, out)
+    lines = [
+        "# udf demo report",
+        "",
+        f"Training data `{raw}`, evaluation set `{val}` (held out: a different world). Recipe "
+        f"`{config.name}` on the demo's quick schedule, {train_minutes:.1f} minutes of training "
+        f"in all; the whole demo took {(time.monotonic() - start) / 60:.1f} minutes.",
+        "",
+        "## Training",
+        "",
+        "| stage | steps done / scheduled | total loss, first 10% | last 10% | best validation |",
+        "| --- | --- | --- | --- | --- |",
+    ]
+    for r in results:
+        first, last, _ = _loss_summary(_read_log(r.folder / "log.csv"))
+        best = ", ".join(f"{k} {v:.4g}" for k, v in r.best.items() if k not in ("score", "step"))
+        lines.append(f"| {r.stage} | {r.step} / {config.stage(r.stage).steps} | {first:.4f} | "
+                     f"{last:.4f} | {best} (step {r.best.get('step', '--')}) |")
+    lines += ["", "Loss curves (dashed: the resolution curriculum's switch; the loss of the "
+              "last phase is summarised above):", "", f"![losses]({figure.name})", ""]
+    for r in results:
+        pics = sorted(r.folder.glob("val_*.png"))
+        if pics:
+            rel = pics[-1].relative_to(out)
+            lines += [f"Stage {r.stage} on the first evaluation pair (image, flow, disparity, "
+                      f"motion mask):", "", f"![stage {r.stage}]({rel.as_posix()})", ""]
+    lines += ["## Evaluation", "",
+              "| method | flow EPE-all | EPE-noc | Fl-all | disp D1-all | depth abs rel |",
+              "| --- | --- | --- | --- | --- | --- |"]
+    for name, res in evaluated.items():
+        lines.append(f"| {name} | {_fmt(res.get('flow.epe_all'))} | "
+                     f"{_fmt(res.get('flow.epe_noc'))} | {_fmt(res.get('flow.fl_all'), True)} | "
+                     f"{_fmt(res.get('disp.d1_all'), True)} | "
+                     f"{_fmt(res.get('depth.abs_rel'))} |")
+    rows: dict[str, dict[str, float]] = {}
+    for name, res in evaluated.items():
+        rows.update(evaluate.rows_from_results(res, name))
+    lines += ["", "The paper's tables (its KITTI numbers as reference rows; ours are on the "
+              "rendered evaluation set):", "", evaluate.format_table1(rows), "",
+              evaluate.format_table2(rows), "", evaluate.format_table5(rows), ""]
+    report = out / "report.md"
+    _write_text(report, "\n".join(lines))
+    log(f"udf demo: wrote {report}")
+    return report

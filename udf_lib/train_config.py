@@ -1,0 +1,276 @@
+"""Configuration of the three training stages (paper, "Training Details"), as dataclasses.
+
+Two presets, :meth:`TrainConfig.preset`:
+
+* ``paper``: exactly the paper's recipe. 832 x 256 images, the paper-size networks, Adam with
+  ``beta = (0.9, 0.999)`` and a constant learning rate of 1e-4, batch 4, about 200K iterations
+  per stage (the original README), validation and a checkpoint every 2500 iterations (the
+  original ``main.py``), the paper's loss formulas (:class:`~udf_lib.losses.LossConfig`).
+* ``tutorial``: the same method sized for a 2-core laptop CPU: 416 x 128, the tutorial networks,
+  and the levers that make it learn in class time, each a field below (resolution curriculum,
+  higher learning rate with a linear warm-up, larger batches at low resolution, loss on both flow
+  directions, optional census photometric term, optional bf16). The loss uses the original
+  code's weighting of the flow smoothness (:meth:`LossConfig.original` -- the paper's formula
+  taken literally is 40x stronger and keeps the flow near zero at the start; see
+  ``benchmarks/train_step.py`` and the training report).
+
+Schedules are per stage (:class:`StageConfig`): a number of steps, the learning rate and its
+warm-up, and a resolution curriculum: a tuple of :class:`Phase` ``(start_step, width, height,
+batch_size)``, the first starting at step 0. A stage validates every ``val_every`` steps and
+keeps the checkpoint with the best validation score for the next stage (paper: "choose the model
+with best validation accuracy for the start of training next stage").
+
+Configs convert to plain dicts of numbers, strings, tuples and lists (:func:`config_to_dict`,
+:func:`config_from_dict`), so that they live inside checkpoints that load with
+``torch.load(weights_only=True)``.
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any, Mapping
+
+from .losses import LossConfig
+
+__all__ = ["Phase", "StageConfig", "TrainConfig", "TRAIN_PRESETS", "STAGES", "VAL_METRICS",
+           "config_to_dict", "config_from_dict", "load_config"]
+
+#: The preset names of :meth:`TrainConfig.preset`.
+TRAIN_PRESETS = ("paper", "tutorial")
+#: The stages: 1 flow, 2 disparity + pose (flow frozen), 3 everything.
+STAGES = (1, 2, 3)
+#: Validation score of each stage (lower is better), chosen as the paper's tables rank methods:
+#: stage 1 the flow's EPE on non-occluded pixels; stage 2 the disparity outlier rate D1-all;
+#: stage 3 the sum of the two KITTI headline outlier rates Fl-all + D1-all (both fractions of
+#: pixels, so the sum weighs flow and stereo equally).
+VAL_METRICS: Mapping[int, tuple[str, ...]] = {1: ("flow.epe_noc",), 2: ("disp.d1_all",),
+                                             3: ("flow.fl_all", "disp.d1_all")}
+
+
+@dataclass(frozen=True)
+class Phase:
+    """One phase of a resolution curriculum: from ``start_step`` on, train on ``width x height``
+    images (both divisible by 8, for the four loss scales) in batches of ``batch_size``."""
+
+    start_step: int
+    width: int
+    height: int
+    batch_size: int
+
+    def __post_init__(self) -> None:
+        if self.start_step < 0 or self.batch_size < 1:
+            raise ValueError(f"Phase: start_step must be >= 0 and batch_size >= 1, got {self}")
+        if self.width < 8 or self.height < 8 or self.width % 8 or self.height % 8:
+            raise ValueError(f"Phase: width and height must be multiples of 8 (four loss scales),"
+                             f" got {self.width}x{self.height}")
+
+
+@dataclass(frozen=True)
+class StageConfig:
+    """Schedule of one stage.
+
+    Attributes:
+        steps: optimizer steps of the stage (paper: about 200K).
+        lr: Adam learning rate after the warm-up (paper: 1e-4, constant).
+        warmup_steps: linear warm-up from ``lr / warmup_steps`` to ``lr`` (0: none, the paper).
+        phases: the resolution curriculum, :class:`Phase` tuples sorted by ``start_step``, the
+            first at step 0.
+        val_every: validate (and write ``best.pt`` when the score improves) every this many steps
+            and at the end of the stage; 0 validates only at the end.
+        checkpoint_every: write ``last.pt`` every this many steps (and at every stop).
+    """
+
+    steps: int
+    phases: tuple[Phase, ...]
+    lr: float = 1e-4
+    warmup_steps: int = 0
+    val_every: int = 2500
+    checkpoint_every: int = 2500
+
+    def __post_init__(self) -> None:
+        if self.steps < 1 or self.lr <= 0 or self.warmup_steps < 0:
+            raise ValueError(f"StageConfig: steps >= 1, lr > 0 and warmup_steps >= 0 needed, "
+                             f"got steps={self.steps}, lr={self.lr}, warmup={self.warmup_steps}")
+        if self.val_every < 0 or self.checkpoint_every < 1:
+            raise ValueError("StageConfig: val_every must be >= 0 and checkpoint_every >= 1")
+        phases = tuple(p if isinstance(p, Phase) else Phase(*p) for p in self.phases)
+        object.__setattr__(self, "phases", phases)
+        starts = [p.start_step for p in phases]
+        if not phases or starts[0] != 0 or starts != sorted(set(starts)):
+            raise ValueError(f"StageConfig: phases must start at step 0 with increasing "
+                             f"start_step, got {starts}")
+
+    def phase_at(self, step: int) -> Phase:
+        """The curriculum phase of (0-based) step ``step``."""
+        return [p for p in self.phases if p.start_step <= step][-1]
+
+    def lr_at(self, step: int) -> float:
+        """The learning rate of (0-based) step ``step``: linear warm-up, then constant."""
+        if self.warmup_steps and step < self.warmup_steps:
+            return self.lr * (step + 1) / self.warmup_steps
+        return self.lr
+
+
+def _single(steps: int, width: int, height: int, batch: int, **kw: Any) -> StageConfig:
+    return StageConfig(steps, (Phase(0, width, height, batch),), **kw)
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Everything a training run needs besides the data folders.
+
+    Attributes:
+        name: the preset this config came from (informative).
+        size: ``(W, H)`` of validation and of the final curriculum phase.
+        networks: network preset of :mod:`udf_lib.models` (``"paper"`` or ``"tutorial"``).
+        network_width: if set, overrides the channel width multiplier of all three networks
+            (tests and benchmarks use small values).
+        loss: the loss weights and variants.
+        stage1, stage2, stage3: the schedules (:class:`StageConfig`).
+        flow_both_directions: stage 1 also scores the backward flow ``F21`` (photometric +
+            smoothness, terms ``*_bw``, masked by the visibility from ``F12``). The original code
+            scores only ``F12`` (``False``); the bidirectional forward pass computes ``F21``
+            anyway (for the occlusion mask), so this doubles the supervision at little cost.
+        census_weight: weight of a census-transform photometric term on the flow (UnFlow; not in
+            the paper: 0). Added to stages 1 (both directions where enabled) and 3 (``F12``) as
+            ``census`` (:func:`udf_lib.losses.census_loss`, summed over scales).
+        bf16: run the networks under bfloat16 autocast (CPU and CUDA); losses stay float32.
+        seed: seeds the initial weights, the data order and the augmentations.
+        augment: the paper's left-right mirror swap and time-order swap, each with p = 0.5.
+        align_selection: the rigid alignment's region rule in stage 3 (``"paper"``/``"original"``).
+        max_nonfinite: stop after this many consecutive non-finite losses (each is skipped).
+    """
+
+    name: str
+    size: tuple[int, int]
+    networks: str
+    stage1: StageConfig
+    stage2: StageConfig
+    stage3: StageConfig
+    loss: LossConfig = field(default_factory=LossConfig)
+    network_width: float | None = None
+    flow_both_directions: bool = False
+    census_weight: float = 0.0
+    bf16: bool = False
+    seed: int = 0
+    augment: bool = True
+    align_selection: str = "paper"
+    max_nonfinite: int = 20
+
+    def __post_init__(self) -> None:
+        w, h = self.size
+        if w % 8 or h % 8:
+            raise ValueError(f"TrainConfig.size must be multiples of 8, got {self.size}")
+        object.__setattr__(self, "size", (int(w), int(h)))
+        if self.networks not in ("paper", "tutorial"):
+            raise ValueError(f"TrainConfig.networks must be 'paper' or 'tutorial', got "
+                             f"{self.networks!r}")
+        if self.census_weight < 0 or self.max_nonfinite < 1 or self.seed < 0:
+            raise ValueError("TrainConfig: census_weight >= 0, max_nonfinite >= 1, seed >= 0")
+        if self.align_selection not in ("paper", "original"):
+            raise ValueError(f"TrainConfig.align_selection must be 'paper' or 'original', got "
+                             f"{self.align_selection!r}")
+
+    def stage(self, stage: int) -> StageConfig:
+        """The schedule of stage 1, 2 or 3."""
+        if stage not in STAGES:
+            raise ValueError(f"stage must be 1, 2 or 3, got {stage!r}")
+        return (self.stage1, self.stage2, self.stage3)[stage - 1]
+
+    def with_stage(self, stage: int, **changes: Any) -> "TrainConfig":
+        """A copy with fields of one stage's :class:`StageConfig` replaced."""
+        return replace(self, **{f"stage{stage}": replace(self.stage(stage), **changes)})
+
+    def scaled_schedule(self, factor: float) -> "TrainConfig":
+        """A copy with every stage's steps, phase starts, warm-up and intervals times
+        ``factor`` (at least 1 step): the same recipe, shorter or longer."""
+        def scale(s: StageConfig) -> StageConfig:
+            n = max(1, round(s.steps * factor))
+            phases, starts = [], set()
+            for p in s.phases:
+                start = min(round(p.start_step * factor), n - 1) if p.start_step else 0
+                if start not in starts:
+                    starts.add(start)
+                    phases.append(replace(p, start_step=start))
+            return replace(s, steps=n, phases=tuple(phases),
+                           warmup_steps=round(s.warmup_steps * factor),
+                           val_every=max(1, round(s.val_every * factor)) if s.val_every else 0,
+                           checkpoint_every=max(1, round(s.checkpoint_every * factor)))
+        return replace(self, stage1=scale(self.stage1), stage2=scale(self.stage2),
+                       stage3=scale(self.stage3))
+
+    @classmethod
+    def preset(cls, name: str) -> "TrainConfig":
+        """``"paper"`` or ``"tutorial"`` (see the module docstring)."""
+        if name == "paper":
+            w, h = 832, 256
+            stage = _single(200_000, w, h, 4)
+            return cls(name="paper", size=(w, h), networks="paper", stage1=stage, stage2=stage,
+                       stage3=stage, loss=LossConfig())
+        if name == "tutorial":
+            # Stage 1 starts at half resolution (motions halved, steps ~4x cheaper) with twice
+            # the batch, then trains at the full tutorial size.
+            stage1 = StageConfig(
+                3000, (Phase(0, 208, 64, 8), Phase(1500, 416, 128, 4)), lr=3e-4,
+                warmup_steps=100, val_every=250, checkpoint_every=100)
+            stage2 = StageConfig(1500, (Phase(0, 208, 64, 8), Phase(500, 416, 128, 4)),
+                                 lr=2e-4, warmup_steps=50, val_every=250, checkpoint_every=100)
+            stage3 = _single(1000, 416, 128, 4, lr=1e-4, warmup_steps=20, val_every=250,
+                             checkpoint_every=100)
+            return cls(name="tutorial", size=(416, 128), networks="tutorial", stage1=stage1,
+                       stage2=stage2, stage3=stage3, loss=LossConfig.original(),
+                       flow_both_directions=True)
+        raise ValueError(f"unknown training preset {name!r}; expected one of {TRAIN_PRESETS}")
+
+
+def config_to_dict(config: TrainConfig) -> dict[str, Any]:
+    """A plain dict (numbers, strings, bools, None, tuples, lists, dicts) of ``config``."""
+    return asdict(config)
+
+
+def _stage_from_dict(d: Mapping[str, Any]) -> StageConfig:
+    d = dict(d)
+    d["phases"] = tuple(Phase(**p) if isinstance(p, Mapping) else Phase(*p) for p in d["phases"])
+    return StageConfig(**d)
+
+
+def config_from_dict(d: Mapping[str, Any]) -> TrainConfig:
+    """The inverse of :func:`config_to_dict`.
+
+    Raises:
+        ValueError: a key is missing or unknown (the message names it).
+    """
+    names = {f.name for f in fields(TrainConfig)}
+    unknown = set(d) - names
+    if unknown:
+        raise ValueError(f"training config: unknown keys {sorted(unknown)}")
+    try:
+        values = dict(d)
+        values["size"] = tuple(values["size"])
+        for s in STAGES:
+            values[f"stage{s}"] = _stage_from_dict(values[f"stage{s}"])
+        if "loss" in values:
+            values["loss"] = LossConfig(**values["loss"])
+        return TrainConfig(**values)
+    except (KeyError, TypeError) as e:
+        raise ValueError(f"training config: {e}") from None
+
+
+def load_config(name_or_path: str) -> TrainConfig:
+    """A preset by name (:data:`TRAIN_PRESETS`) or a JSON file of :func:`config_to_dict` (as every
+    run writes to ``RUN/stageN/config.json``).
+
+    Raises:
+        ValueError: neither a preset nor a readable JSON config (the message names it).
+    """
+    if name_or_path in TRAIN_PRESETS:
+        return TrainConfig.preset(name_or_path)
+    path = Path(name_or_path)
+    if not path.is_file():
+        raise ValueError(f"{name_or_path}: neither a training preset {TRAIN_PRESETS} nor a JSON "
+                         f"config file")
+    try:
+        return config_from_dict(json.loads(path.read_text()))
+    except (json.JSONDecodeError, ValueError) as e:
+        raise ValueError(f"{path}: not a training config ({e})") from None
