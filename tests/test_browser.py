@@ -140,6 +140,26 @@ def _wait(page, condition: str, arg: int, what: str, timeout: float = RUN_TIMEOU
                     f"{prompts}, tracebacks {_tracebacks(page)}")
 
 
+#: True once some code cell is queued ``[*]`` or has run ``[n]``.
+ANY_STARTED = """() => [...document.querySelectorAll('.jp-CodeCell .jp-InputPrompt')]
+  .some(p => /\\[(\\*|\\d+)\\]/.test(p.textContent))"""
+
+
+def _run_all(page, tries: int = 3) -> None:
+    """Run > Run All Cells, as a student would. A click that lands while JupyterLab is still
+    wiring the menu or the kernel is lost silently, so the click is repeated (up to ``tries``
+    times) until some cell is seen queued or executed."""
+    for attempt in range(tries):
+        page.locator(".lm-MenuBar-item", has_text="Run").first.click()
+        page.locator('.lm-Menu-item[data-command="runmenu:run-all"]').click()
+        try:
+            page.wait_for_function(ANY_STARTED, timeout=15_000)
+            return
+        except sync_api.TimeoutError:
+            page.keyboard.press("Escape")
+    pytest.fail(f"Run All Cells started no cell after {tries} tries; tracebacks {_tracebacks(page)}")
+
+
 def _tracebacks(page) -> list[str]:
     """The texts of every stderr / error output that holds a traceback."""
     return [t for t in page.locator(STDERR).all_inner_texts() if "Traceback" in t]
@@ -169,9 +189,7 @@ def test_explorer_runs_and_its_slider_redraws_the_figure(lab, tmp_path):
             cells = json.loads(NOTEBOOK.read_text())["cells"]
             _wait(page, ALL_CELLS, len(cells), "all cells on the page")
             page.locator('.jp-Notebook-ExecutionIndicator[data-status="idle"]').wait_for()
-            # Run > Run All Cells, as a student would.
-            page.locator(".lm-MenuBar-item", has_text="Run").first.click()
-            page.locator('.lm-Menu-item[data-command="runmenu:run-all"]').click()
+            _run_all(page)
             _wait(page, ALL_EXECUTED, sum(c["cell_type"] == "code" for c in cells),
                   "every code cell executed")
             page.locator('.jp-Notebook-ExecutionIndicator[data-status="idle"]').wait_for()
