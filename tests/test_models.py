@@ -217,7 +217,7 @@ def test_bf16_autocast_and_channels_last_close_to_fp32(cls):
 # ------------------------------------------------------------------------------ learning test
 
 def test_pwc_flow_learns_constant_shifts():
-    """300 Adam steps of supervised multi-scale EPE regression on 64 x 64 textures moved by a
+    """450 Adam steps of supervised multi-scale EPE regression on 64 x 64 textures moved by a
     random integer flow in [-12, 12]^2 bring the EPE well below that of zero flow."""
     torch.manual_seed(1)
     g = torch.Generator().manual_seed(1)
@@ -227,7 +227,7 @@ def test_pwc_flow_learns_constant_shifts():
     threads = torch.get_num_threads()
     torch.set_num_threads(1)  # small tensors: one thread is as fast, deterministic, and robust
     try:                      # on a shared CPU
-        for _ in range(300):
+        for _ in range(450):
             a, b, target = _shifted_pairs(8, 64, 12, g)
             loss = sum((f - target[:, :, None, None] / 2 ** s).norm(dim=1).mean()
                        for s, f in enumerate(net(a, b)))

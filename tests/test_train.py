@@ -307,3 +307,24 @@ def test_demo_smoke_writes_a_report(tmp_path, small_val):
     assert "zero prediction" in text and "udf, demo" in text and "OpenCV" in text
     assert (tmp_path / "demo" / "loss_curves.png").is_file()
     assert os.path.exists(tmp_path / "demo" / "run" / "stage3" / "best.pt")
+
+
+def test_a_non_finite_gradient_skips_the_update_and_keeps_the_weights():
+    """A finite loss whose gradient is infinite (sqrt at 0: what a bf16 overflow in the backward
+    pass produces) must not reach the weights."""
+    from udf_lib.train import train_step
+
+    class Objective(torch.nn.Module):
+        def __init__(self):
+            super().__init__()
+            self.w = torch.nn.Parameter(torch.ones(3))
+
+        def forward(self, batch):
+            total = torch.sqrt(self.w - self.w.detach()).sum()      # value 0, gradient inf
+            return total, {"total": total}
+
+    obj = Objective()
+    opt = torch.optim.Adam(obj.parameters(), lr=0.1)
+    result = train_step(obj, opt, {}, lr=0.1)
+    assert result.skipped and result.terms["total"] == 0.0
+    assert torch.equal(obj.w.detach(), torch.ones(3))

@@ -304,7 +304,7 @@ def train_step(objective: nn.Module, optimizer: torch.optim.Optimizer,
     ``objective(batch) -> (total, terms)`` is a :class:`StageObjective`, possibly wrapped in
     DistributedDataParallel (then ``distributed=True``: the finiteness check is agreed by every
     process, so that all skip together). A non-finite loss skips the backward pass and the
-    update.
+    update; a non-finite gradient skips the update.
     """
     for group in optimizer.param_groups:
         group["lr"] = lr
@@ -315,6 +315,13 @@ def train_step(objective: nn.Module, optimizer: torch.optim.Optimizer,
     if not _all_finite(total, distributed):
         return StepResult(values, skipped=True)
     total.backward()
+    # A finite loss can still give a non-finite gradient (a bf16 overflow in the backward
+    # pass): an Adam step would then write Inf/NaN into the weights silently. Skip it too.
+    grads = [p.grad for g in optimizer.param_groups for p in g["params"] if p.grad is not None]
+    grad_ok = torch.stack([torch.isfinite(x).all() for x in grads]).all() if grads else torch.tensor(True)
+    if not _all_finite(torch.where(grad_ok, 0.0, float("nan")), distributed):
+        optimizer.zero_grad(set_to_none=True)
+        return StepResult(values, skipped=True)
     optimizer.step()
     return StepResult(values, skipped=False)
 

@@ -9,7 +9,9 @@ Two presets, :meth:`TrainConfig.preset`:
 * ``tutorial``: the same method sized for a 2-core laptop CPU: 416 x 128, the tutorial networks,
   and the levers that make it learn in class time, each a field below (resolution curriculum,
   higher learning rate with a linear warm-up, larger batches at low resolution, loss on both flow
-  directions, optional census photometric term, optional bf16). The loss uses the original
+  directions, optional census photometric term, optional bf16 autocast (``--bf16``: 2-2.5x
+  faster steps on CPUs with bf16 matrix units, but MotionNet's gradients overflowed in stage 2
+  in a smoke test; such steps are skipped). The loss uses the original
   code's weighting of the flow smoothness (:meth:`LossConfig.original` -- the paper's formula
   taken literally is 40x stronger and keeps the flow near zero at the start; see
   ``benchmarks/train_step.py`` and the training report).
@@ -209,18 +211,20 @@ class TrainConfig:
             return cls(name="paper", size=(w, h), networks="paper", stage1=stage, stage2=stage,
                        stage3=stage, loss=LossConfig())
         if name == "tutorial":
-            # Stage 1 starts at half resolution (motions halved, steps ~4x cheaper) with twice
-            # the batch, then trains at the full tutorial size.
+            # Stage 1 (levers measured by benchmarks/convergence.py, see its table): about the
+            # first 5 minutes at half resolution (motions halved, steps ~4x cheaper) with twice
+            # the batch, then the full tutorial size; lr 1e-3 with a 20-step warm-up (a 200-step
+            # warm-up or lr 1e-4 stays at zero flow for the whole class).
             stage1 = StageConfig(
-                3000, (Phase(0, 208, 64, 8), Phase(1500, 416, 128, 4)), lr=3e-4,
-                warmup_steps=100, val_every=250, checkpoint_every=100)
+                3000, (Phase(0, 208, 64, 8), Phase(750, 416, 128, 4)), lr=1e-3,
+                warmup_steps=20, val_every=250, checkpoint_every=100)
             stage2 = StageConfig(1500, (Phase(0, 208, 64, 8), Phase(500, 416, 128, 4)),
                                  lr=2e-4, warmup_steps=50, val_every=250, checkpoint_every=100)
             stage3 = _single(1000, 416, 128, 4, lr=1e-4, warmup_steps=20, val_every=250,
                              checkpoint_every=100)
             return cls(name="tutorial", size=(416, 128), networks="tutorial", stage1=stage1,
                        stage2=stage2, stage3=stage3, loss=LossConfig.original(),
-                       flow_both_directions=True)
+                       flow_both_directions=False, bf16=False)
         raise ValueError(f"unknown training preset {name!r}; expected one of {TRAIN_PRESETS}")
 
 

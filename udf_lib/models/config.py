@@ -124,7 +124,10 @@ class PWCFlowConfig(PWCConfig):
         if name == "paper":
             return cls()
         if name == "tutorial":
-            return cls(width=0.375, num_levels=5, weight_init="kaiming", centre_features=True)
+            # prediction_gain 0.1: flows start near zero (a random start is worse than zero
+            # flow: EPE-noc 8.10 vs 6.77 on data_samples/kitti2015, benchmarks/convergence.py).
+            return cls(width=0.375, num_levels=5, weight_init="kaiming", centre_features=True,
+                       prediction_gain=0.1)
         raise ValueError(f"PWCFlowConfig: unknown preset {name!r}, expected one of {PRESETS}")
 
 
