@@ -22,6 +22,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Callable, Mapping, Union
 
+from .fileio import atomic_write_text
 from . import evaluate, train
 from .train_config import STAGES, Phase, StageConfig, TrainConfig
 
@@ -126,13 +127,6 @@ def _save_figure(fig, path: Path) -> None:
             os.unlink(tmp)
 
 
-def _write_text(path: Path, text: str) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    with os.fdopen(fd, "w") as f:
-        f.write(text)
-    os.replace(tmp, path)
-
-
 def _fmt(v: float, percent: bool = False) -> str:
     if v is None or (isinstance(v, float) and math.isnan(v)):
         return "--"
@@ -224,6 +218,6 @@ def run_demo(out: PathLike = "runs/demo", fast: bool | None = None,
               "rendered evaluation set):", "", evaluate.format_table1(rows), "",
               evaluate.format_table2(rows), "", evaluate.format_table5(rows), ""]
     report = out / "report.md"
-    _write_text(report, "\n".join(lines))
+    atomic_write_text(report, "\n".join(lines))
     log(f"udf demo: wrote {report}")
     return report

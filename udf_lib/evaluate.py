@@ -32,7 +32,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import tempfile
 import time
 from abc import ABC, abstractmethod
 from collections.abc import Iterable, Mapping, Sequence
@@ -60,6 +59,7 @@ from .data.kitti import (
     write_flow_png,
     write_odometry_poses,
 )
+from .fileio import atomic_write_bytes
 from .geometry import disparity_to_depth, pose_vec_to_mat, rigid_flow
 from .metrics import (
     KITTI_FOCAL_BY_WIDTH,
@@ -982,7 +982,7 @@ def _write_mask_png(path: Path, mask: np.ndarray) -> None:
     ok, buf = cv2.imencode(".png", np.where(mask, 255, 0).astype(np.uint8))
     if not ok:
         raise OSError(f"{path}: OpenCV could not encode the mask")
-    _atomic_write(path, buf.tobytes())
+    atomic_write_bytes(path, buf.tobytes())
 
 
 def write_odometry_predictions(predictor: Predictor, root: PathLike, sequence: int | str,
@@ -1005,19 +1005,6 @@ def write_odometry_predictions(predictor: Predictor, root: PathLike, sequence: i
     return paths[0]
 
 
-def _atomic_write(path: Path, data: bytes) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
 def write_json(path: PathLike, results: Mapping[str, Any]) -> None:
     """Write results as JSON atomically, keys sorted; NaN becomes ``null`` (valid JSON)."""
     def clean(v: Any) -> Any:
@@ -1027,7 +1014,7 @@ def write_json(path: PathLike, results: Mapping[str, Any]) -> None:
             return None
         return v
     text = json.dumps(clean(results), indent=2, sort_keys=True, allow_nan=False)
-    _atomic_write(Path(path), (text + "\n").encode())
+    atomic_write_bytes(Path(path), (text + "\n").encode())
 
 
 # --------------------------------------------------------------------------------------------

@@ -62,6 +62,7 @@ from . import losses
 from .alignment import refine_pose
 from .data.datasets import Kitti2015Eval, RawPairs
 from .evaluate import ModelPredictor, evaluate_kitti2015
+from .fileio import atomic_write_bytes
 from .geometry import disparity_to_depth, pose_vec_to_mat
 from .models import MotionNet, PWCDisp, PWCFlow
 from .train_config import (STAGES, VAL_METRICS, StageConfig, TrainConfig, config_from_dict,
@@ -544,19 +545,7 @@ def _write_png(path: Path, rgb: np.ndarray) -> None:
     ok, data = cv2.imencode(".png", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
     if not ok:
         raise RuntimeError(f"{path}: PNG encoding failed")
-    _atomic_bytes(path, data.tobytes())
-
-
-def _atomic_bytes(path: Path, data: bytes) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    atomic_write_bytes(path, data.tobytes())
 
 
 # --------------------------------------------------------------------------------------------
@@ -581,7 +570,7 @@ class _CsvLog:
                 writer = csv.DictWriter(buf, self.fields)
                 writer.writeheader()
                 writer.writerows(rows)
-            _atomic_bytes(path, buf.getvalue().encode())
+            atomic_write_bytes(path, buf.getvalue().encode())
         self._file = open(path, "a", newline="")
 
     def write(self, row: Mapping[str, Any]) -> None:
@@ -765,7 +754,7 @@ def run_stage(stage: int, config: TrainConfig, data: PathLike, val: PathLike | N
     nets, ckpt, config = _stage_state(stage, config, out, init, resume)
     sched: StageConfig = config.stage(stage)
     if env.is_main:
-        _atomic_bytes(folder / "config.json",
+        atomic_write_bytes(folder / "config.json",
                       json.dumps(config_to_dict(config), indent=1).encode())
     nets.to(dev).train()
     params = set_trainable(nets, stage)

@@ -28,13 +28,14 @@ from __future__ import annotations
 
 import io
 import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Union
 
 import cv2
 import numpy as np
+
+from ..fileio import atomic_write_bytes
 
 __all__ = [
     "KittiFormatError",
@@ -80,22 +81,6 @@ class KittiFormatError(ValueError):
 # Atomic writing and checked reading
 
 
-def _atomic_write_bytes(path: PathLike, data: bytes) -> None:
-    """Write ``data`` to ``path`` via a temporary file in the same folder and ``os.replace``."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.chmod(tmp, 0o644)   # mkstemp creates 0600; written files are ordinary data files
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
 def _write_png(path: PathLike, array: np.ndarray) -> None:
     # Level 9: the slowest, smallest encoding (about half the size of OpenCV's default level 1
     # on the rendered world); the pixels are identical at any level.
@@ -103,7 +88,7 @@ def _write_png(path: PathLike, array: np.ndarray) -> None:
     if not ok:
         raise OSError(f"{path}: OpenCV could not encode a PNG from an array of shape "
                       f"{array.shape} and dtype {array.dtype}")
-    _atomic_write_bytes(path, buf.tobytes())
+    atomic_write_bytes(path, buf.tobytes())
 
 
 def _read_png(path: PathLike) -> np.ndarray:
@@ -464,7 +449,7 @@ def write_calib_cam_to_cam(path: PathLike, K: np.ndarray, baseline: float,
             f"R_rect_{cam}: {_format_row(np.eye(3))}",
             f"P_rect_{cam}: {_format_row(_rectified_projection(K, x))}",
         ]
-    _atomic_write_bytes(path, ("\n".join(lines) + "\n").encode())
+    atomic_write_bytes(path, ("\n".join(lines) + "\n").encode())
 
 
 def read_odometry_calib(path: PathLike) -> StereoCalib:
@@ -493,7 +478,7 @@ def write_odometry_calib(path: PathLike, K: np.ndarray, baseline: float) -> None
     lines = [f"P{i}: {_format_row(_rectified_projection(K, x))}"
              for i, x in enumerate(_camera_positions(baseline).values())]
     lines.append(f"Tr: {_format_row(VELO_TO_CAM)}")
-    _atomic_write_bytes(path, ("\n".join(lines) + "\n").encode())
+    atomic_write_bytes(path, ("\n".join(lines) + "\n").encode())
 
 
 # --------------------------------------------------------------------------------------------
@@ -557,7 +542,7 @@ def write_odometry_poses(path: PathLike, poses: np.ndarray) -> None:
         raise ValueError(f"poses must have shape (N, 4, 4) or (N, 3, 4), got {poses.shape}")
     buf = io.StringIO()
     np.savetxt(buf, poses[:, :3, :].reshape(-1, 12), fmt="%.9e")
-    _atomic_write_bytes(path, buf.getvalue().encode())
+    atomic_write_bytes(path, buf.getvalue().encode())
 
 
 def read_pose_matrix(path: PathLike) -> np.ndarray:
@@ -593,7 +578,7 @@ def write_pose_matrix(path: PathLike, T: np.ndarray) -> None:
         raise ValueError(f"T must have shape (4, 4), got {T.shape}")
     buf = io.StringIO()
     np.savetxt(buf, T, fmt="%.17g")
-    _atomic_write_bytes(path, buf.getvalue().encode())
+    atomic_write_bytes(path, buf.getvalue().encode())
 
 
 # --------------------------------------------------------------------------------------------
@@ -620,4 +605,4 @@ def write_depth_npy(path: PathLike, depth: np.ndarray) -> None:
     _check_hw(depth, "depth", 2)
     buf = io.BytesIO()
     np.save(buf, depth.astype(np.float32), allow_pickle=False)
-    _atomic_write_bytes(path, buf.getvalue())
+    atomic_write_bytes(path, buf.getvalue())
