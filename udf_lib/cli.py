@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 import platform
 import sys
+from pathlib import Path
 from typing import Sequence
 
 from . import __version__
@@ -316,6 +317,33 @@ def _add_evaluate(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_reporting_errors(_cmd_evaluate))
 
 
+def _cmd_export(args: argparse.Namespace) -> int:
+    import torch
+
+    from .checkpoints import export_checkpoint
+
+    dtype = torch.float32 if args.fp32 else torch.float16
+    out = export_checkpoint(args.checkpoint, args.out, dtype=dtype)
+    size = Path(args.out).stat().st_size
+    kept = [n for n, sd in out["models"].items() if sd]
+    print(f"udf export: stage {out['stage']} step {out['step']} ({', '.join(kept)}), "
+          f"{str(dtype).removeprefix('torch.')}, {size / 1e6:.2f} MB -> {args.out}")
+    return 0
+
+
+def _add_export(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("export", help="write a small prediction-only copy of a checkpoint",
+                       description="Copy a training checkpoint (a file or a run folder) without "
+                                   "its optimizer and RNG states, with the trained networks' "
+                                   "weights in float16 (default) -- what data_samples/"
+                                   "checkpoints/ ships. The copy evaluates, predicts and "
+                                   "serves as --init; it cannot be resumed.")
+    p.add_argument("checkpoint", help="a training checkpoint file or run folder")
+    p.add_argument("out", help="the file to write (atomically)")
+    p.add_argument("--fp32", action="store_true", help="keep float32 weights")
+    p.set_defaults(func=_reporting_errors(_cmd_export))
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="udf", description="UnDepthflow for teaching: optical flow, stereo depth and ego-motion.")
@@ -326,7 +354,8 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-_COMMANDS = [_add_info, _add_demo, _add_render, _add_train, _add_evaluate, _add_predict]
+_COMMANDS = [_add_info, _add_demo, _add_render, _add_train, _add_evaluate, _add_predict,
+             _add_export]
 
 
 def main(argv: Sequence[str] | None = None) -> int:

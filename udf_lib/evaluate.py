@@ -47,6 +47,7 @@ from torch.utils.data import DataLoader
 from tqdm.auto import tqdm
 
 from .alignment import Selection, refine_pose
+from .checkpoints import find_checkpoint, load_checkpoint, networks_from_checkpoint
 from .baselines import FLOW_METHODS, STEREO_METHODS, opencv_disparity, opencv_flow
 from .consistency import PAPER_DELTA, motion_mask
 from .data.datasets import PAPER_SIZE, DatasetError, Kitti2015Eval, OdometrySequence
@@ -521,18 +522,16 @@ def load_predictor(checkpoint: PathLike, align: bool = True,
     """A :class:`ModelPredictor` from a training checkpoint (a run folder or a file).
 
     The networks are built from the checkpoint's config and loaded with
-    ``torch.load(weights_only=True)`` (:func:`udf_lib.train.load_checkpoint`). A run folder
-    gives its most advanced stage's ``best.pt`` (:func:`udf_lib.train.find_checkpoint`). A
+    ``torch.load(weights_only=True)`` (:func:`udf_lib.checkpoints.load_checkpoint`). A run folder
+    gives its most advanced stage's ``best.pt`` (:func:`udf_lib.checkpoints.find_checkpoint`). A
     stage-1 checkpoint predicts flow only (its disparity and pose networks are untrained); later
     stages give all three networks, with the rigid alignment when ``align``. The input size is the
     config's ``size``.
 
     Raises:
         FileNotFoundError: no checkpoint at ``checkpoint``.
-        udf_lib.train.CheckpointError: a truncated, foreign or unsafe checkpoint file.
+        udf_lib.checkpoints.CheckpointError: a truncated, foreign or unsafe checkpoint file.
     """
-    from .train import find_checkpoint, load_checkpoint, networks_from_checkpoint
-
     path = Path(checkpoint)
     if not path.exists():
         raise FileNotFoundError(f"{path}: no such checkpoint file or run folder")

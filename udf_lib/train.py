@@ -42,11 +42,8 @@ import csv
 import io
 import json
 import os
-import pickle
 import random
-import tempfile
 import time
-import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence, Union
@@ -60,12 +57,14 @@ from tqdm.auto import tqdm
 
 from . import losses
 from .alignment import refine_pose
+from .checkpoints import (CHECKPOINT_FORMAT, TRAINED, CheckpointError, Networks,
+                          build_networks, find_checkpoint, load_checkpoint,
+                          networks_from_checkpoint, save_checkpoint)
 from .data.datasets import Kitti2015Eval, RawPairs
 from .evaluate import ModelPredictor, evaluate_kitti2015
 from .fileio import atomic_write_bytes
 from .geometry import disparity_to_depth, pose_vec_to_mat
-from .models import MotionNet, PWCDisp, PWCFlow
-from .train_config import (STAGES, VAL_METRICS, StageConfig, TrainConfig, config_from_dict,
+from .train_config import (STAGES, VAL_METRICS, StageConfig, TrainConfig,
                            config_to_dict)
 from .viz import disparity_to_color, flow_to_color, mask_overlay, to_numpy_image
 from .warp import backward_warp, occlusion_mask
@@ -102,43 +101,12 @@ __all__ = [
 ]
 
 PathLike = Union[str, os.PathLike]
-#: ``format`` entry of every checkpoint written here.
-CHECKPOINT_FORMAT = "udf-train-1"
-#: The networks each stage trains (the others are frozen).
-TRAINED = {1: ("flow",), 2: ("disp", "pose"), 3: ("flow", "disp", "pose")}
-
-
-class CheckpointError(ValueError):
-    """A checkpoint file is missing, truncated, not a udf checkpoint, or contains Python objects
-    other than tensors and plain containers (refused by ``torch.load(weights_only=True)``)."""
-
-
 class NonFiniteLossError(RuntimeError):
     """Training stopped after too many consecutive non-finite losses."""
 
 
 # --------------------------------------------------------------------------------------------
 # networks
-
-
-class Networks(nn.Module):
-    """The paper's three networks in one module: ``flow`` (PWC-Flow), ``disp`` (PWC-Disp) and
-    ``pose`` (MotionNet)."""
-
-    def __init__(self, flow: PWCFlow, disp: PWCDisp, pose: MotionNet) -> None:
-        super().__init__()
-        self.flow, self.disp, self.pose = flow, disp, pose
-
-
-def build_networks(config: TrainConfig, seed: int | None = None) -> Networks:
-    """Fresh networks of ``config.networks`` size, initialised from ``seed`` (default
-    ``config.seed``) without touching the global RNG."""
-    overrides = {} if config.network_width is None else {"width": config.network_width}
-    with torch.random.fork_rng(devices=[]):
-        torch.manual_seed(config.seed if seed is None else seed)
-        return Networks(PWCFlow(config.networks, **overrides),
-                        PWCDisp(config.networks, **overrides),
-                        MotionNet(config.networks, **overrides))
 
 
 def trainable_networks(stage: int) -> tuple[str, ...]:
@@ -391,82 +359,6 @@ def set_rng_state(state: Mapping[str, Any]) -> None:
     random.setstate((p["version"], tuple(int(x) for x in p["state"].tolist()), p["gauss_next"]))
     if "cuda" in state and torch.cuda.is_available():
         torch.cuda.set_rng_state_all(state["cuda"])
-
-
-def save_checkpoint(path: PathLike, checkpoint: Mapping[str, Any]) -> None:
-    """Write ``checkpoint`` atomically: to a temporary file in the same folder, flushed to disk,
-    then renamed over ``path``. A crash at any moment leaves the previous ``path`` intact."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            torch.save(dict(checkpoint), f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
-def load_checkpoint(path: PathLike, map_location: str | torch.device = "cpu") -> dict[str, Any]:
-    """Read a checkpoint written by :func:`save_checkpoint` with ``weights_only=True``.
-
-    Raises:
-        CheckpointError: no such file; a file that is truncated or not a torch checkpoint; a
-            file that contains arbitrary Python objects (refused, never executed); or not a udf
-            training checkpoint. The message names the file.
-    """
-    path = Path(path)
-    if not path.is_file():
-        raise CheckpointError(f"{path}: no such checkpoint file")
-    try:
-        ckpt = torch.load(path, map_location=map_location, weights_only=True)
-    except pickle.UnpicklingError as e:
-        first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
-        raise CheckpointError(
-            f"{path}: refused to load: the file contains Python objects other than tensors, "
-            f"numbers, strings and containers, which could run arbitrary code "
-            f"(torch.load(weights_only=True) says: {first})") from None
-    except (RuntimeError, EOFError, OSError, zipfile.BadZipFile, ValueError) as e:
-        first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
-        raise CheckpointError(f"{path}: truncated or not a torch checkpoint ({first}); delete "
-                              f"it or resume from another checkpoint") from None
-    if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT:
-        raise CheckpointError(f"{path}: not a udf training checkpoint (expected format "
-                              f"{CHECKPOINT_FORMAT!r})")
-    return ckpt
-
-
-def networks_from_checkpoint(ckpt: Mapping[str, Any]) -> tuple[Networks, TrainConfig]:
-    """The networks (weights loaded) and the config of a checkpoint from :func:`load_checkpoint`."""
-    config = config_from_dict(ckpt["config"])
-    nets = build_networks(config)
-    for name in ("flow", "disp", "pose"):
-        getattr(nets, name).load_state_dict(ckpt["models"][name])
-    return nets, config
-
-
-def find_checkpoint(path: PathLike) -> Path:
-    """The checkpoint file of ``path``: the file itself, or in a run folder the most advanced
-    stage's ``best.pt`` (else its ``last.pt``), stage 3 first.
-
-    Raises:
-        CheckpointError: nothing usable at ``path``.
-    """
-    path = Path(path)
-    if path.is_file():
-        return path
-    if path.is_dir():
-        for stage in reversed(STAGES):
-            for name in ("best.pt", "last.pt"):
-                candidate = path / f"stage{stage}" / name
-                if candidate.is_file():
-                    return candidate
-        raise CheckpointError(f"{path}: a folder without stageN/best.pt or stageN/last.pt")
-    raise CheckpointError(f"{path}: no such checkpoint file or run folder")
 
 
 def _checkpoint(nets: Networks, optimizer: torch.optim.Optimizer, config: TrainConfig,

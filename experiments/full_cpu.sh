@@ -1,0 +1,42 @@
+#!/usr/bin/env bash
+# The full CPU recipe of RESULTS.md (issue "Results"): render a training world larger than
+# data_samples/ and held-out test sets (seeds never used for training or validation), then train
+# the tutorial preset through the three stages with a longer schedule, and a Stereo-only run.
+#
+#   bash experiments/full_cpu.sh            # ~1 h 45 min on a 2-core CPU; resumable: rerun it
+#
+# Output (git-ignored): runs/world/{raw,test_kitti2015,test_odometry}, runs/full/stage{1,2,3},
+# runs/stereo_only/stage2. Validation (best-checkpoint choice) uses data_samples/kitti2015 (seed 1);
+# the test sets use seeds 101 (KITTI 2015 layout, 200 pairs) and 109, 110 (odometry sequences 09, 10).
+# Afterwards: bash experiments/results.sh (exports the checkpoints, evaluates every table row).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+UDF=${UDF:-.venv/bin/udf}
+PY=${PY:-.venv/bin/python}
+W=runs/world
+render() {  # render LAYOUT OUT ARGS... unless OUT/.done exists (so a rerun skips it)
+    local layout=$1 out=$2; shift 2
+    if [ ! -e "$out/.done-$layout-$*" ]; then
+        OMP_NUM_THREADS=1 "$UDF" render "$layout" "$out" --no-progress "$@"
+        touch "$out/.done-$layout-$*"
+    fi
+}
+mkdir -p "$W/raw" "$W/test_kitti2015" "$W/test_odometry"
+# training world: 4 drives x 300 frames, seeds 10-13; test sets: seeds 101, 109, 110
+( render raw "$W/raw" --seed 10 --count 300 --drive 1
+  render raw "$W/raw" --seed 11 --count 300 --drive 2
+  render kitti2015 "$W/test_kitti2015" --seed 101 --count 200
+  render odometry "$W/test_odometry" --seed 109 --count 500 --sequence 9 ) &
+( render raw "$W/raw" --seed 12 --count 300 --drive 3
+  render raw "$W/raw" --seed 13 --count 300 --drive 4
+  render odometry "$W/test_odometry" --seed 110 --count 500 --sequence 10 ) &
+wait
+"$PY" experiments/make_configs.py
+# the three stages (PWC-only = stage1/best.pt, Ego-motion = stage2/best.pt, Full = stage3/best.pt)
+"$UDF" train --all --config experiments/full_cpu.json --data "$W/raw" \
+    --val data_samples/kitti2015 --out runs/full --resume --no-progress
+# Stereo-only (Table 2): stage 2 from the same stage-1 flow with lambda_rig = 0
+"$UDF" train --stage 2 --config experiments/stereo_only.json --data "$W/raw" \
+    --val data_samples/kitti2015 --init runs/full/stage1/best.pt --out runs/stereo_only \
+    --resume --no-progress
+echo "full_cpu.sh: done"

@@ -1,0 +1,43 @@
+"""Write the training configs of the full CPU recipe (``experiments/full_cpu.sh``) as JSON.
+
+* ``full_cpu.json``: the ``tutorial`` preset with a longer schedule sized for about 90 minutes
+  of training on a 2-core CPU: stage 1 x2 (6000 steps, the first 1500 at 208x64), stage 2 x4/3
+  (2000 steps), stage 3 x1.5 (1500 steps). Everything else is the preset's.
+* ``stereo_only.json``: the same, with ``lambda_rig = 0``: stage 2 then trains PWC-Disp with
+  the stereo loss alone (the paper's "Stereo-only" row of Table 2), 1000 steps.
+
+Run from the repository root: ``python experiments/make_configs.py`` (the shell recipe does).
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+from pathlib import Path
+
+from udf_lib.train_config import TrainConfig, config_to_dict
+
+HERE = Path(__file__).resolve().parent
+
+
+def scaled(config: TrainConfig, factors: tuple[float, float, float]) -> TrainConfig:
+    """``config`` with stage ``s`` scaled by ``factors[s - 1]`` (:meth:`scaled_schedule`)."""
+    out = config
+    for stage, factor in zip((1, 2, 3), factors):
+        one = config.scaled_schedule(factor)
+        out = replace(out, **{f"stage{stage}": one.stage(stage)})
+    return out
+
+
+def main() -> None:
+    base = TrainConfig.preset("tutorial")
+    full = replace(scaled(base, (2.0, 4 / 3, 1.5)), name="full_cpu")
+    stereo = replace(scaled(base, (2.0, 2 / 3, 1.5)), name="stereo_only",
+                     loss=replace(base.loss, lambda_rig=0.0))
+    for name, cfg in (("full_cpu", full), ("stereo_only", stereo)):
+        path = HERE / f"{name}.json"
+        path.write_text(json.dumps(config_to_dict(cfg), indent=1) + "\n")
+        print(f"wrote {path}: steps {cfg.stage1.steps}/{cfg.stage2.steps}/{cfg.stage3.steps}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,115 @@
+"""Tests of udf_lib.checkpoints: export to a small prediction-only file, loading it back, and
+the import direction (evaluate reads checkpoints without importing train)."""
+from __future__ import annotations
+
+import subprocess
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+import torch
+
+from udf_lib import checkpoints as ck
+from udf_lib.cli import main as cli_main
+from udf_lib.evaluate import load_predictor
+from udf_lib.train_config import Phase, StageConfig, TrainConfig, config_to_dict
+
+
+@pytest.fixture(autouse=True, scope="module")
+def one_thread():
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+def tiny_config() -> TrainConfig:
+    stage = StageConfig(1, (Phase(0, 64, 32, 2),), val_every=0)
+    return replace(TrainConfig.preset("tutorial"), size=(64, 32), network_width=0.25,
+                   stage1=stage, stage2=stage, stage3=stage)
+
+
+def fake_checkpoint(path: Path, stage: int, seed: int = 5) -> dict:
+    """A training checkpoint as train writes one, with random (non-initial) weights."""
+    config = tiny_config()
+    nets = ck.build_networks(config, seed=seed)
+    with torch.no_grad():
+        for p in nets.parameters():
+            p.add_(0.01 * torch.randn_like(p))
+    opt = torch.optim.Adam(nets.parameters())
+    ckpt = {"format": ck.CHECKPOINT_FORMAT, "stage": stage, "step": 7, "finished": True,
+            "trained": sorted({n for s in range(1, stage + 1) for n in ck.TRAINED[s]}),
+            "models": {n: getattr(nets, n).state_dict() for n in ("flow", "disp", "pose")},
+            "optimizer": opt.state_dict(), "rng": {"torch": torch.get_rng_state()},
+            "config": config_to_dict(config), "best": {"score": 1.0}, "nonfinite": 0,
+            "elapsed_s": 3.0, "position": 14}
+    ck.save_checkpoint(path, ckpt)
+    return ckpt
+
+
+def test_export_halves_the_file_and_keeps_the_predictions(tmp_path):
+    src, dst = tmp_path / "stage3.pt", tmp_path / "export.pt"
+    fake_checkpoint(src, stage=3)
+    out = ck.export_checkpoint(src, dst)
+    assert out["exported"] and "optimizer" not in out and "rng" not in out
+    loaded = ck.load_checkpoint(dst)
+    assert all(v.dtype == torch.float16 for sd in loaded["models"].values() for v in sd.values()
+               if v.is_floating_point())
+    # half-size weights (the fake's optimizer has no moments yet, a trained one triples the file)
+    assert dst.stat().st_size < 0.55 * src.stat().st_size
+    full, _ = ck.networks_from_checkpoint(ck.load_checkpoint(src))
+    half, config = ck.networks_from_checkpoint(loaded)
+    assert all(p.dtype == torch.float32 for p in half.parameters())
+    torch.manual_seed(0)
+    a, b = torch.rand(1, 3, 32, 64), torch.rand(1, 3, 32, 64)
+    full.eval(), half.eval()
+    with torch.no_grad():
+        f32, f16 = full.flow(a, b)[0], half.flow(a, b)[0]
+        p32, p16 = full.pose(a, b), half.pose(a, b)
+    assert not torch.equal(f32, f16)             # the weights really were rounded
+    assert (f32 - f16).abs().max() <= 1e-2 * f32.abs().max() + 1e-4
+    assert (p32 - p16).abs().max() <= 1e-2 * p32.abs().max() + 1e-5
+
+
+def test_stage1_export_keeps_only_the_flow_network(tmp_path):
+    src, dst = tmp_path / "stage1.pt", tmp_path / "s1.pt"
+    fake_checkpoint(src, stage=1)
+    out = ck.export_checkpoint(src, dst)
+    assert out["models"]["disp"] == {} and out["models"]["pose"] == {}
+    nets, _ = ck.networks_from_checkpoint(ck.load_checkpoint(dst))
+    fresh = ck.build_networks(tiny_config())
+    for x, y in zip(nets.disp.parameters(), fresh.disp.parameters()):
+        assert torch.equal(x, y)                 # untrained disparity net: a fresh one
+    predictor = load_predictor(dst)
+    assert predictor.disp_net is None and predictor.size == (64, 32)
+
+
+def test_export_rejects_bad_input(tmp_path):
+    src = tmp_path / "s.pt"
+    fake_checkpoint(src, stage=2)
+    with pytest.raises(ValueError, match="floating-point"):
+        ck.export_checkpoint(src, tmp_path / "x.pt", dtype=torch.int8)
+    with pytest.raises(ValueError, match="unknown networks"):
+        ck.export_checkpoint(src, tmp_path / "x.pt", networks=("flow", "depth"))
+    with pytest.raises(ck.CheckpointError, match="nothing.pt"):
+        ck.export_checkpoint(tmp_path / "nothing.pt", tmp_path / "x.pt")
+    assert not (tmp_path / "x.pt").exists()
+
+
+def test_cli_export(tmp_path, capsys):
+    run = tmp_path / "run"
+    fake_checkpoint(run / "stage2" / "best.pt", stage=2)
+    assert cli_main(["export", str(run), str(tmp_path / "e.pt")]) == 0
+    text = capsys.readouterr().out
+    assert "stage 2 step 7 (flow, disp, pose)" in text and "float16" in text
+    assert cli_main(["export", str(tmp_path / "missing"), str(tmp_path / "f.pt")]) == 2
+    assert "missing" in capsys.readouterr().err
+
+
+def test_evaluate_does_not_import_train():
+    code = ("import sys, udf_lib.evaluate, udf_lib.checkpoints; "
+            "print('udf_lib.train' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout.strip()
+    assert out == "False"
