@@ -147,6 +147,19 @@ def test_disparity_never_negative_and_flow_signs(preset):
     assert (flow_lr[0][:, 0] < 0).any() and (flow_rl[0][:, 0] > 0).any()  # not all clamped
 
 
+def test_left_disparity_equals_channel_0_of_forward():
+    torch.manual_seed(1)
+    net = PWCDisp("tutorial")
+    left, right = _images(2, 37, 100, seed=4)
+    with torch.no_grad():
+        full, alone = net(left, right), net.left_disparity(left, right)
+    assert len(alone) == 4
+    for d, a in zip(full, alone):
+        assert a.shape == d[:, :1].shape
+        torch.testing.assert_close(a, d[:, :1])
+    assert (alone[0] > 0).any()
+
+
 def test_shifted_stereo_pair_sign():
     """right(u) = left(u + d) (the right camera sits to the right): disparity d > 0, the match of
     a left pixel lies at u - d, the 1-D cost volume peaks at dx = -d, and warping the right

@@ -252,6 +252,12 @@ class ModelPredictor(Predictor):
         self.outputs = outputs
 
     @torch.no_grad()
+    def _left_disparity(self, left: Tensor, right: Tensor) -> Tensor:
+        """``(B, 1, H, W)`` left disparity at full scale: ``PWCDisp.left_disparity`` where the
+        network has it (skips the right-image decoder), else channel 0 of its output."""
+        alone = getattr(self.disp_net, "left_disparity", None)
+        return alone(left, right)[0] if alone is not None else self.disp_net(left, right)[0][:, :1]
+
     def predict(self, batch: Mapping[str, Any]) -> dict[str, Prediction]:
         L1, R1, L2, R2 = (batch[k].to(self.device) for k in ("L1", "R1", "L2", "R2"))
         K = batch["K"].to(self.device, torch.float32)
@@ -261,7 +267,7 @@ class ModelPredictor(Predictor):
         if self.flow_net is not None:
             main.flow = self.flow_net(L1, L2)[0]
         if self.disp_net is not None:
-            main.disp = self.disp_net(L1, R1)[0][:, :1]
+            main.disp = self._left_disparity(L1, R1)
         if self.pose_net is not None:
             main.T12 = pose_vec_to_mat(self.pose_net(L1, L2).float())
         if main.disp is None or main.T12 is None:
@@ -275,7 +281,7 @@ class ModelPredictor(Predictor):
         visible = occlusion_mask(self.flow_net(L2, L1)[0])
         flow_rig = rows["rigid_ego"].flow
         if self.align:
-            depth2 = disparity_to_depth(self.disp_net(L2, R2)[0][:, :1], fx, baseline)
+            depth2 = disparity_to_depth(self._left_disparity(L2, R2), fx, baseline)
             T_ref, region = refine_pose(depth1, depth2, T_ego, K, main.flow, visible,
                                         selection=self.selection)
             flow_rig = rigid_flow(depth1, T_ref, K)

@@ -81,6 +81,17 @@ class PWCDisp(nn.Module):
         return (self.left.outputs(self.left(fl, fr), size),
                 self.right.outputs(self.right(fr, fl), size))
 
+    def left_disparity(self, left: Tensor, right: Tensor) -> list[Tensor]:
+        """The left image's disparity alone (what inference needs): four ``(B, 1, h_s, w_s)``
+        maps, finest first, ``>= 0`` in pixels of their scale; equal to channel 0 of
+        :meth:`forward` at about 60% of its cost (the right-image decoder is skipped)."""
+        check_images(left, right, ("left", "right"), 8)
+        feats = self.pyramid(pad_to_multiple(torch.cat([left, right], 0), self.config.multiple))
+        b = left.shape[0]
+        fl, fr = [f[:b] for f in feats], [f[b:] for f in feats]
+        flow_lr = self.left.outputs(self.left(fl, fr), left.shape[-2:])
+        return [-f[:, :1] for f in flow_lr]
+
     def forward(self, left: Tensor, right: Tensor) -> list[Tensor]:
         flow_lr, flow_rl = self.flows(left, right)
         return [torch.cat([-lr[:, :1], rl[:, :1]], 1) for lr, rl in zip(flow_lr, flow_rl)]
