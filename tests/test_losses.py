@@ -95,6 +95,17 @@ def test_ssim_matches_float64_reference(dtype, tol, padding):
     np.testing.assert_allclose(d.double().numpy(), np.clip((1 - ref) / 2, 0, 1), atol=tol, rtol=0)
 
 
+def test_box_mean3_equals_avg_pool_values_and_gradients():
+    x = _rand(2, 3, 9, 11, seed=7, dtype=torch.float64).requires_grad_()
+    got, ref = L.box_mean3(x), torch.nn.functional.avg_pool2d(x, 3, 1)
+    assert got.shape == ref.shape == (2, 3, 7, 9)
+    torch.testing.assert_close(got, ref, rtol=0, atol=1e-12)
+    w = _rand(2, 3, 7, 9, seed=8, dtype=torch.float64)
+    g1, = torch.autograd.grad((got * w).sum(), x)
+    g2, = torch.autograd.grad((ref * w).sum(), x)
+    torch.testing.assert_close(g1, g2, rtol=0, atol=1e-12)
+
+
 def test_ssim_of_identical_images_is_one():
     x = _rand(B, 3, 8, 8, seed=4)
     assert torch.allclose(L.ssim(x, x), torch.ones(B, 3, 6, 6), atol=1e-5)

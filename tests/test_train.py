@@ -96,6 +96,47 @@ def test_stage1_options_add_their_terms():
     assert float(terms["census"].detach()) > 0
 
 
+def _loss_and_grads(config, stage: int, mode: str):
+    nets, batch = train.build_networks(config), fixed_batch()
+    if mode == "channels_last":
+        nets = nets.to(memory_format=torch.channels_last)
+        batch = {k: v.contiguous(memory_format=torch.channels_last) if v.dim() == 4 else v
+                 for k, v in batch.items()}
+    elif mode == "float64":
+        nets, batch = nets.double(), {k: v.double() for k, v in batch.items()}
+    train.set_trainable(nets, stage)
+    total, _ = train.compute_stage_loss(nets, batch, stage, config)
+    total.backward()
+    return float(total.detach()), {n: p.grad.double() for n, p in nets.named_parameters()
+                          if p.grad is not None}
+
+
+@pytest.mark.parametrize("stage", [1, 2, 3])
+def test_channels_last_gives_the_same_loss_and_gradients(stage):
+    """Each stage in both memory formats: the same loss; in stages 1 and 2 gradients close to a
+    float64 run (a layout bug would break most tensors; a few gradients are ill-conditioned sums
+    on which contiguous float32 itself is off by several percent, hence median and max bounds;
+    stage 3's mask and alignment are discontinuous, so its gradients are not compared)."""
+    config = tiny_config()
+    f32, g32 = _loss_and_grads(config, stage, "contiguous")
+    cl, gcl = _loss_and_grads(config, stage, "channels_last")
+    assert cl == pytest.approx(f32, rel=1e-5)
+    if stage < 3:
+        _, g64 = _loss_and_grads(config, stage, "float64")
+        errors = {mode: np.array([float((g[n] - ref).norm() / ref.norm()) for n, ref in g64.items()])
+                  for mode, g in (("contiguous", g32), ("channels_last", gcl))}
+        for mode, err in errors.items():
+            assert np.median(err) < 1e-3 and err.max() < 0.25, (mode, np.median(err), err.max())
+
+
+def test_a_channels_last_run_trains_channels_last_weights(tmp_path):
+    cfg = replace(tiny_config(steps=1), channels_last=True)
+    train.run_stage(1, cfg, RAW, None, tmp_path, progress=False, log=lambda m: None)
+    weights = train.load_checkpoint(tmp_path / "stage1" / "last.pt")["models"]["flow"]
+    assert any(v.dim() == 4 and not v.is_contiguous() and
+               v.is_contiguous(memory_format=torch.channels_last) for v in weights.values())
+
+
 def test_bf16_step_runs_and_is_close_to_fp32():
     config = tiny_config()
     nets = train.build_networks(config)

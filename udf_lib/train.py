@@ -219,7 +219,7 @@ def compute_stage_loss(nets: Networks, batch: Mapping[str, Tensor], stage: int,
         return losses.stage2_loss(p1, pr1, p2, disp1, depth1, K, T12, visible, cfg)
     f12 = _as_float(f12)
     with torch.no_grad(), _autocast(device, config.bf16):
-        disp2 = nets.disp(L2, R2)[0][:, :1].float()
+        disp2 = nets.disp.left_disparity(L2, R2)[0].float()   # no right decoder needed
     depth2 = disparity_to_depth(disp2, K[0][:, 0, 0], baseline)
     T_refined, _ = refine_pose(depth1[0], depth2, T12, K[0], f12[0], visible[0],
                                selection=config.align_selection)
@@ -317,16 +317,20 @@ def stream_items(n: int, seed: int, stage: int, start: int, count: int
 
 
 def load_batch(dataset: RawPairs, items: Sequence[tuple[int, int]],
-               device: torch.device) -> dict[str, Tensor]:
+               device: torch.device, channels_last: bool = False) -> dict[str, Tensor]:
     """Stack the dataset items ``(index, epoch)`` (each with the augmentation of its epoch) into
-    a batch on ``device``: ``L1, R1, L2, R2`` ``(B, 3, H, W)``, ``K`` ``(B, 3, 3)``,
-    ``baseline`` ``(B,)``."""
+    a batch on ``device``: ``L1, R1, L2, R2`` ``(B, 3, H, W)`` (in the channels-last memory
+    format when ``channels_last``), ``K`` ``(B, 3, 3)``, ``baseline`` ``(B,)``."""
     samples = []
     for index, epoch in items:
         dataset.set_epoch(epoch)
         samples.append(dataset[index])
     keys = ("L1", "R1", "L2", "R2", "K", "baseline")
-    return {k: torch.stack([s[k] for s in samples]).to(device) for k in keys}
+    batch = {k: torch.stack([s[k] for s in samples]).to(device) for k in keys}
+    if channels_last:
+        for k in ("L1", "R1", "L2", "R2"):
+            batch[k] = batch[k].contiguous(memory_format=torch.channels_last)
+    return batch
 
 
 # --------------------------------------------------------------------------------------------
@@ -649,6 +653,8 @@ def run_stage(stage: int, config: TrainConfig, data: PathLike, val: PathLike | N
         atomic_write_bytes(folder / "config.json",
                       json.dumps(config_to_dict(config), indent=1).encode())
     nets.to(dev).train()
+    if config.channels_last:
+        nets.to(memory_format=torch.channels_last)
     params = set_trainable(nets, stage)
     optimizer = make_optimizer(params, sched.lr)
     step = position = nonfinite_total = 0
@@ -720,7 +726,8 @@ def run_stage(stage: int, config: TrainConfig, data: PathLike, val: PathLike | N
                 datasets[size] = RawPairs(data, size, augment=config.augment, seed=config.seed)
             dataset = datasets[size]
             items = stream_items(len(dataset), config.seed, stage, position, phase.batch_size)
-            batch = load_batch(dataset, items[env.rank::env.world_size], dev)
+            batch = load_batch(dataset, items[env.rank::env.world_size], dev,
+                               config.channels_last)
             t0 = time.monotonic()
             result = train_step(objective, optimizer, batch, sched.lr_at(step), env.enabled)
             dt = time.monotonic() - t0

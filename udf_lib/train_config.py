@@ -138,6 +138,9 @@ class TrainConfig:
             the paper: 0). Added to stages 1 (both directions where enabled) and 3 (``F12``) as
             ``census`` (:func:`udf_lib.losses.census_loss`, summed over scales).
         bf16: run the networks under bfloat16 autocast (CPU and CUDA); losses stay float32.
+        channels_last: keep the networks' weights and the batches' images in the channels-last
+            memory format (same numbers to float rounding; on this 2-core CPU a stage-3 step
+            is ~10% faster, ``benchmarks/train_step.py``). The tutorial preset turns it on.
         seed: seeds the initial weights, the data order and the augmentations.
         augment: the paper's left-right mirror swap and time-order swap, each with p = 0.5.
         align_selection: the rigid alignment's region rule in stage 3 (``"paper"``/``"original"``).
@@ -155,6 +158,7 @@ class TrainConfig:
     flow_both_directions: bool = False
     census_weight: float = 0.0
     bf16: bool = False
+    channels_last: bool = False
     seed: int = 0
     augment: bool = True
     align_selection: str = "paper"
@@ -224,7 +228,7 @@ class TrainConfig:
                              checkpoint_every=100)
             return cls(name="tutorial", size=(416, 128), networks="tutorial", stage1=stage1,
                        stage2=stage2, stage3=stage3, loss=LossConfig.original(),
-                       flow_both_directions=False, bf16=False)
+                       flow_both_directions=False, bf16=False, channels_last=True)
         raise ValueError(f"unknown training preset {name!r}; expected one of {TRAIN_PRESETS}")
 
 
