@@ -53,7 +53,7 @@ def _reference_conv(bf16: bool, repeats: int = 3) -> float:
     return counter.get_total_flops() / best
 
 
-def _one(stage: int, bf16: bool, steps: int, batch_size: int) -> dict[str, float]:
+def _one(stage: int, dtype: str, steps: int, batch_size: int) -> dict[str, float]:
     from torch.utils.flop_counter import FlopCounterMode
 
     from udf_lib import train
@@ -61,15 +61,21 @@ def _one(stage: int, bf16: bool, steps: int, batch_size: int) -> dict[str, float
     from udf_lib.demo import DATA_SAMPLES
     from udf_lib.train_config import TrainConfig
 
+    bf16 = dtype == "bf16"
     config = replace(TrainConfig.preset("tutorial"), bf16=bf16)
+    if dtype == "fp32_contiguous":   # the preset without its channels-last option
+        config = replace(config, channels_last=False)
     w, h = config.size
     nets = train.build_networks(config)
+    if config.channels_last:   # as run_stage does
+        nets = nets.to(memory_format=torch.channels_last)
     objective = train.StageObjective(nets, stage, config)
     optimizer = train.make_optimizer(train.set_trainable(nets, stage), 1e-4)
     dataset = RawPairs(DATA_SAMPLES / "raw", (w, h), augment=True)
     batches = [train.load_batch(dataset, train.stream_items(len(dataset), 0, stage,
                                                             i * batch_size, batch_size),
-                                torch.device("cpu")) for i in range(steps + 1)]
+                                torch.device("cpu"), config.channels_last)
+               for i in range(steps + 1)]
     counter = FlopCounterMode(display=False)
     with counter:
         train.train_step(objective, optimizer, batches[0], 1e-4)  # also the warm-up
@@ -82,7 +88,7 @@ def _one(stage: int, bf16: bool, steps: int, batch_size: int) -> dict[str, float
     flops = counter.get_total_flops()
     reference = _reference_conv(bf16)
     maxrss_kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss  # kilobytes on Linux
-    return {"stage": stage, "dtype": "bf16" if bf16 else "fp32", "s_per_step": seconds,
+    return {"stage": stage, "dtype": dtype, "s_per_step": seconds,
             "samples_per_s": batch_size / seconds, "gflop_per_step": flops / 1e9,
             "gflops": flops / seconds / 1e9, "ref_gflops": reference / 1e9,
             "fraction": flops / seconds / reference, "peak_gb": maxrss_kb / 1e6,
@@ -95,14 +101,16 @@ def main() -> None:
     parser.add_argument("--batch", type=int, default=4)
     parser.add_argument("--threads", type=int, default=None, help="torch threads (default all)")
     parser.add_argument("--stages", default="1,2,3")
-    parser.add_argument("--dtypes", default="fp32,bf16")
+    parser.add_argument("--dtypes", default="fp32,bf16",
+                        help="comma-separated: fp32 (the tutorial preset: channels-last), bf16, "
+                             "fp32_contiguous (the preset without channels-last)")
     parser.add_argument("--one", nargs=2, metavar=("STAGE", "DTYPE"), help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.threads:
         torch.set_num_threads(args.threads)
     if args.one:
         stage, dtype = int(args.one[0]), args.one[1]
-        print(json.dumps(_one(stage, dtype == "bf16", args.steps, args.batch)))
+        print(json.dumps(_one(stage, dtype, args.steps, args.batch)))
         return
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, load average "
           f"{os.getloadavg()[0]:.2f}")

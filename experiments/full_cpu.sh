@@ -3,14 +3,17 @@
 # data_samples/ and held-out test sets (seeds never used for training or validation), then train
 # the tutorial preset through the three stages with a longer schedule, and a Stereo-only run.
 #
-#   bash experiments/full_cpu.sh            # ~1 h 45 min on a 2-core CPU; resumable: rerun it
+#   bash experiments/full_cpu.sh            # ~1 h 30 min on a 2-core CPU; resumable: rerun it
 #
 # Output (git-ignored): runs/world/{raw,test_kitti2015,test_odometry}, runs/full/stage{1,2,3},
 # runs/stereo_only/stage2. Validation (best-checkpoint choice) uses data_samples/kitti2015 (seed 1);
 # the test sets use seeds 101 (KITTI 2015 layout, 200 pairs) and 109, 110 (odometry sequences 09, 10).
-# Afterwards: bash experiments/results.sh (exports the checkpoints, evaluates every table row).
+# Afterwards: python experiments/results.py (exports the checkpoints, evaluates every table row).
 set -euo pipefail
 cd "$(dirname "$0")/.."
+# waiting threads spin only briefly (libgomp), then sleep: a 2-thread run then survives other
+# jobs on a 2-core machine (the default long spin made steps 20x slower while anything ran)
+export GOMP_SPINCOUNT=${GOMP_SPINCOUNT:-10000}
 UDF=${UDF:-.venv/bin/udf}
 PY=${PY:-.venv/bin/python}
 W=runs/world
@@ -33,8 +36,13 @@ mkdir -p "$W/raw" "$W/test_kitti2015" "$W/test_odometry"
 wait
 "$PY" experiments/make_configs.py
 # the three stages (PWC-only = stage1/best.pt, Ego-motion = stage2/best.pt, Full = stage3/best.pt)
-"$UDF" train --all --config experiments/full_cpu.json --data "$W/raw" \
-    --val data_samples/kitti2015 --out runs/full --resume --no-progress
+# (--max-steps 4500 equals the config's stage-1 length; it matters only for the run behind
+# RESULTS.md, which began with a 6000-step stage 1 -- the same schedule up to step 4500 -- and
+# was cut to 4500 to fit the session: a resumed stage keeps the config it started with.)
+for stage in 1 2 3; do
+    "$UDF" train --stage $stage --config experiments/full_cpu.json --data "$W/raw" \
+        --val data_samples/kitti2015 --out runs/full --resume --no-progress --max-steps 4500
+done
 # Stereo-only (Table 2): stage 2 from the same stage-1 flow with lambda_rig = 0
 "$UDF" train --stage 2 --config experiments/stereo_only.json --data "$W/raw" \
     --val data_samples/kitti2015 --init runs/full/stage1/best.pt --out runs/stereo_only \

@@ -1,10 +1,11 @@
 """Write the training configs of the full CPU recipe (``experiments/full_cpu.sh``) as JSON.
 
-* ``full_cpu.json``: the ``tutorial`` preset with a longer schedule sized for about 90 minutes
-  of training on a 2-core CPU: stage 1 x2 (6000 steps, the first 1500 at 208x64), stage 2 x4/3
-  (2000 steps), stage 3 x1.5 (1500 steps). Everything else is the preset's.
+* ``full_cpu.json``: the ``tutorial`` preset with a longer schedule sized for about 75 minutes
+  of training on a 2-core CPU: stage 1 4500 steps (the first 1500 at 208x64: the preset's
+  schedule x2, cut at 4500), stage 2 the preset's 1500 steps, stage 3 x1.2 (1200 steps).
+  Everything else is the preset's.
 * ``stereo_only.json``: the same, with ``lambda_rig = 0``: stage 2 then trains PWC-Disp with
-  the stereo loss alone (the paper's "Stereo-only" row of Table 2), 1000 steps.
+  the stereo loss alone (the paper's "Stereo-only" row of Table 2), 750 steps.
 
 Run from the repository root: ``python experiments/make_configs.py`` (the shell recipe does).
 """
@@ -30,9 +31,9 @@ def scaled(config: TrainConfig, factors: tuple[float, float, float]) -> TrainCon
 
 def main() -> None:
     base = TrainConfig.preset("tutorial")
-    full = replace(scaled(base, (2.0, 4 / 3, 1.5)), name="full_cpu")
-    stereo = replace(scaled(base, (2.0, 2 / 3, 1.5)), name="stereo_only",
-                     loss=replace(base.loss, lambda_rig=0.0))
+    full = replace(scaled(base, (2.0, 1.0, 1.2)), name="full_cpu").with_stage(1, steps=4500)
+    stereo = replace(scaled(base, (2.0, 0.5, 1.2)), name="stereo_only",
+                     loss=replace(base.loss, lambda_rig=0.0)).with_stage(1, steps=4500)
     for name, cfg in (("full_cpu", full), ("stereo_only", stereo)):
         path = HERE / f"{name}.json"
         path.write_text(json.dumps(config_to_dict(cfg), indent=1) + "\n")
