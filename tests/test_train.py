@@ -369,3 +369,17 @@ def test_a_non_finite_gradient_skips_the_update_and_keeps_the_weights():
     result = train_step(obj, opt, {}, lr=0.1)
     assert result.skipped and result.terms["total"] == 0.0
     assert torch.equal(obj.w.detach(), torch.ones(3))
+
+
+def test_stage1_from_an_init_continues_that_flow_network(tmp_path):
+    config = tiny_config(steps=1)
+    train.run_stage(1, config, RAW, None, tmp_path / "a", progress=False, log=lambda m: None)
+    first = train.load_checkpoint(tmp_path / "a" / "stage1" / "last.pt")["models"]["flow"]
+    train.run_stage(1, config, RAW, None, tmp_path / "b", init=tmp_path / "a" / "stage1" / "last.pt",
+                    progress=False, log=lambda m: None)
+    fresh = train.build_networks(config, seed=config.seed + 1).flow.state_dict()
+    second = train.load_checkpoint(tmp_path / "b" / "stage1" / "last.pt")["models"]["flow"]
+    moved_from_init = max(float((second[k] - v).abs().max()) for k, v in first.items())
+    moved_from_fresh = max(float((second[k] - v).abs().max()) for k, v in fresh.items())
+    # one Adam step moves each weight by at most ~lr (1e-3) from where it started
+    assert 0 < moved_from_init <= 1.5e-3 < moved_from_fresh

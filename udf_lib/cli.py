@@ -6,12 +6,22 @@ an ``_add_<name>(subparsers)`` function that sets ``func`` on its parser.
 from __future__ import annotations
 
 import argparse
+import os
 import platform
 import sys
 from pathlib import Path
 from typing import Sequence
 
 from . import __version__
+
+#: libgomp (torch's OpenMP on Linux) lets a waiting thread spin 300,000 times before it sleeps.
+#: On a 2-core laptop anything else running (a browser, a second job) then stalls a 2-thread
+#: training step up to 20x (0.25 -> 5 s measured here); a short spin keeps the idle speed and
+#: degrades gracefully. Set before torch is imported (the sub-commands import it lazily); an
+#: explicit GOMP_SPINCOUNT or OMP_WAIT_POLICY in the environment wins.
+DEFAULT_GOMP_SPINCOUNT = "10000"
+if "OMP_WAIT_POLICY" not in os.environ:
+    os.environ.setdefault("GOMP_SPINCOUNT", DEFAULT_GOMP_SPINCOUNT)
 
 
 def _cmd_info(args: argparse.Namespace) -> int:
@@ -119,7 +129,8 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-val", action="store_true", help="no validation (no best.pt)")
     p.add_argument("--out", default="runs/train", help="run folder (default runs/train)")
     p.add_argument("--init", default=None,
-                   help="--stage 2/3: checkpoint to start from (default OUT/stage{N-1}/best.pt)")
+                   help="checkpoint to start from (stage 2/3 default: OUT/stage{N-1}/best.pt; "
+                        "stage 1: none, or a checkpoint whose flow network to train further)")
     p.add_argument("--resume", action="store_true",
                    help="continue from OUT/stageN/last.pt where it exists")
     p.add_argument("--device", default=None, help="cpu, cuda, cuda:1 ... (default: cuda if "

@@ -587,19 +587,20 @@ def _stage_state(stage: int, config: TrainConfig, out: Path, init: PathLike | No
         nets, config = networks_from_checkpoint(ckpt)
         return nets, ckpt, config
     nets = build_networks(config, seed=config.seed + stage)
-    if stage > 1:
+    if stage > 1 or init is not None:
         if init is None:
             init = out / f"stage{stage - 1}" / "best.pt"
             if not init.exists():
                 init = out / f"stage{stage - 1}" / "last.pt"
         if not Path(init).is_file():
-            raise CheckpointError(f"{init}: stage {stage} starts from a stage-{stage - 1} "
-                                  f"checkpoint; train stage {stage - 1} first or pass init "
-                                  f"(udf train --init)")
+            raise CheckpointError(f"{init}: stage {stage} starts from a stage-{max(stage - 1, 1)} "
+                                  f"checkpoint; train stage {max(stage - 1, 1)} first or pass "
+                                  f"init (udf train --init)")
         prev = load_checkpoint(init)
         # Stage 2 restores only the flow network (disparity and pose start from scratch, as the
-        # original); stage 3 restores all three networks but not the optimizer.
-        names = ("flow",) if stage == 2 else ("flow", "disp", "pose")
+        # original); stage 3 restores all three networks but not the optimizer. Stage 1 with an
+        # init continues training a flow network with a fresh optimizer (ablations).
+        names = ("flow",) if stage < 3 else ("flow", "disp", "pose")
         for name in names:
             try:
                 getattr(nets, name).load_state_dict(prev["models"][name])
@@ -625,7 +626,8 @@ def run_stage(stage: int, config: TrainConfig, data: PathLike, val: PathLike | N
             written and the next stage starts from ``last.pt``).
         out: the run folder.
         init: checkpoint to start stages 2 and 3 from (default ``out/stage{N-1}/best.pt``, or
-            its ``last.pt``).
+            its ``last.pt``); for stage 1 (default none) a checkpoint whose flow network this
+            stage trains further, with a fresh optimizer.
         resume: continue from ``out/stageN/last.pt`` if it exists (a finished stage returns at
             once).
         device: default CUDA when available, else CPU (under torchrun: this rank's GPU).
