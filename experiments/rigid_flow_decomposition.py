@@ -1,0 +1,110 @@
+"""Which half of the rigid flow limits it: depth or ego-motion? (RESULTS.md, claims 1 and 2.)
+
+The rigid flow ``F_rig = K T D K^-1 P - P`` (Eq. 5) of a trained model is wrong where its depth
+``D1`` (PWC-Disp) or its pose ``T12`` (MotionNet, or the rigid alignment's ``T'12``) is. Both
+have ground truth in the rendered test set (udf extras ``depth/``, ``pose/``), so each can be
+swapped for the truth in turn. Prints the EPE of every combination on the static pixels with
+flow ground truth (all / non-occluded / occluded), beside the PWC optical flow of the same model
+and of a stage-1 checkpoint, and the pose errors (translation in cm, rotation in degrees).
+
+    python experiments/rigid_flow_decomposition.py --checkpoint data_samples/checkpoints/stage2.pt \\
+        [--pwc data_samples/checkpoints/stage1.pt] [--data runs/world/test_kitti2015]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from udf_lib.alignment import refine_pose
+from udf_lib.data.datasets import Kitti2015Eval
+from udf_lib.evaluate import load_predictor
+from udf_lib.geometry import disparity_to_depth, rigid_flow
+from udf_lib.warp import occlusion_mask
+
+
+def pose_errors(T: np.ndarray, T_gt: np.ndarray) -> tuple[float, float]:
+    """Translation error (cm) and rotation angle error (degrees) of ``T`` against ``T_gt``."""
+    E = np.linalg.inv(T_gt) @ T
+    angle = math.degrees(math.acos(float(np.clip((np.trace(E[:3, :3]) - 1) / 2, -1, 1))))
+    return 100 * float(np.linalg.norm(T[:3, 3] - T_gt[:3, 3])), angle
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--checkpoint", required=True, help="a stage-2 or stage-3 checkpoint")
+    p.add_argument("--pwc", default=None, help="a stage-1 checkpoint (PWC-only) to compare")
+    p.add_argument("--data", default="runs/world/test_kitti2015")
+    p.add_argument("--json", default=None)
+    args = p.parse_args()
+    torch.set_grad_enabled(False)
+    model = load_predictor(args.checkpoint, align=True)
+    pwc = load_predictor(args.pwc) if args.pwc else None
+    data = Kitti2015Eval(args.data, model.size)
+    sums: dict[str, np.ndarray] = {}
+    poses: dict[str, list[tuple[float, float]]] = {"MotionNet": [], "aligned": []}
+
+    def add(name: str, flow: torch.Tensor, gt: np.ndarray, masks: dict[str, np.ndarray]) -> None:
+        epe = np.linalg.norm(flow[0].permute(1, 2, 0).numpy() - gt, axis=-1)
+        acc = sums.setdefault(name, np.zeros((len(masks), 2)))
+        for i, m in enumerate(masks.values()):
+            acc[i] += (epe[m].sum(), m.sum())
+
+    for item in data:
+        batch = Kitti2015Eval.collate([item])
+        if item["depth"] is None or item["T12"] is None or item["obj_map"] is None:
+            raise SystemExit(f"{args.data}: needs the udf extras depth/, pose/ and obj_map/")
+        H, W = item["flow_occ"].shape[:2]
+        if (W, H) != model.size:
+            raise SystemExit(f"{args.data}: ground truth {W}x{H} differs from the network "
+                             f"size {model.size}; render the test set at the network size")
+        static = item["obj_map"] == 0
+        masks = {"all": item["flow_occ_valid"] & static,
+                 "noc": item["flow_noc_valid"] & static,
+                 "occ": item["flow_occ_valid"] & ~item["flow_noc_valid"] & static}
+        gt = item["flow_occ"]
+        L1, R1, L2, R2 = (batch[k] for k in ("L1", "R1", "L2", "R2"))
+        K, baseline = batch["K"], batch["baseline"]
+        fx = K[:, 0, 0]
+        flow = model.flow_net(L1, L2)[0]
+        depth_pred = disparity_to_depth(model._left_disparity(L1, R1), fx, baseline)
+        depth2 = disparity_to_depth(model._left_disparity(L2, R2), fx, baseline)
+        depth_gt = torch.from_numpy(item["depth"]).float()[None, None].clamp(min=1e-3)
+        T_ego = model.pose_net.T12(L1, L2)
+        visible = occlusion_mask(model.flow_net(L2, L1)[0])
+        T_ref, _ = refine_pose(depth_pred, depth2, T_ego, K, flow, visible,
+                               selection=model.selection)
+        T_gt = torch.from_numpy(item["T12"]).float()[None]
+        add("PWC flow (this model)", flow, gt, masks)
+        if pwc is not None:
+            add("PWC flow (stage-1 checkpoint)", pwc.flow_net(L1, L2)[0], gt, masks)
+        for dname, depth in (("predicted depth", depth_pred), ("GT depth", depth_gt)):
+            for tname, T in (("MotionNet pose", T_ego), ("aligned pose", T_ref),
+                             ("GT pose", T_gt)):
+                add(f"rigid: {dname} + {tname}", rigid_flow(depth, T, K), gt, masks)
+        poses["MotionNet"].append(pose_errors(T_ego[0].double().numpy(), item["T12"]))
+        poses["aligned"].append(pose_errors(T_ref[0].double().numpy(), item["T12"]))
+    out: dict[str, dict[str, float]] = {}
+    print(f"# {args.checkpoint} on {args.data} ({len(data)} pairs), static pixels, pooled EPE (px)")
+    print("| flow | EPE all | EPE noc | EPE occ |")
+    print("|---|---:|---:|---:|")
+    for name, acc in sums.items():
+        vals = acc[:, 0] / np.maximum(acc[:, 1], 1)
+        out[name] = dict(zip(("all", "noc", "occ"), map(float, vals)))
+        print(f"| {name} | {vals[0]:.3f} | {vals[1]:.3f} | {vals[2]:.3f} |")
+    print("\n| pose | translation error cm (mean) | rotation error deg (mean) |")
+    print("|---|---:|---:|")
+    for name, errs in poses.items():
+        e = np.array(errs)
+        out[f"pose {name}"] = {"t_cm": float(e[:, 0].mean()), "r_deg": float(e[:, 1].mean())}
+        print(f"| {name} | {e[:, 0].mean():.2f} | {e[:, 1].mean():.3f} |")
+    if args.json:
+        Path(args.json).write_text(json.dumps(out, indent=1))
+
+
+if __name__ == "__main__":
+    main()
