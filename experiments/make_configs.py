@@ -6,6 +6,10 @@
   Everything else is the preset's.
 * ``stereo_only.json``: the same, with ``lambda_rig = 0``: stage 2 then trains PWC-Disp with
   the stereo loss alone (the paper's "Stereo-only" row of Table 2), 750 steps.
+* ``pwc_longer.json`` (ablation for claim 3): stage 1 continued from the recipe's PWC-only
+  checkpoint on exactly stage 3's schedule (1200 steps, lr 1e-4, 24-step warm-up, fresh Adam)
+  with the stage-1 loss alone: does the Full model's flow beat PWC-only because of stage 3's
+  losses, or only because it trained longer?
 
 Run from the repository root: ``python experiments/make_configs.py`` (the shell recipe does).
 """
@@ -34,7 +38,8 @@ def main() -> None:
     full = replace(scaled(base, (2.0, 1.0, 1.2)), name="full_cpu").with_stage(1, steps=4500)
     stereo = replace(scaled(base, (2.0, 0.5, 1.2)), name="stereo_only",
                      loss=replace(base.loss, lambda_rig=0.0)).with_stage(1, steps=4500)
-    for name, cfg in (("full_cpu", full), ("stereo_only", stereo)):
+    longer = replace(full, name="pwc_longer", stage1=full.stage3)
+    for name, cfg in (("full_cpu", full), ("stereo_only", stereo), ("pwc_longer", longer)):
         path = HERE / f"{name}.json"
         path.write_text(json.dumps(config_to_dict(cfg), indent=1) + "\n")
         print(f"wrote {path}: steps {cfg.stage1.steps}/{cfg.stage2.steps}/{cfg.stage3.steps}")

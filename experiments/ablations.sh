@@ -1,0 +1,26 @@
+#!/usr/bin/env bash
+# Measured analyses behind RESULTS.md's claim-by-claim section (after full_cpu.sh and results.py).
+#
+#   bash experiments/ablations.sh          # ~15 min on 2 CPU cores
+#
+# 1. claim 3: PWC-only trained further on stage 3's exact schedule with the stage-1 loss alone
+#    (is the Full model's better flow due to stage 3's losses or to 1200 more steps?);
+# 2. claims 1-2: the rigid flow's error split into its depth and pose parts (ground truth swapped
+#    in for each), for the Ego-motion (stage 2) and Full (stage 3) checkpoints.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+export GOMP_SPINCOUNT=${GOMP_SPINCOUNT:-10000}
+UDF=${UDF:-.venv/bin/udf}
+PY=${PY:-.venv/bin/python}
+TEST=runs/world/test_kitti2015
+mkdir -p runs/results
+"$UDF" train --stage 1 --config experiments/pwc_longer.json --data runs/world/raw \
+    --val data_samples/kitti2015 --init runs/full/stage1/best.pt --out runs/pwc_longer \
+    --resume --no-progress
+[ -e runs/results/kitti_pwc_longer.json ] || "$UDF" evaluate --data "$TEST" \
+    --checkpoint runs/pwc_longer/stage1/best.pt --no-progress --json runs/results/kitti_pwc_longer.json
+for s in 2 3; do
+    "$PY" experiments/rigid_flow_decomposition.py --checkpoint data_samples/checkpoints/stage$s.pt \
+        --pwc data_samples/checkpoints/stage1.pt --data "$TEST" \
+        --json runs/results/decomposition_stage$s.json | tee runs/results/decomposition_stage$s.md
+done
