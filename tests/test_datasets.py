@@ -121,6 +121,19 @@ def test_augmentation_reproducible_and_epoch_dependent(raw_root: Path) -> None:
     assert {m for m, _ in every} == {True, False} and {t for _, t in every} == {True, False}
 
 
+def test_time_swap_can_be_switched_off_keeping_the_mirror_draws(raw_root: Path) -> None:
+    both = RawPairs(raw_root, size=(32, 16), augment=True, seed=3)
+    mirror_only = RawPairs(raw_root, size=(32, 16), augment=True, seed=3, time_swap=False)
+    swapped_somewhere = False
+    for epoch in range(4):
+        both.set_epoch(epoch)
+        mirror_only.set_epoch(epoch)
+        for (m1, t1), (m2, t2) in zip(flags(both), flags(mirror_only)):
+            assert m1 == m2 and not t2
+            swapped_somewhere |= t1
+    assert swapped_somewhere
+
+
 def find_item(ds: RawPairs, index: int, mirrored: bool, time_swapped: bool) -> dict:
     for epoch in range(100):
         ds.set_epoch(epoch)

@@ -725,7 +725,8 @@ def run_stage(stage: int, config: TrainConfig, data: PathLike, val: PathLike | N
                                  f"divisible by the {env.world_size} processes")
             size = (phase.width, phase.height)
             if size not in datasets:
-                datasets[size] = RawPairs(data, size, augment=config.augment, seed=config.seed)
+                datasets[size] = RawPairs(data, size, augment=config.augment, seed=config.seed,
+                                          time_swap=stage in config.time_swap_stages)
             dataset = datasets[size]
             items = stream_items(len(dataset), config.seed, stage, position, phase.batch_size)
             batch = load_batch(dataset, items[env.rank::env.world_size], dev,

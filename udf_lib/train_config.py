@@ -143,6 +143,13 @@ class TrainConfig:
             is ~10% faster, ``benchmarks/train_step.py``). The tutorial preset turns it on.
         seed: seeds the initial weights, the data order and the augmentations.
         augment: the paper's left-right mirror swap and time-order swap, each with p = 0.5.
+        time_swap_stages: the stages whose augmentation includes the time-order swap (paper:
+            all). The tutorial preset keeps it for stage 1 only: with it, half of the pairs
+            move forward and half backward, so the gradient of the photometric rigid loss on
+            MotionNet's translation averages to zero until the network tells the two apart
+            from the images -- measured: after 1000 steps of stage 2 it still predicted
+            ``t_z = 0.001 m`` (truth -1.0 m per frame) for every pair and ``l_rig^1`` had not
+            fallen (``RESULTS.md``, claims 1 and 2).
         align_selection: the rigid alignment's region rule in stage 3 (``"paper"``/``"original"``).
         max_nonfinite: stop after this many consecutive non-finite losses (each is skipped).
     """
@@ -161,6 +168,7 @@ class TrainConfig:
     channels_last: bool = False
     seed: int = 0
     augment: bool = True
+    time_swap_stages: tuple[int, ...] = (1, 2, 3)
     align_selection: str = "paper"
     max_nonfinite: int = 20
 
@@ -169,6 +177,10 @@ class TrainConfig:
         if w % 8 or h % 8:
             raise ValueError(f"TrainConfig.size must be multiples of 8, got {self.size}")
         object.__setattr__(self, "size", (int(w), int(h)))
+        object.__setattr__(self, "time_swap_stages", tuple(int(s) for s in self.time_swap_stages))
+        if not set(self.time_swap_stages) <= set(STAGES):
+            raise ValueError(f"TrainConfig.time_swap_stages must be among {STAGES}, got "
+                             f"{self.time_swap_stages}")
         if self.networks not in ("paper", "tutorial"):
             raise ValueError(f"TrainConfig.networks must be 'paper' or 'tutorial', got "
                              f"{self.networks!r}")
@@ -228,7 +240,8 @@ class TrainConfig:
                              checkpoint_every=100)
             return cls(name="tutorial", size=(416, 128), networks="tutorial", stage1=stage1,
                        stage2=stage2, stage3=stage3, loss=LossConfig.original(),
-                       flow_both_directions=False, bf16=False, channels_last=True)
+                       flow_both_directions=False, bf16=False, channels_last=True,
+                       time_swap_stages=(1,))
         raise ValueError(f"unknown training preset {name!r}; expected one of {TRAIN_PRESETS}")
 
 

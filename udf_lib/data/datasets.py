@@ -288,6 +288,8 @@ class RawPairs(Dataset):
         seed: non-negative seed of the augmentations.
         mirror_cx: mirror ``c_x`` with the images (correct); False reproduces the original code,
             which left ``K`` unchanged.
+        time_swap: with ``augment``, also swap the time order (the paper); False keeps only the
+            mirror swap (the coin flips stay the same, so the mirrored items do not change).
 
     Raises:
         DatasetError: missing root, calibration file, ``image_02``/``image_03`` folder or a
@@ -295,12 +297,13 @@ class RawPairs(Dataset):
     """
 
     def __init__(self, root: PathLike, size: Size | None = PAPER_SIZE, augment: bool = False,
-                 seed: int = 0, mirror_cx: bool = True) -> None:
+                 seed: int = 0, mirror_cx: bool = True, time_swap: bool = True) -> None:
         if not isinstance(seed, (int, np.integer)) or seed < 0:
             raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
         self.root = Path(root)
         self.size = _check_size(size)
         self.augment = augment
+        self.time_swap = time_swap
         self.seed = int(seed)
         self.mirror_cx = mirror_cx
         self.epoch = 0
@@ -351,6 +354,7 @@ class RawPairs(Dataset):
         if self.augment:
             rng = np.random.default_rng((self.seed, self.epoch, index))
             mirrored, time_swapped = bool(rng.random() < 0.5), bool(rng.random() < 0.5)
+            time_swapped = time_swapped and self.time_swap
         if mirrored:
             sample = stereo_mirror_swap(sample, self.mirror_cx)
         if time_swapped:
