@@ -6,7 +6,8 @@
 # 1. claim 3: PWC-only trained further on stage 3's exact schedule with the stage-1 loss alone
 #    (is the Full model's better flow due to stage 3's losses or to 1200 more steps?);
 # 2. claims 1-2: the rigid flow's error split into its depth and pose parts (ground truth swapped
-#    in for each), for the Ego-motion (stage 2) and Full (stage 3) checkpoints.
+#    in for each), for the Ego-motion (stage 2) and Full (stage 3) checkpoints;
+# 3. claim 5: the moving pixels inside region R with the optical flow and with the true flow.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export GOMP_SPINCOUNT=${GOMP_SPINCOUNT:-10000}
@@ -24,3 +25,6 @@ for s in 2 3; do
         --pwc data_samples/checkpoints/stage1.pt --data "$TEST" \
         --json runs/results/decomposition_stage$s.json | tee runs/results/decomposition_stage$s.md
 done
+# 3. claim 5: moving pixels inside region R, with the model's optical flow and with the true flow
+"$PY" experiments/region_r.py --checkpoint data_samples/checkpoints/stage3.pt --data "$TEST" \
+    --json runs/results/region_r_stage3.json | tee runs/results/region_r_stage3.md

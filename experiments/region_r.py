@@ -1,0 +1,72 @@
+"""How many moving pixels fall into the rigid alignment's region R, and why (RESULTS.md, claim 5).
+
+The paper: "only 1.4% of the moving object pixels fall into R" on KITTI 2015. Region R is the
+25% of valid pixels whose flow-matched 3-D point ``Q~1 = warp(Q2, F12)`` lies nearest to the
+rigidly moved one ``Q^1 = T12 Q1``. A moving pixel enters R when its ``Q~1`` happens to agree
+with the camera motion -- when the optical flow on the object is wrong in the direction of the
+rigid flow, or when the depth is wrong. This script measures ``|R and moving| / |moving|`` on
+the test set with the model's own depth and pose and, in turn, its optical flow or the
+ground-truth flow (depth of frame 2 has no ground truth in the KITTI 2015 layout, so the depth
+stays predicted), and the share of moving pixels in the image for scale.
+
+    python experiments/region_r.py --checkpoint data_samples/checkpoints/stage3.pt
+"""
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from udf_lib.alignment import refine_pose
+from udf_lib.data.datasets import Kitti2015Eval
+from udf_lib.evaluate import load_predictor
+from udf_lib.geometry import disparity_to_depth
+from udf_lib.warp import occlusion_mask
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--checkpoint", required=True, help="a stage-2 or stage-3 checkpoint")
+    p.add_argument("--data", default="runs/world/test_kitti2015")
+    p.add_argument("--json", default=None)
+    args = p.parse_args()
+    torch.set_grad_enabled(False)
+    model = load_predictor(args.checkpoint, align=True)
+    data = Kitti2015Eval(args.data, model.size)
+    counts = {"predicted flow": np.zeros(2), "ground-truth flow": np.zeros(2)}
+    moving_share = []
+    for item in data:
+        b = Kitti2015Eval.collate([item])
+        moving = torch.from_numpy(item["obj_map"] > 0)[None, None]
+        if moving.shape[-2:] != b["L1"].shape[-2:]:
+            raise SystemExit("render the test set at the network size")
+        moving_share.append(float(moving.float().mean()))
+        K, fx, B = b["K"], b["K"][:, 0, 0], b["baseline"]
+        d1 = disparity_to_depth(model._left_disparity(b["L1"], b["R1"]), fx, B)
+        d2 = disparity_to_depth(model._left_disparity(b["L2"], b["R2"]), fx, B)
+        T = model.pose_net.T12(b["L1"], b["L2"])
+        flow = model.flow_net(b["L1"], b["L2"])[0]
+        gt_flow = torch.from_numpy(item["flow_occ"]).permute(2, 0, 1)[None].float()
+        valid_gt = torch.from_numpy(item["flow_occ_valid"])[None, None]
+        for name, F12 in (("predicted flow", flow), ("ground-truth flow", gt_flow)):
+            visible = occlusion_mask(model.flow_net(b["L2"], b["L1"])[0])
+            if name == "ground-truth flow":   # only pixels with a flow ground truth
+                visible = visible * valid_gt.float()
+            _, region = refine_pose(d1, d2, T, K, F12, visible, selection=model.selection)
+            counts[name] += (float((region.bool() & moving).sum()), float(moving.sum()))
+    out = {name: c[0] / max(c[1], 1) for name, c in counts.items()}
+    out["moving share of the image"] = float(np.mean(moving_share))
+    print(f"# {args.checkpoint} on {args.data} ({len(data)} pairs)")
+    print(f"moving pixels: {100 * out['moving share of the image']:.1f}% of the image "
+          f"(R is 25% of the valid pixels: a random R would hold ~25% of them)")
+    for name in counts:
+        print(f"moving pixels in R, model depth and pose + {name}: {100 * out[name]:.2f}%")
+    if args.json:
+        Path(args.json).write_text(json.dumps(out, indent=1))
+
+
+if __name__ == "__main__":
+    main()
