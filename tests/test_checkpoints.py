@@ -2,8 +2,10 @@
 the import direction (evaluate reads checkpoints without importing train)."""
 from __future__ import annotations
 
+import shutil
 import subprocess
 import sys
+import tempfile
 from dataclasses import replace
 from pathlib import Path
 
@@ -12,7 +14,8 @@ import torch
 
 from udf_lib import checkpoints as ck
 from udf_lib.cli import main as cli_main
-from udf_lib.evaluate import load_predictor
+from udf_lib.data.datasets import Kitti2015Eval
+from udf_lib.evaluate import ZeroPredictor, evaluate_kitti2015, load_predictor
 from udf_lib.train_config import Phase, StageConfig, TrainConfig, config_to_dict
 
 
@@ -113,3 +116,31 @@ def test_evaluate_does_not_import_train():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True).stdout.strip()
     assert out == "False"
+
+
+SHIPPED = Path(__file__).resolve().parent.parent / "data_samples" / "checkpoints"
+
+
+@pytest.mark.parametrize("name, stage, trained", [
+    ("stage1", 1, ["flow"]), ("stage2", 2, ["disp", "flow", "pose"]),
+    ("stage3", 3, ["disp", "flow", "pose"]), ("stereo_only", 2, ["disp", "flow", "pose"])])
+def test_shipped_checkpoints_are_safe_small_exports(name, stage, trained):
+    ckpt = ck.load_checkpoint(SHIPPED / f"{name}.pt")      # weights_only=True
+    assert ckpt["exported"] and ckpt["stage"] == stage and ckpt["trained"] == trained
+    assert "optimizer" not in ckpt
+    nets, config = ck.networks_from_checkpoint(ckpt)
+    assert config.size == (416, 128) and config.networks == "tutorial"
+
+
+def test_shipped_full_model_beats_a_zero_prediction():
+    val = SHIPPED.parent / "kitti2015"
+    with tempfile.TemporaryDirectory() as tmp:   # two pairs keep it fast
+        for folder in val.iterdir():
+            (Path(tmp) / folder.name).mkdir()
+            for f in folder.glob("00000[01]*"):
+                shutil.copy(f, Path(tmp) / folder.name / f.name)
+        ours = evaluate_kitti2015(load_predictor(SHIPPED / "stage3.pt"), tmp, progress=False)
+        zero = evaluate_kitti2015(ZeroPredictor(), tmp, size=None, progress=False)
+        assert len(Kitti2015Eval(tmp)) == 2
+    assert ours["flow.epe_all"] < 0.6 * zero["flow.epe_all"]
+    assert ours["disp.d1_all"] < 0.5 * zero["disp.d1_all"]

@@ -40,7 +40,12 @@ def _same(shipped: Path, fresh: Path) -> None:
 
 def test_sizes_and_counts():
     files = [p for p in SAMPLES.rglob("*") if p.is_file()]
-    assert sum(p.stat().st_size for p in files) <= 40 * 2 ** 20
+    world = [p for p in files if "checkpoints" not in p.relative_to(SAMPLES).parts]
+    assert sum(p.stat().st_size for p in world) <= 40 * 2 ** 20
+    # the trained checkpoints have their own budget (issue "Results": 20 MB at most)
+    shipped = sorted((SAMPLES / "checkpoints").glob("*.pt"))
+    assert [p.name for p in shipped] == ["stage1.pt", "stage2.pt", "stage3.pt", "stereo_only.pt"]
+    assert sum(p.stat().st_size for p in shipped) <= 20 * 10 ** 6
     for cam in ("image_02", "image_03"):
         assert len(list((SAMPLES / DRIVE / cam / "data").glob("*.png"))) == 200
     for cam in ("image_2", "image_3"):
