@@ -470,3 +470,19 @@ def test_write_json_is_valid_json_and_atomic(tmp_path):
     write_json(path, {"flow.epe_move": math.nan, "flow.epe_all": 1.5})
     assert json.loads(path.read_text()) == {"flow.epe_all": 1.5, "flow.epe_move": None}
     assert os.listdir(tmp_path) == ["r.json"]
+
+
+def test_model_predictor_predicts_without_autograd():
+    """predict() runs under no_grad: its tensors convert to numpy directly (notebooks do)."""
+    from udf_lib.models import MotionNet, PWCDisp, PWCFlow
+    torch.manual_seed(0)
+    p = ModelPredictor(PWCFlow("tutorial", width=0.25), PWCDisp("tutorial", width=0.25),
+                       MotionNet("tutorial", width=0.25), align=True, size=(64, 32))
+    batch = {"L1": torch.rand(1, 3, 32, 64), "R1": torch.rand(1, 3, 32, 64),
+             "L2": torch.rand(1, 3, 32, 64), "R2": torch.rand(1, 3, 32, 64),
+             "K": torch.tensor([[[40.0, 0, 32], [0, 40.0, 16], [0, 0, 1]]]),
+             "baseline": torch.tensor([0.54])}
+    rows = p.predict(batch)
+    for pred in rows.values():
+        for t in (pred.flow, pred.disp, pred.T12, pred.mask):
+            assert t is None or not t.requires_grad

@@ -251,13 +251,13 @@ class ModelPredictor(Predictor):
             outputs["rigid_align"] = frozenset({"flow", "T12", "region"})
         self.outputs = outputs
 
-    @torch.no_grad()
     def _left_disparity(self, left: Tensor, right: Tensor) -> Tensor:
         """``(B, 1, H, W)`` left disparity at full scale: ``PWCDisp.left_disparity`` where the
         network has it (skips the right-image decoder), else channel 0 of its output."""
         alone = getattr(self.disp_net, "left_disparity", None)
         return alone(left, right)[0] if alone is not None else self.disp_net(left, right)[0][:, :1]
 
+    @torch.no_grad()
     def predict(self, batch: Mapping[str, Any]) -> dict[str, Prediction]:
         L1, R1, L2, R2 = (batch[k].to(self.device) for k in ("L1", "R1", "L2", "R2"))
         K = batch["K"].to(self.device, torch.float32)
