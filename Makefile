@@ -21,7 +21,8 @@ demo: $(STAMP)
 	$(VENV)/bin/udf demo
 
 test: $(STAMP)
-	UDF_FAST=1 $(PY) -m pytest tests notebooks --nbval-lax --nbval-current-env -p no:cacheprovider
+	UDF_FAST=1 $(PY) -m pytest tests notebooks --nbval-lax --nbval-current-env -p no:cacheprovider \
+		--junitxml=runs/junit.xml
 
 exercises: $(STAMP)
 	$(PY) notebooks/make_exercises.py
