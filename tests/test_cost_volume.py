@@ -1,5 +1,7 @@
 """udf_lib.models.cost_volume: the fast banded cost volume against the shift-loop reference
 (values and gradients), and both against hand-computed dot products and known shifts."""
+import importlib
+
 import pytest
 import torch
 
@@ -19,10 +21,11 @@ def _features(b, c, h, w, dtype, seed=0):
 @pytest.mark.parametrize("dtype", DTYPES)
 @pytest.mark.parametrize("radii", RADII)
 @pytest.mark.parametrize("band", [1, 5, 16])
-def test_fast_matches_reference_values_and_gradients(dtype, radii, band):
+@pytest.mark.parametrize("method", ["per_offset", "stacked", "auto"])
+def test_fast_matches_reference_values_and_gradients(dtype, radii, band, method):
     rx, ry = radii
     f1, f2 = _features(3, 6, 9, 23, dtype)
-    fast = cost_volume(f1, f2, rx, ry, band=band)
+    fast = cost_volume(f1, f2, rx, ry, band=band, method=method)
     ref = cost_volume_reference(f1, f2, rx, ry)
     assert fast.shape == ref.shape == (3, (2 * rx + 1) * (2 * ry + 1), 9, 23)
     assert fast.dtype == dtype
@@ -67,9 +70,24 @@ def test_1d_is_the_middle_row_of_2d():
     torch.testing.assert_close(cost_volume_1d(f1, f2), full[:, 36:45])
 
 
-def test_gradcheck_float64():
+@pytest.mark.parametrize("method", ["per_offset", "stacked"])
+def test_gradcheck_float64(method):
     f1, f2 = _features(2, 3, 4, 6, torch.float64)
-    assert torch.autograd.gradcheck(lambda a, b: cost_volume(a, b, 2, 1, band=4), (f1, f2))
+    assert torch.autograd.gradcheck(lambda a, b: cost_volume(a, b, 2, 1, band=4, method=method),
+                                    (f1, f2))
+
+
+def test_auto_picks_the_stacked_kernel_for_few_channels(monkeypatch):
+    cv = importlib.import_module("udf_lib.models.cost_volume")
+    used = []
+    for name in ("_StackedCostVolume", "_BandedCostVolume"):
+        kernel = getattr(cv, name)
+        monkeypatch.setattr(kernel, "apply", lambda *a, _n=name, _f=kernel.apply:
+                            used.append(_n) or _f(*a))
+    for c in (cv.STACKED_MAX_CHANNELS, cv.STACKED_MAX_CHANNELS + 1):
+        f1, f2 = _features(1, c, 5, 7, torch.float32)
+        cv.cost_volume(f1, f2)
+    assert used == ["_StackedCostVolume", "_BandedCostVolume"]
 
 
 def test_non_contiguous_and_channels_last_inputs():
@@ -100,3 +118,5 @@ def test_bad_input_raises():
         cost_volume(f1, f2[:, :1])
     with pytest.raises(ValueError, match="radii"):
         cost_volume(f1, f2, -1, 2)
+    with pytest.raises(ValueError, match="method"):
+        cost_volume(f1, f2, method="fft")

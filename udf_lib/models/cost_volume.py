@@ -21,6 +21,9 @@ Two implementations compute the same numbers:
   ``band x (band + 2 rx)`` dot product, and the ``2 rx + 1`` wanted ones lie on the diagonals,
   read with another strided view. The backward pass is the transpose: the gradient is written
   onto those diagonals of a zero matrix and two ``bmm`` per offset give both feature gradients.
+  With few channels (``method="stacked"``, chosen automatically up to
+  :data:`STACKED_MAX_CHANNELS`) one copy stacks the windows of all ``2 ry + 1`` offsets so that
+  a single ``bmm`` (forward) and two (backward) do the work: fewer, larger products.
   See ``benchmarks/networks.py`` for its speed against the loop.
 """
 from __future__ import annotations
@@ -29,12 +32,19 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-__all__ = ["cost_volume", "cost_volume_reference", "cost_volume_1d", "SEARCH_RADIUS"]
+__all__ = ["cost_volume", "cost_volume_reference", "cost_volume_1d", "SEARCH_RADIUS", "METHODS",
+           "STACKED_MAX_CHANNELS"]
 
 #: Search radius of the original code (``d = 4``): a 9 x 9 window for flow, 9 pixels for disparity.
 SEARCH_RADIUS = 4
 #: Width of the row bands of the fast cost volume (pixels of ``f1`` per matrix product).
 BAND = 16
+#: ``method="auto"`` stacks the vertical offsets into one product up to this many channels
+#: (measured, ``benchmarks/networks.py``, 2 threads, 416x128, batch 4, fwd+bwd vs the loop:
+#: 12 ch 5.3x stacked vs 4.6x per offset; 24 ch 4.2x vs 3.9x; 32 ch 3.5x vs 5.4x; 64 ch 4.3x vs
+#: 4.9x): few channels make many small products, whose fixed cost the stacking saves.
+STACKED_MAX_CHANNELS = 24
+METHODS = ("auto", "per_offset", "stacked")
 
 
 def _check_features(f1: Tensor, f2: Tensor, radius_x: int, radius_y: int) -> None:
@@ -79,6 +89,7 @@ class _Layout:
     def __init__(self, shape: torch.Size, radius_x: int, radius_y: int, band: int) -> None:
         self.b, self.c, self.h, self.w = shape
         self.rx, self.ry = radius_x, radius_y
+        self.ny, self.nx = 2 * radius_y + 1, 2 * radius_x + 1
         self.band = max(band, 2 * radius_x)
         self.window = self.band + 2 * radius_x
         self.wq = -(-(self.w + 2 * radius_x) // self.band) * self.band
@@ -108,6 +119,26 @@ class _Layout:
         ``(M, band, band + 2 rx)`` tensor."""
         return corr.as_strided((self.bands, self.band, 2 * self.rx + 1),
                                (self.band * self.window, self.window + 1, 1))
+
+    def stacked_windows(self, z2: Tensor) -> Tensor:
+        """``(M, ny (band + 2 rx), C)`` contiguous copy: for band ``m``, the ``band + 2 rx``
+        candidate pixels of canvas 2 of every vertical offset ``k = 0 .. 2 ry``, one after the
+        other (each a strided view of the canvas; one copy stacks them)."""
+        view = z2.view(-1).as_strided((self.bands, self.ny, self.window, self.c),
+                                      (self.band * self.c, self.wq * self.c, self.c, 1))
+        return view.reshape(self.bands, self.ny * self.window, self.c)
+
+    @property
+    def diagonals_shape(self) -> tuple[int, int, int, int]:
+        return self.bands, self.band, self.ny, self.nx
+
+    def stacked_diagonals(self, corr: Tensor) -> Tensor:
+        """``(M, band, ny, nx)`` view of the entries ``corr[m, i, k (band + 2 rx) + i + j]`` of a
+        contiguous ``(M, band, ny (band + 2 rx))`` tensor: pixel ``i`` of band ``m`` against
+        the candidate at vertical offset ``k`` and horizontal offset ``j``."""
+        row = self.ny * self.window
+        return corr.as_strided(self.diagonals_shape,
+                               (self.band * row, row + 1, self.window, 1))
 
     def volume_buffer(self, like: Tensor, k: int) -> tuple[Tensor, Tensor]:
         """An uninitialised ``(B, Hq, Wq, K)`` buffer and its ``(M * band, K)`` banded part, which
@@ -180,8 +211,52 @@ class _BandedCostVolume(torch.autograd.Function):
         return grad_f1, grad_f2, None, None, None
 
 
+class _StackedCostVolume(torch.autograd.Function):
+    """Row-band cost volume with the windows of every vertical offset stacked into one matrix
+    product (forward and backward): fewer, larger products, faster at few channels."""
+
+    @staticmethod
+    def forward(ctx, f1: Tensor, f2: Tensor, radius_x: int, radius_y: int,  # type: ignore[override]
+                band: int) -> Tensor:
+        lay = _Layout(f1.shape, radius_x, radius_y, band)
+        z1, z2 = lay.canvases(f1, f2)
+        corr = torch.bmm(lay.rows1(z1), lay.stacked_windows(z2).transpose(1, 2))
+        full, banded = lay.volume_buffer(f1, lay.ny * lay.nx)
+        torch.mul(lay.stacked_diagonals(corr), 1.0 / lay.c, out=banded.view(lay.diagonals_shape))
+        ctx.save_for_backward(z1, z2)
+        ctx.layout = lay
+        return lay.valid(full)
+
+    @staticmethod
+    def backward(ctx, grad: Tensor):  # type: ignore[override]
+        z1, z2 = ctx.saved_tensors
+        lay: _Layout = ctx.layout
+        g = lay.banded_gradient(grad.to(z1.dtype)).view(lay.diagonals_shape)
+        a, windows = lay.rows1(z1), lay.stacked_windows(z2)
+        corr = a.new_zeros(lay.bands, lay.band, lay.ny * lay.window)
+        lay.stacked_diagonals(corr).copy_(g)
+        grad_z1 = torch.zeros_like(z1)
+        torch.bmm(corr, windows, out=lay.rows1(grad_z1))
+        grad_w = torch.bmm(corr.transpose(1, 2), a).view(lay.bands, lay.ny, lay.window * lay.c)
+        # scatter the window gradients back onto canvas 2: per vertical offset, the first `band`
+        # pixels of the windows tile the rows without overlap, the last 2 rx overlap the next band
+        grad_z2 = torch.zeros_like(z2)
+        flat2 = grad_z2.view(-1)
+        head, tail = lay.band * lay.c, 2 * lay.rx * lay.c
+        for k in range(lay.ny):
+            start = k * lay.wq * lay.c
+            flat2[start:start + lay.bands * head].view(lay.bands, head).add_(grad_w[:, k, :head])
+            if tail:
+                flat2.as_strided((lay.bands, tail), (head, 1), start + head).add_(
+                    grad_w[:, k, head:])
+        scale = 1.0 / lay.c
+        grad_f1 = grad_z1[:, :lay.h, :lay.w].permute(0, 3, 1, 2) * scale
+        grad_f2 = grad_z2[:, lay.ry:lay.ry + lay.h, lay.rx:lay.rx + lay.w].permute(0, 3, 1, 2) * scale
+        return grad_f1, grad_f2, None, None, None
+
+
 def cost_volume(f1: Tensor, f2: Tensor, radius_x: int = SEARCH_RADIUS,
-                radius_y: int = SEARCH_RADIUS, band: int = BAND) -> Tensor:
+                radius_y: int = SEARCH_RADIUS, band: int = BAND, method: str = "auto") -> Tensor:
     """Cost volume (fast row-band matrix-product version), equal to :func:`cost_volume_reference`.
 
     Under autocast the products run in the autocast dtype (bf16 on CPU); otherwise in the common
@@ -191,6 +266,9 @@ def cost_volume(f1: Tensor, f2: Tensor, radius_x: int = SEARCH_RADIUS,
         f1, f2: ``(B, C, H, W)`` feature maps of the first and second image.
         radius_x, radius_y: search radii in pixels of the feature map.
         band: pixels per row band (a tuning knob; any value >= 1 gives the same result).
+        method: ``"per_offset"`` (one product per vertical offset), ``"stacked"`` (one product
+            for all offsets) or ``"auto"``: stacked up to :data:`STACKED_MAX_CHANNELS` channels.
+            All give the same numbers.
 
     Returns:
         ``(B, (2 ry + 1)(2 rx + 1), H, W)`` cost volume, channel ``(dy + ry)(2 rx + 1) + dx + rx``,
@@ -199,13 +277,18 @@ def cost_volume(f1: Tensor, f2: Tensor, radius_x: int = SEARCH_RADIUS,
     _check_features(f1, f2, radius_x, radius_y)
     if band < 1:
         raise ValueError(f"cost volume: band must be >= 1, got {band}")
+    if method not in METHODS:
+        raise ValueError(f"cost volume: method must be one of {METHODS}, got {method!r}")
+    if method == "auto":
+        method = "stacked" if f1.shape[1] <= STACKED_MAX_CHANNELS else "per_offset"
+    kernel = _StackedCostVolume if method == "stacked" else _BandedCostVolume
     device_type = f1.device.type
     if torch.is_autocast_enabled(device_type):
         dtype = torch.get_autocast_dtype(device_type)
     else:
         dtype = torch.promote_types(f1.dtype, f2.dtype)
     with torch.autocast(device_type, enabled=False):
-        return _BandedCostVolume.apply(f1.to(dtype), f2.to(dtype), radius_x, radius_y, band)
+        return kernel.apply(f1.to(dtype), f2.to(dtype), radius_x, radius_y, band)
 
 
 def cost_volume_1d(f1: Tensor, f2: Tensor, radius: int = SEARCH_RADIUS) -> Tensor:
