@@ -11,7 +11,7 @@ Prints, in one run:
 * the fast cost volume's forward+backward speed-up over the shift-loop reference on the level-2
   and level-3 feature maps of a 416 x 128 input.
 
-Usage: ``python benchmarks/networks.py [--reps N] [--paper-reps N]``. The machine is shared, so
+Usage: ``python benchmarks/networks.py [--reps N] [--paper-reps N] [--cost-volume-only]``. The machine is shared, so
 compare numbers from one run only, and note the load (``uptime``).
 """
 from __future__ import annotations
@@ -110,6 +110,9 @@ def network_rows(reps: int, paper_reps: int, peaks: dict[str, float]) -> list[st
 
 
 def cost_volume_rows(reps: int) -> list[str]:
+    """Forward+backward of each kernel against the loop, best of ``reps`` (at least 20: a few
+    milliseconds each, and single runs vary by 2x on a shared machine)."""
+    reps = max(reps, 20)
     rows = []
     # (label, channels, h, w, radius_y): level 2 / 3 maps of a 416 x 128 input, batch 4
     cases = [("level 2, tutorial (12 ch)", 12, 32, 104, 4), ("level 2, paper (32 ch)", 32, 32, 104, 4),
@@ -119,28 +122,43 @@ def cost_volume_rows(reps: int) -> list[str]:
         f1 = torch.randn(4, c, h, w, requires_grad=True)
         f2 = torch.randn(4, c, h, w, requires_grad=True)
         times = {}
-        for name, fn in (("reference", cost_volume_reference), ("fast", cost_volume)):
+        kernels = {"reference": cost_volume_reference,
+                   "per_offset": lambda a, b, rx, ry_: cost_volume(a, b, rx, ry_, method="per_offset"),
+                   "stacked": lambda a, b, rx, ry_: cost_volume(a, b, rx, ry_, method="stacked"),
+                   "auto": cost_volume}
+        for name, fn in kernels.items():
             def run() -> None:
                 fn(f1, f2, 4, ry).sum().backward()
             times[name] = best_time(run, reps)
-        rows.append(f"| {label} | {times['reference'] * 1e3:.1f} | {times['fast'] * 1e3:.1f} | "
-                    f"{times['reference'] / times['fast']:.1f}x |")
+        ref = times["reference"]
+        rows.append(f"| {label} | {ref * 1e3:.1f} | " + " | ".join(
+            f"{times[k] * 1e3:.1f} ({ref / times[k]:.1f}x)" for k in ("per_offset", "stacked", "auto"))
+            + " |")
         print(rows[-1], flush=True)
     return rows
+
+
+def _cost_volume_table(reps: int) -> None:
+    print("\n| cost volume, fwd+bwd, batch 4 | loop reference ms | per-offset ms (speed-up) | "
+          "stacked ms (speed-up) | production = auto ms (speed-up) |")
+    print("|---|---|---|---|---|")
+    cost_volume_rows(reps)
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--reps", type=int, default=5, help="repetitions at 416 x 128")
     parser.add_argument("--paper-reps", type=int, default=1, help="repetitions at 832 x 256")
+    parser.add_argument("--cost-volume-only", action="store_true", help="only the cost volumes")
     args = parser.parse_args()
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, load {os.getloadavg()}")
+    if args.cost_volume_only:
+        _cost_volume_table(args.reps)
+        return
     peaks = {mode: conv_peak(mode, args.reps) for mode in MODES}
     print("plain 3x3 conv 64->64, 4x64x64x208, forward GFLOP/s: "
           + ", ".join(f"{m} {p:.0f}" for m, p in peaks.items()))
-    print("\n| cost volume, fwd+bwd, batch 4 | loop reference ms | fast ms | speed-up |")
-    print("|---|---|---|---|")
-    cost_volume_rows(args.reps)
+    _cost_volume_table(args.reps)
     print("\n| network | preset, input | batch | mode | fwd ms/pair | fwd+bwd ms/pair | "
           "GFLOP/pair | fwd GFLOP/s / conv GFLOP/s |")
     print("|---|---|---|---|---|---|---|---|")

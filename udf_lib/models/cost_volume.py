@@ -40,9 +40,9 @@ SEARCH_RADIUS = 4
 #: Width of the row bands of the fast cost volume (pixels of ``f1`` per matrix product).
 BAND = 16
 #: ``method="auto"`` stacks the vertical offsets into one product up to this many channels
-#: (measured, ``benchmarks/networks.py``, 2 threads, 416x128, batch 4, fwd+bwd vs the loop:
-#: 12 ch 5.3x stacked vs 4.6x per offset; 24 ch 4.2x vs 3.9x; 32 ch 3.5x vs 5.4x; 64 ch 4.3x vs
-#: 4.9x): few channels make many small products, whose fixed cost the stacking saves.
+#: (``benchmarks/README.md``: 2 threads, 416x128, batch 4, fwd+bwd vs the loop, best of 20:
+#: 12 ch 3.8x stacked vs 3.4x per offset; 24 ch 4.0x vs 3.8x; 32 ch 3.5x vs 5.1x; 64 ch 4.0x vs
+#: 4.8x): few channels make many small products, whose fixed cost the stacking saves.
 STACKED_MAX_CHANNELS = 24
 METHODS = ("auto", "per_offset", "stacked")
 
