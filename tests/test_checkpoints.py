@@ -19,12 +19,7 @@ from udf_lib.evaluate import ZeroPredictor, evaluate_kitti2015, load_predictor
 from udf_lib.train_config import Phase, StageConfig, TrainConfig, config_to_dict
 
 
-@pytest.fixture(autouse=True, scope="module")
-def one_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 def tiny_config() -> TrainConfig:

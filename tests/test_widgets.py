@@ -98,14 +98,7 @@ def test_mask_iou():
 # the explorer (notebook 13)
 
 
-@pytest.fixture(scope="module", autouse=True)
-def one_thread():
-    # Images of 160 x 64: one thread is as fast as several on an idle machine and avoids the
-    # oversubscription of a shared one (there, 2 threads made this file 8x slower).
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 NO_NOISE = ExplorerNoise(flow_sigma=0.0, depth_sigma=0.0, pose_offset=(0.0,) * 6)

@@ -140,16 +140,17 @@ class TrainConfig:
         bf16: run the networks under bfloat16 autocast (CPU and CUDA); losses stay float32.
         channels_last: keep the networks' weights and the batches' images in the channels-last
             memory format (same numbers to float rounding; on this 2-core CPU a stage-3 step
-            is ~10% faster, ``benchmarks/train_step.py``). The tutorial preset turns it on.
+            is 13% faster, 0.93 vs 1.07 s: ``benchmarks/train_step.py --dtypes fp32,fp32_contiguous``). The tutorial preset turns it on.
         seed: seeds the initial weights, the data order and the augmentations.
         augment: the paper's left-right mirror swap and time-order swap, each with p = 0.5.
         time_swap_stages: the stages whose augmentation includes the time-order swap (paper:
             all). The tutorial preset keeps it for stage 1 only: with it, half of the pairs
             move forward and half backward, so the gradient of the photometric rigid loss on
             MotionNet's translation averages to zero until the network tells the two apart
-            from the images -- measured: after 1000 steps of stage 2 it still predicted
+            from the images -- measured once (a one-off check of that checkpoint, not a
+            repository command): after 1000 steps of stage 2 it still predicted
             ``t_z = 0.001 m`` (truth -1.0 m per frame) for every pair and ``l_rig^1`` had not
-            fallen (``RESULTS.md``, claims 1 and 2).
+            fallen (``RESULTS.md``, "What we changed" and claim 4).
         align_selection: the rigid alignment's region rule in stage 3 (``"paper"``/``"original"``).
         max_nonfinite: stop after this many consecutive non-finite losses (each is skipped).
     """
