@@ -19,9 +19,16 @@ import json
 from dataclasses import replace
 from pathlib import Path
 
-from udf_lib.train_config import TrainConfig, config_to_dict
+from udf_lib.train_config import Phase, StageConfig, TrainConfig, config_to_dict
 
 HERE = Path(__file__).resolve().parent
+
+#: Stage 1 of the ``tutorial`` preset when the recipe's results (``RESULTS.md``, the shipped
+#: checkpoints) were measured: 3000 steps, constant lr, float32. The preset's stage 1 has since
+#: been re-sized for the 10-minute target (cool-down, bf16 autocast); the recipe keeps the
+#: schedule its results came from.
+RECIPE_STAGE1 = StageConfig(3000, (Phase(0, 208, 64, 8), Phase(750, 416, 128, 4)), lr=1e-3,
+                            warmup_steps=20, val_every=250, checkpoint_every=100)
 
 
 def scaled(config: TrainConfig, factors: tuple[float, float, float]) -> TrainConfig:
@@ -34,7 +41,7 @@ def scaled(config: TrainConfig, factors: tuple[float, float, float]) -> TrainCon
 
 
 def main() -> None:
-    base = TrainConfig.preset("tutorial")
+    base = replace(TrainConfig.preset("tutorial"), stage1=RECIPE_STAGE1, bf16_stages=())
     full = replace(scaled(base, (2.0, 1.0, 1.2)), name="full_cpu").with_stage(1, steps=4500)
     stereo = replace(scaled(base, (2.0, 0.5, 1.2)), name="stereo_only",
                      loss=replace(base.loss, lambda_rig=0.0)).with_stage(1, steps=4500)

@@ -17,7 +17,9 @@ import pytest
 from udf_lib.cli import main
 
 SAMPLES = Path(__file__).resolve().parents[1] / "data_samples"
-DRIVE = "raw/2011_09_26/2011_09_26_drive_0001_sync"
+DRIVE = "raw/2011_09_26/2011_09_26_drive_{:04d}_sync"
+#: the eight training drives: drive d is rendered from seed 0 (d = 1) or d + 1, 25 frames each
+RAW_SEEDS = {1: 0, 2: 3, 3: 4, 4: 5, 5: 6, 6: 7, 7: 8, 8: 9}
 
 
 def _render(tmp_path: Path, *args: str) -> Path:
@@ -46,8 +48,11 @@ def test_sizes_and_counts():
     shipped = sorted((SAMPLES / "checkpoints").glob("*.pt"))
     assert [p.name for p in shipped] == ["stage1.pt", "stage2.pt", "stage3.pt", "stereo_only.pt"]
     assert sum(p.stat().st_size for p in shipped) <= 20 * 10 ** 6
-    for cam in ("image_02", "image_03"):
-        assert len(list((SAMPLES / DRIVE / cam / "data").glob("*.png"))) == 200
+    drives = sorted(p.name for p in (SAMPLES / "raw" / "2011_09_26").iterdir() if p.is_dir())
+    assert drives == [DRIVE.format(d).split("/")[-1] for d in RAW_SEEDS]
+    for d in RAW_SEEDS:
+        for cam in ("image_02", "image_03"):
+            assert len(list((SAMPLES / DRIVE.format(d) / cam / "data").glob("*.png"))) == 25
     for cam in ("image_2", "image_3"):
         assert len(list((SAMPLES / "kitti2015" / cam).glob("*_1[01].png"))) == 40
         assert len(list((SAMPLES / "odometry/sequences/00" / cam).glob("*.png"))) == 900
@@ -55,14 +60,16 @@ def test_sizes_and_counts():
         assert len(list((SAMPLES / "kitti2015" / folder).iterdir())) == 20, folder
 
 
-def test_raw_drive_reproduces(tmp_path):
-    out = _render(tmp_path, "raw", "--seed", "0", "--count", "200", "--only", "0,117,199")
-    for rel in ("2011_09_26/calib_cam_to_cam.txt",
-                "2011_09_26/2011_09_26_drive_0001_sync/image_02/timestamps.txt"):
+@pytest.mark.parametrize("drive,frames", [(1, (0, 24)), (8, (13,))])
+def test_raw_drives_reproduce(tmp_path, drive, frames):
+    out = _render(tmp_path, "raw", "--seed", str(RAW_SEEDS[drive]), "--count", "25",
+                  "--drive", str(drive), "--only", ",".join(map(str, frames)))
+    sync = DRIVE.format(drive).removeprefix("raw/")
+    for rel in ("2011_09_26/calib_cam_to_cam.txt", f"{sync}/image_02/timestamps.txt"):
         _same(SAMPLES / "raw" / rel, out / rel)
-    for i in (0, 117, 199):
+    for i in frames:
         for cam in ("image_02", "image_03"):
-            rel = f"2011_09_26/2011_09_26_drive_0001_sync/{cam}/data/{i:010d}.png"
+            rel = f"{sync}/{cam}/data/{i:010d}.png"
             _same(SAMPLES / "raw" / rel, out / rel)
 
 

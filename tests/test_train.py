@@ -44,8 +44,9 @@ def tiny_config(steps: int = 4, phases=((0, 64, 32, 2),), lr: float = 1e-3,
                 checkpoint_every: int = 100, **kw) -> TrainConfig:
     stage = StageConfig(steps, tuple(Phase(*p) for p in phases), lr=lr, val_every=0,
                         checkpoint_every=checkpoint_every)
+    # float32 everywhere unless a test asks (the preset's stage-1 bf16 would blur exact checks)
     return replace(TrainConfig.preset("tutorial"), size=(64, 32), network_width=0.25,
-                   stage1=stage, stage2=stage, stage3=stage, **kw)
+                   stage1=stage, stage2=stage, stage3=stage, **{"bf16_stages": (), **kw})
 
 
 def fixed_batch(size=(64, 32), n: int = 2) -> dict[str, torch.Tensor]:
@@ -172,6 +173,48 @@ def test_config_round_trip_and_presets():
     assert sched.lr_at(0) == pytest.approx(sched.lr / sched.warmup_steps)
     assert sched.lr_at(sched.warmup_steps) == sched.lr
     assert sched.phase_at(sched.phases[-1].start_step).width == 416
+
+
+def test_cooldown_falls_linearly_to_the_final_fraction_at_the_last_step():
+    sched = StageConfig(100, (Phase(0, 64, 32, 2),), lr=1e-3, warmup_steps=10,
+                        cooldown_steps=40, cooldown_factor=0.1)
+    assert sched.lr_at(0) == pytest.approx(1e-4)           # warm-up
+    assert sched.lr_at(59) == pytest.approx(1e-3)          # last constant step
+    assert sched.lr_at(60) == pytest.approx(1e-3 * (1 - 0.9 / 40))
+    assert sched.lr_at(79) == pytest.approx(1e-3 * (1 - 0.9 * 20 / 40))
+    assert sched.lr_at(99) == pytest.approx(1e-4)          # the final fraction
+    rates = [sched.lr_at(s) for s in range(60, 100)]
+    assert all(a > b for a, b in zip(rates, rates[1:]))
+    assert StageConfig(100, (Phase(0, 64, 32, 2),)).lr_at(99) == 1e-4   # default: constant
+    half = TrainConfig.preset("tutorial").with_stage(1, steps=100, cooldown_steps=40)
+    assert half.scaled_schedule(0.5).stage1.cooldown_steps == 20
+    with pytest.raises(ValueError, match="cooldown"):
+        StageConfig(10, (Phase(0, 64, 32, 2),), cooldown_steps=11)
+    with pytest.raises(ValueError, match="cooldown"):
+        StageConfig(10, (Phase(0, 64, 32, 2),), cooldown_factor=0.0)
+
+
+def test_bf16_stages_turn_autocast_on_per_stage(monkeypatch):
+    config = replace(tiny_config(steps=1), bf16=False, bf16_stages=(1,))
+    assert [config.uses_bf16(s) for s in (1, 2, 3)] == [True, False, False]
+    assert all(replace(config, bf16=True).uses_bf16(s) for s in (1, 2, 3))
+    with pytest.raises(ValueError, match="bf16_stages"):
+        replace(config, bf16_stages=(4,))
+    seen = []
+    real = train._autocast
+    monkeypatch.setattr(train, "_autocast", lambda device, enabled: seen.append(enabled)
+                        or real(device, enabled))
+    nets = train.build_networks(config)
+    batch = fixed_batch()
+    train.compute_stage_loss(nets, batch, 1, config)
+    train.compute_stage_loss(nets, batch, 2, config)
+    assert seen[0] is True and seen[1:] and not any(seen[1:])
+    # a CPU without bf16 matrix units stays in float32 unless bf16 is forced
+    monkeypatch.setattr(train, "native_bf16", lambda device: False)
+    seen.clear()
+    train.compute_stage_loss(nets, batch, 1, config)
+    train.compute_stage_loss(nets, batch, 1, replace(config, bf16=True))
+    assert seen == [False, True]
 
 
 def read_rows(path: Path) -> list[dict[str, str]]:

@@ -50,7 +50,7 @@ def demo_config(fast: bool = False) -> TrainConfig:
         return config
     stage = StageConfig(2, (Phase(0, 64, 32, 2),), lr=1e-3, val_every=0, checkpoint_every=2)
     return replace(config, name="tutorial (smoke)", size=(64, 32), network_width=0.25,
-                   stage1=stage, stage2=stage, stage3=stage)
+                   stage1=stage, stage2=stage, stage3=stage, bf16=False, bf16_stages=())
 
 
 def demo_data(out: Path, log: Callable[[str], None] = print) -> tuple[Path, Path]:

@@ -148,6 +148,19 @@ def _census_term(img1: Sequence[Tensor], img2: Sequence[Tensor], flows: Sequence
 # one training step
 
 
+def native_bf16(device: torch.device) -> bool:
+    """Whether ``device`` runs bfloat16 matrix products in hardware: CUDA with bf16 support, or
+    a CPU with AVX512-BF16 or AMX tiles. Elsewhere bf16 autocast is emulated and slower than
+    float32, so :attr:`TrainConfig.bf16_stages <udf_lib.train_config.TrainConfig>` leaves
+    such devices in float32 (``--bf16`` still forces it)."""
+    if device.type == "cuda":
+        return torch.cuda.is_bf16_supported()
+    if device.type == "cpu":
+        return any(getattr(torch.cpu, name, lambda: False)()
+                   for name in ("_is_avx512_bf16_supported", "_is_amx_tile_supported"))
+    return False
+
+
 def _autocast(device: torch.device, enabled: bool):
     return torch.autocast(device.type, dtype=torch.bfloat16, enabled=enabled)
 
@@ -160,7 +173,7 @@ def compute_stage_loss(nets: Networks, batch: Mapping[str, Tensor], stage: int,
                        config: TrainConfig) -> tuple[Tensor, dict[str, Tensor]]:
     """The loss of one training step of stage 1, 2 or 3 (see the module docstring).
 
-    The networks run under bfloat16 autocast when ``config.bf16``; their outputs are cast to
+    The networks run under bfloat16 autocast when ``config.uses_bf16(stage, native_bf16(device))``; their outputs are cast to
     float32 and the losses computed in float32.
 
     Args:
@@ -182,7 +195,8 @@ def compute_stage_loss(nets: Networks, batch: Mapping[str, Tensor], stage: int,
     device = L1.device
     cfg = config.loss
     p1, p2 = losses.image_pyramid(L1), losses.image_pyramid(L2)
-    with _autocast(device, config.bf16):
+    bf16 = config.uses_bf16(stage, native_bf16(device))
+    with _autocast(device, bf16):
         if stage == 2:
             with torch.no_grad():
                 f21 = nets.flow(L2, L1)
@@ -208,7 +222,7 @@ def compute_stage_loss(nets: Networks, batch: Mapping[str, Tensor], stage: int,
         return total, terms
     K = losses.intrinsics_pyramid(batch["K"].float())
     baseline = batch["baseline"].float()
-    with _autocast(device, config.bf16):
+    with _autocast(device, bf16):
         disp1 = nets.disp(L1, R1)
         pose = nets.pose(L1, L2)
     disp1 = _as_float(disp1)
@@ -218,7 +232,7 @@ def compute_stage_loss(nets: Networks, batch: Mapping[str, Tensor], stage: int,
     if stage == 2:
         return losses.stage2_loss(p1, pr1, p2, disp1, depth1, K, T12, visible, cfg)
     f12 = _as_float(f12)
-    with torch.no_grad(), _autocast(device, config.bf16):
+    with torch.no_grad(), _autocast(device, bf16):
         disp2 = nets.disp.left_disparity(L2, R2)[0].float()   # no right decoder needed
     depth2 = disparity_to_depth(disp2, K[0][:, 0, 0], baseline)
     T_refined, _ = refine_pose(depth1[0], depth2, T12, K[0], f12[0], visible[0],

@@ -8,12 +8,14 @@ Two presets, :meth:`TrainConfig.preset`:
   original ``main.py``), the paper's loss formulas (:class:`~udf_lib.losses.LossConfig`).
 * ``tutorial``: the same method sized for a 2-core laptop CPU: 416 x 128, the tutorial networks,
   and the levers that make it learn in class time, each a field below (resolution curriculum,
-  higher learning rate with a linear warm-up, larger batches at low resolution, loss on both flow
-  directions, optional census photometric term, optional bf16 autocast (``--bf16``: 2-2.5x
-  faster steps on CPUs with bf16 matrix units, but MotionNet's gradients overflowed in stage 2
-  in a smoke test; such steps are skipped). The loss uses the original
-  code's weighting of the flow smoothness (:meth:`LossConfig.original` -- the paper's formula
-  taken literally is 40x stronger and keeps the flow near zero at the start; see
+  higher learning rate with a linear warm-up and a linear cool-down, larger batches at low
+  resolution, loss on both flow directions, optional census photometric term, bf16 autocast).
+  Stage 1 is sized to take 10 minutes on this machine (``benchmarks/stage1_budget.py``), and runs
+  under bf16 autocast where the CPU has bf16 matrix units (:attr:`TrainConfig.bf16_stages`);
+  stages 2 and 3 stay float32 (``--bf16`` forces bf16 everywhere: 2-2.5x faster steps, but
+  MotionNet's gradients overflowed in stage 2 in a smoke test; such steps are skipped). The loss
+  uses the original code's weighting of the flow smoothness (:meth:`LossConfig.original` -- the
+  paper's formula taken literally is 40x stronger and keeps the flow near zero at the start; see
   ``benchmarks/train_step.py`` and the training report).
 
 Schedules are per stage (:class:`StageConfig`): a number of steps, the learning rate and its
@@ -76,6 +78,10 @@ class StageConfig:
         steps: optimizer steps of the stage (paper: about 200K).
         lr: Adam learning rate after the warm-up (paper: 1e-4, constant).
         warmup_steps: linear warm-up from ``lr / warmup_steps`` to ``lr`` (0: none, the paper).
+        cooldown_steps: over the last this many steps of the stage the rate falls linearly from
+            ``lr`` to ``lr * cooldown_factor`` (reached at the last step; 0: none, the paper's
+            constant rate).
+        cooldown_factor: the final fraction of ``lr`` at the end of the cool-down.
         phases: the resolution curriculum, :class:`Phase` tuples sorted by ``start_step``, the
             first at step 0.
         val_every: validate (and write ``best.pt`` when the score improves) every this many steps
@@ -89,11 +95,17 @@ class StageConfig:
     warmup_steps: int = 0
     val_every: int = 2500
     checkpoint_every: int = 2500
+    cooldown_steps: int = 0
+    cooldown_factor: float = 0.1
 
     def __post_init__(self) -> None:
         if self.steps < 1 or self.lr <= 0 or self.warmup_steps < 0:
             raise ValueError(f"StageConfig: steps >= 1, lr > 0 and warmup_steps >= 0 needed, "
                              f"got steps={self.steps}, lr={self.lr}, warmup={self.warmup_steps}")
+        if not 0 <= self.cooldown_steps <= self.steps or not 0 < self.cooldown_factor <= 1:
+            raise ValueError(f"StageConfig: 0 <= cooldown_steps <= steps and 0 < cooldown_factor"
+                             f" <= 1 needed, got cooldown_steps={self.cooldown_steps}, "
+                             f"cooldown_factor={self.cooldown_factor}, steps={self.steps}")
         if self.val_every < 0 or self.checkpoint_every < 1:
             raise ValueError("StageConfig: val_every must be >= 0 and checkpoint_every >= 1")
         phases = tuple(p if isinstance(p, Phase) else Phase(*p) for p in self.phases)
@@ -108,10 +120,17 @@ class StageConfig:
         return [p for p in self.phases if p.start_step <= step][-1]
 
     def lr_at(self, step: int) -> float:
-        """The learning rate of (0-based) step ``step``: linear warm-up, then constant."""
+        """The learning rate of (0-based) step ``step``: linear warm-up, constant, then the
+        linear cool-down of the last ``cooldown_steps`` steps (to ``lr * cooldown_factor`` at
+        step ``steps - 1``)."""
+        lr = self.lr
         if self.warmup_steps and step < self.warmup_steps:
-            return self.lr * (step + 1) / self.warmup_steps
-        return self.lr
+            lr = self.lr * (step + 1) / self.warmup_steps
+        into = step - (self.steps - self.cooldown_steps) + 1
+        if self.cooldown_steps and into > 0:
+            lr *= 1.0 - (1.0 - self.cooldown_factor) * min(into, self.cooldown_steps) \
+                / self.cooldown_steps
+        return lr
 
 
 def _single(steps: int, width: int, height: int, batch: int, **kw: Any) -> StageConfig:
@@ -137,7 +156,13 @@ class TrainConfig:
         census_weight: weight of a census-transform photometric term on the flow (UnFlow; not in
             the paper: 0). Added to stages 1 (both directions where enabled) and 3 (``F12``) as
             ``census`` (:func:`udf_lib.losses.census_loss`, summed over scales).
-        bf16: run the networks under bfloat16 autocast (CPU and CUDA); losses stay float32.
+        bf16: run the networks under bfloat16 autocast (CPU and CUDA) in every stage; losses
+            stay float32.
+        bf16_stages: stages that run under bfloat16 autocast where the device has native bf16
+            matrix units (CUDA; CPUs with AVX512-BF16 or AMX), even when ``bf16`` is off
+            (:meth:`uses_bf16`). The tutorial preset uses it for stage 1: on this machine's CPU
+            a stage-1 step at 416 x 128 takes 0.23 instead of 0.35 s (``runs`` of the 10-minute
+            target, ``log.csv`` medians), and the per-step learning curve is the same.
         channels_last: keep the networks' weights and the batches' images in the channels-last
             memory format (same numbers to float rounding; on this 2-core CPU a stage-3 step
             is 13% faster, 0.93 vs 1.07 s: ``benchmarks/train_step.py --dtypes fp32,fp32_contiguous``). The tutorial preset turns it on.
@@ -166,6 +191,7 @@ class TrainConfig:
     flow_both_directions: bool = False
     census_weight: float = 0.0
     bf16: bool = False
+    bf16_stages: tuple[int, ...] = ()
     channels_last: bool = False
     seed: int = 0
     augment: bool = True
@@ -178,10 +204,11 @@ class TrainConfig:
         if w % 8 or h % 8:
             raise ValueError(f"TrainConfig.size must be multiples of 8, got {self.size}")
         object.__setattr__(self, "size", (int(w), int(h)))
-        object.__setattr__(self, "time_swap_stages", tuple(int(s) for s in self.time_swap_stages))
-        if not set(self.time_swap_stages) <= set(STAGES):
-            raise ValueError(f"TrainConfig.time_swap_stages must be among {STAGES}, got "
-                             f"{self.time_swap_stages}")
+        for name in ("time_swap_stages", "bf16_stages"):
+            stages = tuple(int(s) for s in getattr(self, name))
+            object.__setattr__(self, name, stages)
+            if not set(stages) <= set(STAGES):
+                raise ValueError(f"TrainConfig.{name} must be among {STAGES}, got {stages}")
         if self.networks not in ("paper", "tutorial"):
             raise ValueError(f"TrainConfig.networks must be 'paper' or 'tutorial', got "
                              f"{self.networks!r}")
@@ -190,6 +217,12 @@ class TrainConfig:
         if self.align_selection not in ("paper", "original"):
             raise ValueError(f"TrainConfig.align_selection must be 'paper' or 'original', got "
                              f"{self.align_selection!r}")
+
+    def uses_bf16(self, stage: int, native: bool = True) -> bool:
+        """Whether ``stage`` runs its networks under bfloat16 autocast: always with ``bf16``;
+        for the stages in ``bf16_stages`` only where the device has ``native`` bf16 matrix
+        units (:func:`udf_lib.train.native_bf16`)."""
+        return self.bf16 or (native and stage in self.bf16_stages)
 
     def stage(self, stage: int) -> StageConfig:
         """The schedule of stage 1, 2 or 3."""
@@ -214,6 +247,7 @@ class TrainConfig:
                     phases.append(replace(p, start_step=start))
             return replace(s, steps=n, phases=tuple(phases),
                            warmup_steps=round(s.warmup_steps * factor),
+                           cooldown_steps=min(n, round(s.cooldown_steps * factor)),
                            val_every=max(1, round(s.val_every * factor)) if s.val_every else 0,
                            checkpoint_every=max(1, round(s.checkpoint_every * factor)))
         return replace(self, stage1=scale(self.stage1), stage2=scale(self.stage2),
@@ -233,16 +267,16 @@ class TrainConfig:
             # the batch, then the full tutorial size; lr 1e-3 with a 20-step warm-up (a 200-step
             # warm-up or lr 1e-4 stays at zero flow for the whole class).
             stage1 = StageConfig(
-                3000, (Phase(0, 208, 64, 8), Phase(750, 416, 128, 4)), lr=1e-3,
-                warmup_steps=20, val_every=250, checkpoint_every=100)
+                2500, (Phase(0, 208, 64, 8), Phase(750, 416, 128, 4)), lr=1e-3,
+                warmup_steps=20, val_every=250, checkpoint_every=100, cooldown_steps=1000)
             stage2 = StageConfig(1500, (Phase(0, 208, 64, 8), Phase(500, 416, 128, 4)),
                                  lr=2e-4, warmup_steps=50, val_every=250, checkpoint_every=100)
             stage3 = _single(1000, 416, 128, 4, lr=1e-4, warmup_steps=20, val_every=250,
                              checkpoint_every=100)
             return cls(name="tutorial", size=(416, 128), networks="tutorial", stage1=stage1,
                        stage2=stage2, stage3=stage3, loss=LossConfig.original(),
-                       flow_both_directions=False, bf16=False, channels_last=True,
-                       time_swap_stages=(1,))
+                       flow_both_directions=False, bf16=False, bf16_stages=(1,),
+                       channels_last=True, time_swap_stages=(1,))
         raise ValueError(f"unknown training preset {name!r}; expected one of {TRAIN_PRESETS}")
 
 

@@ -1,0 +1,178 @@
+"""Stage 1 in class time (issue 6, item 5): the real training command, one run per recipe.
+
+Every recipe is the ``tutorial`` preset with some fields of stage 1 changed, and a training
+set (:data:`DATA`: the shipped ``data_samples/raw`` -- eight 25-frame drives -- or a world
+rendered first, e.g. the single 200-frame drive shipped until session 3); each runs as
+
+    udf train --stage 1 --config RECIPE.json --minutes M --data DATA --out OUT/NAME
+
+in its own process, one after the other (so that every row gets the whole machine: run it on an
+idle machine, nothing else beside it -- two 2-thread jobs on 2 cores slow each other down 2-7x).
+The validation of ``udf train`` (every 250 steps and at the stop, EPE-noc of
+``data_samples/kitti2015``, 20 pairs) gives the learning curve. The time budget counts
+everything the command does (validation, checkpoints, data loading), as a class would wait for it.
+
+The table printed at the end: per recipe, the validation EPE-noc every 500 steps, the steps
+done (fewer than scheduled: the budget stopped it) and the best score (the checkpoint the next stage starts from); target:
+best EPE-noc <= half of zero flow's (6.79 / 2 = 3.39 on the shipped set).
+
+    python benchmarks/stage1_budget.py                       # all recipes, 10 minutes each
+    python benchmarks/stage1_budget.py --recipes tutorial --minutes 10
+    python benchmarks/stage1_budget.py --table-only          # re-print from OUT/*/stage1/val.csv
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import os
+import subprocess
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+from typing import Any, Callable
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from udf_lib.train_config import Phase, TrainConfig, config_to_dict  # noqa: E402
+
+#: EPE-noc of zero flow on data_samples/kitti2015 (``udf evaluate --baseline zero``).
+ZERO_EPE_NOC = 6.79
+
+
+#: Training data of the recipes: ``None`` is the shipped ``data_samples/raw``; otherwise the
+#: ``udf render raw`` arguments of each drive, rendered into ``OUT/data/NAME`` when missing.
+DATA: dict[str, list[list[str]] | None] = {
+    "shipped": None,
+    # the single 200-frame drive shipped until session 3 (seed 0)
+    "drive200": [["--seed", "0", "--count", "200", "--drive", "1"]],
+    # the training world of experiments/full_cpu.sh: 4 drives x 300 frames, seeds 10-13
+    "world1200": [["--seed", str(10 + d), "--count", "300", "--drive", str(1 + d)]
+                  for d in range(4)],
+}
+
+
+def _stage1(**changes: Any) -> Callable[[TrainConfig], TrainConfig]:
+    return lambda c: c.with_stage(1, **changes)
+
+
+def recipes() -> dict[str, tuple[str, Callable[[TrainConfig], TrainConfig], str]]:
+    """``name -> (what changes, config transform, data)``, each transform applied to the
+    tutorial preset, ``data`` a key of :data:`DATA`."""
+    short = (Phase(0, 208, 64, 8), Phase(750, 416, 128, 4))
+    long = (Phase(0, 208, 64, 8), Phase(1500, 416, 128, 4))
+    previous = dict(steps=3000, phases=short, lr=1e-3, cooldown_steps=0)
+    return {
+        "tutorial": ("the preset as shipped", lambda c: c, "shipped"),
+        "previous_fp32": ("session-2 preset: 3000 steps, constant lr, float32",
+                          lambda c: replace(c.with_stage(1, **previous), bf16_stages=()),
+                          "drive200"),
+        "previous_bf16": ("session-2 preset with bf16 autocast", _stage1(**previous),
+                          "drive200"),
+        "cooldown_drive200": ("the preset (bf16, 2500 steps, cool-down 1000) on the old drive",
+                              lambda c: c, "drive200"),
+        "long_lowres": ("208x64 for 1500 steps (not 750), 2700 steps, cool-down 900",
+                        _stage1(steps=2700, phases=long, cooldown_steps=900), "drive200"),
+        "lr2e-3": ("lr 2e-3 instead of 1e-3", _stage1(lr=2e-3), "drive200"),
+        "world1200": ("the preset on the 1200-frame world of experiments/full_cpu.sh",
+                      lambda c: c, "world1200"),
+    }
+
+
+def data_folder(key: str, out: Path) -> Path:
+    """The training folder of data ``key``, rendered first when it is not there yet."""
+    drives = DATA[key]
+    if drives is None:
+        return ROOT / "data_samples" / "raw"
+    folder = out / "data" / key
+    done = folder / ".done"
+    if not done.is_file():
+        for args in drives:
+            subprocess.run([sys.executable, "-m", "udf_lib.cli", "render", "raw", str(folder),
+                            "--size", "416x128", "--no-progress", *args], check=True, cwd=ROOT)
+        done.write_text("ok\n")
+    return folder
+
+
+def write_config(name: str, out: Path) -> Path:
+    _, transform, _ = recipes()[name]
+    config = transform(TrainConfig.preset("tutorial"))
+    path = out / f"{name}.json"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(config_to_dict(config), indent=1))
+    return path
+
+
+def run(name: str, out: Path, minutes: float) -> float:
+    """Train recipe ``name`` for ``minutes`` (the run stops at the budget or at the end of its
+    schedule, whichever comes first); returns the wall time in seconds."""
+    config = write_config(name, out)
+    data = data_folder(recipes()[name][2], out)
+    folder = out / name
+    if folder.exists():
+        raise SystemExit(f"{folder} exists: remove it or use --table-only")
+    cmd = [sys.executable, "-m", "udf_lib.cli", "train", "--stage", "1", "--config", str(config),
+           "--minutes", str(minutes), "--data", str(data), "--out", str(folder)]
+    print(f"$ {' '.join(cmd)}   (load {os.getloadavg()[0]:.2f})", flush=True)
+    t0 = time.monotonic()
+    with open(out / f"{name}.log", "w") as log:
+        subprocess.run(cmd, check=True, stdout=log, stderr=subprocess.STDOUT, cwd=ROOT)
+    return time.monotonic() - t0
+
+
+def table(out: Path, names: list[str]) -> str:
+    rows, steps_seen = [], set()
+    curves = {}
+    for name in names:
+        path = out / name / "stage1" / "val.csv"
+        if not path.is_file():
+            continue
+        with open(path, newline="") as f:
+            curve = [(int(r["step"]), float(r["flow.epe_noc"])) for r in csv.DictReader(f)]
+        curves[name] = curve
+        steps_seen.update(s for s, _ in curve if s % 500 == 0)
+    cols = sorted(steps_seen)
+    head = ("| recipe | change | data | " + " | ".join(f"step {s}" for s in cols)
+            + " | steps done / scheduled | best EPE-noc | vs target 3.39 |")
+    rows.append(head)
+    rows.append("|" + "---|" * (len(cols) + 6))
+    for name, curve in curves.items():
+        at = dict(curve)
+        scheduled = recipes()[name][1](TrainConfig.preset("tutorial")).stage1.steps
+        best = min(v for _, v in curve)
+        rows.append(f"| {name} | {recipes()[name][0]} | {recipes()[name][2]} | "
+                    + " | ".join(f"{at[s]:.2f}" if s in at else "" for s in cols)
+                    + f" | {curve[-1][0]} / {scheduled} | {best:.2f} | "
+                    + ("met" if best <= ZERO_EPE_NOC / 2 else f"missed by {best - ZERO_EPE_NOC / 2:.2f}")
+                    + " |")
+    return "\n".join(rows)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--recipes", default="all", help="comma-separated names, or all")
+    parser.add_argument("--minutes", type=float, default=10.0)
+    parser.add_argument("--out", type=Path, default=ROOT / "runs" / "stage1_budget")
+    parser.add_argument("--table-only", action="store_true")
+    parser.add_argument("--list", action="store_true")
+    args = parser.parse_args()
+    known = recipes()
+    if args.list:
+        for name, (what, _, data) in known.items():
+            print(f"{name:18s} {data:10s} {what}")
+        return
+    names = list(known) if args.recipes == "all" else args.recipes.split(",")
+    unknown = [n for n in names if n not in known]
+    if unknown:
+        raise SystemExit(f"unknown recipes {unknown}; --list shows them")
+    if not args.table_only:
+        for name in names:
+            wall = run(name, args.out, args.minutes)
+            print(f"  {name}: {wall / 60:.1f} min", flush=True)
+    print(table(args.out, names))
+
+
+if __name__ == "__main__":
+    main()
