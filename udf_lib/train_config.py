@@ -161,8 +161,10 @@ class TrainConfig:
         bf16_stages: stages that run under bfloat16 autocast where the device has native bf16
             matrix units (CUDA; CPUs with AVX512-BF16 or AMX), even when ``bf16`` is off
             (:meth:`uses_bf16`). The tutorial preset uses it for stage 1: on this machine's CPU
-            a stage-1 step at 416 x 128 takes 0.23 instead of 0.35 s (``runs`` of the 10-minute
-            target, ``log.csv`` medians), and the per-step learning curve is the same.
+            a stage-1 step at 416 x 128, batch 4, takes 0.220 s instead of 0.337 s
+            (``benchmarks/README.md``, ``train_step.py``), and the validation curve per step
+            is the same within noise (``benchmarks/stage1_budget.py``, ``previous_fp32`` vs
+            ``previous_bf16``).
         channels_last: keep the networks' weights and the batches' images in the channels-last
             memory format (same numbers to float rounding; on this 2-core CPU a stage-3 step
             is 13% faster, 0.93 vs 1.07 s: ``benchmarks/train_step.py --dtypes fp32,fp32_contiguous``). The tutorial preset turns it on.
@@ -262,10 +264,12 @@ class TrainConfig:
             return cls(name="paper", size=(w, h), networks="paper", stage1=stage, stage2=stage,
                        stage3=stage, loss=LossConfig())
         if name == "tutorial":
-            # Stage 1 (levers measured by benchmarks/convergence.py, see its table): about the
-            # first 5 minutes at half resolution (motions halved, steps ~4x cheaper) with twice
+            # Stage 1 (levers measured by benchmarks/convergence.py and stage1_budget.py): the
+            # first 750 steps at half resolution (motions halved, steps ~4x cheaper) with twice
             # the batch, then the full tutorial size; lr 1e-3 with a 20-step warm-up (a 200-step
-            # warm-up or lr 1e-4 stays at zero flow for the whole class).
+            # warm-up or lr 1e-4 stays at zero flow for the whole class), a linear cool-down
+            # over the last 1000 steps, bf16 autocast: 2500 steps in ~10 minutes on 2 cores.
+            # (1500 steps at half resolution, or lr 2e-3, were worse in 10 minutes.)
             stage1 = StageConfig(
                 2500, (Phase(0, 208, 64, 8), Phase(750, 416, 128, 4)), lr=1e-3,
                 warmup_steps=20, val_every=250, checkpoint_every=100, cooldown_steps=1000)
