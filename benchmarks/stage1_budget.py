@@ -38,7 +38,8 @@ sys.path.insert(0, str(ROOT))
 
 from udf_lib.train_config import Phase, TrainConfig, config_to_dict  # noqa: E402
 
-#: EPE-noc of zero flow on data_samples/kitti2015 (``udf evaluate --baseline zero``).
+#: EPE-noc of zero flow on data_samples/kitti2015
+#: (``udf evaluate --method zero --data data_samples/kitti2015``).
 ZERO_EPE_NOC = 6.79
 
 

@@ -49,8 +49,9 @@ def demo_config(fast: bool = False) -> TrainConfig:
     if not fast:
         return config
     stage = StageConfig(2, (Phase(0, 64, 32, 2),), lr=1e-3, val_every=0, checkpoint_every=2)
+    # float32 throughout: bf16 autocast brings nothing on such small tensors
     return replace(config, name="tutorial (smoke)", size=(64, 32), network_width=0.25,
-                   stage1=stage, stage2=stage, stage3=stage, bf16=False, bf16_stages=())
+                   stage1=stage, stage2=stage, stage3=stage, bf16_stages=())
 
 
 def demo_data(out: Path, log: Callable[[str], None] = print) -> tuple[Path, Path]:

@@ -158,6 +158,24 @@ class _Layout:
         self.valid(full).copy_(grad)
         return banded
 
+    def add_windows(self, grad_z2: Tensor, grad_w: Tensor, k: int) -> None:
+        """Add the ``(M, (band + 2 rx) C)`` window gradients of vertical offset index ``k`` onto
+        canvas 2's gradient: the first ``band`` pixels of the windows tile the rows without
+        overlap, the last ``2 rx`` overlap the next band."""
+        flat = grad_z2.view(-1)
+        head, tail = self.band * self.c, 2 * self.rx * self.c
+        start = k * self.wq * self.c
+        flat[start:start + self.bands * head].view(self.bands, head).add_(grad_w[:, :head])
+        if tail:
+            flat.as_strided((self.bands, tail), (head, 1), start + head).add_(grad_w[:, head:])
+
+    def feature_gradients(self, grad_z1: Tensor, grad_z2: Tensor) -> tuple[Tensor, Tensor]:
+        """``(B, C, H, W)`` gradients of ``f1`` and ``f2`` from those of the canvases (the mean
+        over the ``C`` feature channels of the forward pass)."""
+        h, w, rx, ry, scale = self.h, self.w, self.rx, self.ry, 1.0 / self.c
+        return (grad_z1[:, :h, :w].permute(0, 3, 1, 2) * scale,
+                grad_z2[:, ry:ry + h, rx:rx + w].permute(0, 3, 1, 2) * scale)
+
 
 class _BandedCostVolume(torch.autograd.Function):
     """Row-band matrix-product cost volume with a hand-written backward (see module docstring)."""
@@ -168,11 +186,10 @@ class _BandedCostVolume(torch.autograd.Function):
         lay = _Layout(f1.shape, radius_x, radius_y, band)
         z1, z2 = lay.canvases(f1, f2)
         a = lay.rows1(z1)
-        ny, nx = 2 * radius_y + 1, 2 * radius_x + 1
-        full, banded = lay.volume_buffer(f1, ny * nx)
-        out = banded.view(lay.bands, lay.band, ny, nx)
+        full, banded = lay.volume_buffer(f1, lay.ny * lay.nx)
+        out = banded.view(lay.diagonals_shape)
         corr = a.new_empty(lay.bands, lay.band, lay.window)
-        for k in range(ny):
+        for k in range(lay.ny):
             torch.bmm(a, lay.windows2(z2, k).transpose(1, 2), out=corr)
             out[:, :, k] = lay.diagonals(corr)
         banded.mul_(1.0 / lay.c)
@@ -184,30 +201,20 @@ class _BandedCostVolume(torch.autograd.Function):
     def backward(ctx, grad: Tensor):  # type: ignore[override]
         z1, z2 = ctx.saved_tensors
         lay: _Layout = ctx.layout
-        ny, nx = 2 * lay.ry + 1, 2 * lay.rx + 1
-        g = lay.banded_gradient(grad.to(z1.dtype)).view(lay.bands, lay.band, ny, nx)
+        g = lay.banded_gradient(grad.to(z1.dtype)).view(lay.diagonals_shape)
         a = lay.rows1(z1)
         grad_z1 = torch.empty_like(z1)
         grad_a = lay.rows1(grad_z1)
         grad_z2 = torch.zeros_like(z2)
-        flat2 = grad_z2.view(-1)
         corr = a.new_zeros(lay.bands, lay.band, lay.window)
-        head = lay.band * lay.c
-        tail = 2 * lay.rx * lay.c
-        for k in range(ny):
+        for k in range(lay.ny):
             lay.diagonals(corr).copy_(g[:, :, k])
             if k == 0:
                 torch.bmm(corr, lay.windows2(z2, k), out=grad_a)
             else:
                 grad_a.baddbmm_(corr, lay.windows2(z2, k))
-            gw = torch.bmm(corr.transpose(1, 2), a).view(lay.bands, -1)
-            start = k * lay.wq * lay.c
-            flat2[start:start + lay.bands * head].view(lay.bands, head).add_(gw[:, :head])
-            if tail:
-                flat2.as_strided((lay.bands, tail), (head, 1), start + head).add_(gw[:, head:])
-        scale = 1.0 / lay.c
-        grad_f1 = grad_z1[:, :lay.h, :lay.w].permute(0, 3, 1, 2) * scale
-        grad_f2 = grad_z2[:, lay.ry:lay.ry + lay.h, lay.rx:lay.rx + lay.w].permute(0, 3, 1, 2) * scale
+            lay.add_windows(grad_z2, torch.bmm(corr.transpose(1, 2), a).view(lay.bands, -1), k)
+        grad_f1, grad_f2 = lay.feature_gradients(grad_z1, grad_z2)
         return grad_f1, grad_f2, None, None, None
 
 
@@ -238,20 +245,10 @@ class _StackedCostVolume(torch.autograd.Function):
         grad_z1 = torch.zeros_like(z1)
         torch.bmm(corr, windows, out=lay.rows1(grad_z1))
         grad_w = torch.bmm(corr.transpose(1, 2), a).view(lay.bands, lay.ny, lay.window * lay.c)
-        # scatter the window gradients back onto canvas 2: per vertical offset, the first `band`
-        # pixels of the windows tile the rows without overlap, the last 2 rx overlap the next band
         grad_z2 = torch.zeros_like(z2)
-        flat2 = grad_z2.view(-1)
-        head, tail = lay.band * lay.c, 2 * lay.rx * lay.c
         for k in range(lay.ny):
-            start = k * lay.wq * lay.c
-            flat2[start:start + lay.bands * head].view(lay.bands, head).add_(grad_w[:, k, :head])
-            if tail:
-                flat2.as_strided((lay.bands, tail), (head, 1), start + head).add_(
-                    grad_w[:, k, head:])
-        scale = 1.0 / lay.c
-        grad_f1 = grad_z1[:, :lay.h, :lay.w].permute(0, 3, 1, 2) * scale
-        grad_f2 = grad_z2[:, lay.ry:lay.ry + lay.h, lay.rx:lay.rx + lay.w].permute(0, 3, 1, 2) * scale
+            lay.add_windows(grad_z2, grad_w[:, k], k)
+        grad_f1, grad_f2 = lay.feature_gradients(grad_z1, grad_z2)
         return grad_f1, grad_f2, None, None, None
 
 
