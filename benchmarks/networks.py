@@ -8,10 +8,10 @@ Prints, in one run:
 * the achieved forward GFLOP/s (FLOPs counted with ``torch.utils.flop_counter``) divided by the
   GFLOP/s of a large plain 3x3 convolution measured in the same run (the machine's practical
   limit for that dtype and layout);
-* the fast cost volume's forward+backward speed-up over the shift-loop reference on the level-2
-  and level-3 feature maps of a 416 x 128 input.
+* the fast cost volume's forward and forward+backward speed-up over the shift-loop reference on
+  the level-2 and level-3 feature maps of a 416 x 128 input (``--tiles``: for each tile size).
 
-Usage: ``python benchmarks/networks.py [--reps N] [--paper-reps N] [--cost-volume-only]``. The machine is shared, so
+Usage: ``python benchmarks/networks.py [--reps N] [--paper-reps N] [--cost-volume-only [--tiles]]``. The machine is shared, so
 compare numbers from one run only, and note the load (``uptime``).
 """
 from __future__ import annotations
@@ -109,40 +109,79 @@ def network_rows(reps: int, paper_reps: int, peaks: dict[str, float]) -> list[st
     return rows
 
 
-def cost_volume_rows(reps: int) -> list[str]:
-    """Forward+backward of each kernel against the loop, best of ``reps`` (at least 20: a few
-    milliseconds each, and single runs vary by 2x on a shared machine)."""
+#: (label, channels, h, w, radius_y): the level-2 / level-3 maps of a 416 x 128 input, batch 4
+COST_VOLUME_CASES = [("level 2, tutorial (12 ch)", 12, 32, 104, 4),
+                     ("level 2, paper (32 ch)", 32, 32, 104, 4),
+                     ("level 3, tutorial (24 ch)", 24, 16, 52, 4),
+                     ("level 3, paper (64 ch)", 64, 16, 52, 4),
+                     ("level 2, 1-D, tutorial (12 ch)", 12, 32, 104, 0)]
+#: tiles tried by ``--tiles`` (2-D search / 1-D search)
+TILES_2D = [(4, 4), (8, 4), (4, 8), (2, 8), (8, 8)]
+TILES_1D = [(1, 8), (1, 16), (1, 26), (2, 8)]
+
+
+def _cost_volume_timer(c: int, h: int, w: int, ry: int, reps: int):
+    """``time(fn, backward)``: best time of ``fn(f1, f2, 4, ry)``, with the backward of a fixed
+    random upstream gradient when ``backward`` (a decoder's gradient is a full tensor)."""
+    torch.manual_seed(0)
+    f1 = torch.randn(4, c, h, w, requires_grad=True)
+    f2 = torch.randn(4, c, h, w, requires_grad=True)
+    grad = torch.randn(4, (2 * ry + 1) * 9, h, w)
+
+    def time_it(fn: Callable, backward: bool) -> float:
+        def run() -> None:
+            if backward:
+                fn(f1, f2, 4, ry).backward(grad)
+            else:
+                with torch.no_grad():
+                    fn(f1, f2, 4, ry)
+        return best_time(run, reps)
+    return time_it
+
+
+def cost_volume_rows(reps: int, rounds: int = 3) -> list[str]:
+    """Forward and forward+backward of the production kernel against the loop: best of ``reps``
+    (at least 20: a few milliseconds each) in each of ``rounds`` alternating rounds, so that a
+    busy spell of the shared machine hits both."""
     reps = max(reps, 20)
     rows = []
-    # (label, channels, h, w, radius_y): level 2 / 3 maps of a 416 x 128 input, batch 4
-    cases = [("level 2, tutorial (12 ch)", 12, 32, 104, 4), ("level 2, paper (32 ch)", 32, 32, 104, 4),
-             ("level 3, tutorial (24 ch)", 24, 16, 52, 4), ("level 3, paper (64 ch)", 64, 16, 52, 4),
-             ("level 2, 1-D, tutorial (12 ch)", 12, 32, 104, 0)]
-    for label, c, h, w, ry in cases:
-        f1 = torch.randn(4, c, h, w, requires_grad=True)
-        f2 = torch.randn(4, c, h, w, requires_grad=True)
-        times = {}
-        kernels = {"reference": cost_volume_reference,
-                   "per_offset": lambda a, b, rx, ry_: cost_volume(a, b, rx, ry_, method="per_offset"),
-                   "stacked": lambda a, b, rx, ry_: cost_volume(a, b, rx, ry_, method="stacked"),
-                   "auto": cost_volume}
-        for name, fn in kernels.items():
-            def run() -> None:
-                fn(f1, f2, 4, ry).sum().backward()
-            times[name] = best_time(run, reps)
-        ref = times["reference"]
-        rows.append(f"| {label} | {ref * 1e3:.1f} | " + " | ".join(
-            f"{times[k] * 1e3:.1f} ({ref / times[k]:.1f}x)" for k in ("per_offset", "stacked", "auto"))
-            + " |")
+    for label, c, h, w, ry in COST_VOLUME_CASES:
+        time_it = _cost_volume_timer(c, h, w, ry, reps)
+        best = {}
+        for _ in range(rounds):
+            for name, fn in (("reference", cost_volume_reference), ("production", cost_volume)):
+                for backward in (False, True):
+                    t = time_it(fn, backward)
+                    best[name, backward] = min(best.get((name, backward), t), t)
+        fwd = best["reference", False] / best["production", False]
+        fb = best["reference", True] / best["production", True]
+        rows.append(f"| {label} | {best['reference', False] * 1e3:.2f} | "
+                    f"{best['production', False] * 1e3:.2f} ({fwd:.1f}x) | "
+                    f"{best['reference', True] * 1e3:.2f} | "
+                    f"{best['production', True] * 1e3:.2f} ({fb:.1f}x) |")
         print(rows[-1], flush=True)
     return rows
 
 
 def _cost_volume_table(reps: int) -> None:
-    print("\n| cost volume, fwd+bwd, batch 4 | loop reference ms | per-offset ms (speed-up) | "
-          "stacked ms (speed-up) | production = auto ms (speed-up) |")
+    print("\n| cost volume, batch 4 | loop fwd ms | production fwd ms (speed-up) | "
+          "loop fwd+bwd ms | production fwd+bwd ms (speed-up) |")
     print("|---|---|---|---|---|")
     cost_volume_rows(reps)
+
+
+def _tile_table(reps: int) -> None:
+    """Forward+backward of the production kernel for each tile size (the choice of
+    ``default_tile``), against the loop."""
+    print("\n| cost volume, fwd+bwd, batch 4 | tile | loop ms | production ms (speed-up) |")
+    print("|---|---|---|---|")
+    for label, c, h, w, ry in COST_VOLUME_CASES:
+        time_it = _cost_volume_timer(c, h, w, ry, max(reps, 20))
+        ref = time_it(cost_volume_reference, True)
+        for th, tw in TILES_2D if ry else TILES_1D:
+            t = time_it(lambda a, b, rx, r, tile=(th, tw): cost_volume(a, b, rx, r, tile=tile), True)
+            print(f"| {label} | {th}x{tw} | {ref * 1e3:.2f} | {t * 1e3:.2f} ({ref / t:.1f}x) |",
+                  flush=True)
 
 
 def main() -> None:
@@ -150,10 +189,14 @@ def main() -> None:
     parser.add_argument("--reps", type=int, default=5, help="repetitions at 416 x 128")
     parser.add_argument("--paper-reps", type=int, default=1, help="repetitions at 832 x 256")
     parser.add_argument("--cost-volume-only", action="store_true", help="only the cost volumes")
+    parser.add_argument("--tiles", action="store_true",
+                        help="with --cost-volume-only: also time each tile size")
     args = parser.parse_args()
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, load {os.getloadavg()}")
     if args.cost_volume_only:
         _cost_volume_table(args.reps)
+        if args.tiles:
+            _tile_table(args.reps)
         return
     peaks = {mode: conv_peak(mode, args.reps) for mode in MODES}
     print("plain 3x3 conv 64->64, 4x64x64x208, forward GFLOP/s: "

@@ -1,4 +1,4 @@
-"""udf_lib.models.cost_volume: the fast banded cost volume against the shift-loop reference
+"""udf_lib.models.cost_volume: the fast tiled cost volume against the shift-loop reference
 (values and gradients), and both against hand-computed dot products and known shifts."""
 import importlib
 
@@ -18,14 +18,16 @@ def _features(b, c, h, w, dtype, seed=0):
     return f1, f2
 
 
+TILES = [None, (1, 1), (4, 4), (1, 8), (3, 5), (8, 8)]  # None: default_tile
+
+
 @pytest.mark.parametrize("dtype", DTYPES)
 @pytest.mark.parametrize("radii", RADII)
-@pytest.mark.parametrize("band", [1, 5, 16])
-@pytest.mark.parametrize("method", ["per_offset", "stacked", "auto"])
-def test_fast_matches_reference_values_and_gradients(dtype, radii, band, method):
+@pytest.mark.parametrize("tile", TILES)
+def test_fast_matches_reference_values_and_gradients(dtype, radii, tile):
     rx, ry = radii
     f1, f2 = _features(3, 6, 9, 23, dtype)
-    fast = cost_volume(f1, f2, rx, ry, band=band, method=method)
+    fast = cost_volume(f1, f2, rx, ry, tile=tile)
     ref = cost_volume_reference(f1, f2, rx, ry)
     assert fast.shape == ref.shape == (3, (2 * rx + 1) * (2 * ry + 1), 9, 23)
     assert fast.dtype == dtype
@@ -35,6 +37,50 @@ def test_fast_matches_reference_values_and_gradients(dtype, radii, band, method)
     g_ref = torch.autograd.grad(ref, (f1, f2), grad)
     for a, b in zip(g_fast, g_ref):
         torch.testing.assert_close(a, b, atol=1e-5, rtol=0)
+
+
+@pytest.mark.parametrize("chunk", [50, 3000, 1 << 30])
+def test_chunked_backward_matches_reference(monkeypatch, chunk):
+    """The backward works in cache-sized chunks (rows of tiles, or whole images): any chunk
+    size gives the reference gradients, including chunks smaller than one row of tiles."""
+    cv = importlib.import_module("udf_lib.models.cost_volume")
+    monkeypatch.setattr(cv, "CHUNK_ELEMENTS", chunk)
+    f1, f2 = _features(3, 5, 10, 17, torch.float64)
+    ref = cost_volume_reference(f1, f2)
+    grad = torch.randn_like(ref)
+    g_fast = torch.autograd.grad(cv.cost_volume(f1, f2), (f1, f2), grad)
+    g_ref = torch.autograd.grad(ref, (f1, f2), grad)
+    for a, b in zip(g_fast, g_ref):
+        torch.testing.assert_close(a, b, atol=1e-10, rtol=0)
+
+
+def test_layout_of_outputs_and_gradients():
+    """NCHW out (what the decoder concatenates with NCHW features), NCHW gradients in; the
+    upstream gradient may have any strides (an expanded one from ``.sum()``, a channel slice
+    of a concatenation)."""
+    f1, f2 = _features(2, 8, 8, 12, torch.float32)
+    fast = cost_volume(f1, f2)
+    assert fast.is_contiguous()
+    fast.sum().backward()
+    g_ref = torch.autograd.grad(cost_volume_reference(f1, f2).sum(), (f1, f2))
+    for a, b in zip((f1.grad, f2.grad), g_ref):
+        assert a.is_contiguous()
+        torch.testing.assert_close(a, b, atol=1e-5, rtol=0)
+    big = torch.randn(2, 100, 8, 12)
+    sliced = big[:, 10:91]  # a channel slice, as the backward of torch.cat gives
+    g_fast = torch.autograd.grad(cost_volume(f1, f2), (f1, f2), sliced)
+    g_ref = torch.autograd.grad(cost_volume_reference(f1, f2), (f1, f2), sliced)
+    for a, b in zip(g_fast, g_ref):
+        torch.testing.assert_close(a, b, atol=1e-5, rtol=0)
+
+
+def test_only_the_needed_gradient():
+    f1, f2 = _features(2, 4, 6, 9, torch.float64)
+    f2_fixed = f2.detach()
+    ref = cost_volume_reference(f1, f2_fixed)
+    (g_ref,) = torch.autograd.grad(ref.square().sum(), f1)
+    (g_fast,) = torch.autograd.grad(cost_volume(f1, f2_fixed).square().sum(), f1)
+    torch.testing.assert_close(g_fast, g_ref, atol=1e-10, rtol=0)
 
 
 def test_reference_matches_explicit_dot_products():
@@ -70,24 +116,10 @@ def test_1d_is_the_middle_row_of_2d():
     torch.testing.assert_close(cost_volume_1d(f1, f2), full[:, 36:45])
 
 
-@pytest.mark.parametrize("method", ["per_offset", "stacked"])
-def test_gradcheck_float64(method):
+@pytest.mark.parametrize("tile", [(4, 4), (1, 3), (2, 5)])
+def test_gradcheck_float64(tile):
     f1, f2 = _features(2, 3, 4, 6, torch.float64)
-    assert torch.autograd.gradcheck(lambda a, b: cost_volume(a, b, 2, 1, band=4, method=method),
-                                    (f1, f2))
-
-
-def test_auto_picks_the_stacked_kernel_for_few_channels(monkeypatch):
-    cv = importlib.import_module("udf_lib.models.cost_volume")
-    used = []
-    for name in ("_StackedCostVolume", "_BandedCostVolume"):
-        kernel = getattr(cv, name)
-        monkeypatch.setattr(kernel, "apply", lambda *a, _n=name, _f=kernel.apply:
-                            used.append(_n) or _f(*a))
-    for c in (cv.STACKED_MAX_CHANNELS, cv.STACKED_MAX_CHANNELS + 1):
-        f1, f2 = _features(1, c, 5, 7, torch.float32)
-        cv.cost_volume(f1, f2)
-    assert used == ["_StackedCostVolume", "_BandedCostVolume"]
+    assert torch.autograd.gradcheck(lambda a, b: cost_volume(a, b, 2, 1, tile=tile), (f1, f2))
 
 
 def test_non_contiguous_and_channels_last_inputs():
@@ -118,5 +150,7 @@ def test_bad_input_raises():
         cost_volume(f1, f2[:, :1])
     with pytest.raises(ValueError, match="radii"):
         cost_volume(f1, f2, -1, 2)
-    with pytest.raises(ValueError, match="method"):
-        cost_volume(f1, f2, method="fft")
+    with pytest.raises(ValueError, match="tile"):
+        cost_volume(f1, f2, tile=(0, 4))
+    with pytest.raises(ValueError, match="tile"):
+        cost_volume(f1, f2, tile=(4,))

@@ -14,37 +14,41 @@ Two implementations compute the same numbers:
 
 * :func:`cost_volume_reference` loops over the shifts of a zero-padded ``f2`` (the obvious code,
   kept as the reference the tests compare against);
-* :func:`cost_volume` (production) is a row-band batched matrix product with a hand-written
-  backward. Both maps are copied once into channels-last "canvases" whose rows are cut into bands
-  of ``band`` pixels. The ``band + 2 rx`` candidate pixels of ``f2`` for one band of ``f1`` are then
-  a plain strided view (no copy), so one ``bmm`` per vertical offset gives every
-  ``band x (band + 2 rx)`` dot product, and the ``2 rx + 1`` wanted ones lie on the diagonals,
-  read with another strided view. The backward pass is the transpose: the gradient is written
-  onto those diagonals of a zero matrix and two ``bmm`` per offset give both feature gradients.
-  With few channels (``method="stacked"``, chosen automatically up to
-  :data:`STACKED_MAX_CHANNELS`) one copy stacks the windows of all ``2 ry + 1`` offsets so that
-  a single ``bmm`` (forward) and two (backward) do the work: fewer, larger products.
+* :func:`cost_volume` (production) is a tiled batched matrix product with a hand-written backward.
+  The map is cut into tiles of ``th x tw`` pixels (4 x 4 for the 2-D volume, 1 x 8 for the 1-D
+  one). Every pixel of a tile looks at candidates inside one ``(th + 2 ry) x (tw + 2 rx)`` window
+  of the zero-padded ``f2``, so one ``bmm`` of the tile's ``(th tw, C)`` features against the
+  window's ``(L, C)`` features, ``L = (th + 2 ry)(tw + 2 rx)``, gives every dot product needed,
+  and the ``(2 ry + 1)(2 rx + 1)`` wanted ones of each pixel lie on a strided "diagonal" view of
+  that product, read straight into the NCHW output. The backward pass is the transpose: the
+  gradient is written onto those diagonals of a zero matrix ``G``; ``G @ windows`` gives the
+  gradient of ``f1``, and ``G^T @ tile`` the gradients of the windows, added back onto the padded
+  map of ``f2`` in ``ceil((th + 2 ry) / th) * ceil((tw + 2 rx) / tw)`` block-shifted adds.
+  A 4 x 4 tile computes 144 products per pixel for the 81 wanted (a 1 x 16 band, 216).
   See ``benchmarks/networks.py`` for its speed against the loop.
 """
 from __future__ import annotations
+
+from typing import Optional
 
 import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-__all__ = ["cost_volume", "cost_volume_reference", "cost_volume_1d", "SEARCH_RADIUS", "METHODS",
-           "STACKED_MAX_CHANNELS"]
+__all__ = ["cost_volume", "cost_volume_reference", "cost_volume_1d", "SEARCH_RADIUS",
+           "default_tile"]
 
 #: Search radius of the original code (``d = 4``): a 9 x 9 window for flow, 9 pixels for disparity.
 SEARCH_RADIUS = 4
-#: Width of the row bands of the fast cost volume (pixels of ``f1`` per matrix product).
-BAND = 16
-#: ``method="auto"`` stacks the vertical offsets into one product up to this many channels
-#: (``benchmarks/README.md``: 2 threads, 416x128, batch 4, fwd+bwd vs the loop, best of 20:
-#: 12 ch 3.8x stacked vs 3.4x per offset; 24 ch 4.0x vs 3.8x; 32 ch 3.5x vs 5.1x; 64 ch 4.0x vs
-#: 4.8x): few channels make many small products, whose fixed cost the stacking saves.
-STACKED_MAX_CHANNELS = 24
-METHODS = ("auto", "per_offset", "stacked")
+#: Entries of the tile-by-window product computed at once (2 MB in float32: it stays in cache).
+CHUNK_ELEMENTS = 1 << 19
+
+
+def default_tile(radius_y: int) -> tuple[int, int]:
+    """Tile ``(th, tw)`` of :func:`cost_volume`: 4 x 4 pixels for a 2-D search, a 1 x 8 band for
+    a horizontal one (``python benchmarks/networks.py --cost-volume-only --tiles``: the fastest
+    or within noise of it at 12 to 64 channels, 2 threads, 416 x 128 input, batch 4)."""
+    return (4, 4) if radius_y > 0 else (1, 8)
 
 
 def _check_features(f1: Tensor, f2: Tensor, radius_x: int, radius_y: int) -> None:
@@ -76,216 +80,196 @@ def cost_volume_reference(f1: Tensor, f2: Tensor, radius_x: int = SEARCH_RADIUS,
     return torch.stack(costs, dim=1)
 
 
-class _Layout:
-    """Geometry of the banded canvases for one input shape (all sizes in elements of a canvas).
+class _Tiles:
+    """Geometry of the tiling for one input shape (sizes in pixels unless stated).
 
-    Canvas 1 holds ``f1`` at rows ``0..H-1``, columns ``0..W-1``; canvas 2 holds ``f2`` at rows
-    ``ry..ry+H-1``, columns ``rx..rx+W-1``; both are zero elsewhere and have ``H + 2 ry + 1`` rows
-    of ``Wq`` columns (``Wq >= W + 2 rx``, a multiple of the band). Band ``m`` of canvas 1 (flat
-    pixels ``m*band .. m*band+band-1``) meets, for the vertical offset index ``k``, the
-    ``band + 2 rx`` pixels of canvas 2 that start ``k`` rows further down at the same column.
+    The map is covered by ``Hb x Wb`` tiles of ``th x tw`` pixels (``Hp = Hb th >= H`` and
+    ``Wp = Wb tw >= W``; the extra pixels are zero features whose costs are dropped). The padded
+    map ("canvas", channels-last) has ``ry`` zero rows and ``rx`` zero columns around the ``Hp x Wp``
+    pixels; the window of tile ``(i, j)`` is its ``(th + 2 ry) x (tw + 2 rx)`` block starting at
+    canvas pixel ``(i th, j tw)``. Pixel ``(u, v)`` of the tile meets offset ``(dy, dx)`` at window
+    pixel ``(u + dy + ry, v + dx + rx)``.
     """
 
-    def __init__(self, shape: torch.Size, radius_x: int, radius_y: int, band: int) -> None:
+    def __init__(self, shape: torch.Size, radius_x: int, radius_y: int,
+                 tile: tuple[int, int]) -> None:
         self.b, self.c, self.h, self.w = shape
         self.rx, self.ry = radius_x, radius_y
+        self.th, self.tw = tile
         self.ny, self.nx = 2 * radius_y + 1, 2 * radius_x + 1
-        self.band = max(band, 2 * radius_x)
-        self.window = self.band + 2 * radius_x
-        self.wq = -(-(self.w + 2 * radius_x) // self.band) * self.band
-        self.hq = self.h + 2 * radius_y + 1
-        per_image = self.hq * self.wq // self.band
-        self.bands = (self.b - 1) * per_image + self.h * self.wq // self.band
+        self.k = self.ny * self.nx
+        self.hb, self.wb = -(-self.h // self.th), -(-self.w // self.tw)
+        self.hp, self.wp = self.hb * self.th, self.wb * self.tw
+        self.wh, self.ww = self.th + 2 * radius_y, self.tw + 2 * radius_x
+        self.window = self.wh * self.ww
+        self.pixels = self.th * self.tw
+        self.tiles = self.b * self.hb * self.wb
+        self.padded = (self.hp, self.wp) != (self.h, self.w)
 
-    def canvases(self, f1: Tensor, f2: Tensor) -> tuple[Tensor, Tensor]:
-        shape = (self.b, self.hq, self.wq, self.c)
-        z1 = f1.new_zeros(shape)
-        z2 = f2.new_zeros(shape)
-        z1[:, :self.h, :self.w] = f1.permute(0, 2, 3, 1)
-        z2[:, self.ry:self.ry + self.h, self.rx:self.rx + self.w] = f2.permute(0, 2, 3, 1)
-        return z1, z2
+    def _blocks(self, t: Tensor, sizes: tuple[int, ...], strides: tuple[int, ...]) -> Tensor:
+        """``(B, Hb, Wb, th, tw) + sizes`` view of a ``(B, ., Hp, Wp)``-indexed tensor ``t`` given
+        the strides ``(batch, row, column) + strides`` of its pixels."""
+        sb, sy, sx = strides[:3]
+        return t.as_strided((self.b, self.hb, self.wb, self.th, self.tw) + sizes,
+                            (sb, self.th * sy, self.tw * sx, sy, sx) + strides[3:],
+                            t.storage_offset())
 
-    def rows1(self, z1: Tensor) -> Tensor:
-        """``(M, band, C)`` contiguous bands of canvas 1."""
-        return z1.view(-1)[:self.bands * self.band * self.c].view(self.bands, self.band, self.c)
+    def tile_features(self, f: Tensor) -> Tensor:
+        """``(B, C, H, W)`` -> ``(M, th tw, C)`` features of each tile, pixels row-major (copy)."""
+        if self.padded:
+            f = F.pad(f, (0, self.wp - self.w, 0, self.hp - self.h))
+        sb, sc, sy, sx = f.stride()
+        return self._blocks(f, (self.c,), (sb, sy, sx, sc)).reshape(self.tiles, self.pixels, self.c)
 
-    def windows2(self, z2: Tensor, k: int) -> Tensor:
-        """``(M, band + 2 rx, C)`` overlapping windows of canvas 2 for vertical offset index k."""
-        return z2.view(-1).as_strided((self.bands, self.window, self.c),
-                                      (self.band * self.c, self.c, 1), k * self.wq * self.c)
+    def canvas(self, f: Tensor) -> Tensor:
+        """``(B, C, H, W)`` -> zero-padded channels-last ``(B, Hp + 2 ry, Wp + 2 rx, C)``."""
+        z = f.new_zeros(self.b, self.hp + 2 * self.ry, self.wp + 2 * self.rx, self.c)
+        z[:, self.ry:self.ry + self.h, self.rx:self.rx + self.w] = f.permute(0, 2, 3, 1)
+        return z
 
-    def diagonals(self, corr: Tensor) -> Tensor:
-        """``(M, band, 2 rx + 1)`` view of entries ``corr[m, i, i + j]`` of a contiguous
-        ``(M, band, band + 2 rx)`` tensor."""
-        return corr.as_strided((self.bands, self.band, 2 * self.rx + 1),
-                               (self.band * self.window, self.window + 1, 1))
+    def window_view(self, z: Tensor, rows: int, cols: int, row0: int = 0,
+                    col0: int = 0) -> Tensor:
+        """``(B, Hb, Wb, rows, cols, C)`` view of the blocks of canvas ``z`` that start at canvas
+        pixel ``(i th + row0, j tw + col0)`` for tile ``(i, j)``."""
+        sb, sy, sx, sc = z.stride()
+        return z.as_strided((self.b, self.hb, self.wb, rows, cols, self.c),
+                            (sb, self.th * sy, self.tw * sx, sy, sx, sc),
+                            z.storage_offset() + row0 * sy + col0 * sx)
 
-    def stacked_windows(self, z2: Tensor) -> Tensor:
-        """``(M, ny (band + 2 rx), C)`` contiguous copy: for band ``m``, the ``band + 2 rx``
-        candidate pixels of canvas 2 of every vertical offset ``k = 0 .. 2 ry``, one after the
-        other (each a strided view of the canvas; one copy stacks them)."""
-        view = z2.view(-1).as_strided((self.bands, self.ny, self.window, self.c),
-                                      (self.band * self.c, self.wq * self.c, self.c, 1))
-        return view.reshape(self.bands, self.ny * self.window, self.c)
+    def windows(self, z: Tensor) -> Tensor:
+        """``(M, L, C)`` window features of every tile (a copy of the overlapping blocks)."""
+        return self.window_view(z, self.wh, self.ww).reshape(self.tiles, self.window, self.c)
 
-    @property
-    def diagonals_shape(self) -> tuple[int, int, int, int]:
-        return self.bands, self.band, self.ny, self.nx
+    def diagonals(self, corr: Tensor, lead: Optional[tuple[int, ...]] = None) -> Tensor:
+        """``(B, Hb, Wb, th, tw, ny, nx)`` view of the wanted entries of a contiguous
+        ``(M, th tw, L)`` product: pixel ``(u, v)`` of a tile against window pixel
+        ``(u + ky, v + kx)``. ``lead`` replaces ``(B, Hb)`` for the product of a chunk:
+        ``(images, Hb)`` or ``(rows,)``."""
+        row, ww, tile = self.window, self.ww, self.pixels * self.window
+        lead = (self.b, self.hb) if lead is None else lead
+        lead_strides = (self.hb * self.wb * tile, self.wb * tile)[-len(lead):]
+        return corr.as_strided(lead + (self.wb, self.th, self.tw, self.ny, self.nx),
+                               lead_strides + (tile, self.tw * row + ww, row + 1, ww, 1),
+                               corr.storage_offset())
 
-    def stacked_diagonals(self, corr: Tensor) -> Tensor:
-        """``(M, band, ny, nx)`` view of the entries ``corr[m, i, k (band + 2 rx) + i + j]`` of a
-        contiguous ``(M, band, ny (band + 2 rx))`` tensor: pixel ``i`` of band ``m`` against
-        the candidate at vertical offset ``k`` and horizontal offset ``j``."""
-        row = self.ny * self.window
-        return corr.as_strided(self.diagonals_shape,
-                               (self.band * row, row + 1, self.window, 1))
+    def chunks(self) -> list[tuple[tuple, tuple[int, ...], int, int]]:
+        """Cache-sized pieces of the tile-by-window product, each at most about
+        :data:`CHUNK_ELEMENTS` entries (or one row of tiles): ``(index, lead, t0, t1)`` with
+        ``index`` selecting the chunk's tiles from a ``(B, Hb, ...)`` view, ``lead`` the leading
+        shape for :meth:`diagonals`, and ``t0 .. t1 - 1`` its tiles."""
+        per_row = self.wb * self.pixels * self.window
+        images = CHUNK_ELEMENTS // (self.hb * per_row)
+        per_image = self.hb * self.wb
+        if images >= 1:
+            return [((slice(b0, min(b0 + images, self.b)),), (min(images, self.b - b0), self.hb),
+                     b0 * per_image, min(b0 + images, self.b) * per_image)
+                    for b0 in range(0, self.b, images)]
+        step = max(1, CHUNK_ELEMENTS // per_row)
+        return [((b, slice(r0, min(r0 + step, self.hb))), (min(step, self.hb - r0),),
+                 (b * self.hb + r0) * self.wb, (b * self.hb + min(r0 + step, self.hb)) * self.wb)
+                for b in range(self.b) for r0 in range(0, self.hb, step)]
 
-    def volume_buffer(self, like: Tensor, k: int) -> tuple[Tensor, Tensor]:
-        """An uninitialised ``(B, Hq, Wq, K)`` buffer and its ``(M * band, K)`` banded part, which
-        covers every valid pixel (``y < H``, ``x < W``)."""
-        full = like.new_empty(self.b, self.hq, self.wq, k)
-        return full, full.view(-1, k)[:self.bands * self.band]
+    def volume_blocks(self, v: Tensor) -> Tensor:
+        """``(B, K, Hp, Wp)`` volume (any strides) -> ``(B, Hb, Wb, th, tw, ny, nx)`` view."""
+        sb, sk, sy, sx = v.stride()
+        return self._blocks(v, (self.ny, self.nx), (sb, sy, sx, self.nx * sk, sk))
 
-    def valid(self, full: Tensor) -> Tensor:
-        """``(B, Hq, Wq, K)`` -> ``(B, K, H, W)`` view of the valid pixels."""
-        return full[:, :self.h, :self.w].permute(0, 3, 1, 2)
-
-    def banded_gradient(self, grad: Tensor) -> Tensor:
-        """``(B, K, H, W)`` -> ``(M * band, K)``, zero at the padding pixels."""
-        full, banded = self.volume_buffer(grad, grad.shape[1])
-        full[:, self.h:].zero_()
-        full[:, :self.h, self.w:].zero_()
-        self.valid(full).copy_(grad)
-        return banded
-
-    def add_windows(self, grad_z2: Tensor, grad_w: Tensor, k: int) -> None:
-        """Add the ``(M, (band + 2 rx) C)`` window gradients of vertical offset index ``k`` onto
-        canvas 2's gradient: the first ``band`` pixels of the windows tile the rows without
-        overlap, the last ``2 rx`` overlap the next band."""
-        flat = grad_z2.view(-1)
-        head, tail = self.band * self.c, 2 * self.rx * self.c
-        start = k * self.wq * self.c
-        flat[start:start + self.bands * head].view(self.bands, head).add_(grad_w[:, :head])
-        if tail:
-            flat.as_strided((self.bands, tail), (head, 1), start + head).add_(grad_w[:, head:])
-
-    def feature_gradients(self, grad_z1: Tensor, grad_z2: Tensor) -> tuple[Tensor, Tensor]:
-        """``(B, C, H, W)`` gradients of ``f1`` and ``f2`` from those of the canvases (the mean
-        over the ``C`` feature channels of the forward pass)."""
-        h, w, rx, ry, scale = self.h, self.w, self.rx, self.ry, 1.0 / self.c
-        return (grad_z1[:, :h, :w].permute(0, 3, 1, 2) * scale,
-                grad_z2[:, ry:ry + h, rx:rx + w].permute(0, 3, 1, 2) * scale)
+    def feature_blocks(self, f: Tensor) -> Tensor:
+        """``(B, C, Hp, Wp)`` map (any strides) -> ``(B, Hb, Wb, th, tw, C)`` view."""
+        sb, sc, sy, sx = f.stride()
+        return self._blocks(f, (self.c,), (sb, sy, sx, sc))
 
 
-class _BandedCostVolume(torch.autograd.Function):
-    """Row-band matrix-product cost volume with a hand-written backward (see module docstring)."""
+class _TiledCostVolume(torch.autograd.Function):
+    """Tiled matrix-product cost volume with a hand-written backward (see module docstring)."""
 
     @staticmethod
     def forward(ctx, f1: Tensor, f2: Tensor, radius_x: int, radius_y: int,  # type: ignore[override]
-                band: int) -> Tensor:
-        lay = _Layout(f1.shape, radius_x, radius_y, band)
-        z1, z2 = lay.canvases(f1, f2)
-        a = lay.rows1(z1)
-        full, banded = lay.volume_buffer(f1, lay.ny * lay.nx)
-        out = banded.view(lay.diagonals_shape)
-        corr = a.new_empty(lay.bands, lay.band, lay.window)
-        for k in range(lay.ny):
-            torch.bmm(a, lay.windows2(z2, k).transpose(1, 2), out=corr)
-            out[:, :, k] = lay.diagonals(corr)
-        banded.mul_(1.0 / lay.c)
-        ctx.save_for_backward(z1, z2)
+                tile: tuple[int, int]) -> Tensor:
+        lay = _Tiles(f1.shape, radius_x, radius_y, tile)
+        a = lay.tile_features(f1)
+        windows = lay.windows(lay.canvas(f2))
+        corr = torch.bmm(a, windows.transpose(1, 2))
+        out = f1.new_empty(lay.b, lay.k, lay.hp, lay.wp)
+        torch.mul(lay.diagonals(corr), 1.0 / lay.c, out=lay.volume_blocks(out))
+        ctx.save_for_backward(a, windows)
         ctx.layout = lay
-        return lay.valid(full)
+        return out[:, :, :lay.h, :lay.w] if lay.padded else out
 
     @staticmethod
     def backward(ctx, grad: Tensor):  # type: ignore[override]
-        z1, z2 = ctx.saved_tensors
-        lay: _Layout = ctx.layout
-        g = lay.banded_gradient(grad.to(z1.dtype)).view(lay.diagonals_shape)
-        a = lay.rows1(z1)
-        grad_z1 = torch.empty_like(z1)
-        grad_a = lay.rows1(grad_z1)
-        grad_z2 = torch.zeros_like(z2)
-        corr = a.new_zeros(lay.bands, lay.band, lay.window)
-        for k in range(lay.ny):
-            lay.diagonals(corr).copy_(g[:, :, k])
-            if k == 0:
-                torch.bmm(corr, lay.windows2(z2, k), out=grad_a)
-            else:
-                grad_a.baddbmm_(corr, lay.windows2(z2, k))
-            lay.add_windows(grad_z2, torch.bmm(corr.transpose(1, 2), a).view(lay.bands, -1), k)
-        grad_f1, grad_f2 = lay.feature_gradients(grad_z1, grad_z2)
-        return grad_f1, grad_f2, None, None, None
-
-
-class _StackedCostVolume(torch.autograd.Function):
-    """Row-band cost volume with the windows of every vertical offset stacked into one matrix
-    product (forward and backward): fewer, larger products, faster at few channels."""
-
-    @staticmethod
-    def forward(ctx, f1: Tensor, f2: Tensor, radius_x: int, radius_y: int,  # type: ignore[override]
-                band: int) -> Tensor:
-        lay = _Layout(f1.shape, radius_x, radius_y, band)
-        z1, z2 = lay.canvases(f1, f2)
-        corr = torch.bmm(lay.rows1(z1), lay.stacked_windows(z2).transpose(1, 2))
-        full, banded = lay.volume_buffer(f1, lay.ny * lay.nx)
-        torch.mul(lay.stacked_diagonals(corr), 1.0 / lay.c, out=banded.view(lay.diagonals_shape))
-        ctx.save_for_backward(z1, z2)
-        ctx.layout = lay
-        return lay.valid(full)
-
-    @staticmethod
-    def backward(ctx, grad: Tensor):  # type: ignore[override]
-        z1, z2 = ctx.saved_tensors
-        lay: _Layout = ctx.layout
-        g = lay.banded_gradient(grad.to(z1.dtype)).view(lay.diagonals_shape)
-        a, windows = lay.rows1(z1), lay.stacked_windows(z2)
-        corr = a.new_zeros(lay.bands, lay.band, lay.ny * lay.window)
-        lay.stacked_diagonals(corr).copy_(g)
-        grad_z1 = torch.zeros_like(z1)
-        torch.bmm(corr, windows, out=lay.rows1(grad_z1))
-        grad_w = torch.bmm(corr.transpose(1, 2), a).view(lay.bands, lay.ny, lay.window * lay.c)
-        grad_z2 = torch.zeros_like(z2)
-        for k in range(lay.ny):
-            lay.add_windows(grad_z2, grad_w[:, k], k)
-        grad_f1, grad_f2 = lay.feature_gradients(grad_z1, grad_z2)
+        a, windows = ctx.saved_tensors
+        lay: _Tiles = ctx.layout
+        grad = grad.to(a.dtype)
+        if lay.padded:
+            grad = F.pad(grad, (0, lay.wp - lay.w, 0, lay.hp - lay.h))
+        blocks = lay.volume_blocks(grad)
+        chunks = lay.chunks()
+        # zero once: every chunk overwrites the same (diagonal) entries, the rest stays 0
+        corr = a.new_zeros(max(t1 - t0 for *_, t0, t1 in chunks), lay.pixels, lay.window)
+        need_f1, need_f2 = ctx.needs_input_grad[:2]
+        g1 = a.new_empty(lay.tiles, lay.pixels, lay.c) if need_f1 else None
+        gw = a.new_empty(lay.tiles, lay.window, lay.c) if need_f2 else None
+        for index, lead, t0, t1 in chunks:
+            c = corr[:t1 - t0]
+            lay.diagonals(c, lead).copy_(blocks[index])
+            if need_f1:  # tile gradients: G @ windows
+                torch.bmm(c, windows[t0:t1], out=g1[t0:t1])
+            if need_f2:  # window gradients: G^T @ tile features
+                torch.bmm(c.transpose(1, 2), a[t0:t1], out=gw[t0:t1])
+        scale = 1.0 / lay.c
+        grad_f1 = grad_f2 = None
+        if need_f1:
+            grad_f1 = a.new_empty(lay.b, lay.c, lay.hp, lay.wp)
+            torch.mul(g1.view(lay.b, lay.hb, lay.wb, lay.th, lay.tw, lay.c),
+                      scale, out=lay.feature_blocks(grad_f1))
+            if lay.padded:
+                grad_f1 = grad_f1[:, :, :lay.h, :lay.w]
+        if need_f2:
+            grad_w = gw.view(lay.b, lay.hb, lay.wb, lay.wh, lay.ww, lay.c)
+            grad_z = a.new_zeros(lay.b, lay.hp + 2 * lay.ry, lay.wp + 2 * lay.rx, lay.c)
+            # the windows overlap: add them back block by block (th x tw blocks never overlap)
+            for y0 in range(0, lay.wh, lay.th):
+                rows = min(lay.th, lay.wh - y0)
+                for x0 in range(0, lay.ww, lay.tw):
+                    cols = min(lay.tw, lay.ww - x0)
+                    lay.window_view(grad_z, rows, cols, y0, x0).add_(
+                        grad_w[:, :, :, y0:y0 + rows, x0:x0 + cols])
+            grad_f2 = a.new_empty(lay.b, lay.c, lay.h, lay.w)
+            body = grad_z[:, lay.ry:lay.ry + lay.h, lay.rx:lay.rx + lay.w]
+            torch.mul(body.permute(0, 3, 1, 2), scale, out=grad_f2)
         return grad_f1, grad_f2, None, None, None
 
 
 def cost_volume(f1: Tensor, f2: Tensor, radius_x: int = SEARCH_RADIUS,
-                radius_y: int = SEARCH_RADIUS, band: int = BAND, method: str = "auto") -> Tensor:
-    """Cost volume (fast row-band matrix-product version), equal to :func:`cost_volume_reference`.
+                radius_y: int = SEARCH_RADIUS, tile: Optional[tuple[int, int]] = None) -> Tensor:
+    """Cost volume (fast tiled matrix-product version), equal to :func:`cost_volume_reference`.
 
     Under autocast the products run in the autocast dtype (bf16 on CPU); otherwise in the common
     dtype of ``f1`` and ``f2``.
 
     Args:
-        f1, f2: ``(B, C, H, W)`` feature maps of the first and second image.
+        f1, f2: ``(B, C, H, W)`` feature maps of the first and second image (any strides).
         radius_x, radius_y: search radii in pixels of the feature map.
-        band: pixels per row band (a tuning knob; any value >= 1 gives the same result).
-        method: ``"per_offset"`` (one product per vertical offset), ``"stacked"`` (one product
-            for all offsets) or ``"auto"``: stacked up to :data:`STACKED_MAX_CHANNELS` channels.
-            All give the same numbers.
+        tile: ``(th, tw)`` pixels per tile (a tuning knob: any size >= 1 gives the same numbers);
+            default :func:`default_tile`.
 
     Returns:
         ``(B, (2 ry + 1)(2 rx + 1), H, W)`` cost volume, channel ``(dy + ry)(2 rx + 1) + dx + rx``,
-        in the dtype the products ran in.
+        in the dtype the products ran in; contiguous (NCHW) unless ``H`` or ``W`` is not a whole
+        number of tiles (then a view of a slightly larger contiguous volume).
     """
     _check_features(f1, f2, radius_x, radius_y)
-    if band < 1:
-        raise ValueError(f"cost volume: band must be >= 1, got {band}")
-    if method not in METHODS:
-        raise ValueError(f"cost volume: method must be one of {METHODS}, got {method!r}")
-    if method == "auto":
-        method = "stacked" if f1.shape[1] <= STACKED_MAX_CHANNELS else "per_offset"
-    kernel = _StackedCostVolume if method == "stacked" else _BandedCostVolume
+    tile = default_tile(radius_y) if tile is None else tuple(tile)
+    if len(tile) != 2 or min(tile) < 1:
+        raise ValueError(f"cost volume: tile must be two sizes >= 1, got {tile}")
     device_type = f1.device.type
     if torch.is_autocast_enabled(device_type):
         dtype = torch.get_autocast_dtype(device_type)
     else:
         dtype = torch.promote_types(f1.dtype, f2.dtype)
     with torch.autocast(device_type, enabled=False):
-        return kernel.apply(f1.to(dtype), f2.to(dtype), radius_x, radius_y, band)
+        return _TiledCostVolume.apply(f1.to(dtype), f2.to(dtype), radius_x, radius_y, tile)
 
 
 def cost_volume_1d(f1: Tensor, f2: Tensor, radius: int = SEARCH_RADIUS) -> Tensor:
