@@ -150,6 +150,22 @@ def test_fl_threshold_3px_and_5_percent(conv):
     assert exact["fl_all"] == 0.0 and exact["epe_all"] == 3.0
 
 
+@pytest.mark.parametrize("bad", [math.nan, math.inf])
+def test_non_finite_predictions_are_outliers(bad):
+    """A diverged network predicts NaN / inf: those pixels count as Fl and D1 outliers (a NaN
+    fails every comparison, so a naive ``(e > 3) & (e / gt > 0.05)`` would call them perfect)."""
+    gt = const_flow(1, 4, 10.0, 0.0)
+    pred = gt.copy()
+    pred[0, :2, 0] = bad
+    out = flow_errors(pred, gt, ones(1, 4), ones(1, 4))
+    assert out["fl_all"] == pytest.approx(0.5)
+    gt_d = np.full((1, 4), 40.0)
+    pred_d = gt_d.copy()
+    pred_d[0, 1:] = bad
+    for strict in (False, True):
+        assert disparity_errors(pred_d, gt_d, strict=strict)["d1_all"] == pytest.approx(0.75)
+
+
 def test_flow_epe_masks_hand_computed():
     e = np.array([[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]])
     gt = const_flow(2, 3, 0.0, 0.0)

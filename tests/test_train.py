@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import os
 import shutil
 from dataclasses import replace
@@ -188,6 +189,11 @@ def test_cooldown_falls_linearly_to_the_final_fraction_at_the_last_step():
     assert StageConfig(100, (Phase(0, 64, 32, 2),)).lr_at(99) == 1e-4   # default: constant
     half = TrainConfig.preset("tutorial").with_stage(1, steps=100, cooldown_steps=40)
     assert half.scaled_schedule(0.5).stage1.cooldown_steps == 20
+    per_stage = TrainConfig.preset("tutorial").scaled_schedule((0.5, 0.2, 0.15))
+    assert [per_stage.stage(s).steps for s in (1, 2, 3)] == [1250, 300, 150]
+    assert per_stage.stage1.phases[1].start_step == 375 and per_stage.stage1.cooldown_steps == 500
+    with pytest.raises(ValueError, match="three"):
+        half.scaled_schedule((0.5, 0.2))
     with pytest.raises(ValueError, match="cooldown"):
         StageConfig(10, (Phase(0, 64, 32, 2),), cooldown_steps=11)
     with pytest.raises(ValueError, match="cooldown"):
@@ -355,6 +361,31 @@ def test_stages_chain_through_best_checkpoints_and_load_predictor(tmp_path, smal
     assert predictor.align and predictor.pose_net is not None
 
 
+def test_validation_score_of_a_diverged_network_is_infinite():
+    assert train.validation_score(3, {"flow.fl_all": 0.5, "disp.d1_all": 0.25}) == 0.75
+    assert train.validation_score(1, {"flow.epe_noc": math.nan}) == math.inf
+
+
+@pytest.mark.parametrize("lr", [1e-3, 10.0])
+def test_stage3_validates_its_starting_point(tmp_path, small_val, lr):
+    """Stage 3 starts from trained networks: it validates them at step 0, and best.pt is the
+    best of all its validations, the start included (lr 10 wrecks or stalls the networks, so
+    the start must win); stage 2 (fresh disparity and pose networks) does not."""
+    config = tiny_config(steps=2)
+    config = replace(config, stage3=replace(config.stage3, val_every=1, lr=lr))
+    train.run_all(config, RAW, small_val, tmp_path / "run", progress=False, log=lambda m: None)
+    with open(tmp_path / "run" / "stage3" / "val.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert [int(r["step"]) for r in rows] == [0, 1, 2]
+    scores = [float(r["score"]) for r in rows]
+    best = train.load_checkpoint(tmp_path / "run" / "stage3" / "best.pt")
+    assert best["best"]["step"] == scores.index(min(scores))
+    if lr == 10.0:
+        assert best["best"]["step"] == 0
+    with open(tmp_path / "run" / "stage2" / "val.csv", newline="") as f:
+        assert [int(r["step"]) for r in csv.DictReader(f)] == [2]
+
+
 def test_cli_train_from_a_json_config_stops_and_resumes(tmp_path, capsys):
     config_file = tmp_path / "tiny.json"
     config_file.write_text(json.dumps(config_to_dict(tiny_config(steps=3))))
@@ -386,6 +417,17 @@ def test_demo_smoke_writes_a_report(tmp_path, small_val):
     assert "zero prediction" in text and "udf, demo" in text and "OpenCV" in text
     assert (tmp_path / "demo" / "loss_curves.png").is_file()
     assert os.path.exists(tmp_path / "demo" / "run" / "stage3" / "best.pt")
+
+
+def test_demo_report_says_when_a_stage_kept_its_start(tmp_path):
+    from udf_lib.demo import _kept_start_notes
+
+    kept = train.StageResult(3, tmp_path, 200, True, {"score": 0.906, "step": 0})
+    trained = train.StageResult(2, tmp_path, 300, True, {"score": 0.353, "step": 300})
+    notes = "\n".join(_kept_start_notes([trained, kept]))
+    assert "Stage 3 never beat its starting point" in notes and "0.9060 at step 0" in notes
+    assert "Stage 2" not in notes
+    assert _kept_start_notes([trained, train.StageResult(1, tmp_path, 1, True, {})]) == []
 
 
 def test_a_non_finite_gradient_skips_the_update_and_keeps_the_weights():

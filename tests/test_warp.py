@@ -128,3 +128,17 @@ def test_subpixel_splat_and_no_gradient():
     assert vis[0, 0, 0, 0] == pytest.approx(0.25)
     assert vis[0, 0, 0, 3] == pytest.approx(0.5)
     assert vis[0, 0, 3, 3] == pytest.approx(1.0)
+
+
+@pytest.mark.parametrize("bad", [float("nan"), float("inf"), -float("inf")])
+def test_non_finite_flow_lands_nowhere(bad):
+    """A diverged network's NaN / inf flow vectors splat nothing (and raise no index error);
+    the finite ones splat as usual: here every pixel but (2, 3) stays put, so (2, 3) alone
+    receives no mass."""
+    f21 = torch.zeros(1, 2, 5, 7)
+    f21[0, :, 2, 3] = bad
+    vis = occlusion_mask(f21)
+    assert torch.isfinite(vis).all()
+    expected = torch.ones(5, 7)
+    expected[2, 3] = 0.0
+    assert torch.equal(vis[0, 0], expected)

@@ -20,7 +20,7 @@ import tempfile
 import time
 from dataclasses import replace
 from pathlib import Path
-from typing import Callable, Mapping, Union
+from typing import Callable, Mapping, Sequence, Union
 
 from .fileio import atomic_write_text
 from . import evaluate, train
@@ -41,11 +41,17 @@ def fast_mode() -> bool:
     return os.environ.get("UDF_FAST", "") not in ("", "0")
 
 
+#: Fractions of the tutorial schedule in the demo, stages 1, 2, 3: 1250 / 300 / 150 steps, about
+#: 10 minutes here. Stage 1 gets the largest share because stage 3 needs a trained flow
+#: (RESULTS.md, "The demo's stage 3": from a fifth of stage 1, stage 3 undid stage 2's disparity).
+DEMO_SCHEDULE = (0.5, 0.2, 0.15)
+
+
 def demo_config(fast: bool = False) -> TrainConfig:
-    """The ``tutorial`` recipe on the demo's quick schedule: a fifth of the tutorial steps
-    (with the time budget of :func:`run_demo` as the real limit). ``fast``: 64 x 32 images,
+    """The ``tutorial`` recipe on the demo's quick schedule, :data:`DEMO_SCHEDULE` (with the
+    time budget of :func:`run_demo` as the real limit). ``fast``: 64 x 32 images,
     quarter-width networks, two steps per stage."""
-    config = TrainConfig.preset("tutorial").scaled_schedule(0.2)
+    config = TrainConfig.preset("tutorial").scaled_schedule(DEMO_SCHEDULE)
     if not fast:
         return config
     stage = StageConfig(2, (Phase(0, 64, 32, 2),), lr=1e-3, val_every=0, checkpoint_every=2)
@@ -134,6 +140,23 @@ def _fmt(v: float, percent: bool = False) -> str:
     return f"{100 * v:.1f}%" if percent else f"{v:.3f}"
 
 
+def _kept_start_notes(results: Sequence[train.StageResult]) -> list[str]:
+    """Report lines for the stages whose best validation is their starting point (step 0)."""
+    lines: list[str] = []
+    for r in results:
+        if r.best and r.best.get("step") == 0:
+            lines += ["", f"Stage {r.stage} never beat its starting point on the validation set "
+                      f"(best score {r.best['score']:.4f} at step 0): its `best.pt`, which the "
+                      "evaluation below uses, holds the networks it started from."]
+            if r.stage == 3:
+                lines += ["Stage 3 needs a good flow: the rigid alignment refines the pose from "
+                          "flow matches, and lambda_rig = 10 pulls the depth towards the rigid "
+                          "flow of that pose. From the demo's few minutes of stage 1 that pull "
+                          "undoes the stereo fit of stage 2; from a trained flow it does not "
+                          "(RESULTS.md, \"The demo's stage 3\")."]
+    return lines
+
+
 def run_demo(out: PathLike = "runs/demo", fast: bool | None = None,
              train_seconds: float | None = None, progress: bool = True,
              data: tuple[PathLike, PathLike] | None = None,
@@ -196,6 +219,7 @@ def run_demo(out: PathLike = "runs/demo", fast: bool | None = None,
         best = ", ".join(f"{k} {v:.4g}" for k, v in r.best.items() if k not in ("score", "step"))
         lines.append(f"| {r.stage} | {r.step} / {config.stage(r.stage).steps} | {first:.4f} | "
                      f"{last:.4f} | {best} (step {r.best.get('step', '--')}) |")
+    lines += _kept_start_notes(results)
     lines += ["", "Loss curves (dashed: the resolution curriculum's switch; the loss of the "
               "last phase is summarised above):", "", f"![losses]({figure.name})", ""]
     for r in results:

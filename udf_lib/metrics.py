@@ -259,7 +259,8 @@ def flow_error_ratios(pred: ArrayLike, gt: ArrayLike, valid_occ: ArrayLike, vali
     occ = all_ & ~noc
     epe = np.linalg.norm(pred_a - gt_a, axis=2)
     gt_mag = np.maximum(np.linalg.norm(gt_a, axis=2), 1e-10)
-    outlier = (epe > FL_PIXELS) & (epe / gt_mag > FL_RELATIVE)
+    # (e > 3) and (e / |gt| > 0.05), written so that a non-finite prediction is an outlier
+    outlier = ~((epe <= FL_PIXELS) | (epe / gt_mag <= FL_RELATIVE))
 
     def mean_epe(m: np.ndarray, min_den: float = 0.0) -> Ratio:
         return Ratio(float(epe[m].sum()), float(m.sum()), min_den)
@@ -289,8 +290,9 @@ def flow_errors(pred: ArrayLike, gt: ArrayLike, valid_occ: ArrayLike, valid_noc:
     * ``epe_move`` over A and Mv, ``epe_static`` over A and not Mv: NaN when empty (UDF has
       no guard; :func:`aggregate_images` skips NaN by default);
     * ``fl_all`` = fraction of A with ``e > 3`` **and** ``e / max(|gt|, 1e-10) > 0.05``
-      (KITTI's Fl, strict ``>``, a fraction in [0, 1]); ``fl_move``, ``fl_static`` on A and Mv,
-      A and not Mv (the Fl-fg / Fl-bg analogues).
+      (KITTI's Fl, strict ``>``, a fraction in [0, 1]; a NaN or infinite prediction is an
+      outlier); ``fl_move``, ``fl_static`` on A and Mv, A and not Mv (the Fl-fg / Fl-bg
+      analogues).
 
     Args:
         pred: ``(H, W, 2)`` predicted flow (u, v) in pixels, at the GT resolution.
@@ -320,10 +322,11 @@ def disparity_error_ratios(pred: ArrayLike, gt: ArrayLike, valid_noc: ArrayLike 
     valid = gt_a > 0
     err = np.abs(pred_a - gt_a)
     rel = err / np.where(valid, gt_a, 1.0)
+    # written so that a non-finite prediction is bad (a NaN fails every comparison)
     if strict:
-        bad = (err > FL_PIXELS) & (rel > FL_RELATIVE)
+        bad = ~((err <= FL_PIXELS) | (rel <= FL_RELATIVE))
     else:
-        bad = (err >= FL_PIXELS) & (rel >= FL_RELATIVE)
+        bad = ~((err < FL_PIXELS) | (rel < FL_RELATIVE))
 
     def rate(m: np.ndarray) -> Ratio:
         return Ratio(float(bad[m].sum()), float(m.sum()), empty=0.0)
@@ -347,7 +350,7 @@ def disparity_errors(pred: ArrayLike, gt: ArrayLike, valid_noc: ArrayLike | None
     With ``err = |pred - gt|`` (pixels) on ``valid = gt > 0``, a pixel is bad (a D1 outlier)
     when ``err >= 3`` **and** ``err / gt >= 0.05`` (UDF / monodepth: ``>=``; ``strict=True``
     gives the KITTI devkit's ``>`` and ``>``; the two differ only for errors of exactly 3 px or
-    5 %, e.g. on PNG-quantised predictions).
+    5 %, e.g. on PNG-quantised predictions); a NaN or infinite prediction is bad.
 
     * ``epe`` = mean err over valid (NaN when no pixel is valid);
     * ``d1_all`` = bad fraction of valid (KITTI's D1-all, a fraction in [0, 1]);

@@ -17,7 +17,8 @@ Then Adam (``beta = (0.9, 0.999)``) takes a step on the stage's trainable networ
 
 * ``last.pt`` (every ``checkpoint_every`` steps and at every stop) and ``best.pt`` (the best
   validation score so far; the next stage starts from it, as the paper chooses "the model with
-  best validation accuracy"); both hold the networks, the optimizer, the step, the position in
+  best validation accuracy"; stage 3, which starts from trained networks, validates them at
+  step 0 too, so its ``best.pt`` is never worse than its start); both hold the networks, the optimizer, the step, the position in
   the data stream, the RNG states and the config as a plain dict, written atomically and read
   with ``torch.load(weights_only=True)`` (:func:`save_checkpoint`, :func:`load_checkpoint`);
 * ``config.json`` (the recipe, :func:`~udf_lib.train_config.load_config` reads it back),
@@ -41,6 +42,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import math
 import os
 import random
 import time
@@ -404,8 +406,10 @@ def _checkpoint(nets: Networks, optimizer: torch.optim.Optimizer, config: TrainC
 
 
 def validation_score(stage: int, metrics: Mapping[str, float]) -> float:
-    """The stage's validation score (lower is better): the sum of :data:`VAL_METRICS`."""
-    return float(sum(metrics[k] for k in VAL_METRICS[stage]))
+    """The stage's validation score (lower is better): the sum of :data:`VAL_METRICS`; infinite
+    when that sum is not a number (a diverged network must never become ``best.pt``)."""
+    score = float(sum(metrics[k] for k in VAL_METRICS[stage]))
+    return score if math.isfinite(score) else math.inf
 
 
 def _predictor(nets: Networks, stage: int, config: TrainConfig,
@@ -732,6 +736,10 @@ def run_stage(stage: int, config: TrainConfig, data: PathLike, val: PathLike | N
         bar.write(f"stage {stage} step {step}: validation {keys}")
 
     try:
+        if step == 0 and sched.val_every and (stage == 3 or (stage == 1 and init is not None)):
+            # the stage starts from trained networks: they are a candidate for best.pt too, so
+            # the stage never hands on weights worse on the validation set than it was given
+            validate_now()
         while step < target:
             phase = sched.phase_at(step)
             if phase.batch_size % env.world_size:

@@ -236,10 +236,16 @@ class TrainConfig:
         """A copy with fields of one stage's :class:`StageConfig` replaced."""
         return replace(self, **{f"stage{stage}": replace(self.stage(stage), **changes)})
 
-    def scaled_schedule(self, factor: float) -> "TrainConfig":
+    def scaled_schedule(self, factor: float | tuple[float, float, float]) -> "TrainConfig":
         """A copy with every stage's steps, phase starts, warm-up and intervals times
-        ``factor`` (at least 1 step): the same recipe, shorter or longer."""
-        def scale(s: StageConfig) -> StageConfig:
+        ``factor`` (at least 1 step): the same recipe, shorter or longer. A tuple gives one
+        factor per stage (1, 2, 3)."""
+        factors = tuple(factor) if isinstance(factor, (tuple, list)) else (factor,) * 3
+        if len(factors) != 3 or not all(f > 0 for f in factors):
+            raise ValueError(f"scaled_schedule: factor must be > 0, or three of them (one per "
+                             f"stage), got {factor!r}")
+
+        def scale(s: StageConfig, factor: float) -> StageConfig:
             n = max(1, round(s.steps * factor))
             phases, starts = [], set()
             for p in s.phases:
@@ -252,8 +258,8 @@ class TrainConfig:
                            cooldown_steps=min(n, round(s.cooldown_steps * factor)),
                            val_every=max(1, round(s.val_every * factor)) if s.val_every else 0,
                            checkpoint_every=max(1, round(s.checkpoint_every * factor)))
-        return replace(self, stage1=scale(self.stage1), stage2=scale(self.stage2),
-                       stage3=scale(self.stage3))
+        return replace(self, stage1=scale(self.stage1, factors[0]),
+                       stage2=scale(self.stage2, factors[1]), stage3=scale(self.stage3, factors[2]))
 
     @classmethod
     def preset(cls, name: str) -> "TrainConfig":

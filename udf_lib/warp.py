@@ -65,7 +65,8 @@ def occlusion_mask(flow_backward: Tensor) -> Tensor:
     Every pixel ``q`` of frame 2 splats a unit of mass at ``q + F21(q)`` in frame 1 with bilinear
     weights onto its four neighbours; contributions that fall outside the image are dropped. The
     accumulated range map is clipped to ``[0, 1]``. A frame-1 pixel that no frame-2 pixel lands
-    near is occluded (or out of view) in frame 2. No gradient flows through the mask.
+    near is occluded (or out of view) in frame 2. No gradient flows through the mask. A
+    non-finite flow vector lands nowhere (a diverged network gives a mask, not an index error).
 
     Args:
         flow_backward: ``(B, 2, H, W)`` flow ``F21`` in pixels (frame 2 -> frame 1).
@@ -83,7 +84,7 @@ def occlusion_mask(flow_backward: Tensor) -> Tensor:
     for du, wu in ((0, 1 - fu), (1, fu)):
         for dv, wv in ((0, 1 - fv), (1, fv)):
             ui, vi = u0 + du, v0 + dv
-            inside = (ui >= 0) & (ui <= w - 1) & (vi >= 0) & (vi <= h - 1)
-            idx = (vi.clamp(0, h - 1) * w + ui.clamp(0, w - 1)).long()
-            out.scatter_add_(1, idx, wu * wv * inside.to(out.dtype))
+            inside = (ui >= 0) & (ui <= w - 1) & (vi >= 0) & (vi <= h - 1)  # False for NaN
+            idx = (vi.clamp(0, h - 1) * w + ui.clamp(0, w - 1)).nan_to_num_(0.0).long()
+            out.scatter_add_(1, idx, torch.where(inside, wu * wv, 0.0))
     return out.clamp_(0.0, 1.0).reshape(b, 1, h, w)

@@ -87,8 +87,8 @@ class _Tiles:
     ``Wp = Wb tw >= W``; the extra pixels are zero features whose costs are dropped). The padded
     map ("canvas", channels-last) has ``ry`` zero rows and ``rx`` zero columns around the ``Hp x Wp``
     pixels; the window of tile ``(i, j)`` is its ``(th + 2 ry) x (tw + 2 rx)`` block starting at
-    canvas pixel ``(i th, j tw)``. Pixel ``(u, v)`` of the tile meets offset ``(dy, dx)`` at window
-    pixel ``(u + dy + ry, v + dx + rx)``.
+    canvas pixel ``(i th, j tw)``. Pixel ``(p, q)`` (row, column) of the tile meets the offset
+    ``(dy, dx)`` at window pixel ``(p + dy + ry, q + dx + rx)``.
     """
 
     def __init__(self, shape: torch.Size, radius_x: int, radius_y: int,
@@ -142,8 +142,8 @@ class _Tiles:
 
     def diagonals(self, corr: Tensor, lead: Optional[tuple[int, ...]] = None) -> Tensor:
         """``(B, Hb, Wb, th, tw, ny, nx)`` view of the wanted entries of a contiguous
-        ``(M, th tw, L)`` product: pixel ``(u, v)`` of a tile against window pixel
-        ``(u + ky, v + kx)``. ``lead`` replaces ``(B, Hb)`` for the product of a chunk:
+        ``(M, th tw, L)`` product: pixel ``(p, q)`` of a tile against window pixel
+        ``(p + ky, q + kx)``, ``ky = dy + ry``, ``kx = dx + rx``. ``lead`` replaces ``(B, Hb)`` for the product of a chunk:
         ``(images, Hb)`` or ``(rows,)``."""
         row, ww, tile = self.window, self.ww, self.pixels * self.window
         lead = (self.b, self.hb) if lead is None else lead
@@ -181,7 +181,11 @@ class _Tiles:
 
 
 class _TiledCostVolume(torch.autograd.Function):
-    """Tiled matrix-product cost volume with a hand-written backward (see module docstring)."""
+    """Tiled matrix-product cost volume with a hand-written backward (see module docstring).
+
+    Saved for the backward pass: the tile features (the size of ``f1``) and the windows
+    (``L / (th tw)`` times the size of ``f2``: 9 times for 4 x 4 tiles, 2 times for 1 x 8 bands).
+    """
 
     @staticmethod
     def forward(ctx, f1: Tensor, f2: Tensor, radius_x: int, radius_y: int,  # type: ignore[override]
