@@ -154,3 +154,22 @@ def test_bad_input_raises():
         cost_volume(f1, f2, tile=(0, 4))
     with pytest.raises(ValueError, match="tile"):
         cost_volume(f1, f2, tile=(4,))
+
+
+def test_diagonals_are_the_window_pixels_of_each_offset():
+    """The entries the kernel keeps (notebook 05's figure): pixel (p, q) of a tile meets window
+    pixel (p + ky, q + kx), channel ky (2 rx + 1) + kx."""
+    cv = importlib.import_module("udf_lib.models.cost_volume")
+    rx, ry, (th, tw) = 4, 2, (3, 5)
+    lay = cv._Tiles(torch.Size((1, 1, th, tw)), rx, ry, (th, tw))
+    corr = torch.zeros(1, th * tw, lay.window)
+    nx = 2 * rx + 1
+    channel = torch.arange((2 * ry + 1) * nx, dtype=corr.dtype).view(2 * ry + 1, nx) + 1
+    lay.diagonals(corr).copy_(channel.expand(1, 1, 1, th, tw, 2 * ry + 1, nx))
+    want = torch.zeros_like(corr)
+    for p in range(th):
+        for q in range(tw):
+            for ky in range(2 * ry + 1):
+                for kx in range(nx):
+                    want[0, p * tw + q, (p + ky) * (tw + 2 * rx) + q + kx] = ky * nx + kx + 1
+    assert torch.equal(corr, want)
