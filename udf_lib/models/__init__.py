@@ -19,13 +19,14 @@ Presets (``PWCFlow(preset=...)``, or a config object; keyword overrides change s
   :mod:`udf_lib.models.config`). MotionNet at half width.
 
 Sizes (parameters; GFLOP per image pair, one forward pass, counted with
-``torch.utils.flop_counter.FlopCounterMode``, a multiply-add = 2 FLOP):
+``torch.utils.flop_counter.FlopCounterMode``, a multiply-add = 2 FLOP; it includes every product
+of the tiled cost volume, 144 dot products per pixel of which 81 are kept (1-D: 16, 9 kept)):
 
 =========  ======  ===============  ========  ==================
 network    paper   paper @ 832x256  tutorial  tutorial @ 416x128
 =========  ======  ===============  ========  ==================
-PWCFlow    5.12 M  41.5 GFLOP       0.62 M    1.69 GFLOP
-PWCDisp    8.36 M  73.4 GFLOP       0.92 M    2.63 GFLOP
+PWCFlow    5.12 M  41.3 GFLOP       0.62 M    1.67 GFLOP
+PWCDisp    8.36 M  73.3 GFLOP       0.92 M    2.63 GFLOP
 MotionNet  3.58 M  4.12 GFLOP       0.90 M    0.29 GFLOP
 =========  ======  ===============  ========  ==================
 
