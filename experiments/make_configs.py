@@ -31,19 +31,10 @@ RECIPE_STAGE1 = StageConfig(3000, (Phase(0, 208, 64, 8), Phase(750, 416, 128, 4)
                             warmup_steps=20, val_every=250, checkpoint_every=100)
 
 
-def scaled(config: TrainConfig, factors: tuple[float, float, float]) -> TrainConfig:
-    """``config`` with stage ``s`` scaled by ``factors[s - 1]`` (:meth:`scaled_schedule`)."""
-    out = config
-    for stage, factor in zip((1, 2, 3), factors):
-        one = config.scaled_schedule(factor)
-        out = replace(out, **{f"stage{stage}": one.stage(stage)})
-    return out
-
-
 def main() -> None:
     base = replace(TrainConfig.preset("tutorial"), stage1=RECIPE_STAGE1, bf16_stages=())
-    full = replace(scaled(base, (2.0, 1.0, 1.2)), name="full_cpu").with_stage(1, steps=4500)
-    stereo = replace(scaled(base, (2.0, 0.5, 1.2)), name="stereo_only",
+    full = replace(base.scaled_schedule((2.0, 1.0, 1.2)), name="full_cpu").with_stage(1, steps=4500)
+    stereo = replace(base.scaled_schedule((2.0, 0.5, 1.2)), name="stereo_only",
                      loss=replace(base.loss, lambda_rig=0.0)).with_stage(1, steps=4500)
     longer = replace(full, name="pwc_longer", stage1=full.stage3)
     for name, cfg in (("full_cpu", full), ("stereo_only", stereo), ("pwc_longer", longer)):

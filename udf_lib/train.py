@@ -17,10 +17,12 @@ Then Adam (``beta = (0.9, 0.999)``) takes a step on the stage's trainable networ
 
 * ``last.pt`` (every ``checkpoint_every`` steps and at every stop) and ``best.pt`` (the best
   validation score so far; the next stage starts from it, as the paper chooses "the model with
-  best validation accuracy"; stage 3, which starts from trained networks, validates them at
-  step 0 too, so its ``best.pt`` is never worse than its start); both hold the networks, the optimizer, the step, the position in
-  the data stream, the RNG states and the config as a plain dict, written atomically and read
-  with ``torch.load(weights_only=True)`` (:func:`save_checkpoint`, :func:`load_checkpoint`);
+  best validation accuracy"; a stage that starts from trained versions of all the networks it
+  trains -- stage 3, or stage 1 with ``init`` -- validates them at step 0 too, so its
+  ``best.pt`` is never worse than its start); both hold the networks, the optimizer, the step,
+  the position in the data stream, the RNG states and the config as a plain dict, written
+  atomically and read with ``torch.load(weights_only=True)`` (:func:`save_checkpoint`,
+  :func:`load_checkpoint`);
 * ``config.json`` (the recipe, :func:`~udf_lib.train_config.load_config` reads it back),
   ``log.csv`` (every loss term of every step), ``val.csv`` (every validation), ``val_NNNNNN.png``
   (flow, disparity and motion mask of a fixed validation pair), TensorBoard events when
@@ -175,8 +177,8 @@ def compute_stage_loss(nets: Networks, batch: Mapping[str, Tensor], stage: int,
                        config: TrainConfig) -> tuple[Tensor, dict[str, Tensor]]:
     """The loss of one training step of stage 1, 2 or 3 (see the module docstring).
 
-    The networks run under bfloat16 autocast when ``config.uses_bf16(stage, native_bf16(device))``; their outputs are cast to
-    float32 and the losses computed in float32.
+    The networks run under bfloat16 autocast when ``config.uses_bf16(stage,
+    native_bf16(device))``; their outputs are cast to float32 and the losses computed in float32.
 
     Args:
         nets: the three networks (a frozen network is run under ``no_grad``).
@@ -597,13 +599,15 @@ class StageResult:
 
 
 def _stage_state(stage: int, config: TrainConfig, out: Path, init: PathLike | None,
-                 resume: bool) -> tuple[Networks, dict[str, Any] | None, TrainConfig]:
-    """Networks (and the checkpoint to resume from) at the start of a stage."""
+                 resume: bool
+                 ) -> tuple[Networks, dict[str, Any] | None, TrainConfig, tuple[str, ...]]:
+    """Networks (and the checkpoint to resume from) at the start of a stage, and the names of
+    the networks restored from the ``init`` checkpoint."""
     last = out / f"stage{stage}" / "last.pt"
     if resume and last.exists():
         ckpt = load_checkpoint(last)
         nets, config = networks_from_checkpoint(ckpt)
-        return nets, ckpt, config
+        return nets, ckpt, config, ()
     nets = build_networks(config, seed=config.seed + stage)
     if stage > 1 or init is not None:
         if init is None:
@@ -625,7 +629,8 @@ def _stage_state(stage: int, config: TrainConfig, out: Path, init: PathLike | No
             except RuntimeError as e:
                 raise CheckpointError(f"{init}: its {name} network does not fit the config "
                                       f"{config.name!r} ({str(e).splitlines()[0]})") from None
-    return nets, None, config
+        return nets, None, config, names
+    return nets, None, config, ()
 
 
 def run_stage(stage: int, config: TrainConfig, data: PathLike, val: PathLike | None,
@@ -667,7 +672,7 @@ def run_stage(stage: int, config: TrainConfig, data: PathLike, val: PathLike | N
     if env.is_main:
         folder.mkdir(parents=True, exist_ok=True)
     _barrier(env)
-    nets, ckpt, config = _stage_state(stage, config, out, init, resume)
+    nets, ckpt, config, restored = _stage_state(stage, config, out, init, resume)
     sched: StageConfig = config.stage(stage)
     if env.is_main:
         atomic_write_bytes(folder / "config.json",
@@ -736,9 +741,9 @@ def run_stage(stage: int, config: TrainConfig, data: PathLike, val: PathLike | N
         bar.write(f"stage {stage} step {step}: validation {keys}")
 
     try:
-        if step == 0 and sched.val_every and (stage == 3 or (stage == 1 and init is not None)):
-            # the stage starts from trained networks: they are a candidate for best.pt too, so
-            # the stage never hands on weights worse on the validation set than it was given
+        if step == 0 and sched.val_every and set(trainable_networks(stage)) <= set(restored):
+            # every network the stage trains starts trained: the start is a candidate for
+            # best.pt too, so the stage never hands on weights worse than it was given
             validate_now()
         while step < target:
             phase = sched.phase_at(step)

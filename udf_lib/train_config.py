@@ -161,13 +161,13 @@ class TrainConfig:
         bf16_stages: stages that run under bfloat16 autocast where the device has native bf16
             matrix units (CUDA; CPUs with AVX512-BF16 or AMX), even when ``bf16`` is off
             (:meth:`uses_bf16`). The tutorial preset uses it for stage 1: on this machine's CPU
-            a stage-1 step at 416 x 128, batch 4, takes 0.220 s instead of 0.337 s
-            (``benchmarks/README.md``, ``train_step.py``), and the validation curve per step
-            is the same within noise (``benchmarks/stage1_budget.py``, ``previous_fp32`` vs
-            ``previous_bf16``).
+            10 minutes of the earlier stage-1 schedule ran 2513 steps instead of 1829, with the
+            same validation curve per step within noise (``benchmarks/stage1_budget.py --table-only``,
+            ``previous_bf16`` vs ``previous_fp32``).
         channels_last: keep the networks' weights and the batches' images in the channels-last
             memory format (same numbers to float rounding; on this 2-core CPU a stage-3 step
-            is 13% faster, 0.93 vs 1.07 s: ``benchmarks/train_step.py --dtypes fp32,fp32_contiguous``). The tutorial preset turns it on.
+            is 14% faster, 0.86 vs 1.00 s: ``benchmarks/train_step.py --dtypes
+            fp32,fp32_contiguous``). The tutorial preset turns it on.
         seed: seeds the initial weights, the data order and the augmentations.
         augment: the paper's left-right mirror swap and time-order swap, each with p = 0.5.
         time_swap_stages: the stages whose augmentation includes the time-order swap (paper:

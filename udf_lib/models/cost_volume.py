@@ -106,20 +106,24 @@ class _Tiles:
         self.tiles = self.b * self.hb * self.wb
         self.padded = (self.hp, self.wp) != (self.h, self.w)
 
-    def _blocks(self, t: Tensor, sizes: tuple[int, ...], strides: tuple[int, ...]) -> Tensor:
-        """``(B, Hb, Wb, th, tw) + sizes`` view of a ``(B, ., Hp, Wp)``-indexed tensor ``t`` given
-        the strides ``(batch, row, column) + strides`` of its pixels."""
+    def _blocks(self, t: Tensor, sizes: tuple[int, ...], strides: tuple[int, ...],
+                rows: Optional[int] = None, cols: Optional[int] = None, row0: int = 0,
+                col0: int = 0) -> Tensor:
+        """``(B, Hb, Wb, rows, cols) + sizes`` view of a tensor ``t`` whose pixels have the
+        strides ``(batch, row, column)`` (then ``strides[3:]`` for ``sizes``): for tile
+        ``(i, j)``, the ``rows x cols`` block (default ``th x tw``) starting at pixel
+        ``(i th + row0, j tw + col0)``."""
         sb, sy, sx = strides[:3]
-        return t.as_strided((self.b, self.hb, self.wb, self.th, self.tw) + sizes,
+        rows, cols = self.th if rows is None else rows, self.tw if cols is None else cols
+        return t.as_strided((self.b, self.hb, self.wb, rows, cols) + sizes,
                             (sb, self.th * sy, self.tw * sx, sy, sx) + strides[3:],
-                            t.storage_offset())
+                            t.storage_offset() + row0 * sy + col0 * sx)
 
     def tile_features(self, f: Tensor) -> Tensor:
         """``(B, C, H, W)`` -> ``(M, th tw, C)`` features of each tile, pixels row-major (copy)."""
         if self.padded:
             f = F.pad(f, (0, self.wp - self.w, 0, self.hp - self.h))
-        sb, sc, sy, sx = f.stride()
-        return self._blocks(f, (self.c,), (sb, sy, sx, sc)).reshape(self.tiles, self.pixels, self.c)
+        return self.feature_blocks(f).reshape(self.tiles, self.pixels, self.c)
 
     def canvas(self, f: Tensor) -> Tensor:
         """``(B, C, H, W)`` -> zero-padded channels-last ``(B, Hp + 2 ry, Wp + 2 rx, C)``."""
@@ -131,10 +135,7 @@ class _Tiles:
                     col0: int = 0) -> Tensor:
         """``(B, Hb, Wb, rows, cols, C)`` view of the blocks of canvas ``z`` that start at canvas
         pixel ``(i th + row0, j tw + col0)`` for tile ``(i, j)``."""
-        sb, sy, sx, sc = z.stride()
-        return z.as_strided((self.b, self.hb, self.wb, rows, cols, self.c),
-                            (sb, self.th * sy, self.tw * sx, sy, sx, sc),
-                            z.storage_offset() + row0 * sy + col0 * sx)
+        return self._blocks(z, (self.c,), z.stride(), rows, cols, row0, col0)
 
     def windows(self, z: Tensor) -> Tensor:
         """``(M, L, C)`` window features of every tile (a copy of the overlapping blocks)."""
