@@ -1,10 +1,20 @@
 """The shipped ``data_samples/`` are what the commands of ``data_samples/README.md`` render.
 
 A few files of each part are re-rendered into ``tmp_path`` through ``udf_lib.cli.main`` with the
-README's arguments (plus ``--only``) and compared with the shipped ones: text and ``.npy`` files
-byte for byte, PNGs by their decoded content (exact: same dtype, shape and every value). PNG
-*bytes* also depend on the zlib compression level and version of the encoder, which carry no
-information about the world; the pixels are what must be reproduced.
+README's arguments (plus ``--only``) and compared with the shipped ones, with tolerances that
+hold on any CPU. The renderer is numpy float arithmetic whose transcendental functions (sin,
+exp, sqrt, ...) use different SIMD kernels on AVX2 and AVX-512 machines; their results differ in
+the last bits (measured: the last printed digit of a pose, 1e-16 relative). A rounding that
+lands on the other side of a quantisation step then moves a PNG value by one step. So:
+
+* text files (poses, calibrations, times): the same tokens; numbers equal to a relative
+  ``1e-9`` (float64 round-off is ~1e-16; a wrong world differs at 1e-2 or more);
+* ``.npy`` arrays: same dtype and shape, values equal to a relative ``1e-5`` (float32);
+* PNGs: same dtype and shape; at most one quantisation step (1/255 of an 8-bit image, 1/64 px
+  of a flow, 1/256 px of a disparity) on at most 0.5 % of the values, and every other value
+  exact. A different world, a different noise draw or a moved object changes most values by
+  many steps. The PNG *bytes* also depend on the zlib level and version of the encoder, which
+  carry no information about the world.
 """
 from __future__ import annotations
 
@@ -28,6 +38,24 @@ def _render(tmp_path: Path, *args: str) -> Path:
     return out
 
 
+#: share of PNG values that may differ by one quantisation step (see the module docstring)
+PNG_STEP_SHARE = 0.005
+TEXT_RTOL, NPY_RTOL = 1e-9, 1e-5
+
+
+def _same_text(shipped: Path, fresh: Path) -> None:
+    a, b = shipped.read_text().split(), fresh.read_text().split()
+    assert len(a) == len(b), f"{shipped}: {len(a)} tokens, a fresh render has {len(b)}"
+    for x, y in zip(a, b):
+        try:
+            fx, fy = float(x), float(y)
+        except ValueError:
+            assert x == y, f"{shipped}: {x!r} != {y!r} in a fresh render"
+            continue
+        assert abs(fx - fy) <= TEXT_RTOL * max(abs(fx), abs(fy), 1e-12), \
+            f"{shipped}: {x} != {y} in a fresh render"
+
+
 def _same(shipped: Path, fresh: Path) -> None:
     assert shipped.is_file(), f"missing shipped file {shipped}"
     if shipped.suffix == ".png":
@@ -35,9 +63,36 @@ def _same(shipped: Path, fresh: Path) -> None:
         b = cv2.imread(str(fresh), cv2.IMREAD_UNCHANGED)
         assert a is not None and b is not None
         assert a.dtype == b.dtype and a.shape == b.shape, shipped
-        assert np.array_equal(a, b), f"{shipped} differs from a fresh render"
+        diff = np.abs(a.astype(np.int64) - b.astype(np.int64))
+        assert diff.max() <= 1, f"{shipped}: values differ by up to {diff.max()} from a fresh render"
+        assert (diff > 0).mean() <= PNG_STEP_SHARE, \
+            f"{shipped}: {100 * (diff > 0).mean():.2f} % of values differ from a fresh render"
+    elif shipped.suffix == ".npy":
+        a, b = np.load(shipped), np.load(fresh)
+        assert a.dtype == b.dtype and a.shape == b.shape, shipped
+        assert np.allclose(a, b, rtol=NPY_RTOL, atol=0), f"{shipped} differs from a fresh render"
     else:
-        assert shipped.read_bytes() == fresh.read_bytes(), f"{shipped} differs from a fresh render"
+        _same_text(shipped, fresh)
+
+
+def test_comparison_can_fail(tmp_path):
+    """The tolerant comparison still refuses a different world: a changed digit, a PNG moved by
+    two steps or one step on many pixels."""
+    a, b = tmp_path / "a.txt", tmp_path / "b.txt"
+    a.write_text("1 0.5 0 0\n")
+    b.write_text("1 0.5000001 0 0\n")
+    with pytest.raises(AssertionError):
+        _same(a, b)
+    img = np.full((8, 8, 3), 100, np.uint8)
+    cv2.imwrite(str(tmp_path / "a.png"), img)
+    cv2.imwrite(str(tmp_path / "b.png"), img + 1)
+    with pytest.raises(AssertionError, match="% of values"):
+        _same(tmp_path / "a.png", tmp_path / "b.png")
+    one = img.copy()
+    one[0, 0, 0] += 2
+    cv2.imwrite(str(tmp_path / "c.png"), one)
+    with pytest.raises(AssertionError, match="up to 2"):
+        _same(tmp_path / "a.png", tmp_path / "c.png")
 
 
 def test_sizes_and_counts():

@@ -206,6 +206,9 @@ def test_bf16_stages_turn_autocast_on_per_stage(monkeypatch):
     assert all(replace(config, bf16=True).uses_bf16(s) for s in (1, 2, 3))
     with pytest.raises(ValueError, match="bf16_stages"):
         replace(config, bf16_stages=(4,))
+    # The CPU's capability is injected, never read from the machine: this test must give the
+    # same answer on an AVX2-only laptop and on a CPU with AMX / AVX512-BF16 units.
+    monkeypatch.setattr(train, "native_bf16", lambda device: True)
     seen = []
     real = train._autocast
     monkeypatch.setattr(train, "_autocast", lambda device, enabled: seen.append(enabled)
