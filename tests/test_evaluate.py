@@ -486,3 +486,25 @@ def test_model_predictor_predicts_without_autograd():
     for pred in rows.values():
         for t in (pred.flow, pred.disp, pred.T12, pred.mask):
             assert t is None or not t.requires_grad
+
+
+def test_evaluate_package_imports_one_way():
+    """Each module of udf_lib.evaluate imports only from the modules above it (predictors ->
+    resize -> scoring -> files -> tables), and every public name is importable from the
+    package."""
+    import ast
+    import importlib
+    from pathlib import Path
+
+    import udf_lib.evaluate as package
+    order = ["predictors", "resize", "scoring", "files", "tables"]
+    folder = Path(package.__file__).parent
+    assert sorted(p.stem for p in folder.glob("*.py")) == sorted(order + ["__init__"])
+    for i, name in enumerate(order):
+        tree = ast.parse((folder / f"{name}.py").read_text())
+        siblings = {n.module for n in ast.walk(tree)
+                    if isinstance(n, ast.ImportFrom) and n.level == 1}
+        assert siblings <= set(order[:i]), (name, siblings)
+        module = importlib.import_module(f"udf_lib.evaluate.{name}")
+        for public in module.__all__:
+            assert getattr(package, public) is getattr(module, public), public

@@ -1,0 +1,110 @@
+"""Dataset-level evaluation: the paper's five tables, for networks, OpenCV baselines and files.
+
+The pieces, in the order one evaluation runs through them:
+
+1. A :class:`Predictor` turns a batch of a dataset (``L1, R1, L2, R2`` at network size, ``K``,
+   ``baseline``; :class:`~udf_lib.data.datasets.Kitti2015Eval` or
+   :class:`~udf_lib.data.datasets.OdometrySequence`) into one :class:`Prediction` per **row**:
+
+   * ``""`` (the main row): optical flow ``F12``, left disparity, motion mask, pose ``T12``;
+   * ``"rigid_ego"``: the rigid flow of depth + MotionNet's pose (the paper's "Ego-motion" row);
+   * ``"rigid_align"``: the rigid flow of depth + the refined pose (the "Ego+align" row).
+
+   Implementations: :class:`ModelPredictor` (the three networks, optional rigid alignment),
+   :class:`OpenCVPredictor` (DIS / Farneback flow, SGBM / BM stereo), :class:`GroundTruthPredictor`
+   (ground truth as the prediction: zero errors), :class:`ZeroPredictor` (zero flow, zero
+   disparity, no motion, identity pose: a reference row) and :class:`FilePredictor` (predictions
+   written to disk by any method, in KITTI's formats).
+2. Predictions go to the ground truth's resolution exactly as the original code did
+   (``shared/reference/metrics.md`` §1.6): :func:`flow_to_original`,
+   :func:`disparity_to_original`, :func:`mask_to_original`.
+3. :func:`evaluate_kitti2015` scores every row with :mod:`udf_lib.metrics` and returns the fixed
+   JSON keys (``flow.epe_all``, ..., with a row prefix such as ``rigid_align.flow.epe_static``);
+   :func:`evaluate_odometry` chains the two-frame poses and returns ``odometry.*``.
+4. :func:`write_kitti2015_predictions` / :func:`write_odometry_predictions` write any
+   predictor's output in KITTI's formats; :class:`FilePredictor` and
+   :func:`evaluate_odometry_file` score such files.
+5. :func:`format_table1` ... :func:`format_table5` print Markdown tables in the paper's layout,
+   with the paper's own KITTI numbers (:data:`PAPER_TABLE1` ...) as reference rows.
+
+One module per step, each importing only from the ones above it: :mod:`.predictors` (1),
+:mod:`.resize` (2), :mod:`.scoring` (3), :mod:`.files` (4), :mod:`.tables` (5). Every public name
+is importable from ``udf_lib.evaluate``.
+"""
+from __future__ import annotations
+
+from .files import (
+    FilePredictor,
+    evaluate_odometry_file,
+    write_json,
+    write_kitti2015_predictions,
+    write_odometry_predictions,
+)
+from .predictors import (
+    AUTO,
+    MAIN_ROW,
+    QUANTITIES,
+    ROW_LABELS,
+    GroundTruthPredictor,
+    ModelPredictor,
+    OpenCVPredictor,
+    Prediction,
+    Predictor,
+    ZeroPredictor,
+    fill_invalid_disparity,
+    load_predictor,
+    make_predictor,
+)
+from .resize import disparity_to_original, flow_to_original, mask_to_original
+from .scoring import EvalConfig, evaluate_kitti2015, evaluate_odometry, odometry_scores
+from .tables import (
+    PAPER_LABEL,
+    PAPER_TABLE1,
+    PAPER_TABLE2,
+    PAPER_TABLE3,
+    PAPER_TABLE4,
+    PAPER_TABLE5,
+    format_table1,
+    format_table2,
+    format_table3,
+    format_table4,
+    format_table5,
+    rows_from_results,
+)
+
+__all__ = [
+    "MAIN_ROW",
+    "ROW_LABELS",
+    "Prediction",
+    "Predictor",
+    "ModelPredictor",
+    "OpenCVPredictor",
+    "GroundTruthPredictor",
+    "ZeroPredictor",
+    "FilePredictor",
+    "load_predictor",
+    "make_predictor",
+    "flow_to_original",
+    "disparity_to_original",
+    "mask_to_original",
+    "fill_invalid_disparity",
+    "EvalConfig",
+    "evaluate_kitti2015",
+    "odometry_scores",
+    "evaluate_odometry",
+    "evaluate_odometry_file",
+    "write_kitti2015_predictions",
+    "write_odometry_predictions",
+    "write_json",
+    "PAPER_TABLE1",
+    "PAPER_TABLE2",
+    "PAPER_TABLE3",
+    "PAPER_TABLE4",
+    "PAPER_TABLE5",
+    "rows_from_results",
+    "format_table1",
+    "format_table2",
+    "format_table3",
+    "format_table4",
+    "format_table5",
+]

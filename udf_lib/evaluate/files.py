@@ -1,0 +1,219 @@
+"""Predictions on disk, in KITTI's submission formats: written for any predictor, read back by
+:class:`FilePredictor` (any method's files, scored like a network) and
+:func:`evaluate_odometry_file` (a trajectory file); results as JSON (:func:`write_json`)."""
+from __future__ import annotations
+
+import json
+import math
+import os
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from ..data.datasets import DatasetError, Kitti2015Eval
+from ..data.kitti import (
+    KittiFormatError,
+    read_disparity_png,
+    read_flow_png,
+    read_odometry_poses,
+    write_disparity_png,
+    write_flow_png,
+    write_odometry_poses,
+)
+from ..fileio import atomic_write_bytes
+from .predictors import AUTO, ROW_LABELS, PathLike, Prediction, Predictor, Size, _stack
+from .resize import _image_arrays
+from .scoring import (
+    _batches,
+    _check_rows,
+    _predict_trajectories,
+    _resolve_size,
+    _sequence_name,
+    odometry_scores,
+)
+
+__all__ = ["FilePredictor", "evaluate_odometry_file", "write_kitti2015_predictions",
+           "write_odometry_predictions", "write_json"]
+
+
+#: Folders of a prediction directory (per row): quantity -> (folder, file suffix).
+_PREDICTION_FOLDERS = {"flow": ("flow", "_10.png"), "disp": ("disp_0", "_10.png"),
+                       "mask": ("mask", "_10.png")}
+
+
+def _read_mask_png(path: Path) -> np.ndarray:
+    """``OUT/mask/NNNNNN_10.png`` (uint8, 255 = moving) -> ``(H, W)`` float32 in [0, 1]."""
+    if not path.is_file():
+        raise DatasetError(f"{path}: missing prediction file")
+    raw = cv2.imread(os.fspath(path), cv2.IMREAD_UNCHANGED)
+    if raw is None or raw.dtype != np.uint8 or raw.ndim != 2:
+        raise KittiFormatError(f"{path}: a mask must be an 8-bit, 1-channel PNG (255 = moving)")
+    return raw.astype(np.float32) / 255.0
+
+
+class FilePredictor(Predictor):
+    """Predictions read from a directory written by any method (udf's ``udf predict`` or
+    another codebase), in KITTI's submission formats, at the ground truth's resolution::
+
+        DIR/flow/NNNNNN_10.png     KITTI flow PNG (16-bit, u, v, valid)
+        DIR/disp_0/NNNNNN_10.png   KITTI disparity PNG (uint16, d * 256)
+        DIR/mask/NNNNNN_10.png     uint8, 255 = moving
+        DIR/rigid_ego/flow/..., DIR/rigid_align/flow/...   further rows, same layout
+
+    Each folder is optional, but a folder that exists must hold a file for every frame, and
+    every file must have the ground truth's size: otherwise a :class:`DatasetError` /
+    ``ValueError`` names the file.
+    """
+
+    size = None
+
+    def __init__(self, directory: PathLike) -> None:
+        self.directory = Path(directory)
+        if not self.directory.is_dir():
+            raise DatasetError(f"{self.directory}: missing predictions folder")
+        self.name = f"files in {self.directory.name}"
+        outputs = {}
+        for row in ROW_LABELS:
+            base = self.directory / row if row else self.directory
+            present = frozenset(q for q, (folder, _) in _PREDICTION_FOLDERS.items()
+                                if (base / folder).is_dir())
+            if present:
+                outputs[row] = present
+        if not outputs:
+            raise DatasetError(f"{self.directory}: no prediction folder; expected at least one "
+                               f"of {', '.join(f for f, _ in _PREDICTION_FOLDERS.values())}")
+        self.outputs = outputs
+
+    def _read(self, row: str, quantity: str, frame_id: str, shape: tuple[int, int]) -> np.ndarray:
+        folder, suffix = _PREDICTION_FOLDERS[quantity]
+        path = (self.directory / row if row else self.directory) / folder / f"{frame_id}{suffix}"
+        if not path.is_file():
+            raise DatasetError(f"{path}: missing prediction file (frame {frame_id} of the "
+                               f"ground truth)")
+        if quantity == "flow":
+            array = read_flow_png(path)[0]
+        elif quantity == "disp":
+            array = read_disparity_png(path)[0]
+        else:
+            array = _read_mask_png(path)
+        if array.shape[:2] != shape:
+            raise ValueError(f"{path}: size {array.shape[1]}x{array.shape[0]} differs from the "
+                             f"ground truth's {shape[1]}x{shape[0]} (predictions on disk must "
+                             f"be at the ground truth's resolution)")
+        return array
+
+    def predict(self, batch: Mapping[str, Any]) -> dict[str, Prediction]:
+        if "frame_id" not in batch:
+            raise ValueError("FilePredictor reads kitti2015 predictions; for odometry use "
+                             "evaluate_odometry_file")
+        shapes = [f.shape[:2] for f in batch["flow_occ"]]
+        rows = {}
+        for row, quantities in self.outputs.items():
+            pred = Prediction()
+            for q in quantities:
+                arrays = [self._read(row, q, i, s) for i, s in zip(batch["frame_id"], shapes)]
+                t = _stack(arrays, f"{q} predictions")
+                setattr(pred, q, t.permute(0, 3, 1, 2) if q == "flow" else t[:, None])
+            rows[row] = pred
+        return rows
+
+
+def evaluate_odometry_file(root: PathLike, sequence: int | str, predictions: PathLike,
+                           first: int = 9) -> dict[str, float]:
+    """Tables 3 and 4 of a predicted trajectory file (KITTI poses format, camera-to-world, one
+    line per frame, as ``udf predict`` or any other codebase writes it) against
+    ``ROOT/poses/SS.txt``.
+
+    Raises:
+        FileNotFoundError: a missing file (named).
+        ValueError: the two files hold different numbers of poses (both named).
+    """
+    seq = _sequence_name(sequence)
+    gt_path = Path(root) / "poses" / f"{seq}.txt"
+    if not gt_path.is_file():
+        raise DatasetError(f"{gt_path}: missing ground-truth poses")
+    gt = read_odometry_poses(gt_path)
+    pred = read_odometry_poses(predictions)
+    if len(pred) != len(gt):
+        raise ValueError(f"{predictions}: {len(pred)} poses, but the ground truth {gt_path} has "
+                         f"{len(gt)}")
+    return odometry_scores(gt, pred, first)
+
+
+# --------------------------------------------------------------------------------------------
+# writing predictions
+
+
+def write_kitti2015_predictions(predictor: Predictor, root: PathLike, out: PathLike,
+                                size: Size | None | str = AUTO, progress: bool = True) -> int:
+    """Write every row's predictions for a kitti2015-layout folder in KITTI's formats, at the
+    ground truth's resolution (what the KITTI server accepts; :class:`FilePredictor` reads it):
+    ``OUT/flow/NNNNNN_10.png`` (flow PNG, every pixel valid), ``OUT/disp_0/NNNNNN_10.png``
+    (disparity PNG, devkit writer), ``OUT/mask/NNNNNN_10.png`` (uint8, 255 = moving); further
+    rows under ``OUT/rigid_ego/``, ``OUT/rigid_align/``. Files are written atomically.
+
+    Returns:
+        The number of frames written.
+    """
+    out = Path(out)
+    dataset = Kitti2015Eval(root, _resolve_size(size, predictor))
+    n = 0
+    for batch in _batches(dataset, 1, Kitti2015Eval.collate, progress, "predict"):
+        rows = predictor.predict(batch)
+        _check_rows(rows, predictor)
+        for i, frame_id in enumerate(batch["frame_id"]):
+            h, w = batch["flow_occ"][i].shape[:2]
+            for row, pred in rows.items():
+                base = out / row if row else out
+                arrays = _image_arrays(pred, i, (w, h))
+                name = f"{frame_id}_10.png"
+                if "flow" in arrays:
+                    write_flow_png(base / "flow" / name, arrays["flow"])
+                if "disp" in arrays:
+                    write_disparity_png(base / "disp_0" / name, arrays["disp"])
+                if "mask" in arrays:
+                    _write_mask_png(base / "mask" / name, arrays["mask"])
+            n += 1
+    return n
+
+
+def _write_mask_png(path: Path, mask: np.ndarray) -> None:
+    ok, buf = cv2.imencode(".png", np.where(mask, 255, 0).astype(np.uint8))
+    if not ok:
+        raise OSError(f"{path}: OpenCV could not encode the mask")
+    atomic_write_bytes(path, buf.tobytes())
+
+
+def write_odometry_predictions(predictor: Predictor, root: PathLike, sequence: int | str,
+                               out: PathLike, size: Size | None | str = AUTO,
+                               progress: bool = True) -> Path:
+    """Write the chained trajectory of every row with a pose as ``OUT/SS.txt`` (main row) and
+    ``OUT/<row>/SS.txt``, in the KITTI poses format (camera-to-world, first frame identity).
+
+    Returns:
+        The path of the main row's file (or of the first row's when the main row has no pose).
+    """
+    out = Path(out)
+    _, _, trajectories = _predict_trajectories(predictor, root, sequence, size, progress)
+    seq = _sequence_name(sequence)
+    paths = []
+    for row, trajectory in trajectories.items():
+        path = (out / row if row else out) / f"{seq}.txt"
+        write_odometry_poses(path, trajectory)
+        paths.append(path)
+    return paths[0]
+
+
+def write_json(path: PathLike, results: Mapping[str, Any]) -> None:
+    """Write results as JSON atomically, keys sorted; NaN becomes ``null`` (valid JSON)."""
+    def clean(v: Any) -> Any:
+        if isinstance(v, Mapping):
+            return {k: clean(x) for k, x in v.items()}
+        if isinstance(v, float) and not math.isfinite(v):
+            return None
+        return v
+    text = json.dumps(clean(results), indent=2, sort_keys=True, allow_nan=False)
+    atomic_write_bytes(Path(path), (text + "\n").encode())
