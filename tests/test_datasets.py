@@ -12,6 +12,7 @@ from torch.utils.data import DataLoader
 from udf_lib.data import kitti
 from udf_lib.data.datasets import (
     DatasetError,
+    Kitti2012Eval,
     Kitti2015Eval,
     OdometrySequence,
     RawPairs,
@@ -390,6 +391,57 @@ def test_kitti2015_missing_files_named(tmp_path: Path) -> None:
     (root / "calib_cam_to_cam").rmdir()
     with pytest.raises(DatasetError, match=r"k15/calib_cam_to_cam: missing folder"):
         Kitti2015Eval(root)
+
+
+# ------------------------------------------------------------------------------ Kitti2012Eval
+
+
+def kitti2012_from_kitti2015(k15: Path, k12: Path, gt: dict[str, dict]) -> None:
+    """The frames of a kitti2015 folder in the kitti2012 layout (copies; calib/ with P0..P3)."""
+    renames = {"image_2": "colored_0", "image_3": "colored_1", "disp_occ_0": "disp_occ",
+               "disp_noc_0": "disp_noc", "flow_occ": "flow_occ", "flow_noc": "flow_noc"}
+    for old, new in renames.items():
+        (k12 / new).mkdir(parents=True)
+        for f in (k15 / old).iterdir():
+            (k12 / new / f.name).write_bytes(f.read_bytes())
+    for i, g in gt.items():
+        kitti.write_odometry_calib(k12 / "calib" / f"{i}.txt", g["K"], 0.54, velo_to_cam=False)
+
+
+def test_kitti2012_items_equal_the_kitti2015_items(tmp_path: Path) -> None:
+    gt = make_kitti2015(tmp_path / "k15", [(64, 32), (62, 30)], extras=False)
+    kitti2012_from_kitti2015(tmp_path / "k15", tmp_path / "k12", gt)
+    (tmp_path / "k12" / "image_0").mkdir()     # KITTI's grey images: ignored
+    a, b = Kitti2015Eval(tmp_path / "k15", (32, 16)), Kitti2012Eval(tmp_path / "k12", (32, 16))
+    assert b.frame_ids == a.frame_ids == ["000000", "000001"] and b.optional == []
+    for n in range(2):
+        x, y = a[n], b[n]
+        assert set(x) == set(y)
+        for key in x:
+            if key in ("K", "baseline", "K_orig"):
+                np.testing.assert_allclose(np.asarray(y[key]), np.asarray(x[key]), rtol=1e-12)
+            elif x[key] is None:
+                assert y[key] is None, key
+            elif isinstance(x[key], str):
+                assert x[key] == y[key]
+            else:
+                np.testing.assert_array_equal(np.asarray(y[key]), np.asarray(x[key]), key)
+
+
+def test_kitti2012_missing_files_named(tmp_path: Path) -> None:
+    gt = make_kitti2015(tmp_path / "k15", [(64, 32), (64, 32)], extras=False)
+    root = tmp_path / "k12"
+    kitti2012_from_kitti2015(tmp_path / "k15", root, gt)
+    (root / "colored_1" / "000001_11.png").unlink()
+    with pytest.raises(DatasetError, match=r"colored_1/000001_11\.png"):
+        Kitti2012Eval(root)
+    (root / "colored_1" / "000001_11.png").write_bytes(
+        (root / "colored_1" / "000001_10.png").read_bytes())
+    (root / "calib" / "000000.txt").unlink()
+    with pytest.raises(DatasetError, match=r"calib/000000\.txt"):
+        Kitti2012Eval(root)
+    with pytest.raises(DatasetError, match=r"kitti2012 dataset root"):
+        Kitti2012Eval(tmp_path / "nowhere")
 
 
 # --------------------------------------------------------------------------- OdometrySequence

@@ -508,3 +508,72 @@ def test_evaluate_package_imports_one_way():
         module = importlib.import_module(f"udf_lib.evaluate.{name}")
         for public in module.__all__:
             assert getattr(package, public) is getattr(module, public), public
+
+
+# --------------------------------------------------------------------------------------------
+# KITTI 2012 layout
+
+
+@pytest.fixture(scope="module")
+def kitti2012_dir(tmp_path_factory):
+    """The pairs of ``kitti_dir`` (same seed, count, size) in the kitti2012 layout."""
+    out = tmp_path_factory.mktemp("k12") / "data"
+    assert main(["render", "kitti2012", str(out), "--size", f"{SIZE[0]}x{SIZE[1]}",
+                 "--count", "3", "--no-progress"]) == 0
+    return out
+
+
+def test_kitti2012_render_has_the_official_folders(kitti2012_dir):
+    names = sorted(p.name for p in kitti2012_dir.iterdir())
+    assert names == ["calib", "colored_0", "colored_1", "disp_noc", "disp_occ", "flow_noc",
+                     "flow_occ"]
+    calib = (kitti2012_dir / "calib" / "000000.txt").read_text().split("\n")
+    assert [line.split(":")[0] for line in calib if line] == ["P0", "P1", "P2", "P3"]
+
+
+def test_kitti2012_agrees_with_kitti2015_on_the_same_pairs(kitti_dir, kitti2012_dir):
+    """Every metric both layouts have is the same on the same rendered pairs (flow, disparity,
+    depth through the calibration, the rigid rows through K and the baseline); KITTI 2012
+    lacks exactly the move/static and mask keys."""
+    from udf_lib.evaluate import evaluate_kitti2012
+    from udf_lib.models import MotionNet, PWCDisp, PWCFlow
+    torch.manual_seed(0)
+    nets = (PWCFlow(), PWCDisp(), MotionNet())
+    for predictor in (ModelPredictor(*nets, align=True, size=(64, 32)),
+                      OpenCVPredictor("dis_fast", "bm"), GroundTruthPredictor()):
+        r15 = evaluate_kitti2015(predictor, kitti_dir, progress=False)
+        r12 = evaluate_kitti2012(predictor, kitti2012_dir, progress=False)
+        r15.pop("time.per_frame_s"), r12.pop("time.per_frame_s")
+        assert set(r12) <= set(r15)
+        only15 = {k.split(".", 1)[1] if k.startswith("rigid") else k for k in set(r15) - set(r12)}
+        assert all(k.startswith("mask.") or k.startswith("region.") or "_move" in k
+                   or "_static" in k for k in only15), only15
+        for k in r12:
+            assert r12[k] == pytest.approx(r15[k], rel=1e-9, abs=1e-12, nan_ok=True), k
+        assert "flow.epe_noc" in r12 and "depth.rmse" in r12
+
+
+def test_cli_evaluate_kitti2012_fills_the_2012_columns(kitti2012_dir, tmp_path, capsys):
+    out = tmp_path / "pred"
+    assert main(["predict", "--data", str(kitti2012_dir), "--layout", "kitti2012",
+                 "--method", "gt", "--out", str(out), "--no-progress"]) == 0
+    capsys.readouterr()
+    assert main(["evaluate", "--data", str(kitti2012_dir), "--layout", "kitti2012",
+                 "--predictions", str(out), "--no-progress"]) == 0
+    text = capsys.readouterr().out
+    row = next(line for line in text.splitlines() if line.startswith(f"| predictions {out} |"))
+    # Noc, Occ, All (KITTI 2012) are 0; Move, Static, All (KITTI 2015) and Fl-all are empty.
+    assert row.split("|")[2:9] == [" 0.00 ", " 0.00 ", " 0.00 ", " -- ", " -- ", " -- ", " -- "]
+    assert "Table 5" not in text
+
+
+def test_table1_takes_the_2012_columns_from_kitti2012_results():
+    k15 = rows_from_results({"flow.epe_all": 5.0, "flow.epe_noc": 4.0, "flow.epe_occ": 9.0,
+                             "flow.epe_move": 6.0, "flow.epe_static": 4.5,
+                             "flow.fl_all": 0.2}, "mine")
+    k12 = rows_from_results({"flow.epe_all": 2.0, "flow.epe_noc": 1.5, "flow.epe_occ": 7.0},
+                            "mine")
+    t1 = format_table1(k15, kitti2012=k12)
+    assert "| mine | 1.50 | 7.00 | 2.00 | 6.00 | 4.50 | 5.00 | 20.00% |" in t1
+    assert "| mine | 4.00 | 9.00 | 5.00 | 6.00 | 4.50 | 5.00 | 20.00% |" in format_table1(k15)
+    assert "| mine | 1.50 | 7.00 | 2.00 | -- | -- | -- | -- |" in format_table1({}, kitti2012=k12)

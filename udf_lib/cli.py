@@ -167,7 +167,8 @@ def _parse_indices(text: str) -> list[int]:
 def _cmd_render(args: argparse.Namespace) -> int:
     from .data import layouts
 
-    defaults = {"raw": (0, 200), "kitti2015": (1, 20), "odometry": (2, 1000)}[args.layout]
+    defaults = {"raw": (0, 200), "kitti2015": (1, 20), "kitti2012": (1, 20),
+                "odometry": (2, 1000)}[args.layout]
     seed = defaults[0] if args.seed is None else args.seed
     count = defaults[1] if args.count is None else args.count
     common = dict(seed=seed, count=count, size=args.size, only=args.only,
@@ -176,6 +177,8 @@ def _cmd_render(args: argparse.Namespace) -> int:
         out = layouts.write_raw(args.out, drive=args.drive, **common)
     elif args.layout == "kitti2015":
         out = layouts.write_kitti2015(args.out, **common)
+    elif args.layout == "kitti2012":
+        out = layouts.write_kitti2012(args.out, **common)
     else:
         out = layouts.write_odometry(args.out, sequence=args.sequence, **common)
     print(f"udf render {args.layout}: wrote {out}")
@@ -185,14 +188,16 @@ def _cmd_render(args: argparse.Namespace) -> int:
 def _add_render(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("render", help="render the synthetic world in a KITTI layout",
                        description="Render the procedural stereo world (udf_lib.data.synthetic) in "
-                                   "KITTI's raw, 2015 scene-flow or odometry layout.")
-    p.add_argument("layout", choices=["raw", "kitti2015", "odometry"])
+                                   "KITTI's raw, 2015 scene-flow, 2012 stereo/flow or odometry "
+                                   "layout.")
+    p.add_argument("layout", choices=["raw", "kitti2015", "kitti2012", "odometry"])
     p.add_argument("out", help="output folder")
     p.add_argument("--size", type=_parse_size, default=(416, 128), help="WxH (default 416x128)")
     p.add_argument("--seed", type=int, default=None,
-                   help="world seed (default: raw 0, kitti2015 1, odometry 2)")
+                   help="world seed (default: raw 0, kitti2015 and kitti2012 1, odometry 2)")
     p.add_argument("--count", type=int, default=None,
-                   help="frames (raw, odometry) or pairs (kitti2015); default 200 / 20 / 1000")
+                   help="frames (raw, odometry) or pairs (kitti2015, kitti2012); default 200 / "
+                        "20 / 1000")
     p.add_argument("--only", type=_parse_indices, default=None,
                    help="render only these frame / pair indices, e.g. 0,5,9 (others skipped)")
     p.add_argument("--drive", type=int, default=1, help="raw: drive number (default 1)")
@@ -211,7 +216,10 @@ def _predictor_from_args(args: argparse.Namespace):
 
 def _add_method_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--data", required=True, help="dataset folder in the --layout")
-    p.add_argument("--layout", choices=["kitti2015", "odometry"], default="kitti2015")
+    p.add_argument("--layout", choices=["kitti2015", "kitti2012", "odometry"],
+                   default="kitti2015",
+                   help="kitti2015 (default), kitti2012 (no obj_map: no move/static columns) "
+                        "or odometry")
     p.add_argument("--sequence", default=None, help="odometry: sequence number, e.g. 09")
     p.add_argument("--method", default="opencv",
                    help="gt | zero | opencv (DIS medium + SGBM) | dis_medium | dis_fast | "
@@ -253,9 +261,9 @@ def _cmd_predict(args: argparse.Namespace) -> int:
     _need_sequence(args)
     predictor = _predictor_from_args(args)
     progress = not args.no_progress
-    if args.layout == "kitti2015":
-        n = evaluate.write_kitti2015_predictions(predictor, args.data, args.out,
-                                                 _size_arg(args), progress)
+    if args.layout in ("kitti2015", "kitti2012"):
+        n = evaluate.write_kitti_predictions(predictor, args.data, args.out, args.layout,
+                                             _size_arg(args), progress)
         print(f"udf predict: {predictor.name}, {n} frames written to {args.out}")
     else:
         path = evaluate.write_odometry_predictions(predictor, args.data, args.sequence,
@@ -280,19 +288,20 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     progress = not args.no_progress
     if args.predictions is not None:
         label = f"predictions {args.predictions}"
-        if args.layout == "kitti2015":
-            results = evaluate.evaluate_kitti2015(
-                evaluate.FilePredictor(args.predictions), args.data, None,
+        if args.layout != "odometry":
+            results = evaluate.evaluate_kitti(
+                evaluate.FilePredictor(args.predictions), args.data, args.layout, None,
                 evaluate.EvalConfig(pooled=args.pooled), progress=progress)
         else:
             results = evaluate.evaluate_odometry_file(args.data, args.sequence, args.predictions)
     else:
         predictor = _predictor_from_args(args)
         label = predictor.name
-        if args.layout == "kitti2015":
-            results = evaluate.evaluate_kitti2015(predictor, args.data, _size_arg(args),
-                                                  evaluate.EvalConfig(pooled=args.pooled),
-                                                  progress=progress)
+        if args.layout != "odometry":
+            results = evaluate.evaluate_kitti(predictor, args.data, args.layout,
+                                              _size_arg(args),
+                                              evaluate.EvalConfig(pooled=args.pooled),
+                                              progress=progress)
         else:
             results = evaluate.evaluate_odometry(predictor, args.data, args.sequence,
                                                  _size_arg(args), progress)
@@ -302,13 +311,16 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     if args.layout == "kitti2015":
         print("\n".join([evaluate.format_table1(rows), evaluate.format_table2(rows),
                          evaluate.format_table5(rows)]))
-        if args.predictions is None:
-            print(f"time per frame: {1e3 * results['time.per_frame_s']:.1f} ms ({label})")
+    elif args.layout == "kitti2012":
+        print("\n".join([evaluate.format_table1({}, kitti2012=rows),
+                         evaluate.format_table2(rows)]))
     else:
         seq = f"{int(args.sequence):02d}" if str(args.sequence).isdigit() else args.sequence
         by_seq = {k: {seq: v} for k, v in rows.items()}
         print("\n".join([evaluate.format_table3(by_seq, (seq,)),
                          evaluate.format_table4(by_seq, (seq,))]))
+    if args.layout != "odometry" and args.predictions is None:
+        print(f"time per frame: {1e3 * results['time.per_frame_s']:.1f} ms ({label})")
     return 0
 
 

@@ -19,6 +19,17 @@ Layouts (``DATE`` like ``2011_09_26``, ``NNNN`` a drive number, frame names are 
       ROOT/depth/id_10.npy                    optional udf extra: float32 depth (m) of frame 10
       ROOT/pose/id.txt                        optional udf extra: 4x4 T12 (camera 1 -> camera 2)
 
+* **kitti2012** (evaluation, :class:`Kitti2012Eval`; KITTI 2012 stereo/flow training)::
+
+      ROOT/colored_0/id_10.png, id_11.png     left colour images at t and t+1
+      ROOT/colored_1/id_10.png, id_11.png     right colour images
+      ROOT/disp_occ/id_10.png, disp_noc/      disparity ground truth of frame 10 (16-bit)
+      ROOT/flow_occ/id_10.png, flow_noc/      flow ground truth 10 -> 11 (16-bit)
+      ROOT/calib/id.txt                       P0..P3 (K and baseline from P2, P3)
+
+  KITTI 2012 has no object map, so no moving/static split. Other folders of the download
+  (``image_0/``, ``image_1/``, ``disp_refl_*``) are ignored.
+
 * **odometry** (:class:`OdometrySequence`)::
 
       ROOT/sequences/SS/image_2/000000.png, image_3/000000.png, calib.txt
@@ -69,6 +80,8 @@ __all__ = [
     "time_order_swap",
     "RawPairs",
     "Kitti2015Eval",
+    "Kitti2012Eval",
+    "KITTI_EVAL_LAYOUTS",
     "collate_eval",
     "OdometrySequence",
 ]
@@ -387,6 +400,9 @@ _KITTI2015_OPTIONAL = {
 class Kitti2015Eval(Dataset):
     """KITTI 2015 scene-flow frames (``id_10``, ``id_11``) with every ground truth (evaluation).
 
+    The folder names of the layout are class attributes (:attr:`LAYOUT`, :attr:`IMAGE_FOLDERS`,
+    ...); :class:`Kitti2012Eval` is the same reader over KITTI 2012's folders.
+
     Item (a dict):
 
     * ``L1, R1, L2, R2``: float32 ``(3, H, W)`` tensors at ``size = (W, H)``.
@@ -408,11 +424,25 @@ class Kitti2015Eval(Dataset):
             (also in an optional folder that exists), or no frame at all.
     """
 
+    #: The layout's name (in messages and ``udf evaluate --layout``).
+    LAYOUT = "kitti2015"
+    #: Left and right image folders.
+    IMAGE_FOLDERS = ("image_2", "image_3")
+    #: Required ground truth and calibration: item key -> (folder, file suffix).
+    REQUIRED = _KITTI2015_REQUIRED
+    #: Optional folders: when the folder exists, every frame must have its file.
+    OPTIONAL = _KITTI2015_OPTIONAL
+
+    @staticmethod
+    def read_calib(path: PathLike) -> StereoCalib:
+        """The stereo calibration of one frame's calibration file."""
+        return read_calib_cam_to_cam(path)
+
     def __init__(self, root: PathLike, size: Size | None = PAPER_SIZE) -> None:
         self.root = Path(root)
         self.size = _check_size(size)
-        _require_dir(self.root, "kitti2015 dataset root")
-        left = self.root / "image_2"
+        _require_dir(self.root, f"{self.LAYOUT} dataset root")
+        left = self.root / self.IMAGE_FOLDERS[0]
         names = _list_names(left, "_10.png", "left images")
         #: Frame ids, e.g. ``"000000"``, in order.
         self.frame_ids = [n[: -len("_10.png")] for n in names]
@@ -420,15 +450,15 @@ class Kitti2015Eval(Dataset):
             raise DatasetError(f"{left}: no NNNNNN_10.png frames")
         why = f"required for every frame NNNNNN_10.png of {left}"
         _require_files(left, [f"{i}_11.png" for i in self.frame_ids], why)
-        _require_files(self.root / "image_3",
+        _require_files(self.root / self.IMAGE_FOLDERS[1],
                        [f"{i}_{t}.png" for i in self.frame_ids for t in ("10", "11")], why)
-        for folder, suffix in _KITTI2015_REQUIRED.values():
+        for folder, suffix in self.REQUIRED.values():
             _require_files(self.root / folder, [i + suffix for i in self.frame_ids], why)
         #: Optional ground truth present in this folder (item keys among obj_map, depth, T12).
-        self.optional = [key for key, (folder, _) in _KITTI2015_OPTIONAL.items()
+        self.optional = [key for key, (folder, _) in self.OPTIONAL.items()
                          if (self.root / folder).is_dir()]
         for key in self.optional:
-            folder, suffix = _KITTI2015_OPTIONAL[key]
+            folder, suffix = self.OPTIONAL[key]
             _require_files(self.root / folder, [i + suffix for i in self.frame_ids],
                            f"{folder}/ exists, so every frame of {left} needs its file")
 
@@ -436,17 +466,17 @@ class Kitti2015Eval(Dataset):
         return len(self.frame_ids)
 
     def _path(self, key: str, frame_id: str) -> Path:
-        folder, suffix = {**_KITTI2015_REQUIRED, **_KITTI2015_OPTIONAL}[key]
+        folder, suffix = {**self.REQUIRED, **self.OPTIONAL}[key]
         return self.root / folder / f"{frame_id}{suffix}"
 
     def __getitem__(self, index: int) -> dict[str, Any]:
         i = self.frame_ids[index]
-        paths = [str(self.root / f"image_{cam}" / f"{i}_{t}.png")
-                 for t in ("10", "11") for cam in (2, 3)]
+        paths = [str(self.root / folder / f"{i}_{t}.png")
+                 for t in ("10", "11") for folder in self.IMAGE_FOLDERS]
         sample: dict[str, Any] = {}
         images, original = _load_four(paths, self.size)
         sample.update(images)
-        calib = read_calib_cam_to_cam(self._path("calib", i))
+        calib = self.read_calib(self._path("calib", i))
         sample.update(_stereo_tensors(calib, original, self.size))
         sample["K_orig"] = np.array(calib.K)
         sample["flow_occ"], sample["flow_occ_valid"] = read_flow_png(self._path("flow_occ", i))
@@ -463,6 +493,38 @@ class Kitti2015Eval(Dataset):
     def collate(items: list[dict[str, Any]]) -> dict[str, Any]:
         """See :func:`collate_eval`."""
         return collate_eval(items)
+
+
+class Kitti2012Eval(Kitti2015Eval):
+    """KITTI 2012 stereo/flow frames (``id_10``, ``id_11``) with their ground truth: the same
+    items as :class:`Kitti2015Eval`, with ``obj_map``, ``depth`` and ``T12`` always None.
+
+    ``colored_0`` / ``colored_1`` are the colour cameras 2 / 3, so ``K`` and the baseline come
+    from ``P2`` and ``P3`` of ``calib/id.txt`` (:func:`~udf_lib.data.kitti.read_odometry_calib`).
+    KITTI's own ground truth is given in camera 0's grey images, 6 cm away; like the paper's code,
+    udf scores the colour images against it (the paper's KITTI 2012 columns of Table 1).
+    """
+
+    LAYOUT = "kitti2012"
+    IMAGE_FOLDERS = ("colored_0", "colored_1")
+    REQUIRED = {
+        "disp_occ": ("disp_occ", "_10.png"),
+        "disp_noc": ("disp_noc", "_10.png"),
+        "flow_occ": ("flow_occ", "_10.png"),
+        "flow_noc": ("flow_noc", "_10.png"),
+        "calib": ("calib", ".txt"),
+    }
+    OPTIONAL: dict[str, tuple[str, str]] = {}
+
+    @staticmethod
+    def read_calib(path: PathLike) -> StereoCalib:
+        """``K`` and baseline of a KITTI 2012 ``calib/id.txt`` (its ``P2``, ``P3``)."""
+        return read_odometry_calib(path)
+
+
+#: ``udf evaluate --layout`` name -> the Dataset of that scene-flow evaluation layout.
+KITTI_EVAL_LAYOUTS: dict[str, type[Kitti2015Eval]] = {"kitti2015": Kitti2015Eval,
+                                                      "kitti2012": Kitti2012Eval}
 
 
 def collate_eval(items: list[dict[str, Any]]) -> dict[str, Any]:

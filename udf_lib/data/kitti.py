@@ -471,13 +471,17 @@ VELO_TO_CAM = np.array([[0.0, -1.0, 0.0, 0.0],
                         [1.0, 0.0, 0.0, 0.0]])
 
 
-def write_odometry_calib(path: PathLike, K: np.ndarray, baseline: float) -> None:
+def write_odometry_calib(path: PathLike, K: np.ndarray, baseline: float,
+                         velo_to_cam: bool = True) -> None:
     """Write an odometry ``calib.txt`` (``P0``..``P3``, ``Tr``) for the rig of
-    :func:`write_calib_cam_to_cam`; ``Tr`` is :data:`VELO_TO_CAM`."""
+    :func:`write_calib_cam_to_cam`; ``Tr`` is :data:`VELO_TO_CAM`. ``velo_to_cam=False`` leaves
+    out ``Tr``: a KITTI 2012 ``calib/NNNNNN.txt`` (``P0``..``P3`` only; read it with
+    :func:`read_odometry_calib`)."""
     K = _check_K(K, baseline)
     lines = [f"P{i}: {_format_row(_rectified_projection(K, x))}"
              for i, x in enumerate(_camera_positions(baseline).values())]
-    lines.append(f"Tr: {_format_row(VELO_TO_CAM)}")
+    if velo_to_cam:
+        lines.append(f"Tr: {_format_row(VELO_TO_CAM)}")
     atomic_write_bytes(path, ("\n".join(lines) + "\n").encode())
 
 

@@ -19,6 +19,15 @@
     OUT/depth/NNNNNN_10.npy                       udf extra: float32 depth of frame 10, metres
     OUT/pose/NNNNNN.txt                           udf extra: T12 (4x4, X_11 = T12 X_10)
 
+* **kitti2012** (KITTI 2012 stereo/flow training; the same pairs as kitti2015 for the same seed
+  and count, without obj_map and the udf extras)::
+
+    OUT/colored_0/NNNNNN_10.png, NNNNNN_11.png    left
+    OUT/colored_1/NNNNNN_10.png, NNNNNN_11.png    right
+    OUT/disp_occ/NNNNNN_10.png, disp_noc/         left disparity of frame 10 (uint16 / 256)
+    OUT/flow_occ/NNNNNN_10.png, flow_noc/         F12 of the left camera (16-bit KITTI flow)
+    OUT/calib/NNNNNN.txt                          P0..P3 (no Tr), as KITTI 2012
+
 * **odometry**::
 
     OUT/sequences/SS/image_2/NNNNNN.png, image_3/NNNNNN.png, calib.txt, times.txt
@@ -42,9 +51,9 @@ from . import kitti
 from .synthetic import World, WorldConfig, kitti_intrinsics, render_sample, render_stereo
 
 __all__ = ["LAYOUTS", "world_for", "kitti2015_frames", "write_raw", "write_kitti2015",
-           "write_odometry"]
+           "write_kitti2012", "write_odometry"]
 
-LAYOUTS = ("raw", "kitti2015", "odometry")
+LAYOUTS = ("raw", "kitti2015", "kitti2012", "odometry")
 
 
 def world_for(seed: int, frames_needed: int) -> World:
@@ -141,6 +150,30 @@ def write_kitti2015(out: str | Path, seed: int = 1, count: int = 20,
                                      size)
         kitti.write_depth_npy(root / "depth" / f"{name}_10.npy", s.depth1)
         kitti.write_pose_matrix(root / "pose" / f"{name}.txt", s.T12)
+    return root
+
+
+def write_kitti2012(out: str | Path, seed: int = 1, count: int = 20,
+                    size: tuple[int, int] = (416, 128), only: Sequence[int] | None = None,
+                    progress: bool = True) -> Path:
+    """Render ``count`` pairs with their ground truth in the KITTI 2012 layout: the pairs of
+    :func:`write_kitti2015` for the same ``seed``, ``count`` and ``size``."""
+    world = world_for(seed, 2 * count + 10)
+    root = Path(out)
+    frames = kitti2015_frames(world, count)
+    for i in _progress(_indices(count, only, "pair"), "kitti2012 pairs", progress):
+        s = render_sample(world, int(frames[i]), size)
+        name = f"{i:06d}"
+        for cam, first, second in (("colored_0", s.left1, s.left2),
+                                   ("colored_1", s.right1, s.right2)):
+            kitti.write_image(root / cam / f"{name}_10.png", first)
+            kitti.write_image(root / cam / f"{name}_11.png", second)
+        kitti.write_disparity_png(root / "disp_occ" / f"{name}_10.png", s.disp1, s.disp_occ_valid)
+        kitti.write_disparity_png(root / "disp_noc" / f"{name}_10.png", s.disp1, s.disp_noc_valid)
+        kitti.write_flow_png(root / "flow_occ" / f"{name}_10.png", s.flow, s.flow_occ_valid)
+        kitti.write_flow_png(root / "flow_noc" / f"{name}_10.png", s.flow, s.flow_noc_valid)
+        kitti.write_odometry_calib(root / "calib" / f"{name}.txt", s.K, s.baseline,
+                                   velo_to_cam=False)
     return root
 
 

@@ -18,8 +18,9 @@ The pieces, in the order one evaluation runs through them:
 2. Predictions go to the ground truth's resolution exactly as the original code did
    (``shared/reference/metrics.md`` §1.6): :func:`flow_to_original`,
    :func:`disparity_to_original`, :func:`mask_to_original`.
-3. :func:`evaluate_kitti2015` scores every row with :mod:`udf_lib.metrics` and returns the fixed
-   JSON keys (``flow.epe_all``, ..., with a row prefix such as ``rigid_align.flow.epe_static``);
+3. :func:`evaluate_kitti2015` (:func:`evaluate_kitti2012` for KITTI 2012's layout) scores every
+   row with :mod:`udf_lib.metrics` and returns the fixed JSON keys (``flow.epe_all``, ...,
+   with a row prefix such as ``rigid_align.flow.epe_static``);
    :func:`evaluate_odometry` chains the two-frame poses and returns ``odometry.*``.
 4. :func:`write_kitti2015_predictions` / :func:`write_odometry_predictions` write any
    predictor's output in KITTI's formats; :class:`FilePredictor` and
@@ -38,6 +39,7 @@ from .files import (
     evaluate_odometry_file,
     write_json,
     write_kitti2015_predictions,
+    write_kitti_predictions,
     write_odometry_predictions,
 )
 from .predictors import (
@@ -56,7 +58,15 @@ from .predictors import (
     make_predictor,
 )
 from .resize import disparity_to_original, flow_to_original, mask_to_original
-from .scoring import EvalConfig, evaluate_kitti2015, evaluate_odometry, odometry_scores
+from .scoring import (
+    EvalConfig,
+    evaluate_kitti,
+    evaluate_kitti2012,
+    evaluate_kitti2015,
+    evaluate_odometry,
+    kitti_dataset,
+    odometry_scores,
+)
 from .tables import (
     PAPER_LABEL,
     PAPER_TABLE1,
@@ -89,10 +99,14 @@ __all__ = [
     "mask_to_original",
     "fill_invalid_disparity",
     "EvalConfig",
+    "evaluate_kitti",
     "evaluate_kitti2015",
+    "evaluate_kitti2012",
+    "kitti_dataset",
     "odometry_scores",
     "evaluate_odometry",
     "evaluate_odometry_file",
+    "write_kitti_predictions",
     "write_kitti2015_predictions",
     "write_odometry_predictions",
     "write_json",

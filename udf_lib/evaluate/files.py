@@ -13,7 +13,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from ..data.datasets import DatasetError, Kitti2015Eval
+from ..data.datasets import DatasetError, collate_eval
 from ..data.kitti import (
     KittiFormatError,
     read_disparity_png,
@@ -32,10 +32,12 @@ from .scoring import (
     _predict_trajectories,
     _resolve_size,
     _sequence_name,
+    kitti_dataset,
     odometry_scores,
 )
 
-__all__ = ["FilePredictor", "evaluate_odometry_file", "write_kitti2015_predictions",
+__all__ = ["FilePredictor", "evaluate_odometry_file", "write_kitti_predictions",
+           "write_kitti2015_predictions",
            "write_odometry_predictions", "write_json"]
 
 
@@ -147,10 +149,12 @@ def evaluate_odometry_file(root: PathLike, sequence: int | str, predictions: Pat
 # writing predictions
 
 
-def write_kitti2015_predictions(predictor: Predictor, root: PathLike, out: PathLike,
-                                size: Size | None | str = AUTO, progress: bool = True) -> int:
-    """Write every row's predictions for a kitti2015-layout folder in KITTI's formats, at the
-    ground truth's resolution (what the KITTI server accepts; :class:`FilePredictor` reads it):
+def write_kitti_predictions(predictor: Predictor, root: PathLike, out: PathLike,
+                            layout: str = "kitti2015", size: Size | None | str = AUTO,
+                            progress: bool = True) -> int:
+    """Write every row's predictions for a kitti2015- or kitti2012-layout folder in KITTI's
+    formats (the same for both), at the ground truth's resolution (what the KITTI server
+    accepts; :class:`FilePredictor` reads it):
     ``OUT/flow/NNNNNN_10.png`` (flow PNG, every pixel valid), ``OUT/disp_0/NNNNNN_10.png``
     (disparity PNG, devkit writer), ``OUT/mask/NNNNNN_10.png`` (uint8, 255 = moving); further
     rows under ``OUT/rigid_ego/``, ``OUT/rigid_align/``. Files are written atomically.
@@ -159,9 +163,9 @@ def write_kitti2015_predictions(predictor: Predictor, root: PathLike, out: PathL
         The number of frames written.
     """
     out = Path(out)
-    dataset = Kitti2015Eval(root, _resolve_size(size, predictor))
+    dataset = kitti_dataset(root, layout, _resolve_size(size, predictor))
     n = 0
-    for batch in _batches(dataset, 1, Kitti2015Eval.collate, progress, "predict"):
+    for batch in _batches(dataset, 1, collate_eval, progress, "predict"):
         rows = predictor.predict(batch)
         _check_rows(rows, predictor)
         for i, frame_id in enumerate(batch["frame_id"]):
@@ -178,6 +182,12 @@ def write_kitti2015_predictions(predictor: Predictor, root: PathLike, out: PathL
                     _write_mask_png(base / "mask" / name, arrays["mask"])
             n += 1
     return n
+
+
+def write_kitti2015_predictions(predictor: Predictor, root: PathLike, out: PathLike,
+                                size: Size | None | str = AUTO, progress: bool = True) -> int:
+    """:func:`write_kitti_predictions` for a kitti2015-layout folder."""
+    return write_kitti_predictions(predictor, root, out, "kitti2015", size, progress)
 
 
 def _write_mask_png(path: Path, mask: np.ndarray) -> None:

@@ -1,9 +1,9 @@
 """Scoring: every row of a predictor against the ground truth, aggregated over a data set.
 
-:func:`evaluate_kitti2015` gives Tables 1, 2 and 5 (fixed JSON keys ``flow.epe_all``, ...,
-with a row prefix such as ``rigid_align.flow.epe_static``); :func:`evaluate_odometry` chains
-the two-frame poses and gives Tables 3 and 4 (``odometry.*``). The metrics themselves are
-:mod:`udf_lib.metrics` (pure functions on arrays).
+:func:`evaluate_kitti2015` (and :func:`evaluate_kitti2012`) gives Tables 1, 2 and 5 (fixed
+JSON keys ``flow.epe_all``, ..., with a row prefix such as ``rigid_align.flow.epe_static``);
+:func:`evaluate_odometry` chains the two-frame poses and gives Tables 3 and 4 (``odometry.*``).
+The metrics themselves are :mod:`udf_lib.metrics` (pure functions on arrays).
 """
 from __future__ import annotations
 
@@ -17,7 +17,13 @@ import numpy as np
 from torch.utils.data import DataLoader
 from tqdm.auto import tqdm
 
-from ..data.datasets import DatasetError, Kitti2015Eval, OdometrySequence
+from ..data.datasets import (
+    KITTI_EVAL_LAYOUTS,
+    DatasetError,
+    Kitti2015Eval,
+    OdometrySequence,
+    collate_eval,
+)
 from ..metrics import (
     KITTI_FOCAL_BY_WIDTH,
     UDF_BASELINE,
@@ -38,7 +44,8 @@ from ..metrics import (
 from .predictors import AUTO, PathLike, Prediction, Predictor, Size
 from .resize import _check_size, _image_arrays
 
-__all__ = ["EvalConfig", "evaluate_kitti2015", "odometry_scores", "evaluate_odometry"]
+__all__ = ["EvalConfig", "evaluate_kitti", "evaluate_kitti2015", "evaluate_kitti2012",
+           "kitti_dataset", "odometry_scores", "evaluate_odometry"]
 
 
 # --------------------------------------------------------------------------------------------
@@ -156,10 +163,11 @@ def _kitti_gt(batch: Mapping[str, Any], i: int) -> dict[str, Any]:
     return gt
 
 
-def evaluate_kitti2015(predictor: Predictor, root: PathLike, size: Size | None | str = AUTO,
-                       config: EvalConfig = EvalConfig(), batch_size: int = 1,
-                       progress: bool = True) -> dict[str, float]:
-    """Tables 1, 2 and 5 on a folder in the kitti2015 layout (KITTI 2015 or a rendered set).
+def evaluate_kitti(predictor: Predictor, root: PathLike, layout: str = "kitti2015",
+                   size: Size | None | str = AUTO, config: EvalConfig = EvalConfig(),
+                   batch_size: int = 1, progress: bool = True) -> dict[str, float]:
+    """Tables 1, 2 and 5 on a folder in a scene-flow layout, ``"kitti2015"`` or ``"kitti2012"``
+    (:data:`~udf_lib.data.datasets.KITTI_EVAL_LAYOUTS`; KITTI's own data or a rendered set).
 
     Every row of the predictor is scored on every image at the ground truth's resolution
     (predictions resized by :func:`flow_to_original` etc.), then aggregated over images (per-image
@@ -175,11 +183,14 @@ def evaluate_kitti2015(predictor: Predictor, root: PathLike, size: Size | None |
     * ``region.moving_fraction`` (alignment row): moving pixels inside ``R`` / moving pixels;
     * ``time.per_frame_s``: the predictor's wall time per image (main row only).
 
-    Move / static splits and mask scores need ``obj_map/``.
+    Move / static splits and mask scores need ``obj_map/`` (KITTI 2012 has none: its results
+    hold the other keys only, with the same values as the kitti2015 layout of the same pairs).
 
     Args:
         predictor: any :class:`Predictor`.
-        root: the dataset folder (:class:`~udf_lib.data.datasets.Kitti2015Eval`).
+        root: the dataset folder (:class:`~udf_lib.data.datasets.Kitti2015Eval`,
+            :class:`~udf_lib.data.datasets.Kitti2012Eval`).
+        layout: ``"kitti2015"`` or ``"kitti2012"``.
         size: network input size ``(W, H)``; ``"auto"``: the predictor's; None: original.
         config: :class:`EvalConfig`.
         batch_size: images per predictor call (1 for real KITTI at original size, whose
@@ -189,10 +200,10 @@ def evaluate_kitti2015(predictor: Predictor, root: PathLike, size: Size | None |
     Returns:
         ``{key: float}`` (NaN where a metric has no pixel, e.g. ``epe_move`` without movers).
     """
-    dataset = Kitti2015Eval(root, _resolve_size(size, predictor))
+    dataset = kitti_dataset(root, layout, _resolve_size(size, predictor))
     per_row: dict[str, list[dict[str, Ratio | float]]] = {}
     seconds, n_images = 0.0, 0
-    for batch in _batches(dataset, batch_size, Kitti2015Eval.collate, progress, "kitti2015"):
+    for batch in _batches(dataset, batch_size, collate_eval, progress, layout):
         start = time.perf_counter()
         rows = predictor.predict(batch)
         seconds += time.perf_counter() - start
@@ -211,6 +222,33 @@ def evaluate_kitti2015(predictor: Predictor, root: PathLike, size: Size | None |
             results.update({prefix + k: v for k, v in _aggregate(per_image, config.pooled).items()})
     results["time.per_frame_s"] = seconds / max(n_images, 1)
     return results
+
+
+def evaluate_kitti2015(predictor: Predictor, root: PathLike, size: Size | None | str = AUTO,
+                       config: EvalConfig = EvalConfig(), batch_size: int = 1,
+                       progress: bool = True) -> dict[str, float]:
+    """:func:`evaluate_kitti` on a folder in the kitti2015 layout (KITTI 2015 or rendered)."""
+    return evaluate_kitti(predictor, root, "kitti2015", size, config, batch_size, progress)
+
+
+def evaluate_kitti2012(predictor: Predictor, root: PathLike, size: Size | None | str = AUTO,
+                       config: EvalConfig = EvalConfig(), batch_size: int = 1,
+                       progress: bool = True) -> dict[str, float]:
+    """:func:`evaluate_kitti` on a folder in the kitti2012 layout (KITTI 2012 or rendered): no
+    move / static or mask keys (KITTI 2012 has no object map)."""
+    return evaluate_kitti(predictor, root, "kitti2012", size, config, batch_size, progress)
+
+
+def kitti_dataset(root: PathLike, layout: str, size: Size | None) -> Kitti2015Eval:
+    """The evaluation Dataset of ``root`` in ``layout`` (``"kitti2015"`` or ``"kitti2012"``).
+
+    Raises:
+        ValueError: an unknown layout.
+    """
+    if layout not in KITTI_EVAL_LAYOUTS:
+        raise ValueError(f"unknown scene-flow layout {layout!r}; expected one of "
+                         f"{sorted(KITTI_EVAL_LAYOUTS)}")
+    return KITTI_EVAL_LAYOUTS[layout](root, size)
 
 
 # --------------------------------------------------------------------------------------------

@@ -114,20 +114,41 @@ def _table(title: str, columns: Sequence[tuple[str, str, str]],
     return "\n".join(lines + ["", note, ""])
 
 
-def format_table1(ours: Mapping[str, Mapping[str, float]]) -> str:
+def format_table1(ours: Mapping[str, Mapping[str, float]],
+                  kitti2012: Mapping[str, Mapping[str, float]] | None = None) -> str:
     """Table 1 (optical flow) as Markdown: EPE Noc, Occ (occluded pixels only), All, then EPE
     on moving / static pixels, All, and Fl-all. ``ours``: ``{label: results}`` (e.g. from
-    :func:`rows_from_results`)."""
+    :func:`rows_from_results`).
+
+    Without ``kitti2012``, both groups of columns come from ``ours`` (one data set). With
+    ``kitti2012`` (``{label: results}`` of :func:`~udf_lib.evaluate.scoring.evaluate_kitti2012`),
+    Noc / Occ / All come from it, as in the paper, and Move / Static / All / Fl-all from ``ours``
+    (a kitti2015 set; ``{}`` for a table of the KITTI 2012 columns alone); a label in only one
+    of the two gets ``--`` in the other's columns."""
     columns = [("Noc", "flow.epe_noc", "2"), ("Occ", "flow.epe_occ", "2"),
                ("All", "flow.epe_all_2012", "2"), ("Move", "flow.epe_move", "2"),
                ("Static", "flow.epe_static", "2"), ("All", "flow.epe_all", "2"),
                ("Fl-all", "flow.fl_all", "percent")]
-    # The paper's first "All" is its KITTI 2012 column; ours are both the same data set's.
-    mine = {k: {**v, "flow.epe_all_2012": v.get("flow.epe_all", math.nan)}
-            for k, v in ours.items()}
-    note = ("Ours: one data set (Noc/Occ/All and Move/Static/All on the same images). Paper: "
-            "Noc/Occ/All on KITTI 2012 train, Move/Static/All on KITTI 2015 train, Fl-all on the "
-            "KITTI 2015 test set. Occ = occluded pixels only.")
+    if kitti2012 is None:
+        # The paper's first "All" is its KITTI 2012 column; ours are both the same data set's.
+        mine = {k: {**v, "flow.epe_all_2012": v.get("flow.epe_all", math.nan)}
+                for k, v in ours.items()}
+        note = ("Ours: one data set (Noc/Occ/All and Move/Static/All on the same images). "
+                "Paper: Noc/Occ/All on KITTI 2012 train, Move/Static/All on KITTI 2015 train, "
+                "Fl-all on the KITTI 2015 test set. Occ = occluded pixels only.")
+    else:
+        shared = ("flow.epe_noc", "flow.epe_occ")
+        mine = {}
+        for label in list(ours) + [k for k in kitti2012 if k not in ours]:
+            row = {k: v for k, v in ours.get(label, {}).items() if k not in shared}
+            row.update({k: v for k, v in kitti2012.get(label, {}).items() if k in shared})
+            row["flow.epe_all_2012"] = kitti2012.get(label, {}).get("flow.epe_all", math.nan)
+            mine[label] = row
+        ours_note = ("Ours: Noc/Occ/All on a kitti2012-layout set, Move/Static/All and Fl-all "
+                     "on a kitti2015-layout set." if ours else
+                     "Ours: Noc/Occ/All on a kitti2012-layout set.")
+        note = (f"{ours_note} Paper: Noc/Occ/All on KITTI 2012 train, Move/Static/All on KITTI "
+                "2015 train, Fl-all on the KITTI 2015 test set. Occ = occluded pixels only.")
     return _table("Table 1: optical flow (EPE in px; Fl-all: outliers > 3 px and > 5%)", columns,
                   mine, PAPER_TABLE1, note)
 
