@@ -206,24 +206,25 @@ def _add_render(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_cmd_render)
 
 
-def _predictor_from_args(args: argparse.Namespace):
+def _predictor_from_args(args: argparse.Namespace, rigid: bool = True):
     from . import evaluate
 
     if args.checkpoint is not None:
-        return evaluate.load_predictor(args.checkpoint, align=not args.no_align)
-    return evaluate.make_predictor(args.method)
+        return evaluate.load_predictor(args.checkpoint, align=not args.no_align, rigid=rigid)
+    return evaluate.make_predictor(args.method or "opencv")
 
 
-def _add_method_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--data", required=True, help="dataset folder in the --layout")
+def _add_method_args(p: argparse.ArgumentParser, data_required: bool = True) -> None:
+    p.add_argument("--data", required=data_required, help="dataset folder in the --layout")
     p.add_argument("--layout", choices=["kitti2015", "kitti2012", "odometry"],
                    default="kitti2015",
                    help="kitti2015 (default), kitti2012 (no obj_map: no move/static columns) "
                         "or odometry")
     p.add_argument("--sequence", default=None, help="odometry: sequence number, e.g. 09")
-    p.add_argument("--method", default="opencv",
+    p.add_argument("--method", default=None,
                    help="gt | zero | opencv (DIS medium + SGBM) | dis_medium | dis_fast | "
-                        "farneback | sgbm | bm | FLOW+STEREO (default opencv)")
+                        "farneback | sgbm | bm | FLOW+STEREO (default opencv; udf predict on "
+                        "images: the shipped data_samples/checkpoints/stage3.pt)")
     p.add_argument("--checkpoint", default=None, help="a trained run folder or file (overrides "
                                                       "--method)")
     p.add_argument("--no-align", action="store_true",
@@ -255,9 +256,45 @@ def _reporting_errors(command):
     return run
 
 
+def _cmd_predict_images(args: argparse.Namespace) -> int:
+    """``udf predict IMG1 IMG2 | FOLDER [--right ...]``: udf_lib.predict on the user's frames."""
+    import time
+
+    from . import predict
+    from .demo import DATA_SAMPLES
+
+    start = time.perf_counter()
+    if args.data is not None:
+        raise ValueError("give images / a folder of frames or --data, not both")
+    pairs = predict.frame_pairs(args.inputs, args.right)
+    size = predict.check_frames(pairs[:1], progress=False)
+    camera = predict.camera_for(size, args.calib, args.fx, args.baseline)
+    if args.checkpoint is None and args.method is None:
+        args.checkpoint = DATA_SAMPLES / "checkpoints" / "stage3.pt"
+    predictor = _predictor_from_args(args, rigid=camera is not None)
+    if args.size is not None:
+        predictor.size = args.size
+    summary = predict.predict_frames(predictor, pairs, args.out, camera,
+                                     overwrite=getattr(args, "overwrite", False),
+                                     progress=not args.no_progress)
+    w, h = summary.size
+    seconds = time.perf_counter() - start
+    print(f"udf predict: {predictor.name}, {summary.pairs} pair(s) of {w}x{h} images -> "
+          f"{args.out} ({', '.join(summary.outputs)}) in {seconds:.2f} s "
+          f"({summary.seconds / summary.pairs:.2f} s per pair)")
+    for note in summary.notes:
+        print(f"udf predict: {note}")
+    return 0
+
+
 def _cmd_predict(args: argparse.Namespace) -> int:
     from . import evaluate
 
+    if args.inputs:
+        return _cmd_predict_images(args)
+    if args.data is None:
+        raise ValueError("give two images, two stereo pairs (IMG1 IMG2 --right R1 R2), a "
+                         "folder of frames, or --data FOLDER in a KITTI --layout")
     _need_sequence(args)
     predictor = _predictor_from_args(args)
     progress = not args.no_progress
@@ -273,10 +310,28 @@ def _cmd_predict(args: argparse.Namespace) -> int:
 
 
 def _add_predict(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("predict", help="write predictions in KITTI's formats",
-                       description="Write OUT/flow/, OUT/disp_0/, OUT/mask/ (kitti2015) or "
-                                   "OUT/SS.txt (odometry) from any method.")
-    _add_method_args(p)
+    p = sub.add_parser("predict", help="flow, disparity, depth and pose of your frames, or "
+                                       "predictions for a KITTI folder",
+                       description="On your frames: `udf predict IMG1 IMG2` (flow), `udf predict "
+                                   "IMG1 IMG2 --right R1 R2` (flow, disparity, pose; depth with "
+                                   "--calib or --fx/--baseline) or `udf predict FOLDER [--right "
+                                   "FOLDER]`, any size, PNG or JPEG: KITTI-format PNGs and "
+                                   "colour pictures in OUT (udf_lib.predict). On a KITTI folder "
+                                   "(--data): OUT/flow/, OUT/disp_0/, OUT/mask/ (kitti2015, "
+                                   "kitti2012) or OUT/SS.txt (odometry) from any method.")
+    p.add_argument("inputs", nargs="*", default=[],
+                   help="two images (frames 1 and 2) or one folder of consecutive frames")
+    p.add_argument("--right", nargs="+", default=None,
+                   help="the right images: two files, or a folder with the same file names")
+    p.add_argument("--calib", default=None,
+                   help="KITTI calibration of the images: calib_cam_to_cam.txt (P_rect_02/03) "
+                        "or calib.txt (P2/P3)")
+    p.add_argument("--fx", type=float, default=None,
+                   help="focal length in pixels of the images (with --baseline, instead of "
+                        "--calib)")
+    p.add_argument("--baseline", type=float, default=None,
+                   help="stereo baseline in metres (with --fx)")
+    _add_method_args(p, data_required=False)
     p.add_argument("--out", required=True, help="output folder")
     p.set_defaults(func=_reporting_errors(_cmd_predict))
 

@@ -81,10 +81,10 @@ class KittiFormatError(ValueError):
 # Atomic writing and checked reading
 
 
-def _write_png(path: PathLike, array: np.ndarray) -> None:
-    # Level 9: the slowest, smallest encoding (about half the size of OpenCV's default level 1
-    # on the rendered world); the pixels are identical at any level.
-    ok, buf = cv2.imencode(".png", array, [cv2.IMWRITE_PNG_COMPRESSION, 9])
+def _write_png(path: PathLike, array: np.ndarray, compression: int = 9) -> None:
+    # Level 9 (default): the slowest, smallest encoding (about half the size of OpenCV's default
+    # level 1 on the rendered world); the pixels are identical at any level.
+    ok, buf = cv2.imencode(".png", array, [cv2.IMWRITE_PNG_COMPRESSION, int(compression)])
     if not ok:
         raise OSError(f"{path}: OpenCV could not encode a PNG from an array of shape "
                       f"{array.shape} and dtype {array.dtype}")
@@ -186,7 +186,8 @@ def read_flow_png(path: PathLike) -> tuple[np.ndarray, np.ndarray]:
     return uv, valid
 
 
-def write_flow_png(path: PathLike, flow: np.ndarray, valid: np.ndarray | None = None) -> None:
+def write_flow_png(path: PathLike, flow: np.ndarray, valid: np.ndarray | None = None,
+                   compression: int = 9) -> None:
     """Write a KITTI flow PNG exactly as the devkit's ``writeFlowField``.
 
     Valid pixels get ``U = uint16(clamp(64 u + 2^15, 0, 65535))`` computed in float32 with
@@ -198,6 +199,8 @@ def write_flow_png(path: PathLike, flow: np.ndarray, valid: np.ndarray | None = 
     Args:
         flow: ``(H, W, 2)`` ``(u, v)`` in pixels.
         valid: ``(H, W)`` bool, or None for "every pixel valid".
+        compression: PNG level 0-9 (the same pixels; 9, the default, is smallest, about 20x
+            slower than 1 on a real 1242x375 flow).
 
     Raises:
         ValueError: wrong shapes, or a non-finite flow at a valid pixel.
@@ -215,7 +218,7 @@ def write_flow_png(path: PathLike, flow: np.ndarray, valid: np.ndarray | None = 
     bgr[:, :, 0] = valid
     bgr[:, :, 1] = codes[:, :, 1].astype(np.uint16)
     bgr[:, :, 2] = codes[:, :, 0].astype(np.uint16)
-    _write_png(path, bgr)
+    _write_png(path, bgr, compression)
 
 
 # --------------------------------------------------------------------------------------------
@@ -239,7 +242,8 @@ def read_disparity_png(path: PathLike) -> tuple[np.ndarray, np.ndarray]:
     return raw.astype(np.float32) / np.float32(DISP_SCALE), raw > 0
 
 
-def write_disparity_png(path: PathLike, disp: np.ndarray, valid: np.ndarray | None = None) -> None:
+def write_disparity_png(path: PathLike, disp: np.ndarray, valid: np.ndarray | None = None,
+                        compression: int = 9) -> None:
     """Write a KITTI disparity PNG exactly as the devkit's ``writeDisparityMap``.
 
     Valid pixels get ``uint16(max(256 d, 1))`` (truncation; a valid pixel never becomes 0;
@@ -249,6 +253,7 @@ def write_disparity_png(path: PathLike, disp: np.ndarray, valid: np.ndarray | No
     Args:
         disp: ``(H, W)`` disparity in pixels.
         valid: ``(H, W)`` bool, or None for "every pixel valid".
+        compression: PNG level 0-9, as :func:`write_flow_png`.
 
     Raises:
         ValueError: wrong shapes, or a non-finite disparity at a valid pixel.
@@ -262,7 +267,7 @@ def write_disparity_png(path: PathLike, disp: np.ndarray, valid: np.ndarray | No
         raise ValueError(f"{path}: disparity is not finite at some valid pixels")
     codes = np.clip(np.maximum(d * DISP_SCALE, 1.0), 0.0, 65535.0)
     codes[~valid] = 0.0
-    _write_png(path, codes.astype(np.uint16))
+    _write_png(path, codes.astype(np.uint16), compression)
 
 
 def read_obj_map(path: PathLike) -> np.ndarray:

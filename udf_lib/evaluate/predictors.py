@@ -132,22 +132,29 @@ class ModelPredictor(Predictor):
         size: input size ``(W, H)`` (paper: 832 x 256).
         device: where the networks run (default: their parameters' device).
         name: the label in tables.
+        rigid: compute the rows that need the camera (``rigid_ego``, ``rigid_align`` and the
+            mask: they read ``K`` and ``baseline`` of the batch); False predicts only the main
+            row's flow, disparity and MotionNet pose, for images without calibration.
+
+    A batch needs ``L1``; ``L2`` only with ``flow_net`` or ``pose_net``, ``R1`` / ``R2`` only
+    with ``disp_net``, and ``K`` / ``baseline`` only for the rows that need the camera.
     """
 
     def __init__(self, flow_net: nn.Module | None = None, disp_net: nn.Module | None = None,
                  pose_net: nn.Module | None = None, align: bool = False,
                  delta: float = PAPER_DELTA, selection: Selection = "paper",
                  size: Size | None = PAPER_SIZE, device: torch.device | str | None = None,
-                 name: str = "udf") -> None:
+                 name: str = "udf", rigid: bool = True) -> None:
         if flow_net is None and disp_net is None and pose_net is None:
             raise ValueError("ModelPredictor needs at least one of flow_net, disp_net, pose_net")
-        if align and (flow_net is None or disp_net is None or pose_net is None):
+        if align and (flow_net is None or disp_net is None or pose_net is None or not rigid):
             raise ValueError("align=True needs flow_net, disp_net and pose_net (the rigid "
-                             "alignment uses flow, both depths and the MotionNet pose)")
+                             "alignment uses flow, both depths and the MotionNet pose) and "
+                             "rigid=True")
         self.flow_net, self.disp_net, self.pose_net = (_as_eval(flow_net), _as_eval(disp_net),
                                                        _as_eval(pose_net))
         self.align, self.delta, self.selection = align, float(delta), selection
-        self.size, self.name = size, name
+        self.size, self.name, self.rigid = size, name, rigid
         if device is None:
             params = [p for n in (flow_net, disp_net, pose_net) if n is not None
                       for p in n.parameters()]
@@ -156,10 +163,10 @@ class ModelPredictor(Predictor):
         main = {q for q, net in (("flow", flow_net), ("disp", disp_net), ("T12", pose_net))
                 if net is not None}
         outputs: dict[str, frozenset[str]] = {}
-        if flow_net is not None and disp_net is not None and pose_net is not None:
+        if flow_net is not None and disp_net is not None and pose_net is not None and rigid:
             main.add("mask")
         outputs[MAIN_ROW] = frozenset(main)
-        if disp_net is not None and pose_net is not None:
+        if disp_net is not None and pose_net is not None and rigid:
             outputs["rigid_ego"] = frozenset({"flow", "T12"})
         if align:
             outputs["rigid_align"] = frozenset({"flow", "T12", "region"})
@@ -173,19 +180,20 @@ class ModelPredictor(Predictor):
 
     @torch.no_grad()
     def predict(self, batch: Mapping[str, Any]) -> dict[str, Prediction]:
-        L1, R1, L2, R2 = (batch[k].to(self.device) for k in ("L1", "R1", "L2", "R2"))
-        K = batch["K"].to(self.device, torch.float32)
-        baseline = batch["baseline"].to(self.device, torch.float32)
+        L1 = batch["L1"].to(self.device)
+        L2 = batch["L2"].to(self.device) if "L2" in batch else None
         main = Prediction()
         rows = {MAIN_ROW: main}
         if self.flow_net is not None:
             main.flow = self.flow_net(L1, L2)[0]
         if self.disp_net is not None:
-            main.disp = self._left_disparity(L1, R1)
+            main.disp = self._left_disparity(L1, batch["R1"].to(self.device))
         if self.pose_net is not None:
             main.T12 = pose_vec_to_mat(self.pose_net(L1, L2).float())
-        if main.disp is None or main.T12 is None:
+        if main.disp is None or main.T12 is None or not self.rigid:
             return rows
+        K = batch["K"].to(self.device, torch.float32)
+        baseline = batch["baseline"].to(self.device, torch.float32)
         fx = K[:, 0, 0]
         depth1 = disparity_to_depth(main.disp, fx, baseline)
         T_ego = main.T12
@@ -195,7 +203,8 @@ class ModelPredictor(Predictor):
         visible = occlusion_mask(self.flow_net(L2, L1)[0])
         flow_rig = rows["rigid_ego"].flow
         if self.align:
-            depth2 = disparity_to_depth(self._left_disparity(L2, R2), fx, baseline)
+            depth2 = disparity_to_depth(self._left_disparity(L2, batch["R2"].to(self.device)),
+                                        fx, baseline)
             T_ref, region = refine_pose(depth1, depth2, T_ego, K, main.flow, visible,
                                         selection=self.selection)
             flow_rig = rigid_flow(depth1, T_ref, K)
@@ -356,15 +365,17 @@ class ZeroPredictor(Predictor):
 
 
 def load_predictor(checkpoint: PathLike, align: bool = True,
-                   device: torch.device | str | None = None) -> ModelPredictor:
+                   device: torch.device | str | None = None, rigid: bool = True
+                   ) -> ModelPredictor:
     """A :class:`ModelPredictor` from a training checkpoint (a run folder or a file).
 
     The networks are built from the checkpoint's config and loaded with
     ``torch.load(weights_only=True)`` (:func:`udf_lib.checkpoints.load_checkpoint`). A run folder
     gives its most advanced stage's ``best.pt`` (:func:`udf_lib.checkpoints.find_checkpoint`). A
     stage-1 checkpoint predicts flow only (its disparity and pose networks are untrained); later
-    stages give all three networks, with the rigid alignment when ``align``. The input size is the
-    config's ``size``.
+    stages give all three networks, with the rigid alignment when ``align`` (and ``rigid``: see
+    :class:`ModelPredictor`; ``rigid=False`` for images without calibration). The input size is
+    the config's ``size``.
 
     Raises:
         FileNotFoundError: no checkpoint at ``checkpoint``.
@@ -381,8 +392,9 @@ def load_predictor(checkpoint: PathLike, align: bool = True,
     if set(ckpt["trained"]) == {"flow"}:
         return ModelPredictor(flow_net=nets.flow, size=config.size, delta=config.loss.delta,
                               name=name)
-    return ModelPredictor(nets.flow, nets.disp, nets.pose, align=align, delta=config.loss.delta,
-                          selection=config.align_selection, size=config.size, name=name)
+    return ModelPredictor(nets.flow, nets.disp, nets.pose, align=align and rigid,
+                          delta=config.loss.delta, selection=config.align_selection,
+                          size=config.size, name=name, rigid=rigid)
 
 
 def make_predictor(method: str) -> Predictor:
