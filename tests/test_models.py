@@ -9,7 +9,7 @@ from udf_lib.geometry import pose_vec_to_mat
 from udf_lib.models import (MotionNet, PWCDisp, PWCDispConfig, PWCFlow, PWCFlowConfig,
                             cost_volume_1d, count_parameters, disparity_flows,
                             normalised_disparity, output_sizes)
-from udf_lib.models.pwc import resize_flow
+from udf_lib.models.pwc import fitted_size, resize_flow
 from udf_lib.warp import backward_warp
 
 SIZES = [(37, 100), (64, 64), (128, 416)]
@@ -61,19 +61,65 @@ def test_paper_preset_shapes():
 
 @pytest.mark.parametrize("preset", ["paper", "tutorial"])
 def test_outputs_are_in_pixels_of_their_scale(preset):
-    """A motion of (12, -8) input pixels everywhere is (12, -8) / 2**s at scale s, whatever level
-    it is read from, and cropping the padding does not change it."""
+    """The network sees a 37 x 100 input resized to the fitted size (32 x 96 or 64 x 128): a
+    motion of (mx, my) pixels of that size everywhere is (mx W / Wn, my H / Hn) / 2**s pixels at
+    scale s of the input, whatever level it is read from."""
     net = PWCFlow(preset)
     finest, levels = net.config.finest_level, net.config.num_levels
     h, w = 37, 100
-    hp, wp = 64, 128  # padded to the pyramid multiple (32 or 64)
+    hn, wn = fitted_size(h, w, net.config.multiple)
+    assert (hn, wn) == {"paper": (64, 128), "tutorial": (32, 96)}[preset]
     motion = torch.tensor([12.0, -8.0]).view(1, 2, 1, 1)
-    flows = {l: (motion / 2 ** l).expand(2, 2, hp >> l, wp >> l)
+    flows = {l: (motion / 2 ** l).expand(2, 2, hn >> l, wn >> l)
              for l in range(finest, levels + 1)}
     outs = net.flow.outputs(flows, (h, w))
+    in_input = motion * torch.tensor([w / wn, h / hn]).view(1, 2, 1, 1)
     for s, (out, size) in enumerate(zip(outs, output_sizes(h, w))):
         assert tuple(out.shape[-2:]) == size
-        torch.testing.assert_close(out, (motion / 2 ** s).expand_as(out))
+        torch.testing.assert_close(out, (in_input / 2 ** s).expand_as(out))
+
+
+def test_fitted_size_is_the_nearest_multiple():
+    assert fitted_size(128, 416, 32) == (128, 416)
+    assert fitted_size(132, 420, 32) == (128, 416)
+    assert fitted_size(144, 100, 32) == (160, 96)   # halves round up
+    assert fitted_size(8, 8, 32) == (32, 32)        # at least one coarsest cell
+
+
+@pytest.mark.parametrize("net_class", [PWCFlow, PWCDisp])
+def test_an_input_off_the_multiple_sees_the_image_border(net_class):
+    """Height bug (issue 19): a 416 x 132 input was padded with 28 replicated rows to 160, so the
+    network's bottom border lay 28 rows below the image's. Now the pyramid sees the input resized
+    to 416 x 128, and the result is that of the hand-resized input, resized back (values too; the
+    two interpolation orders differ by far less than 0.05 px)."""
+    net = net_class("tutorial").eval()
+    finest_flow = (lambda a, b: net(a, b)[0]) if net_class is PWCFlow else \
+        (lambda a, b: net.flows(a, b)[0][0])   # PWC-Disp: its left -> right flow (-d_L, 0)
+    seen = []
+    net.pyramid.register_forward_pre_hook(lambda module, args: seen.append(args[0]))
+    img1, img2 = _images(1, 132, 416, seed=3)
+    fitted = [F.interpolate(x, size=(128, 416), mode="bilinear", align_corners=False)
+              for x in (img1, img2)]
+    with torch.no_grad():
+        got = finest_flow(img1, img2)
+        want = resize_flow(finest_flow(*fitted), (132, 416))
+    assert tuple(seen[0].shape) == (2, 3, 128, 416)
+    torch.testing.assert_close(seen[0], seen[1])
+    torch.testing.assert_close(got, want, atol=0.05, rtol=0.0)
+
+
+def test_resize_flow_span_keeps_pooled_pixel_centres():
+    """A level covering 10.5 pooled rows (an odd input halved) is sampled at those rows' centres:
+    a ramp v = row index of the level (in pixels) comes out at the pooled rows' positions."""
+    h_in = 7
+    rows = torch.arange(h_in, dtype=torch.float32)
+    ramp = torch.stack([torch.zeros(h_in), rows]).view(1, 2, h_in, 1).expand(1, 2, h_in, 3)
+    out = resize_flow(ramp, (10, 3), span=(10.5, 3.0))
+    # output row i is at level position (i + 0.5) * 7 / 10.5 - 0.5 (clamped at 0), the values
+    # scaled by 10.5 / 7
+    want = (((torch.arange(10.0) + 0.5) * (h_in / 10.5) - 0.5).clamp(min=0.0)
+            * (10.5 / h_in))
+    torch.testing.assert_close(out[0, 1, :, 0], want)
 
 
 @pytest.mark.parametrize("mode", ["half_pixel", "tf_legacy"])
@@ -253,3 +299,14 @@ def test_pwc_flow_learns_constant_shifts():
         torch.set_num_threads(threads)
     zero_epe = uv.norm(dim=1).mean()
     assert epe < 0.7 * zero_epe, (epe, zero_epe)
+
+
+def test_motion_net_sees_an_input_off_the_multiple_at_its_fitted_size():
+    """Height bug (issue 19), MotionNet: a 416 x 132 input left 2 rows at the last stride-2 level
+    (1 at 128), the second mostly padding; now it gets the pose of the input resized to 128."""
+    net = MotionNet("tutorial").eval()
+    img1, img2 = _images(2, 132, 416, seed=4)
+    fitted = [F.interpolate(x, size=(128, 416), mode="bilinear", align_corners=False)
+              for x in (img1, img2)]
+    with torch.no_grad():
+        torch.testing.assert_close(net(img1, img2), net(*fitted))

@@ -41,7 +41,7 @@ class PWCConfig:
     Attributes:
         pyramid_channels: output channels of feature-pyramid levels 1, 2, ... (stride 2, 4, ...).
         num_levels: pyramid levels built; the coarsest decoder runs at level ``num_levels``
-            (stride ``2 ** num_levels``), so inputs are padded to a multiple of that.
+            (stride ``2 ** num_levels``), so inputs are resized to a multiple of that.
         finest_level: last level decoded (original: 2, stride 4). The context network refines the
             flow there, and the four outputs come from levels ``finest_level .. finest_level + 3``,
             each upsampled by ``2 ** finest_level`` (so output ``s`` is at stride ``2 ** s``).
@@ -107,7 +107,8 @@ class PWCConfig:
 
     @property
     def multiple(self) -> int:
-        """Inputs are padded to a multiple of this (the coarsest level's stride)."""
+        """Inputs are resized to the nearest multiple of this (the coarsest level's stride,
+        :func:`~udf_lib.models.pwc.fitted_size`)."""
         return 2 ** self.num_levels
 
     def channels(self, values: tuple[int, ...]) -> tuple[int, ...]:

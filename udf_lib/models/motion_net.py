@@ -5,6 +5,13 @@ Seven blocks of two convs (stride 2, then 1; kernels 7, 5, 3, ...) with ReLU, a 
 6 channels and a spatial mean. The output ``(tx, ty, tz, s rx, s ry, s rz)`` with ``s = 0.01``
 (the original scales the rotation, not the translation) is read by
 :func:`udf_lib.geometry.pose_vec_to_mat` as translation and Euler angles in radians.
+
+Inputs are resized (bilinear) to the nearest multiple of :data:`INPUT_MULTIPLE` pixels, the
+grid of the PWC networks (:func:`udf_lib.models.pwc.fitted_size`): the training sizes 416 x 128
+and 832 x 256 are multiples and stay as they are, and an input a few rows off is seen as
+training saw its size. Without it a 416 x 132 input leaves the last of the seven stride-2 levels
+with 2 rows instead of 1, the second mostly zero padding, which is averaged into the pose: the
+tutorial stage-3 Ego-motion EPE-all on data_samples/kitti2015 rose from 3.50 to 5.12 px.
 """
 from __future__ import annotations
 
@@ -15,15 +22,19 @@ from torch import Tensor, nn
 
 from ..geometry import pose_vec_to_mat
 from .config import MotionNetConfig, resolve_config, scaled
-from .pwc import check_images
+from .pwc import check_images, fit_to_multiple
 
-__all__ = ["MotionNet"]
+__all__ = ["MotionNet", "INPUT_MULTIPLE"]
+
+#: Inputs are resized to the nearest multiple of this (the PWC networks' tutorial grid).
+INPUT_MULTIPLE = 32
 
 
 class MotionNet(nn.Module):
     """Pose network. ``MotionNet(preset='tutorial' | 'paper' | MotionNetConfig, **overrides)``.
 
-    ``forward(img1, img2)``: ``(B, 3, H, W)`` RGB frames in ``[0, 1]`` (any size) ->
+    ``forward(img1, img2)``: ``(B, 3, H, W)`` RGB frames in ``[0, 1]`` (any size, resized to the
+    nearest multiple of :data:`INPUT_MULTIPLE`) ->
     ``(B, 6)`` pose vector ``(tx, ty, tz, rx, ry, rz)`` of ``T12`` (frame-1 camera to frame-2
     camera coordinates), translation in the units of the depth it is used with, angles in radians.
 
@@ -56,7 +67,7 @@ class MotionNet(nn.Module):
 
     def forward(self, img1: Tensor, img2: Tensor) -> Tensor:
         check_images(img1, img2, ("img1", "img2"), 1)
-        x = self.pose(self.encoder(torch.cat([img1, img2], 1)))
+        x = self.pose(self.encoder(fit_to_multiple(torch.cat([img1, img2], 1), INPUT_MULTIPLE)))
         return x.mean(dim=(2, 3)) * self.output_scale
 
     def T12(self, img1: Tensor, img2: Tensor) -> Tensor:

@@ -12,10 +12,15 @@ Sun et al. (2018) PWC-Net, in the variant of the original UnDepthflow code
   cost volume, predict a residual flow.
 
 Flows are ``(B, 2, h, w)`` in pixels of their own resolution, channel 0 horizontal. Inputs of any
-size are padded (bottom and right, edge values) to a multiple of the coarsest stride and the
-outputs cropped back, which does not change pixel units. Output scale ``s`` has size
-``(H // 2**s, W // 2**s)``, the size of ``s`` rounds of 2x2 average pooling (the original's area
-resize), see :func:`output_sizes`.
+size are resized (bilinear) to the nearest multiple of the coarsest stride (:func:`fitted_size`)
+and the outputs resized back, their values scaled to pixels of the input (as PWC-Net's own code
+does, with the nearest instead of the next multiple). Padding instead moves the image's border
+away from the network's: the convolutions' zero padding lets a network trained at one height
+learn where the top (sky) and the bottom (road) of the image are, and 28 replicated rows below a
+416 x 132 input raised the tutorial stage-1 EPE-all on data_samples/kitti2015 from 4.69 to 5.35
+px (4.67 resized; 28 replicated columns right of a 420 x 128 input: 4.71). Output scale ``s`` has
+size ``(H // 2**s, W // 2**s)``, the size of ``s`` rounds of 2x2 average pooling (the original's
+area resize), see :func:`output_sizes`.
 """
 from __future__ import annotations
 
@@ -30,7 +35,8 @@ from .config import PWCConfig
 from .cost_volume import cost_volume
 
 __all__ = ["conv", "prediction_conv", "init_weights", "FeaturePyramid", "Decoder",
-           "ContextNetwork", "CoarseToFine", "resize_flow", "pad_to_multiple", "output_sizes",
+           "ContextNetwork", "CoarseToFine", "resize_flow", "fitted_size", "fit_to_multiple",
+           "output_sizes",
            "check_images", "count_parameters", "NUM_SCALES"]
 
 #: Number of output scales (s0 .. s3), as the losses use.
@@ -145,45 +151,69 @@ class ContextNetwork(nn.Module):
         return self.net(x)
 
 
-def _resize_tf_legacy(x: Tensor, size: tuple[int, int]) -> Tensor:
-    """TF1 ``resize_bilinear(align_corners=False)``: ``src = dst * in / out``, edge-clamped."""
+def _resize_bilinear(x: Tensor, size: tuple[int, int], span: tuple[float, float],
+                     mode: str) -> Tensor:
+    """Bilinear resize of ``(..., h, w)`` to ``size = (H, W)`` where the input covers ``span``
+    output pixels (``span = size`` maps the whole input onto the whole output; a larger span
+    leaves the input's last part beyond the output, as 2x2 pooling of an odd size drops its last
+    row). ``'half_pixel'`` samples input position ``(i + 0.5) h / span - 0.5`` (clamped at 0,
+    PyTorch's ``align_corners=False``), ``'tf_legacy'`` position ``i h / span`` (TF1
+    ``resize_bilinear``); both clamp at the last input pixel."""
     h, w = x.shape[-2:]
 
-    def axis(n_in: int, n_out: int) -> tuple[Tensor, Tensor, Tensor]:
-        src = torch.arange(n_out, device=x.device, dtype=x.dtype) * (n_in / n_out)
+    def axis(n_in: int, n_out: int, extent: float) -> tuple[Tensor, Tensor, Tensor]:
+        dtype = torch.promote_types(x.dtype, torch.float32)
+        dst = torch.arange(n_out, device=x.device, dtype=dtype)
+        src = dst * (n_in / extent) if mode == "tf_legacy" else \
+            ((dst + 0.5) * (n_in / extent) - 0.5).clamp(min=0.0)
         i0 = src.floor().long().clamp(max=n_in - 1)
         i1 = (i0 + 1).clamp(max=n_in - 1)
-        return i0, i1, src - i0.to(x.dtype)
+        return i0, i1, (src - i0.to(dtype)).to(x.dtype)
 
-    y0, y1, fy = axis(h, size[0])
-    x0, x1, fx = axis(w, size[1])
+    y0, y1, fy = axis(h, size[0], span[0])
+    x0, x1, fx = axis(w, size[1], span[1])
     rows = x[..., y0, :] * (1 - fy)[:, None] + x[..., y1, :] * fy[:, None]
     return rows[..., x0] * (1 - fx) + rows[..., x1] * fx
 
 
-def resize_flow(flow: Tensor, size: tuple[int, int], mode: str = "half_pixel") -> Tensor:
+def resize_flow(flow: Tensor, size: tuple[int, int], mode: str = "half_pixel",
+                span: tuple[float, float] | None = None) -> Tensor:
     """Bilinear resize of a ``(B, 2, h, w)`` flow in pixels to ``size = (H, W)``, its values
     scaled to pixels of the new resolution (``u * W / w``, ``v * H / h``).
 
     ``mode``: ``'half_pixel'`` (``F.interpolate(align_corners=False)``) or ``'tf_legacy'``.
+    ``span``: the ``(H', W')`` output pixels (fractional allowed) that the whole input covers,
+    default ``size``; the values are then scaled by ``W' / w``, ``H' / h``.
     """
-    h, w = flow.shape[-2:]
-    if mode == "half_pixel":
-        out = F.interpolate(flow, size=size, mode="bilinear", align_corners=False)
-    elif mode == "tf_legacy":
-        out = _resize_tf_legacy(flow, size)
-    else:
+    if mode not in ("half_pixel", "tf_legacy"):
         raise ValueError(f"resize_flow: mode must be 'half_pixel' or 'tf_legacy', got {mode!r}")
-    scale = flow.new_tensor([size[1] / w, size[0] / h]).view(1, 2, 1, 1)
+    h, w = flow.shape[-2:]
+    if span is None or tuple(float(s) for s in span) == tuple(float(s) for s in size):
+        span = (float(size[0]), float(size[1]))
+        if mode == "half_pixel":
+            out = F.interpolate(flow, size=size, mode="bilinear", align_corners=False)
+        else:
+            out = _resize_bilinear(flow, size, span, mode)
+    else:
+        out = _resize_bilinear(flow, size, span, mode)
+    scale = flow.new_tensor([span[1] / w, span[0] / h]).view(1, 2, 1, 1)
     return out * scale
 
 
-def pad_to_multiple(x: Tensor, multiple: int) -> Tensor:
-    """Pad ``(B, C, H, W)`` at the bottom and right, replicating the edge, to multiples of
-    ``multiple``; pixel ``(u, v)`` keeps its coordinates."""
-    h, w = x.shape[-2:]
-    ph, pw = -h % multiple, -w % multiple
-    return F.pad(x, (0, pw, 0, ph), mode="replicate") if ph or pw else x
+def fitted_size(h: int, w: int, multiple: int) -> tuple[int, int]:
+    """The network size of an ``h x w`` input: each side rounded to the nearest multiple of
+    ``multiple`` (halves up), at least ``multiple``."""
+    return tuple(max(multiple, (n + multiple // 2) // multiple * multiple)  # type: ignore
+                 for n in (h, w))
+
+
+def fit_to_multiple(x: Tensor, multiple: int) -> Tensor:
+    """Resize ``(B, C, H, W)`` images (bilinear, ``align_corners=False``) to
+    :func:`fitted_size`; unchanged when ``H`` and ``W`` are multiples already."""
+    size = fitted_size(*x.shape[-2:], multiple)
+    if size == tuple(x.shape[-2:]):
+        return x
+    return F.interpolate(x, size=size, mode="bilinear", align_corners=False)
 
 
 def output_sizes(h: int, w: int, num_scales: int = NUM_SCALES) -> list[tuple[int, int]]:
@@ -278,15 +308,16 @@ class CoarseToFine(nn.Module):
         return flows
 
     def outputs(self, flows: dict[int, Tensor], size: tuple[int, int]) -> list[Tensor]:
-        """The four loss scales: level ``finest + s`` upsampled by ``2**finest`` (values too) and
-        cropped to ``output_sizes(*size)[s]``; finest scale first, ``(B, 2, h_s, w_s)`` each."""
+        """The four loss scales of an ``(H, W) = size`` input that the network saw resized to
+        :func:`fitted_size`: level ``finest + s`` resized to ``output_sizes(*size)[s]`` (values
+        to pixels of that scale), finest scale first, ``(B, 2, h_s, w_s)`` each. The whole level
+        covers the input's ``H / 2**s`` rows of scale ``s`` (of which 2x2 pooling keeps
+        ``H // 2**s``); for a fitted input this is the original's ``2**finest`` upsampling."""
         finest = self.config.finest_level
-        out = []
-        for s, (h, w) in enumerate(output_sizes(*size)):
-            flow = flows[finest + s]
-            full = (flow.shape[-2] << finest, flow.shape[-1] << finest)
-            out.append(resize_flow(flow, full, self.config.resize)[..., :h, :w])
-        return out
+        H, W = size
+        return [resize_flow(flows[finest + s], (h, w), self.config.resize,
+                            span=(H / 2 ** s, W / 2 ** s))
+                for s, (h, w) in enumerate(output_sizes(H, W))]
 
 
 def count_parameters(module: nn.Module) -> int:

@@ -24,7 +24,7 @@ import torch
 from torch import Tensor, nn
 
 from .config import PWCDispConfig, resolve_config
-from .pwc import CoarseToFine, FeaturePyramid, check_images, pad_to_multiple
+from .pwc import CoarseToFine, FeaturePyramid, check_images, fit_to_multiple
 
 __all__ = ["PWCDisp", "normalised_disparity", "disparity_flows"]
 
@@ -74,7 +74,7 @@ class PWCDisp(nn.Module):
         """The raw horizontal flows ``(flow_LR, flow_RL)``, four ``(B, 2, h_s, w_s)`` scales each,
         vertical channel zero, ``flow_LR <= 0 <= flow_RL``, in pixels of their scale."""
         check_images(left, right, ("left", "right"), 8)
-        feats = self.pyramid(pad_to_multiple(torch.cat([left, right], 0), self.config.multiple))
+        feats = self.pyramid(fit_to_multiple(torch.cat([left, right], 0), self.config.multiple))
         b = left.shape[0]
         fl, fr = [f[:b] for f in feats], [f[b:] for f in feats]
         size = left.shape[-2:]
@@ -86,7 +86,7 @@ class PWCDisp(nn.Module):
         maps, finest first, ``>= 0`` in pixels of their scale; equal to channel 0 of
         :meth:`forward` at about 60% of its cost (the right-image decoder is skipped)."""
         check_images(left, right, ("left", "right"), 8)
-        feats = self.pyramid(pad_to_multiple(torch.cat([left, right], 0), self.config.multiple))
+        feats = self.pyramid(fit_to_multiple(torch.cat([left, right], 0), self.config.multiple))
         b = left.shape[0]
         fl, fr = [f[:b] for f in feats], [f[b:] for f in feats]
         flow_lr = self.left.outputs(self.left(fl, fr), left.shape[-2:])

@@ -8,7 +8,7 @@ import torch
 from torch import Tensor, nn
 
 from .config import PWCFlowConfig, resolve_config
-from .pwc import CoarseToFine, FeaturePyramid, check_images, pad_to_multiple
+from .pwc import CoarseToFine, FeaturePyramid, check_images, fit_to_multiple
 
 __all__ = ["PWCFlow"]
 
@@ -39,7 +39,7 @@ class PWCFlow(nn.Module):
 
     def forward(self, img1: Tensor, img2: Tensor) -> list[Tensor]:
         check_images(img1, img2, ("img1", "img2"), 8)
-        feats = self.pyramid(pad_to_multiple(torch.cat([img1, img2], 0), self.config.multiple))
+        feats = self.pyramid(fit_to_multiple(torch.cat([img1, img2], 0), self.config.multiple))
         b = img1.shape[0]
         flows = self.flow([f[:b] for f in feats], [f[b:] for f in feats])
         return self.flow.outputs(flows, img1.shape[-2:])
@@ -48,7 +48,7 @@ class PWCFlow(nn.Module):
         """``(F12, F21)``, each as :meth:`forward` returns it, with the pyramid run once per image
         (the two directions share their weights, as in the original)."""
         check_images(img1, img2, ("img1", "img2"), 8)
-        feats = self.pyramid(pad_to_multiple(torch.cat([img1, img2], 0), self.config.multiple))
+        feats = self.pyramid(fit_to_multiple(torch.cat([img1, img2], 0), self.config.multiple))
         b = img1.shape[0]
         first = [torch.cat([f[:b], f[b:]], 0) for f in feats]
         second = [torch.cat([f[b:], f[:b]], 0) for f in feats]
