@@ -14,10 +14,12 @@ from udf_lib.data.datasets import (
     DatasetError,
     Kitti2012Eval,
     Kitti2015Eval,
+    OdometryPairs,
     OdometrySequence,
     RawPairs,
     mirror_intrinsics,
     stereo_mirror_swap,
+    training_pairs,
 )
 
 W, H = 64, 32
@@ -298,6 +300,103 @@ def test_raw_missing_folders(raw_root: Path, tmp_path: Path) -> None:
         RawPairs(tmp_path / "nowhere")
 
 
+#: KITTI raw image sizes by date (S_rect_02 of the real calibration files).
+KITTI_RAW_SIZES = {"2011_09_26": (1242, 375), "2011_09_28": (1224, 370),
+                   "2011_09_29": (1238, 374), "2011_09_30": (1226, 370),
+                   "2011_10_03": (1241, 376)}
+
+
+def _write_smooth(path: Path, w: int, h: int, value: int) -> None:
+    """A quickly written image of size w x h (a ramp: compresses fast at any level)."""
+    ramp = (np.arange(w)[None, :, None] * 255 // w + value) % 256
+    kitti.write_image(path, np.broadcast_to(ramp, (h, w, 3)).astype(np.uint8))
+
+
+def test_raw_pairs_take_every_kitti_size_with_its_own_intrinsics(tmp_path: Path) -> None:
+    """The five sizes of KITTI raw in one training set: every item at the training size, each
+    drive's K scaled by its own size ratios; velodyne, oxts, grey images and the other
+    calibration files of a KITTI download ignored."""
+    root = tmp_path / "raw"
+    Ks = {}
+    for n, (date, (w, h)) in enumerate(sorted(KITTI_RAW_SIZES.items())):
+        Ks[date] = np.array([[700.0 + n, 0.0, w / 2 - n], [0.0, 700.0 + n, h / 2 + n],
+                             [0.0, 0.0, 1.0]])
+        kitti.write_calib_cam_to_cam(root / date / "calib_cam_to_cam.txt", Ks[date],
+                                     0.53 + 0.001 * n, (w, h))
+        (root / date / "calib_velo_to_cam.txt").write_text("R: 1 0 0 0 1 0 0 0 1\n")
+        drive = root / date / f"{date}_drive_{n + 1:04d}_sync"
+        for i in range(2):
+            for cam in ("image_02", "image_03", "image_00"):
+                _write_smooth(drive / cam / "data" / f"{i:010d}.png", w, h, 40 * i + n)
+        for junk in ("velodyne_points/data/0000000000.bin", "oxts/data/0000000000.txt"):
+            (drive / junk).parent.mkdir(parents=True)
+            (drive / junk).write_bytes(b"\x00" * 8)
+    ds = RawPairs(root, size=(416, 128))
+    assert len(ds) == 5
+    for index, (date, (w, h)) in enumerate(sorted(KITTI_RAW_SIZES.items())):
+        item = ds[index]
+        assert item["L1"].shape == (3, 128, 416) and item["R2"].shape == (3, 128, 416)
+        expected = Ks[date] * np.array([[416 / w], [128 / h], [1.0]])
+        np.testing.assert_allclose(item["K"].numpy(), expected, rtol=1e-6)
+        assert item["baseline"].item() == pytest.approx(0.53 + 0.001 * index, rel=1e-6)
+        assert ds.pairs[index][0][0].endswith(f"{date}_drive_{index + 1:04d}_sync/image_02/data/"
+                                              "0000000000.png")
+
+
+def test_paper_split_leaves_out_the_kitti2015_drives(tmp_path: Path) -> None:
+    make_raw(tmp_path / "raw", {"2011_09_26": {1: 3, 5: 4}, "2011_09_28": {2: 2, 1: 2}})
+    everything = RawPairs(tmp_path / "raw", size=None)
+    paper = RawPairs(tmp_path / "raw", size=None, split="paper")
+    assert len(everything) == 2 + 3 + 1 + 1 and everything.excluded == []
+    assert paper.excluded == ["2011_09_26_drive_0005_sync", "2011_09_28_drive_0002_sync"]
+    kept = {Path(p[0][0]).parents[2].name for p in paper.pairs}
+    assert kept == {"2011_09_26_drive_0001_sync", "2011_09_28_drive_0001_sync"}
+    assert len(paper) == 2 + 1
+    with pytest.raises(ValueError, match="unknown raw split 'eigen'"):
+        RawPairs(tmp_path / "raw", split="eigen")
+    make_raw(tmp_path / "only", {"2011_09_26": {5: 3}})
+    with pytest.raises(DatasetError, match=r"1 left out by split='paper'"):
+        RawPairs(tmp_path / "only", split="paper")
+
+
+SHARED_MAPPING = (Path(__file__).resolve().parents[2] / "shared" / "reference"
+                  / "kitti2015_train_mapping.txt")
+
+
+@pytest.mark.skipif(not SHARED_MAPPING.is_file(),
+                    reason=f"{SHARED_MAPPING}: KITTI's devkit mapping is not here (not part of "
+                           "the repository)")
+def test_the_embedded_drive_list_is_the_devkit_mapping() -> None:
+    from udf_lib.data.splits import KITTI2015_TRAIN_DRIVES
+    lines = SHARED_MAPPING.read_text().splitlines()
+    assert len(lines) == 200
+    drives = [line.split()[1] for line in lines if line.strip()]
+    assert {d: drives.count(d) for d in set(drives)} == KITTI2015_TRAIN_DRIVES
+
+
+def test_odometry_pairs_train_on_sequences_00_to_08(tmp_path: Path) -> None:
+    rng = np.random.default_rng(3)
+    for seq in range(11):
+        folder = tmp_path / "odo" / "sequences" / f"{seq:02d}"
+        scale = np.array([[1 + seq / 10], [1 + seq / 10], [1.0]])
+        kitti.write_odometry_calib(folder / "calib.txt", K_A * scale, 0.54)
+        for i in range(2 + (seq == 4)):
+            for cam in (2, 3):
+                kitti.write_image(folder / f"image_{cam}" / f"{i:06d}.png", random_image(rng))
+    ds = training_pairs(tmp_path / "odo", "odometry", size=(32, 16), augment=True)
+    assert isinstance(ds, OdometryPairs) and len(ds) == 9 + 1
+    seqs = [Path(p[0][0]).parents[1].name for p in ds.pairs]
+    assert seqs == ["00", "01", "02", "03", "04", "04", "05", "06", "07", "08"]
+    item = ds[-1]
+    np.testing.assert_allclose(item["K"][0, 0].item(), K_A[0, 0] * 1.8 * 32 / W, rtol=1e-6)
+    assert OdometryPairs(tmp_path / "odo", None, sequences=(9, 10)).sequences == ["09", "10"]
+    with pytest.raises(DatasetError, match=r"sequences/11"):
+        OdometryPairs(tmp_path / "odo", sequences=[11])
+    make_raw(tmp_path / "raw", {"2011_09_26": {5: 3, 1: 2}})
+    raw = training_pairs(tmp_path / "raw", "paper", None)
+    assert type(raw) is RawPairs and raw.split == "paper" and len(raw) == 1
+
+
 # ------------------------------------------------------------------------------ Kitti2015Eval
 
 
@@ -497,4 +596,14 @@ def test_odometry_without_poses_and_errors(tmp_path: Path) -> None:
         OdometrySequence(tmp_path / "odo", 3)
     (tmp_path / "odo" / "sequences" / "03" / "calib.txt").unlink()
     with pytest.raises(DatasetError, match=r"sequences/03/calib\.txt"):
+        OdometrySequence(tmp_path / "odo", 3)
+
+
+def test_odometry_times_are_read_and_checked(tmp_path: Path) -> None:
+    make_odometry(tmp_path / "odo", 4, with_poses=False)
+    times = tmp_path / "odo" / "sequences" / "03" / "times.txt"
+    times.write_text("".join(f"{i / 10:e}\n" for i in range(4)))
+    np.testing.assert_allclose(OdometrySequence(tmp_path / "odo", 3).times, [0, 0.1, 0.2, 0.3])
+    times.write_text("0.0\n0.1\n")
+    with pytest.raises(DatasetError, match=r"times\.txt: 2 times, but frame 3"):
         OdometrySequence(tmp_path / "odo", 3)

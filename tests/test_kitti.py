@@ -321,6 +321,58 @@ def test_odometry_calib_round_trip(tmp_path: Path) -> None:
     assert keys == ["P0", "P1", "P2", "P3", "Tr"]
 
 
+#: The five raw calibration files of the dates of KITTI raw, as KITTI ships them, in the shared
+#: folder beside the repository (absent in a user's clone: the test then skips).
+REAL_RAW_CALIB = Path(__file__).resolve().parents[2] / "shared" / "real_kitti" / "raw_calib"
+#: Image size of each date (S_rect_02), the variety one training set must take.
+RAW_DATE_SIZES = {"2011_09_26": (1242, 375), "2011_09_28": (1224, 370),
+                  "2011_09_29": (1238, 374), "2011_09_30": (1226, 370),
+                  "2011_10_03": (1241, 376)}
+
+
+@pytest.mark.skipif(not REAL_RAW_CALIB.is_dir(),
+                    reason=f"{REAL_RAW_CALIB}: the real KITTI raw calibration files are not "
+                           "here (they are not part of the repository)")
+@pytest.mark.parametrize("date", sorted(RAW_DATE_SIZES))
+def test_the_real_raw_calibration_files(date: str) -> None:
+    """fx and the camera-2/3 baseline exactly as computed from the file's own P_rect_02 and
+    P_rect_03 (parsed here independently), on every date's real file."""
+    path = REAL_RAW_CALIB / f"calib_cam_to_cam_{date}.txt"
+    rows = dict(line.split(":", 1) for line in path.read_text().splitlines() if ":" in line)
+    P2 = np.array(rows["P_rect_02"].split(), dtype=float).reshape(3, 4)
+    P3 = np.array(rows["P_rect_03"].split(), dtype=float).reshape(3, 4)
+    calib = kitti.read_calib_cam_to_cam(path)
+    assert calib.fx == P2[0, 0]
+    np.testing.assert_array_equal(calib.K, P2[:, :3])
+    assert calib.baseline == pytest.approx((P2[0, 3] - P3[0, 3]) / P2[0, 0], rel=1e-15)
+    assert 0.53 < calib.baseline < 0.54 and 700 < calib.fx < 725
+    w, h = (float(x) for x in rows["S_rect_02"].split())
+    assert (w, h) == RAW_DATE_SIZES[date]
+
+
+def test_odometry_times(tmp_path: Path) -> None:
+    (tmp_path / "times.txt").write_text("0.000000e+00\n1.036224e-01\n2.073368e-01\n")
+    times = kitti.read_odometry_times(tmp_path / "times.txt")
+    np.testing.assert_array_equal(times, [0.0, 0.1036224, 0.2073368])
+    assert times.dtype == np.float64
+    (tmp_path / "bad.txt").write_text("0.0\n0.1 0.2\n")
+    with pytest.raises(KittiFormatError, match=r"bad\.txt, line 2: expected one number"):
+        kitti.read_odometry_times(tmp_path / "bad.txt")
+    (tmp_path / "back.txt").write_text("0.2\n0.1\n")
+    with pytest.raises(KittiFormatError, match="non-decreasing"):
+        kitti.read_odometry_times(tmp_path / "back.txt")
+    with pytest.raises(FileNotFoundError, match="nothing.txt"):
+        kitti.read_odometry_times(tmp_path / "nothing.txt")
+
+
+def test_kitti2012_calib_has_no_tr(tmp_path: Path) -> None:
+    K = np.array([[40.5, 0.0, 31.25], [0.0, 41.0, 15.5], [0.0, 0.0, 1.0]])
+    kitti.write_odometry_calib(tmp_path / "000000.txt", K, 0.54, velo_to_cam=False)
+    keys = [line.split(":")[0] for line in (tmp_path / "000000.txt").read_text().splitlines()]
+    assert keys == ["P0", "P1", "P2", "P3"]
+    np.testing.assert_array_equal(kitti.read_odometry_calib(tmp_path / "000000.txt").K, K)
+
+
 def test_odometry_calib_missing_p3(tmp_path: Path) -> None:
     (tmp_path / "calib.txt").write_text(f"P2: {ODO_P2}\n")
     with pytest.raises(KittiFormatError, match=r"calib\.txt.*'P3'"):
@@ -398,3 +450,82 @@ def test_depth_npy_round_trip(tmp_path: Path) -> None:
 def test_stereo_calib_validates_shapes() -> None:
     with pytest.raises(ValueError, match="K must have shape"):
         kitti.StereoCalib(K=np.eye(2), baseline=0.5, P2=np.zeros((3, 4)), P3=np.zeros((3, 4)))
+
+
+# ------------------------------------------------------------ physical plausibility (issue 19)
+
+
+def _with_entry(p: str, index: int, value: str) -> str:
+    """The 12 numbers of ``p`` with number ``index`` (row-major) replaced by ``value``."""
+    numbers = p.split()
+    numbers[index] = value
+    return " ".join(numbers)
+
+
+@pytest.mark.parametrize("p2, p3, message", [
+    (_with_entry(RAW_P2, 0, "0"), RAW_P3, r"fx = P_rect_02\[0,0\] = 0"),
+    (_with_entry(RAW_P2, 0, "-7.2e+02"), RAW_P3, "focal lengths must be > 0"),
+    (_with_entry(RAW_P2, 5, "0"), RAW_P3, r"fy = P_rect_02\[1,1\] = 0"),
+    (RAW_P2, _with_entry(RAW_P3, 3, "3.395242e+02"), r"baseline .* = -0.40.* m must be > 0"),
+    (RAW_P2, _with_entry(RAW_P3, 3, "4.485728e+01"), r"baseline .* = 0 m must be > 0"),
+])
+def test_calib_that_no_rig_can_have_is_refused(tmp_path: Path, p2: str, p3: str,
+                                               message: str) -> None:
+    """fx = 0 used to raise numpy's LinAlgError later; a negative baseline (P_rect_03's tx with
+    the wrong sign) was accepted and gave a rigid-flow EPE of 1.5 million px."""
+    path = tmp_path / "calib_cam_to_cam.txt"
+    path.write_text(raw_calib_text(p2, p3))
+    with pytest.raises(KittiFormatError, match=f"calib_cam_to_cam.txt: .*{message}"):
+        kitti.read_calib_cam_to_cam(path)
+
+
+def test_odometry_calib_with_a_negative_baseline_is_refused(tmp_path: Path) -> None:
+    path = tmp_path / "calib.txt"
+    path.write_text(f"P2: {ODO_P2}\nP3: {_with_entry(ODO_P3, 3, '3.372877e+02')}\n")
+    with pytest.raises(KittiFormatError, match=r"calib.txt: the baseline \(P2\[0,3\] - P3"):
+        kitti.read_odometry_calib(path)
+
+
+def test_calib_non_finite_values_are_refused(tmp_path: Path) -> None:
+    path = tmp_path / "calib_cam_to_cam.txt"
+    path.write_text(raw_calib_text(_with_entry(RAW_P2, 2, "nan")))
+    with pytest.raises(KittiFormatError, match="P_rect_02.*non-finite"):
+        kitti.read_calib_cam_to_cam(path)
+
+
+def test_calib_size_comes_from_s_rect_02(tmp_path: Path) -> None:
+    path = tmp_path / "calib_cam_to_cam.txt"
+    path.write_text(raw_calib_text())
+    assert kitti.read_calib_cam_to_cam(path).size is None   # S_02 is not S_rect_02
+    path.write_text(raw_calib_text() + "S_rect_02: 1.242000e+03 3.750000e+02\n")
+    assert kitti.read_calib_cam_to_cam(path).size == (1242, 375)
+    path.write_text(raw_calib_text() + "S_rect_02: 1242.5 375\n")
+    with pytest.raises(KittiFormatError, match="S_rect_02 must be the image size"):
+        kitti.read_calib_cam_to_cam(path)
+    kitti.write_calib_cam_to_cam(path, np.array([[50.0, 0, 31.5], [0, 50, 15.5], [0, 0, 1]]),
+                                 0.5, (64, 32))
+    assert kitti.read_calib_cam_to_cam(path).size == (64, 32)
+
+
+@pytest.mark.parametrize("bad", ["nan", "inf"])
+def test_non_finite_poses_are_refused(tmp_path: Path, bad: str) -> None:
+    """A NaN in an odometry pose used to give '--' rows in the tables and exit 0."""
+    rows = ["1 0 0 0 0 1 0 0 0 0 1 0", f"1 0 0 0 0 1 0 0 0 0 1 {bad}"]
+    (tmp_path / "00.txt").write_text("\n".join(rows) + "\n")
+    with pytest.raises(KittiFormatError, match="00.txt, line 2: non-finite"):
+        kitti.read_odometry_poses(tmp_path / "00.txt")
+    (tmp_path / "000000.txt").write_text(f"1 0 0 {bad}\n0 1 0 0\n0 0 1 0\n0 0 0 1\n")
+    with pytest.raises(KittiFormatError, match="000000.txt: non-finite"):
+        kitti.read_pose_matrix(tmp_path / "000000.txt")
+
+
+def test_empty_or_truncated_depth_npy_is_a_format_error(tmp_path: Path) -> None:
+    """A zero-byte depth/*.npy used to raise numpy's EOFError."""
+    (tmp_path / "empty.npy").write_bytes(b"")
+    with pytest.raises(KittiFormatError, match="empty.npy: not a readable .npy array "
+                                               r"\(an empty file\)"):
+        kitti.read_depth_npy(tmp_path / "empty.npy")
+    kitti.write_depth_npy(tmp_path / "whole.npy", np.ones((8, 9)))
+    (tmp_path / "cut.npy").write_bytes((tmp_path / "whole.npy").read_bytes()[:100])
+    with pytest.raises(KittiFormatError, match="cut.npy: not a readable .npy array"):
+        kitti.read_depth_npy(tmp_path / "cut.npy")

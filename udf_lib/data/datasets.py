@@ -2,7 +2,8 @@
 
 Layouts (``DATE`` like ``2011_09_26``, ``NNNN`` a drive number, frame names are numbers):
 
-* **raw** (training, :class:`RawPairs`)::
+* **raw** (training, :class:`RawPairs`; the paper's split without the KITTI 2015 drives:
+  ``split="paper"``, :mod:`udf_lib.data.splits`)::
 
       ROOT/DATE/calib_cam_to_cam.txt
       ROOT/DATE/DATE_drive_NNNN_sync/image_02/data/0000000000.png   left colour camera
@@ -30,9 +31,9 @@ Layouts (``DATE`` like ``2011_09_26``, ``NNNN`` a drive number, frame names are 
   KITTI 2012 has no object map, so no moving/static split. Other folders of the download
   (``image_0/``, ``image_1/``, ``disp_refl_*``) are ignored.
 
-* **odometry** (:class:`OdometrySequence`)::
+* **odometry** (:class:`OdometrySequence`; training on 00-08: :class:`OdometryPairs`)::
 
-      ROOT/sequences/SS/image_2/000000.png, image_3/000000.png, calib.txt
+      ROOT/sequences/SS/image_2/000000.png, image_3/000000.png, calib.txt, times.txt
       ROOT/poses/SS.txt                       optional ground truth, camera-to-world
 
 Images come out as float32 ``(3, H, W)`` RGB tensors in ``[0, 1]`` at the network size
@@ -66,8 +67,10 @@ from udf_lib.data.kitti import (
     read_obj_map,
     read_odometry_calib,
     read_odometry_poses,
+    read_odometry_times,
     read_pose_matrix,
 )
+from udf_lib.data.splits import ODOMETRY_TRAIN_SEQUENCES, RAW_SPLITS, excluded_by_split
 from udf_lib.geometry import scale_intrinsics
 
 __all__ = [
@@ -79,6 +82,8 @@ __all__ = [
     "stereo_mirror_swap",
     "time_order_swap",
     "RawPairs",
+    "OdometryPairs",
+    "training_pairs",
     "Kitti2015Eval",
     "Kitti2012Eval",
     "KITTI_EVAL_LAYOUTS",
@@ -294,6 +299,12 @@ class RawPairs(Dataset):
     :meth:`set_epoch` before each epoch (with ``persistent_workers=False``, the default, the
     workers receive the new epoch).
 
+    Real KITTI raw drives differ in image size by date (1242x375, 1241x376, 1224x370,
+    1226x370, 1238x374): every image is resized to ``size`` and each drive's ``K`` (its date's
+    ``calib_cam_to_cam.txt``) scaled by that drive's own ``W / W0``, ``H / H0``. Other folders of
+    a KITTI download (``image_00``/``image_01``, ``velodyne_points``, ``oxts``, the other
+    calibration files) are ignored.
+
     Args:
         root: folder in the raw layout (several dates and drives allowed).
         size: network size ``(W, H)``; None keeps each file's size.
@@ -303,6 +314,9 @@ class RawPairs(Dataset):
             which left ``K`` unchanged.
         time_swap: with ``augment``, also swap the time order (the paper); False keeps only the
             mirror swap (the coin flips stay the same, so the mirrored items do not change).
+        split: ``"all"`` drives of ``root``, or ``"paper"``: without the drives that hold a
+            KITTI 2015 training frame (:data:`~udf_lib.data.splits.KITTI2015_TRAIN_DRIVES`;
+            the ones left out are listed in :attr:`excluded`).
 
     Raises:
         DatasetError: missing root, calibration file, ``image_02``/``image_03`` folder or a
@@ -310,9 +324,12 @@ class RawPairs(Dataset):
     """
 
     def __init__(self, root: PathLike, size: Size | None = PAPER_SIZE, augment: bool = False,
-                 seed: int = 0, mirror_cx: bool = True, time_swap: bool = True) -> None:
+                 seed: int = 0, mirror_cx: bool = True, time_swap: bool = True,
+                 split: str = "all") -> None:
         if not isinstance(seed, (int, np.integer)) or seed < 0:
             raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+        if split not in RAW_SPLITS:
+            raise ValueError(f"unknown raw split {split!r}; expected one of {RAW_SPLITS}")
         self.root = Path(root)
         self.size = _check_size(size)
         self.augment = augment
@@ -320,29 +337,40 @@ class RawPairs(Dataset):
         self.seed = int(seed)
         self.mirror_cx = mirror_cx
         self.epoch = 0
+        self.split = split
         self.calibs: list[StereoCalib] = []
         #: ``(L1, R1, L2, R2)`` paths and the index into :attr:`calibs` of every item.
         self.pairs: list[tuple[tuple[str, str, str, str], int]] = []
+        #: Drive folders of ``root`` that the split leaves out.
+        self.excluded: list[str] = []
         _require_dir(self.root, "raw dataset root")
+        self._find_pairs()
+
+    def _find_pairs(self) -> None:
+        """Fill :attr:`calibs` and :attr:`pairs` from the raw layout."""
         drives_found = 0
         for date in sorted(p for p in self.root.iterdir() if p.is_dir()):
             drives = sorted(p for p in date.glob("*_drive_*_sync") if p.is_dir())
-            if not drives:
+            kept = [d for d in drives if not excluded_by_split(d.name, self.split)]
+            self.excluded += [d.name for d in drives if d not in kept]
+            if not kept:
                 continue
             calib_path = _require_file(date / "calib_cam_to_cam.txt", f"calibration of {date.name}")
             self.calibs.append(read_calib_cam_to_cam(calib_path))
-            for drive in drives:
+            for drive in kept:
                 drives_found += 1
-                self._add_drive(drive, len(self.calibs) - 1)
+                self._add_folder(drive / "image_02" / "data", drive / "image_03" / "data",
+                                 len(self.calibs) - 1)
         if not self.pairs:
             found = f"{drives_found} drive(s) but no two consecutive frames" if drives_found \
                 else "no DATE/DATE_drive_NNNN_sync folders"
+            if self.excluded:
+                found += f" ({len(self.excluded)} left out by split={self.split!r})"
             raise DatasetError(f"{self.root}: {found}; expected "
                                "ROOT/DATE/DATE_drive_NNNN_sync/image_02/data/NNNNNNNNNN.png")
 
-    def _add_drive(self, drive: Path, calib_index: int) -> None:
-        left = drive / "image_02" / "data"
-        right = drive / "image_03" / "data"
+    def _add_folder(self, left: Path, right: Path, calib_index: int) -> None:
+        """The consecutive pairs of one drive (or sequence): left and right image folders."""
         names = _list_names(left, ".png", "left images")
         _require_files(right, names, f"every frame of {left} needs its right frame")
         for a, b in _consecutive_pairs(names, left):
@@ -375,6 +403,46 @@ class RawPairs(Dataset):
         sample["mirrored"] = torch.tensor(mirrored)
         sample["time_swapped"] = torch.tensor(time_swapped)
         return sample
+
+
+class OdometryPairs(RawPairs):
+    """:class:`RawPairs` over KITTI odometry sequences: the consecutive stereo pairs of
+    ``ROOT/sequences/SS/image_2`` and ``image_3`` for each ``SS`` in ``sequences`` (the paper:
+    00-08, :data:`~udf_lib.data.splits.ODOMETRY_TRAIN_SEQUENCES`), ``K`` and baseline from each
+    sequence's ``calib.txt`` (``P2``, ``P3``; ``P0``, ``P1``, ``Tr`` are not needed). Items,
+    augmentation and arguments as :class:`RawPairs`; ``velodyne/``, ``times.txt`` and ``poses/``
+    are not read.
+
+    Raises:
+        DatasetError: a missing sequence folder, ``calib.txt``, image folder or right frame.
+    """
+
+    def __init__(self, root: PathLike, size: Size | None = PAPER_SIZE, augment: bool = False,
+                 seed: int = 0, mirror_cx: bool = True, time_swap: bool = True,
+                 sequences: Sequence[str | int] = ODOMETRY_TRAIN_SEQUENCES) -> None:
+        self.sequences = [f"{int(s):02d}" if str(s).isdigit() else str(s) for s in sequences]
+        super().__init__(root, size, augment, seed, mirror_cx, time_swap)
+
+    def _find_pairs(self) -> None:
+        for seq in self.sequences:
+            folder = _require_dir(self.root / "sequences" / seq, f"odometry sequence {seq}")
+            calib = _require_file(folder / "calib.txt", f"calibration of sequence {seq}")
+            self.calibs.append(read_odometry_calib(calib))
+            self._add_folder(folder / "image_2", folder / "image_3", len(self.calibs) - 1)
+        if not self.pairs:
+            raise DatasetError(f"{self.root}: sequences {', '.join(self.sequences)} hold no two "
+                               f"consecutive frames")
+
+
+def training_pairs(root: PathLike, split: str = "all", size: Size | None = PAPER_SIZE,
+                   **kwargs: Any) -> RawPairs:
+    """The training set of ``split`` (:data:`~udf_lib.data.splits.TRAIN_SPLITS`): ``"all"`` /
+    ``"paper"`` (:class:`RawPairs` of a raw-layout ``root``) or ``"odometry"``
+    (:class:`OdometryPairs` of sequences 00-08 of an odometry ``root``). ``kwargs`` go to the
+    Dataset (``augment``, ``seed``, ``mirror_cx``, ``time_swap``)."""
+    if split == "odometry":
+        return OdometryPairs(root, size, **kwargs)
+    return RawPairs(root, size, split=split, **kwargs)
 
 
 # --------------------------------------------------------------------------------------------
@@ -551,7 +619,9 @@ class OdometrySequence(Dataset):
 
     Attributes:
         poses: ``(N, 4, 4)`` float64 camera-to-world ground truth, or None without a pose file.
-        calib: the :class:`~udf_lib.data.kitti.StereoCalib` of ``calib.txt``.
+        calib: the :class:`~udf_lib.data.kitti.StereoCalib` of ``calib.txt`` (``P0``..``P3``,
+            ``Tr``; K and baseline from ``P2``, ``P3``).
+        times: ``(N,)`` float64 seconds of ``times.txt``, or None without one.
 
     Args:
         root: the odometry root (holding ``sequences/`` and optionally ``poses/``).
@@ -583,6 +653,10 @@ class OdometrySequence(Dataset):
         last = max(_frame_number(b, left) for _, b in self._pairs)
         if self.poses is not None and len(self.poses) <= last:
             raise DatasetError(f"{pose_path}: {len(self.poses)} poses, but frame {last} exists")
+        times_path = folder / "times.txt"
+        self.times = read_odometry_times(times_path) if times_path.is_file() else None
+        if self.times is not None and len(self.times) <= last:
+            raise DatasetError(f"{times_path}: {len(self.times)} times, but frame {last} exists")
 
     def __len__(self) -> int:
         return len(self._pairs)

@@ -10,7 +10,9 @@ Formats (``shared/reference/metrics.md`` section 1, ``conventions.md``):
   ``value == 0`` means "no ground truth".
 * **Object map** (``obj_map/``): 1-channel uint8, 0 background, > 0 object index.
 * **Calibration**: ``calib_cam_to_cam.txt`` (raw and KITTI 2015, keys ``P_rect_02``/``P_rect_03``)
-  and odometry ``calib.txt`` (keys ``P0``..``P3``, ``Tr``); both are ``key: values`` lines.
+  and odometry ``calib.txt`` (keys ``P0``..``P3``, ``Tr``; KITTI 2012's ``calib/NNNNNN.txt`` has
+  ``P0``..``P3`` only); all are ``key: values`` lines.
+* **Odometry times** (``sequences/SS/times.txt``): one number per line, seconds.
 * **Odometry poses** (``poses/SS.txt``): a line of 12 numbers per frame, the row-major 3x4
   camera-to-world pose of the left camera.
 
@@ -48,10 +50,12 @@ __all__ = [
     "write_disparity_png",
     "read_obj_map",
     "write_obj_map",
+    "check_stereo_calib",
     "read_calib_cam_to_cam",
     "write_calib_cam_to_cam",
     "read_odometry_calib",
     "write_odometry_calib",
+    "read_odometry_times",
     "read_odometry_poses",
     "write_odometry_poses",
     "read_pose_matrix",
@@ -307,14 +311,18 @@ class StereoCalib:
         baseline: distance in metres from the left to the right camera (the right camera is the
             left one moved by ``+baseline`` along x).
         P2, P3: ``(3, 4)`` float64 rectified projection matrices of cameras 2 and 3.
+        size: ``(W, H)`` of the rectified images the calibration belongs to (``S_rect_02``), or
+            None where the file does not say (odometry ``calib.txt``).
 
-    The arrays are read-only copies.
+    The arrays are read-only copies. The readers check the values with
+    :func:`check_stereo_calib`.
     """
 
     K: np.ndarray
     baseline: float
     P2: np.ndarray
     P3: np.ndarray
+    size: tuple[int, int] | None = None
 
     def __post_init__(self) -> None:
         for name, shape in (("K", (3, 3)), ("P2", (3, 4)), ("P3", (3, 4))):
@@ -331,12 +339,44 @@ class StereoCalib:
         return float(self.K[0, 0])
 
     @classmethod
-    def from_projections(cls, P2: np.ndarray, P3: np.ndarray) -> "StereoCalib":
-        """``K = P2[:3, :3]``, ``baseline = (P2[0, 3] - P3[0, 3]) / fx``."""
+    def from_projections(cls, P2: np.ndarray, P3: np.ndarray,
+                         size: tuple[int, int] | None = None) -> "StereoCalib":
+        """``K = P2[:3, :3]``, ``baseline = (P2[0, 3] - P3[0, 3]) / fx`` (NaN where ``fx`` is
+        0: :func:`check_stereo_calib` refuses it)."""
         P2 = np.asarray(P2, dtype=np.float64)
         P3 = np.asarray(P3, dtype=np.float64)
         fx = P2[0, 0]
-        return cls(K=P2[:, :3], baseline=(P2[0, 3] - P3[0, 3]) / fx, P2=P2, P3=P3)
+        baseline = (P2[0, 3] - P3[0, 3]) / fx if fx != 0 else float("nan")
+        return cls(K=P2[:, :3], baseline=baseline, P2=P2, P3=P3, size=size)
+
+
+def check_stereo_calib(calib: StereoCalib, where: str, keys: tuple[str, str]) -> StereoCalib:
+    """Refuse a calibration that no rectified stereo rig can have; returns ``calib``.
+
+    Checked: every number finite; ``fx = K[0, 0] > 0`` and ``fy = K[1, 1] > 0`` (pixels);
+    ``baseline > 0`` metres (the right camera at ``+baseline`` along x: a negative one means
+    the sign of ``P3``'s ``tx`` is wrong, and every depth would come out negative).
+
+    Args:
+        where: the file, for the message.
+        keys: the names of ``P2`` and ``P3`` in that file, e.g. ``("P_rect_02", "P_rect_03")``.
+
+    Raises:
+        KittiFormatError: naming ``where``, the value and what it must be.
+    """
+    p2, p3 = keys
+    if not (np.all(np.isfinite(calib.P2)) and np.all(np.isfinite(calib.P3))):
+        raise KittiFormatError(f"{where}: {p2} / {p3} hold non-finite values")
+    fx, fy = calib.K[0, 0], calib.K[1, 1]
+    if not (fx > 0 and fy > 0):
+        raise KittiFormatError(f"{where}: focal lengths must be > 0 pixels, got fx = {p2}[0,0] = "
+                               f"{fx:g}, fy = {p2}[1,1] = {fy:g}")
+    if not (np.isfinite(calib.baseline) and calib.baseline > 0):
+        raise KittiFormatError(
+            f"{where}: the baseline ({p2}[0,3] - {p3}[0,3]) / fx = {calib.baseline:g} m must be "
+            f"> 0 (the right camera 3 lies at +baseline along x, so {p3}[0,3] = -fx baseline); "
+            f"check the sign of {p3}[0,3]")
+    return calib
 
 
 def _read_key_values(path: PathLike) -> dict[str, str]:
@@ -410,16 +450,26 @@ def read_calib_cam_to_cam(path: PathLike) -> StereoCalib:
     """Read a raw or KITTI 2015 ``calib_cam_to_cam.txt``.
 
     ``K = P_rect_02[:3, :3]`` and ``baseline = (P_rect_02[0, 3] - P_rect_03[0, 3]) / fx``
-    (about 0.5327 m for KITTI). Only ``P_rect_02`` and ``P_rect_03`` are required.
+    (about 0.5327 m for KITTI); ``size`` from ``S_rect_02`` where the file has it. Only
+    ``P_rect_02`` and ``P_rect_03`` are required.
 
     Raises:
         FileNotFoundError: no file at ``path``.
-        KittiFormatError: a malformed line, a missing key, a wrong count of numbers or
-            non-numeric values.
+        KittiFormatError: a malformed line, a missing key, a wrong count of numbers,
+            non-numeric values, an ``S_rect_02`` that is not two positive whole numbers, or a
+            calibration :func:`check_stereo_calib` refuses.
     """
     entries = _read_key_values(path)
-    return StereoCalib.from_projections(_numbers(entries, "P_rect_02", (3, 4), path),
-                                        _numbers(entries, "P_rect_03", (3, 4), path))
+    size = None
+    if "S_rect_02" in entries:
+        w, h = _numbers(entries, "S_rect_02", (2,), path)
+        if not (w == int(w) and h == int(h) and w > 0 and h > 0):
+            raise KittiFormatError(f"{path}: S_rect_02 must be the image size W H in whole "
+                                   f"pixels, got {entries['S_rect_02'][:60]!r}")
+        size = (int(w), int(h))
+    calib = StereoCalib.from_projections(_numbers(entries, "P_rect_02", (3, 4), path),
+                                         _numbers(entries, "P_rect_03", (3, 4), path), size)
+    return check_stereo_calib(calib, str(path), ("P_rect_02", "P_rect_03"))
 
 
 def write_calib_cam_to_cam(path: PathLike, K: np.ndarray, baseline: float,
@@ -465,8 +515,39 @@ def read_odometry_calib(path: PathLike) -> StereoCalib:
         FileNotFoundError, KittiFormatError: as :func:`read_calib_cam_to_cam`.
     """
     entries = _read_key_values(path)
-    return StereoCalib.from_projections(_numbers(entries, "P2", (3, 4), path),
-                                        _numbers(entries, "P3", (3, 4), path))
+    calib = StereoCalib.from_projections(_numbers(entries, "P2", (3, 4), path),
+                                         _numbers(entries, "P3", (3, 4), path))
+    return check_stereo_calib(calib, str(path), ("P2", "P3"))
+
+
+def read_odometry_times(path: PathLike) -> np.ndarray:
+    """Read an odometry ``sequences/SS/times.txt``: one timestamp per frame, in seconds from
+    the sequence's start (KITTI writes ``%e``, e.g. ``1.036224e-01``).
+
+    Returns:
+        ``(N,)`` float64 seconds, non-decreasing.
+
+    Raises:
+        FileNotFoundError: no file at ``path``.
+        KittiFormatError: a line that is not one number, a non-finite or decreasing time.
+    """
+    if not os.path.isfile(path):
+        raise FileNotFoundError(f"{path}: no such file")
+    times = []
+    with open(path, encoding="utf-8", errors="replace") as f:
+        for number, line in enumerate(f, start=1):
+            if not line.strip():
+                continue
+            try:
+                (value,) = (float(x) for x in line.split())
+            except ValueError:
+                raise KittiFormatError(f"{path}, line {number}: expected one number (seconds), "
+                                       f"got {line.strip()[:60]!r}") from None
+            times.append(value)
+    out = np.array(times, dtype=np.float64)
+    if not np.all(np.isfinite(out)) or np.any(np.diff(out) < 0):
+        raise KittiFormatError(f"{path}: times must be finite and non-decreasing")
+    return out
 
 
 #: Velodyne-to-camera-0 transform written by :func:`write_odometry_calib`: the axis permutation
@@ -515,8 +596,9 @@ def read_odometry_poses(path: PathLike, rigid_tolerance: float | None = 1e-3) ->
 
     Raises:
         FileNotFoundError: no file at ``path``.
-        KittiFormatError: a line with another count of numbers, non-numeric values, no poses,
-            or (with ``rigid_tolerance``) a rotation part that is not a rotation.
+        KittiFormatError: a line with another count of numbers, non-numeric or non-finite
+            values, no poses, or (with ``rigid_tolerance``) a rotation part that is not a
+            rotation.
     """
     if not os.path.isfile(path):
         raise FileNotFoundError(f"{path}: no such file")
@@ -533,6 +615,9 @@ def read_odometry_poses(path: PathLike, rigid_tolerance: float | None = 1e-3) ->
                 values = np.array([float(x) for x in fields[-12:]], dtype=np.float64)
             except ValueError:
                 raise KittiFormatError(f"{path}, line {number}: non-numeric values") from None
+            if not np.all(np.isfinite(values)):
+                raise KittiFormatError(f"{path}, line {number}: non-finite values (nan or inf) "
+                                       f"in the pose")
             pose = np.eye(4)
             pose[:3] = values.reshape(3, 4)
             if rigid_tolerance is not None:
@@ -574,6 +659,8 @@ def read_pose_matrix(path: PathLike) -> np.ndarray:
         T = np.array([float(x) for x in fields], dtype=np.float64).reshape(4, 4)
     except ValueError:
         raise KittiFormatError(f"{path}: non-numeric values") from None
+    if not np.all(np.isfinite(T)):
+        raise KittiFormatError(f"{path}: non-finite values (nan or inf) in the pose")
     if not np.array_equal(T[3], [0.0, 0.0, 0.0, 1.0]):
         raise KittiFormatError(f"{path}: the last row must be 0 0 0 1, got {T[3].tolist()}")
     _check_rigid(T[:3, :3], str(path), 1e-6)
@@ -600,8 +687,10 @@ def read_depth_npy(path: PathLike) -> np.ndarray:
         raise FileNotFoundError(f"{path}: no such file")
     try:
         depth = np.load(path, allow_pickle=False)
-    except ValueError as e:
-        raise KittiFormatError(f"{path}: not a .npy array ({e})") from None
+    except (ValueError, EOFError, OSError) as e:
+        why = "an empty file" if os.path.getsize(path) == 0 else f"{type(e).__name__}: {e}"
+        raise KittiFormatError(f"{path}: not a readable .npy array ({why}); render or copy "
+                               f"it again") from None
     if depth.ndim != 2 or not np.issubdtype(depth.dtype, np.floating):
         raise KittiFormatError(f"{path}: depth must be a 2-D float array, got shape "
                                f"{depth.shape} and dtype {depth.dtype}")
