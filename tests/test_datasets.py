@@ -10,6 +10,7 @@ import torch
 from torch.utils.data import DataLoader
 
 from udf_lib.data import kitti
+from udf_lib.data.kitti import KittiFormatError
 from udf_lib.data.datasets import (
     DatasetError,
     Kitti2012Eval,
@@ -607,3 +608,43 @@ def test_odometry_times_are_read_and_checked(tmp_path: Path) -> None:
     times.write_text("0.0\n0.1\n")
     with pytest.raises(DatasetError, match=r"times\.txt: 2 times, but frame 3"):
         OdometrySequence(tmp_path / "odo", 3)
+
+
+# --------------------------------------------------- sizes that do not fit together (issue 19)
+
+
+def test_images_of_another_size_than_their_calibration_are_refused(tmp_path: Path) -> None:
+    """Images at another size than S_rect_02 used to be scored with the calibration as if it
+    fitted (the rigid-flow EPE went from 1.73 to 7.07)."""
+    make_kitti2015(tmp_path / "k15", [(64, 32)], extras=False)
+    kitti.write_calib_cam_to_cam(tmp_path / "k15" / "calib_cam_to_cam" / "000000.txt", K_A, 0.54,
+                                 (66, 32))
+    with pytest.raises(KittiFormatError, match=r"image_2/000000_10.png: image size 64x32 differs "
+                                               r"from 66x32 \(S_rect_02\) of the calibration "
+                                               r".*calib_cam_to_cam/000000.txt"):
+        Kitti2015Eval(tmp_path / "k15", size=(32, 16))[0]
+    make_raw(tmp_path / "raw", {"2011_09_26": {1: 2}})
+    kitti.write_calib_cam_to_cam(tmp_path / "raw" / "2011_09_26" / "calib_cam_to_cam.txt", K_A,
+                                 0.5, (W, H + 2))
+    with pytest.raises(KittiFormatError, match=f"0000000000.png: image size {W}x{H} differs"):
+        RawPairs(tmp_path / "raw", size=(32, 16))[0]
+
+
+@pytest.mark.parametrize("folder, name", [("flow_occ", "000000_10.png"),
+                                          ("disp_noc_0", "000000_10.png"),
+                                          ("obj_map", "000000_10.png"),
+                                          ("depth", "000000_10.npy")])
+def test_ground_truth_of_another_size_names_its_file(tmp_path: Path, folder: str,
+                                                     name: str) -> None:
+    """A map of the wrong size used to surface later as 'moving has shape ...', naming no file."""
+    make_kitti2015(tmp_path / "k15", [(64, 32)], extras=True)
+    path = tmp_path / "k15" / folder / name
+    small = np.ones((30, 64))
+    writers = {"flow_occ": lambda: kitti.write_flow_png(path, np.zeros((30, 64, 2))),
+               "disp_noc_0": lambda: kitti.write_disparity_png(path, small),
+               "obj_map": lambda: kitti.write_obj_map(path, small.astype(np.uint8)),
+               "depth": lambda: kitti.write_depth_npy(path, small)}
+    writers[folder]()
+    with pytest.raises(KittiFormatError, match=f"{folder}/{name}: ground truth of 64x30 pixels "
+                                               "for images of 64x32"):
+        Kitti2015Eval(tmp_path / "k15", size=(32, 16))[0]

@@ -58,6 +58,7 @@ from torch import Tensor
 from torch.utils.data import Dataset
 
 from udf_lib.data.kitti import (
+    KittiFormatError,
     StereoCalib,
     read_calib_cam_to_cam,
     read_depth_npy,
@@ -273,7 +274,20 @@ def _load_four(paths: Sequence[str], size: Size | None) -> tuple[dict[str, Tenso
     return sample, original
 
 
-def _stereo_tensors(calib: StereoCalib, original: Size, size: Size | None) -> dict[str, Tensor]:
+def _stereo_tensors(calib: StereoCalib, original: Size, size: Size | None, image: str,
+                    calib_file: PathLike | None = None) -> dict[str, Tensor]:
+    """``K`` at ``size`` and the baseline of images of the file size ``original`` (W0, H0).
+
+    Raises:
+        KittiFormatError: the calibration states another image size (``S_rect_02``): its ``K``
+            is in pixels of that size, and scaling it to ``original`` would be a guess.
+    """
+    if calib.size is not None and calib.size != tuple(original):
+        where = f"the calibration {calib_file}" if calib_file is not None else "its calibration"
+        raise KittiFormatError(
+            f"{image}: image size {original[0]}x{original[1]} differs from "
+            f"{calib.size[0]}x{calib.size[1]} (S_rect_02) of {where}, whose K is in pixels of "
+            f"that size; use the images the calibration belongs to")
     return {"K": _scaled_K(calib.K, original, size),
             "baseline": torch.tensor(calib.baseline, dtype=torch.float32)}
 
@@ -390,7 +404,7 @@ class RawPairs(Dataset):
         index = range(len(self.pairs))[index]  # negative indices as lists do; IndexError past end
         paths, calib_index = self.pairs[index]
         sample, original = _load_four(paths, self.size)
-        sample.update(_stereo_tensors(self.calibs[calib_index], original, self.size))
+        sample.update(_stereo_tensors(self.calibs[calib_index], original, self.size, paths[0]))
         mirrored = time_swapped = False
         if self.augment:
             rng = np.random.default_rng((self.seed, self.epoch, index))
@@ -490,6 +504,8 @@ class Kitti2015Eval(Dataset):
     Raises:
         DatasetError: missing root, image folder, ground-truth folder or a file of any frame
             (also in an optional folder that exists), or no frame at all.
+        KittiFormatError: (reading an item) a ground-truth map whose size is not its frame's,
+            or images of another size than their calibration's ``S_rect_02``.
     """
 
     #: The layout's name (in messages and ``udf evaluate --layout``).
@@ -545,7 +561,8 @@ class Kitti2015Eval(Dataset):
         images, original = _load_four(paths, self.size)
         sample.update(images)
         calib = self.read_calib(self._path("calib", i))
-        sample.update(_stereo_tensors(calib, original, self.size))
+        sample.update(_stereo_tensors(calib, original, self.size, paths[0],
+                                      self._path("calib", i)))
         sample["K_orig"] = np.array(calib.K)
         sample["flow_occ"], sample["flow_occ_valid"] = read_flow_png(self._path("flow_occ", i))
         sample["flow_noc_valid"] = read_flow_png(self._path("flow_noc", i))[1]
@@ -554,6 +571,15 @@ class Kitti2015Eval(Dataset):
         readers = {"obj_map": read_obj_map, "depth": read_depth_npy, "T12": read_pose_matrix}
         for key, reader in readers.items():
             sample[key] = reader(self._path(key, i)) if key in self.optional else None
+        for key, item in (("flow_occ", "flow_occ"), ("flow_noc", "flow_noc_valid"),
+                          ("disp_occ", "disp_occ"), ("disp_noc", "disp_noc_valid"),
+                          ("obj_map", "obj_map"), ("depth", "depth")):
+            array = sample[item]
+            if array is not None and tuple(array.shape[:2]) != (original[1], original[0]):
+                raise KittiFormatError(
+                    f"{self._path(key, i)}: ground truth of {array.shape[1]}x{array.shape[0]} "
+                    f"pixels for images of {original[0]}x{original[1]} ({paths[0]}); each map "
+                    f"must have its frame's size")
         sample["frame_id"] = i
         return sample
 
@@ -666,7 +692,7 @@ class OdometrySequence(Dataset):
         paths = [os.path.join(folder, name) for name in (a, b)
                  for folder in (self._left, self._right)]
         sample, original = _load_four(paths, self.size)
-        sample.update(_stereo_tensors(self.calib, original, self.size))
+        sample.update(_stereo_tensors(self.calib, original, self.size, paths[0]))
         i = int(a.split(".")[0])
         sample["index"] = torch.tensor(i, dtype=torch.int64)
         if self.poses is not None:
