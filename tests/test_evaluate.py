@@ -577,3 +577,18 @@ def test_table1_takes_the_2012_columns_from_kitti2012_results():
     assert "| mine | 1.50 | 7.00 | 2.00 | 6.00 | 4.50 | 5.00 | 20.00% |" in t1
     assert "| mine | 4.00 | 9.00 | 5.00 | 6.00 | 4.50 | 5.00 | 20.00% |" in format_table1(k15)
     assert "| mine | 1.50 | 7.00 | 2.00 | -- | -- | -- | -- |" in format_table1({}, kitti2012=k12)
+
+
+def test_cli_evaluate_fills_table1_from_both_layouts(kitti_dir, kitti2012_dir, tmp_path, capsys):
+    out = tmp_path / "r.json"
+    assert main(["evaluate", "--data", str(kitti_dir), "--kitti2012", str(kitti2012_dir),
+                 "--method", "zero", "--json", str(out), "--no-progress"]) == 0
+    row = next(line for line in capsys.readouterr().out.splitlines()
+               if line.startswith("| zero |"))
+    r = json.loads(out.read_text())
+    cells = [c.strip() for c in row.split("|")[2:9]]
+    assert cells[:3] == [f"{r[f'kitti2012.flow.{k}']:.2f}" for k in ("epe_noc", "epe_occ",
+                                                                     "epe_all")]
+    assert cells[3:6] == [f"{r[f'flow.{k}']:.2f}" for k in ("epe_move", "epe_static", "epe_all")]
+    assert main(["evaluate", "--data", str(kitti2012_dir), "--layout", "kitti2012",
+                 "--kitti2012", str(kitti2012_dir), "--no-progress"]) == 2

@@ -406,6 +406,34 @@ def test_cli_train_from_a_json_config_stops_and_resumes(tmp_path, capsys):
     assert "nonsense" in capsys.readouterr().err
 
 
+def test_cli_train_splits(tmp_path, capsys):
+    """--split odometry trains on sequences 00-08 of an odometry folder; --split paper leaves
+    out the raw drives of KITTI 2015 training frames (here the only drive: a clear error)."""
+    config_file = tmp_path / "tiny.json"
+    config_file.write_text(json.dumps(config_to_dict(tiny_config(steps=1))))
+    odo = tmp_path / "odo"
+    for seq in (0, 8, 9):
+        assert cli_main(["render", "odometry", str(odo), "--size", "64x32", "--count", "2",
+                         "--sequence", str(seq), "--no-progress"]) == 0
+    args = ["train", "--stage", "1", "--config", str(config_file), "--no-val", "--no-progress"]
+    for seq in range(1, 8):       # the sequences 00-08 must all exist
+        shutil.copytree(odo / "sequences" / "00", odo / "sequences" / f"{seq:02d}")
+    assert cli_main(args + ["--data", str(odo), "--split", "odometry", "--out",
+                            str(tmp_path / "run")]) == 0
+    assert load_config(str(tmp_path / "run" / "stage1" / "config.json")).split == "odometry"
+    assert TrainConfig.preset("paper").split == "paper"
+    assert TrainConfig.preset("tutorial").split == "all"
+    raw = tmp_path / "raw"
+    assert cli_main(["render", "raw", str(raw), "--size", "64x32", "--count", "2", "--drive",
+                     "5", "--no-progress"]) == 0
+    capsys.readouterr()
+    assert cli_main(args + ["--data", str(raw), "--split", "paper", "--out",
+                            str(tmp_path / "run2")]) == 2
+    assert "left out by split='paper'" in capsys.readouterr().err
+    with pytest.raises(ValueError, match="split must be one of"):
+        replace(TrainConfig.preset("paper"), split="eigen")
+
+
 def test_cli_train_reports_bad_input(tmp_path, capsys):
     code = cli_main(["train", "--stage", "2", "--init", str(tmp_path / "missing.pt"),
                      "--out", str(tmp_path / "run"), "--no-progress"])

@@ -89,6 +89,8 @@ def _cmd_train(args: argparse.Namespace) -> int:
         config = replace(config, seed=args.seed)
     if args.bf16:
         config = replace(config, bf16=True)
+    if args.split is not None:
+        config = replace(config, split=args.split)
     data = args.data or DATA_SAMPLES / "raw"
     val = None if args.no_val else (args.val or DATA_SAMPLES / "kitti2015")
     stages = train.STAGES if args.all else (args.stage,)
@@ -123,7 +125,12 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
                    help="training preset tutorial | paper, or a JSON config file such as a "
                         "run's stage1/config.json (default tutorial)")
     p.add_argument("--data", default=None,
-                   help="KITTI-raw-layout training folder (default data_samples/raw)")
+                   help="KITTI-raw-layout training folder (default data_samples/raw); with "
+                        "--split odometry an odometry root (sequences/00 ... 08)")
+    p.add_argument("--split", choices=["all", "paper", "odometry"], default=None,
+                   help="training frames: all drives of --data; paper: without the raw drives "
+                        "of the KITTI 2015 training frames (the paper preset's default); "
+                        "odometry: sequences 00-08 (default: the preset's)")
     p.add_argument("--val", default=None,
                    help="KITTI-2015-layout validation folder (default data_samples/kitti2015)")
     p.add_argument("--no-val", action="store_true", help="no validation (no best.pt)")
@@ -360,12 +367,22 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         else:
             results = evaluate.evaluate_odometry(predictor, args.data, args.sequence,
                                                  _size_arg(args), progress)
+    rows12 = None
+    if args.kitti2012 is not None:
+        if args.layout != "kitti2015" or args.predictions is not None:
+            raise ValueError("--kitti2012 goes with --layout kitti2015 and a method or "
+                             "checkpoint (it fills Table 1's KITTI 2012 columns)")
+        results12 = evaluate.evaluate_kitti2012(predictor, args.kitti2012, _size_arg(args),
+                                                evaluate.EvalConfig(pooled=args.pooled),
+                                                progress=progress)
+        rows12 = evaluate.rows_from_results(results12, label)
     if args.json is not None:
-        evaluate.write_json(args.json, results)
+        evaluate.write_json(args.json, results if rows12 is None else
+                            {**results, **{f"kitti2012.{k}": v for k, v in results12.items()}})
     rows = evaluate.rows_from_results(results, label)
     if args.layout == "kitti2015":
-        print("\n".join([evaluate.format_table1(rows), evaluate.format_table2(rows),
-                         evaluate.format_table5(rows)]))
+        print("\n".join([evaluate.format_table1(rows, kitti2012=rows12),
+                         evaluate.format_table2(rows), evaluate.format_table5(rows)]))
     elif args.layout == "kitti2012":
         print("\n".join([evaluate.format_table1({}, kitti2012=rows),
                          evaluate.format_table2(rows)]))
@@ -391,6 +408,9 @@ def _add_evaluate(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--pooled", action="store_true",
                    help="pool pixels over images (KITTI devkit) instead of the paper's "
                         "per-image mean")
+    p.add_argument("--kitti2012", default=None,
+                   help="with --layout kitti2015: also score this kitti2012-layout folder and "
+                        "take Table 1's Noc/Occ/All (KITTI 2012) columns from it, as the paper")
     p.add_argument("--json", default=None, help="write every number to this JSON file")
     p.set_defaults(func=_reporting_errors(_cmd_evaluate))
 

@@ -64,7 +64,7 @@ from .alignment import refine_pose
 from .checkpoints import (CHECKPOINT_FORMAT, TRAINED, CheckpointError, Networks,
                           build_networks, find_checkpoint, load_checkpoint,
                           networks_from_checkpoint, save_checkpoint)
-from .data.datasets import Kitti2015Eval, RawPairs
+from .data.datasets import Kitti2015Eval, RawPairs, training_pairs
 from .evaluate import ModelPredictor, evaluate_kitti2015
 from .fileio import atomic_write_bytes
 from .geometry import disparity_to_depth, pose_vec_to_mat
@@ -644,7 +644,9 @@ def run_stage(stage: int, config: TrainConfig, data: PathLike, val: PathLike | N
     Args:
         stage: 1, 2 or 3.
         config: the recipe (on resume, the checkpoint's own config is used).
-        data: KITTI-raw-layout training folder (:class:`~udf_lib.data.datasets.RawPairs`).
+        data: training folder: KITTI raw layout (:class:`~udf_lib.data.datasets.RawPairs`;
+            ``config.split`` ``"all"`` or ``"paper"``) or, with ``config.split == "odometry"``,
+            the odometry layout (:class:`~udf_lib.data.datasets.OdometryPairs`, 00-08).
         val: KITTI-2015-layout validation folder, or None (no validation: ``best.pt`` is not
             written and the next stage starts from ``last.pt``).
         out: the run folder.
@@ -752,8 +754,9 @@ def run_stage(stage: int, config: TrainConfig, data: PathLike, val: PathLike | N
                                  f"divisible by the {env.world_size} processes")
             size = (phase.width, phase.height)
             if size not in datasets:
-                datasets[size] = RawPairs(data, size, augment=config.augment, seed=config.seed,
-                                          time_swap=stage in config.time_swap_stages)
+                datasets[size] = training_pairs(data, config.split, size, augment=config.augment,
+                                                seed=config.seed,
+                                                time_swap=stage in config.time_swap_stages)
             dataset = datasets[size]
             items = stream_items(len(dataset), config.seed, stage, position, phase.batch_size)
             batch = load_batch(dataset, items[env.rank::env.world_size], dev,

@@ -5,7 +5,8 @@ Two presets, :meth:`TrainConfig.preset`:
 * ``paper``: exactly the paper's recipe. 832 x 256 images, the paper-size networks, Adam with
   ``beta = (0.9, 0.999)`` and a constant learning rate of 1e-4, batch 4, about 200K iterations
   per stage (the original README), validation and a checkpoint every 2500 iterations (the
-  original ``main.py``), the paper's loss formulas (:class:`~udf_lib.losses.LossConfig`).
+  original ``main.py``), the paper's loss formulas (:class:`~udf_lib.losses.LossConfig`), the
+  paper's split of KITTI raw (``split="paper"``: no drive of a KITTI 2015 training frame).
 * ``tutorial``: the same method sized for a 2-core laptop CPU: 416 x 128, the tutorial networks,
   and the levers that make it learn in class time, each a field below (resolution curriculum,
   higher learning rate with a linear warm-up and a linear cool-down, larger batches at low
@@ -35,6 +36,7 @@ from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any, Mapping
 
+from .data.splits import TRAIN_SPLITS
 from .losses import LossConfig
 
 __all__ = ["Phase", "StageConfig", "TrainConfig", "TRAIN_PRESETS", "STAGES", "VAL_METRICS",
@@ -180,6 +182,10 @@ class TrainConfig:
             fallen (``RESULTS.md``, "What we changed" and claim 4).
         align_selection: the rigid alignment's region rule in stage 3 (``"paper"``/``"original"``).
         max_nonfinite: stop after this many consecutive non-finite losses (each is skipped).
+        split: the training frames of the data folder (:func:`udf_lib.data.datasets.training_pairs`):
+            ``"all"`` drives of a raw-layout folder; ``"paper"`` (the paper preset): without
+            the raw drives that hold a KITTI 2015 training frame; ``"odometry"``: sequences
+            00-08 of an odometry-layout folder.
     """
 
     name: str
@@ -200,6 +206,7 @@ class TrainConfig:
     time_swap_stages: tuple[int, ...] = (1, 2, 3)
     align_selection: str = "paper"
     max_nonfinite: int = 20
+    split: str = "all"
 
     def __post_init__(self) -> None:
         w, h = self.size
@@ -216,6 +223,9 @@ class TrainConfig:
                              f"{self.networks!r}")
         if self.census_weight < 0 or self.max_nonfinite < 1 or self.seed < 0:
             raise ValueError("TrainConfig: census_weight >= 0, max_nonfinite >= 1, seed >= 0")
+        if self.split not in TRAIN_SPLITS:
+            raise ValueError(f"TrainConfig.split must be one of {TRAIN_SPLITS}, got "
+                             f"{self.split!r}")
         if self.align_selection not in ("paper", "original"):
             raise ValueError(f"TrainConfig.align_selection must be 'paper' or 'original', got "
                              f"{self.align_selection!r}")
@@ -268,7 +278,7 @@ class TrainConfig:
             w, h = 832, 256
             stage = _single(200_000, w, h, 4)
             return cls(name="paper", size=(w, h), networks="paper", stage1=stage, stage2=stage,
-                       stage3=stage, loss=LossConfig())
+                       stage3=stage, loss=LossConfig(), split="paper")
         if name == "tutorial":
             # Stage 1 (levers measured by benchmarks/convergence.py and stage1_budget.py): the
             # first 750 steps at half resolution (motions halved, steps ~4x cheaper) with twice
