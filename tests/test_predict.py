@@ -250,6 +250,10 @@ def test_camera_from_each_calibration_form(tmp_path):
         camera_for(SIZE, tmp_path / "calib.txt", fx=300.0, baseline=0.5)
     with pytest.raises(PredictInputError, match="positive"):
         camera_for(SIZE, fx=-1.0, baseline=0.5)
+    with pytest.raises(PredictInputError, match=r"calib_cam_to_cam\.txt: a calibration of "
+                                                r"200x64 images \(S_rect_02\), but the images "
+                                                r"are 400x128"):
+        camera_for((400, 128), tmp_path / "calib_cam_to_cam.txt")
 
 
 def test_shipped_checkpoint_is_the_default(frames, tmp_path, capsys):

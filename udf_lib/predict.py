@@ -57,6 +57,7 @@ from .data.kitti import (
 from .evaluate.predictors import ModelPredictor, OpenCVPredictor, Predictor
 from .evaluate.resize import disparity_to_original, flow_to_original, mask_to_original
 from .fileio import atomic_write_bytes
+from .geometry import disparity_to_depth
 from .metrics import chain_relative_poses
 from .viz import depth_to_color, disparity_to_color, flow_to_color
 
@@ -268,9 +269,23 @@ def check_frames(pairs: Sequence[FramePair], progress: bool = True) -> tuple[int
     return sizes[first]
 
 
-def _calib_keys(path: Path) -> set[str]:
+def _calib_entries(path: Path) -> dict[str, str]:
+    """``key -> values`` of a KITTI calibration file (to tell its kind and its image size)."""
     with open(path, encoding="utf-8", errors="replace") as f:
-        return {line.partition(":")[0].strip() for line in f if ":" in line}
+        return {k.strip(): v.strip() for k, _, v in (line.partition(":") for line in f) if v}
+
+
+def _check_calib_size(path: Path, entries: dict[str, str], size: tuple[int, int]) -> None:
+    """A ``calib_cam_to_cam.txt`` states its rectified image size (``S_rect_02``): refuse
+    images of another size (its K would be wrong for them)."""
+    try:
+        w, h = (round(float(x)) for x in entries["S_rect_02"].split())
+    except (KeyError, ValueError):
+        return
+    if (w, h) != tuple(size):
+        raise PredictInputError(f"{path}: a calibration of {w}x{h} images (S_rect_02), but the "
+                                f"images are {size[0]}x{size[1]}; give the focal length of "
+                                f"these images with --fx and --baseline instead")
 
 
 def camera_for(size: tuple[int, int], calib: PathLike | None = None, fx: float | None = None,
@@ -280,15 +295,16 @@ def camera_for(size: tuple[int, int], calib: PathLike | None = None, fx: float |
     Args:
         size: the images' size ``(W, H)``.
         calib: a KITTI calibration file: raw / KITTI 2015 ``calib_cam_to_cam.txt``
-            (``P_rect_02``, ``P_rect_03``) or odometry / KITTI 2012 ``calib.txt`` (``P2``, ``P3``),
-            at the images' resolution.
+            (``P_rect_02``, ``P_rect_03``; its ``S_rect_02`` must be ``size``) or odometry /
+            KITTI 2012 ``calib.txt`` (``P2``, ``P3``), at the images' resolution.
         fx: focal length in pixels of these images (instead of ``calib``; ``fy = fx``, the
             principal point at the image centre ``((W - 1) / 2, (H - 1) / 2)``).
         baseline: the stereo baseline in metres (with ``fx``).
 
     Raises:
         PredictInputError: both or half of ``fx`` / ``baseline``, non-positive values, a
-            calibration file that is missing, has neither key set or lacks a key (named).
+            calibration file that is missing, has neither key set, lacks a key (named) or is for
+            images of another size.
     """
     if calib is not None and (fx is not None or baseline is not None):
         raise PredictInputError("give --calib or --fx with --baseline, not both")
@@ -310,9 +326,11 @@ def camera_for(size: tuple[int, int], calib: PathLike | None = None, fx: float |
     path = Path(calib)
     if not path.is_file():
         raise PredictInputError(f"{path}: no such calibration file")
-    keys = _calib_keys(path)
+    entries = _calib_entries(path)
+    keys = set(entries)
     try:
         if keys & {"P_rect_02", "P_rect_03"}:
+            _check_calib_size(path, entries, size)
             camera = read_calib_cam_to_cam(path)
         elif keys & {"P2", "P3"}:
             camera = read_odometry_calib(path)
@@ -421,18 +439,19 @@ def _write_pair(stage: Path, name: str, rows: dict, camera: StereoCalib | None,
         write_disparity_png(stage / "disp_0" / png, disp, compression=PNG_COMPRESSION)
         _write_png8(stage / "disp_color" / png, disparity_to_color(disp)[:, :, ::-1])
         if camera is not None:
-            with np.errstate(divide="ignore"):
-                depth = np.where(disp > 0, camera.fx * camera.baseline / disp, np.inf)
-            _write_depth_png(stage / "depth" / png, depth)
-            _write_png8(stage / "depth_color" / png, depth_to_color(depth)[:, :, ::-1])
+            depth = disparity_to_depth(torch.from_numpy(disp)[None, None], camera.fx,
+                                       camera.baseline)[0, 0].numpy()
+            _write_depth_png(stage / "depth" / png, np.where(disp > 0, depth, 0.0))
+            colour = depth_to_color(depth, invalid=disp <= 0)
+            _write_png8(stage / "depth_color" / png, colour[:, :, ::-1])
     if main.mask is not None:
         mask = mask_to_original(main.mask[0, 0].detach().cpu().numpy(), size)
         _write_png8(stage / "mask" / png, np.where(mask, 255, 0).astype(np.uint8))
 
 
-def _install(stage: Path, out: Path, overwrite: bool) -> None:
-    """Move the finished ``stage`` folder's entries to ``out`` (replacing what predict wrote
-    there before only with ``overwrite``)."""
+def _install(stage: Path, out: Path) -> None:
+    """Move the finished ``stage`` folder to ``out``, or its entries into an existing ``out``
+    (an empty one, or with ``overwrite`` one whose :data:`OUTPUT_ENTRIES` are replaced)."""
     if not out.exists():
         os.replace(stage, out)
         return
@@ -498,7 +517,7 @@ def predict_frames(predictor: Predictor, pairs: Sequence[FramePair], out: PathLi
             write_odometry_poses(stage / "poses.txt", chain_relative_poses(np.stack(poses)))
         outputs = sorted(p.name for p in stage.iterdir())
         os.chmod(stage, 0o755)
-        _install(stage, out, overwrite)
+        _install(stage, out)
     except BaseException:
         shutil.rmtree(stage, ignore_errors=True)
         raise
