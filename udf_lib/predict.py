@@ -74,7 +74,8 @@ OUTPUT_ENTRIES = ("flow", "flow_color", "disp_0", "disp_color", "depth", "depth_
 #: Depth written to ``depth/`` is capped here (uint16 / 256 reaches 255.99 m).
 MAX_DEPTH_PNG = 255.0
 #: PNG level of the written files: OpenCV's fast default (level 9, as the shipped data use,
-#: takes about 3 s for one 1242x375 flow PNG; the pixels are the same).
+#: took 3.6 s for one 1242x375 flow PNG in a one-off measurement here, level 1 0.1-0.2 s; the
+#: pixels are the same).
 PNG_COMPRESSION = 1
 
 

@@ -203,8 +203,9 @@ def write_flow_png(path: PathLike, flow: np.ndarray, valid: np.ndarray | None = 
     Args:
         flow: ``(H, W, 2)`` ``(u, v)`` in pixels.
         valid: ``(H, W)`` bool, or None for "every pixel valid".
-        compression: PNG level 0-9 (the same pixels; 9, the default, is smallest, about 20x
-            slower than 1 on a real 1242x375 flow).
+        compression: PNG level 0-9 (the same pixels; 9, the default, is smallest and slowest:
+            a one-off measurement on a predicted 1242x375 flow here gave 3.6 s and 378 kB at
+            level 9, 0.1-0.2 s and 593 kB at level 1).
 
     Raises:
         ValueError: wrong shapes, or a non-finite flow at a valid pixel.
