@@ -139,3 +139,80 @@ def test_shipped_full_model_beats_a_zero_prediction():
         assert len(Kitti2015Eval(tmp)) == 2
     assert ours["flow.epe_all"] < 0.6 * zero["flow.epe_all"]
     assert ours["disp.d1_all"] < 0.5 * zero["disp.d1_all"]
+
+
+# ----------------------------------------------------------- checked before use (issue 19)
+
+
+def test_non_finite_weights_are_refused(tmp_path):
+    """NaN weights used to be scored (Fl-all 100 %, '--' in the tables, exit 0)."""
+    ckpt = fake_checkpoint(tmp_path / "s.pt", stage=3)
+    ckpt["models"]["disp"]["left.context.net.0.0.weight"][0, 0, 0, 0] = float("nan")
+    ck.save_checkpoint(tmp_path / "nan.pt", ckpt)
+    with pytest.raises(ck.CheckpointError, match="nan.pt: its disp network has non-finite "
+                                                 "weights .*use an earlier checkpoint"):
+        ck.load_checkpoint(tmp_path / "nan.pt")
+
+
+def test_weights_that_do_not_fit_their_config_are_refused(tmp_path):
+    ckpt = fake_checkpoint(tmp_path / "s.pt", stage=1)
+    ckpt["config"]["network_width"] = 0.5
+    ck.save_checkpoint(tmp_path / "wide.pt", ckpt)
+    with pytest.raises(ck.CheckpointError, match=r"wide.pt: its flow network does not fit its "
+                                                 r"own config \('tutorial', width 0.5\)"):
+        ck.load_checkpoint(tmp_path / "wide.pt")
+    del ckpt["models"]["pose"]["pose.weight"]
+    ckpt["config"]["network_width"] = 0.25
+    ck.save_checkpoint(tmp_path / "short.pt", ckpt)
+    with pytest.raises(ck.CheckpointError, match="short.pt: its pose network .*missing "
+                                                 r"\['pose.weight'\]"):
+        ck.load_checkpoint(tmp_path / "short.pt")
+
+
+def test_an_absurd_width_is_refused_before_any_network_is_built(tmp_path, monkeypatch):
+    """A width of 10000 used to build the huge networks first, and hang."""
+    ckpt = fake_checkpoint(tmp_path / "s.pt", stage=1)
+    ckpt["config"]["network_width"] = 10000.0
+    ck.save_checkpoint(tmp_path / "huge.pt", ckpt)
+    devices = []
+    real = ck.build_networks
+
+    def spy(config, seed=None):
+        nets = real(config, seed)
+        devices.append(next(nets.parameters()).device.type)
+        return nets
+
+    monkeypatch.setattr(ck, "build_networks", spy)
+    with pytest.raises(ck.CheckpointError, match="huge.pt: its flow network does not fit"):
+        ck.load_checkpoint(tmp_path / "huge.pt")
+    assert devices == ["meta"]
+
+
+@pytest.mark.parametrize("change, message", [
+    (lambda c: c.pop("config"), "no training config in the checkpoint"),
+    (lambda c: c["config"].pop("size"), r"its config is not valid \(training config: 'size'"),
+    (lambda c: c["config"].update(network_width=-1.0), "its config describes no valid networks"),
+    (lambda c: c["models"].pop("disp"), "'models' must hold the flow, disp and pose"),
+])
+def test_a_checkpoint_without_a_usable_config_is_refused(tmp_path, change, message):
+    """No config used to raise KeyError; a bad one RuntimeError or a traceback."""
+    ckpt = fake_checkpoint(tmp_path / "s.pt", stage=2)
+    change(ckpt)
+    ck.save_checkpoint(tmp_path / "bad.pt", ckpt)
+    with pytest.raises(ck.CheckpointError, match=f"bad.pt: {message}"):
+        ck.load_checkpoint(tmp_path / "bad.pt")
+
+
+def test_unreadable_files_are_described_by_what_they_are(tmp_path):
+    """'Truncated' only for a file that is cut short; a text file is no checkpoint at all (it
+    used to escape as a KeyError)."""
+    good = tmp_path / "s.pt"
+    fake_checkpoint(good, stage=1)
+    cases = {"empty.pt": b"", "cut.pt": good.read_bytes()[:2000], "notes.pt": b"hello world\n"}
+    expected = {"empty.pt": r"an empty file \(0 bytes\)",
+                "cut.pt": "truncated: a zip archive of 2000 bytes without its end",
+                "notes.pt": "not a torch checkpoint"}
+    for name, data in cases.items():
+        (tmp_path / name).write_bytes(data)
+        with pytest.raises(ck.CheckpointError, match=f"{name}: {expected[name]}"):
+            ck.load_checkpoint(tmp_path / name)

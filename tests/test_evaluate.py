@@ -271,7 +271,7 @@ def test_make_and_load_predictor_errors(tmp_path):
         make_predictor("sift")
     ckpt = tmp_path / "run.pt"
     ckpt.write_bytes(b"")
-    with pytest.raises(ValueError, match="run.pt.*truncated or not a torch checkpoint"):
+    with pytest.raises(ValueError, match=r"run.pt: an empty file \(0 bytes\)"):
         load_predictor(ckpt)
     with pytest.raises(FileNotFoundError, match="nothere"):
         load_predictor(tmp_path / "nothere")

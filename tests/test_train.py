@@ -16,6 +16,7 @@ import pytest
 import torch
 
 from udf_lib import train
+from udf_lib.checkpoints import export_checkpoint
 from udf_lib.cli import main as cli_main
 from udf_lib.demo import DATA_SAMPLES, run_demo
 from udf_lib.evaluate import load_predictor
@@ -494,3 +495,29 @@ def test_stage1_from_an_init_continues_that_flow_network(tmp_path):
     moved_from_fresh = max(float((second[k] - v).abs().max()) for k, v in fresh.items())
     # one Adam step moves each weight by at most ~lr (1e-3) from where it started
     assert 0 < moved_from_init <= 1.5e-3 < moved_from_fresh
+
+
+def test_stage3_init_from_a_stage1_checkpoint_says_what_it_lacks(tmp_path):
+    """It used to say 'its disp network does not fit the config'."""
+    config = tiny_config(steps=1)
+    train.run_stage(1, config, RAW, None, tmp_path / "a", progress=False, log=lambda m: None)
+    with pytest.raises(train.CheckpointError, match=r"stage1/last.pt: a stage-1 checkpoint, which "
+                                                    r"holds no trained disp or pose network "
+                                                    r"\(trained: flow\); stage 3 starts from a "
+                                                    r"stage-2 checkpoint"):
+        train.run_stage(3, config, RAW, None, tmp_path / "b",
+                        init=tmp_path / "a" / "stage1" / "last.pt", progress=False,
+                        log=lambda m: None)
+
+
+def test_an_exported_last_pt_is_not_resumed(tmp_path):
+    """It used to raise KeyError: 'optimizer'."""
+    config = tiny_config(steps=2)
+    run = tmp_path / "run"
+    train.run_stage(1, config, RAW, None, run, max_steps=1, progress=False, log=lambda m: None)
+    last = run / "stage1" / "last.pt"
+    export_checkpoint(last, last)
+    with pytest.raises(train.CheckpointError, match="last.pt: an exported checkpoint .*cannot "
+                                                    "be resumed"):
+        train.run_stage(1, config, RAW, None, run, resume=True, progress=False,
+                        log=lambda m: None)

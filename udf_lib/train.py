@@ -606,6 +606,11 @@ def _stage_state(stage: int, config: TrainConfig, out: Path, init: PathLike | No
     last = out / f"stage{stage}" / "last.pt"
     if resume and last.exists():
         ckpt = load_checkpoint(last)
+        if ckpt.get("exported") or "optimizer" not in ckpt:
+            raise CheckpointError(f"{last}: an exported checkpoint (udf export: no optimizer, "
+                                  f"RNG state or data position) cannot be resumed; resume from "
+                                  f"the training checkpoint, or start this stage afresh from it "
+                                  f"(--init {last}, another --out)")
         nets, config = networks_from_checkpoint(ckpt)
         return nets, ckpt, config, ()
     nets = build_networks(config, seed=config.seed + stage)
@@ -623,6 +628,13 @@ def _stage_state(stage: int, config: TrainConfig, out: Path, init: PathLike | No
         # original); stage 3 restores all three networks but not the optimizer. Stage 1 with an
         # init continues training a flow network with a fresh optimizer (ablations).
         names = ("flow",) if stage < 3 else ("flow", "disp", "pose")
+        untrained = [n for n in names if n not in prev.get("trained", names)]
+        if untrained:
+            raise CheckpointError(
+                f"{init}: a stage-{prev.get('stage')} checkpoint, which holds no trained "
+                f"{' or '.join(untrained)} network (trained: {', '.join(prev['trained'])}); "
+                f"stage {stage} starts from a stage-{stage - 1} checkpoint: train stage "
+                f"{stage - 1} first or pass its best.pt as --init")
         for name in names:
             try:
                 getattr(nets, name).load_state_dict(prev["models"][name])
