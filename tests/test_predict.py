@@ -264,3 +264,12 @@ def test_shipped_checkpoint_is_the_default(frames, tmp_path, capsys):
                  "--no-progress"]) == 0
     assert load_predictor(CHECKPOINT).name in capsys.readouterr().out
     assert os.listdir(tmp_path / "out" / "flow") == ["000000_10.png"]
+
+
+def test_image_options_are_refused_with_data(frames, tmp_path, capsys):
+    assert main(["predict", "--data", str(frames), "--calib", "x.txt", "--out",
+                 str(tmp_path / "out"), "--no-progress"]) == 2
+    assert "--calib: only for images" in capsys.readouterr().err
+    assert main(["predict", "--out", str(tmp_path / "out")]) == 2
+    assert "give two images" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()

@@ -302,6 +302,11 @@ def _cmd_predict(args: argparse.Namespace) -> int:
     if args.data is None:
         raise ValueError("give two images, two stereo pairs (IMG1 IMG2 --right R1 R2), a "
                          "folder of frames, or --data FOLDER in a KITTI --layout")
+    given = [f"--{k}" for k in ("right", "calib", "fx", "baseline")
+             if getattr(args, k) is not None]
+    if given:
+        raise ValueError(f"{', '.join(given)}: only for images or a folder of frames; --data "
+                         f"reads the calibration of its KITTI layout")
     _need_sequence(args)
     predictor = _predictor_from_args(args)
     progress = not args.no_progress
