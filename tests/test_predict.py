@@ -142,6 +142,8 @@ def test_a_kitti_raw_drive_folder_with_velodyne_and_oxts(tmp_path):
     for i in range(3):
         image = cv2.imread(str(drive / "image_02" / "data" / f"{i:010d}.png"))
         cv2.imwrite(str(jpegs / f"frame_{i}.jpg"), image)
+    grey = cv2.imread(str(jpegs / "frame_2.jpg"), cv2.IMREAD_GRAYSCALE)
+    cv2.imwrite(str(jpegs / "frame_2.jpg"), grey)      # a grey frame is read as colour
     pairs = frame_pairs([jpegs])
     assert [p.name for p in pairs] == ["frame_0", "frame_1"] and not pairs[0].stereo
     summary = predict_frames(OpenCVPredictor("dis_fast", None), pairs, tmp_path / "out2",
