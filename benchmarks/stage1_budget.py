@@ -92,7 +92,8 @@ def data_folder(key: str, out: Path) -> Path:
     if not done.is_file():
         for args in drives:
             subprocess.run([sys.executable, "-m", "udf_lib.cli", "render", "raw", str(folder),
-                            "--size", "416x128", "--no-progress", *args], check=True, cwd=ROOT)
+                            "--size", "416x128", "--no-progress", "--overwrite", *args],
+                           check=True, cwd=ROOT)
         done.write_text("ok\n")
     return folder
 

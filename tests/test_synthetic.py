@@ -277,6 +277,6 @@ def test_raw_and_odometry_layouts(tmp_path):
     assert abs(calib.baseline - 0.54) < 1e-9
     with pytest.raises(SystemExit):
         main(["render", "raw", str(tmp_path / "bad"), "--size", "96by32"])
-    with pytest.raises(ValueError, match="only"):
-        main(["render", "raw", str(tmp_path / "bad"), "--count", "3", "--only", "5",
-              "--no-progress"])
+    assert main(["render", "raw", str(tmp_path / "bad"), "--count", "3", "--only", "5",
+                 "--no-progress"]) == 2      # one error line (tests/test_cli.py), nothing written
+    assert not (tmp_path / "bad").exists()

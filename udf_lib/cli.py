@@ -6,6 +6,8 @@ an ``_add_<name>(subparsers)`` function that sets ``func`` on its parser.
 from __future__ import annotations
 
 import argparse
+import errno
+import math
 import os
 import platform
 import sys
@@ -56,7 +58,9 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     """The main job of the README's `make demo`: train the three stages briefly, evaluate, and
     write OUT/report.md (udf_lib.demo)."""
     from .demo import run_demo
+    from .folders import check_output_folder
 
+    check_output_folder(args.out, "--out")
     run_demo(args.out, fast=True if args.fast else None,
              train_seconds=None if args.minutes is None else 60.0 * args.minutes,
              progress=not args.no_progress)
@@ -71,7 +75,7 @@ def _add_demo(sub: argparse._SubParsersAction) -> None:
                                    "version.")
     p.add_argument("--out", default="runs/demo", help="output folder (default runs/demo)")
     p.add_argument("--fast", action="store_true", help="the smoke version (as UDF_FAST=1)")
-    p.add_argument("--minutes", type=float, default=None,
+    p.add_argument("--minutes", type=_minutes, default=None,
                    help="training budget in minutes (default 13)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.set_defaults(func=_cmd_demo)
@@ -95,6 +99,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
     val = None if args.no_val else (args.val or DATA_SAMPLES / "kitti2015")
     stages = train.STAGES if args.all else (args.stage,)
     seconds = None if args.minutes is None else 60.0 * args.minutes
+    _prepare_run_folder(args, config, data, val, stages)
     try:
         if args.init is not None and not args.all:
             train.run_stage(args.stage, config, data, val, args.out, init=args.init,
@@ -110,6 +115,27 @@ def _cmd_train(args: argparse.Namespace) -> int:
     finally:
         train.shutdown_distributed()
     return 0
+
+
+def _prepare_run_folder(args: argparse.Namespace, config, data, val, stages) -> None:
+    """The run folder before training: writable; its stale temporary files removed; a stage
+    folder that holds a run refused unless --resume (then with the run's own settings,
+    udf_lib.folders.check_resume) or --overwrite (then deleted); the data recorded in run.json.
+    Under torchrun rank 0 alone does this (the others would see its files)."""
+    from .folders import RUN_RECORD, check_output_folder, check_resume, claim
+    from .folders import remove_stale_temps, write_run_record
+    from .train_config import config_to_dict
+
+    out = check_output_folder(args.out, "--out")
+    if os.environ.get("RANK", "0") != "0":
+        return
+    remove_stale_temps(out)
+    if args.resume:
+        check_resume(out, config_to_dict(config), data, val, stages)
+    else:
+        claim([out / f"stage{s}" for s in stages], args.overwrite, "udf train")
+    if not (args.resume and (out / RUN_RECORD).is_file()):
+        write_run_record(out, data, val)
 
 
 def _add_train(sub: argparse._SubParsersAction) -> None:
@@ -138,37 +164,134 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--init", default=None,
                    help="checkpoint to start from (stage 2/3 default: OUT/stage{N-1}/best.pt; "
                         "stage 1: none, or a checkpoint whose flow network to train further)")
-    p.add_argument("--resume", action="store_true",
-                   help="continue from OUT/stageN/last.pt where it exists")
-    p.add_argument("--device", default=None, help="cpu, cuda, cuda:1 ... (default: cuda if "
-                                                  "available)")
+    again = p.add_mutually_exclusive_group()
+    again.add_argument("--resume", action="store_true",
+                       help="continue from OUT/stageN/last.pt where it exists (with the run's "
+                            "own settings: others are refused)")
+    again.add_argument("--overwrite", action="store_true",
+                       help="replace the stages of a used OUT (without it, and without "
+                            "--resume, a used stage folder is refused)")
+    p.add_argument("--device", type=_device, default=None,
+                   help="cpu, cuda, cuda:1 ... (default: cuda if available)")
     p.add_argument("--bf16", action="store_true", help="bfloat16 autocast for the networks")
-    p.add_argument("--max-steps", type=int, default=None,
+    p.add_argument("--max-steps", type=_int_range(1), default=None,
                    help="stop each stage at this step (and save)")
-    p.add_argument("--minutes", type=float, default=None,
+    p.add_argument("--minutes", type=_minutes, default=None,
                    help="stop after M minutes of training and save (--all: shared by the "
                         "stages in proportion to their steps)")
-    p.add_argument("--seed", type=int, default=None, help="seed (default: the preset's, 0)")
+    p.add_argument("--seed", type=_int_range(0, MAX_SEED), default=None,
+                   help="seed (default: the preset's, 0)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.set_defaults(func=_reporting_errors(_cmd_train))
+    p.set_defaults(func=_cmd_train)
+
+
+#: The largest seed accepted (numpy's and torch's generators take any 32-bit seed).
+MAX_SEED = 2 ** 32 - 1
+#: The largest image side accepted by --size (KITTI images are 1242 wide, the paper's 832).
+MAX_SIDE = 8192
 
 
 def _parse_size(text: str) -> tuple[int, int]:
     try:
         w, h = (int(x) for x in text.lower().split("x"))
     except ValueError:
-        raise argparse.ArgumentTypeError(f"--size must be WxH, e.g. 416x128, got {text!r}") from None
+        raise argparse.ArgumentTypeError(f"must be WxH, e.g. 416x128, got {text!r}") from None
     if w < 2 or h < 2:
-        raise argparse.ArgumentTypeError(f"--size must be at least 2x2, got {text!r}")
+        raise argparse.ArgumentTypeError(f"must be at least 2x2, got {text!r}")
+    if max(w, h) > MAX_SIDE:
+        raise argparse.ArgumentTypeError(f"sides must be at most {MAX_SIDE}, got {text!r}")
     return w, h
 
 
 def _parse_indices(text: str) -> list[int]:
     try:
-        return [int(x) for x in text.split(",") if x]
+        indices = [int(x) for x in text.split(",") if x.strip()]
     except ValueError:
-        raise argparse.ArgumentTypeError(f"--only must be comma-separated integers, got {text!r}") \
+        raise argparse.ArgumentTypeError(f"must be comma-separated integers, got {text!r}") \
             from None
+    if not indices or min(indices) < 0:
+        raise argparse.ArgumentTypeError(f"must list indices >= 0, e.g. 0,5,9, got {text!r}")
+    return indices
+
+
+def _int_range(low: int, high: int | None = None):
+    """An argparse type: a whole number in ``[low, high]``."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be a whole number, got {text!r}") from None
+        if value < low or (high is not None and value > high):
+            bounds = f">= {low}" if high is None else f"between {low} and {high}"
+            raise argparse.ArgumentTypeError(f"must be {bounds}, got {value}")
+        return value
+    return parse
+
+
+def _minutes(text: str) -> float:
+    """An argparse type: a finite, positive number of minutes."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number of minutes, got {text!r}") from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"must be a finite number of minutes > 0, got {text!r}")
+    return value
+
+
+def _device(text: str) -> str:
+    """An argparse type: a torch device this machine has (``cpu``, ``cuda``, ``cuda:N``,
+    ``mps``)."""
+    import torch
+
+    try:
+        device = torch.device(text)
+    except (RuntimeError, ValueError):
+        raise argparse.ArgumentTypeError(f"must be cpu, cuda, cuda:N or mps, got {text!r}") \
+            from None
+    if device.type == "cuda":
+        if torch.version.cuda is None:
+            raise argparse.ArgumentTypeError(
+                f"{text}: this torch ({torch.__version__}) is built without CUDA; use --device "
+                f"cpu, or install a CUDA build of torch")
+        count = torch.cuda.device_count()
+        if count == 0 or (device.index is not None and device.index >= count):
+            raise argparse.ArgumentTypeError(f"{text}: {count} CUDA device(s) visible; use "
+                                             f"--device cpu or one of cuda:0 .. cuda:{count - 1}"
+                                             if count else f"{text}: no CUDA GPU is visible; "
+                                             f"use --device cpu")
+    elif device.type == "mps":
+        if not torch.backends.mps.is_available():
+            raise argparse.ArgumentTypeError(f"{text}: MPS is not available here; use --device "
+                                             f"cpu")
+    elif device.type != "cpu":
+        raise argparse.ArgumentTypeError(f"must be cpu, cuda, cuda:N or mps, got {text!r}")
+    return text
+
+
+def _claim_render_folder(args: argparse.Namespace) -> None:
+    """The render's OUT: writable, its stale temporary files removed, and what the layout
+    writes there (udf_lib.data.layouts.owned_paths) free, or cleared with --overwrite. A raw
+    date's calib_cam_to_cam.txt, shared by its drives, must be for this --size while other
+    drives use it."""
+    from .data import layouts
+    from .data.kitti import read_calib_cam_to_cam
+    from .folders import FolderError, check_output_folder, claim, remove_stale_temps
+
+    out = check_output_folder(args.out, "OUT")
+    remove_stale_temps(out)
+    owned = layouts.owned_paths(args.layout, out, args.drive, args.sequence)
+    if args.layout == "raw":
+        calib = owned[0].parent / "calib_cam_to_cam.txt"
+        others = [d for d in calib.parent.glob("*_drive_*_sync") if d != owned[0]]
+        if calib.is_file() and not others:
+            owned.append(calib)
+        elif calib.is_file() and read_calib_cam_to_cam(calib).size != tuple(args.size):
+            w, h = read_calib_cam_to_cam(calib).size or ("?", "?")
+            raise FolderError(f"{calib}: the calibration of {len(others)} other drive(s), for "
+                              f"{w}x{h} images; render this drive at --size {w}x{h} or into "
+                              f"another folder")
+    claim(owned, args.overwrite, "udf render")
 
 
 def _cmd_render(args: argparse.Namespace) -> int:
@@ -178,6 +301,10 @@ def _cmd_render(args: argparse.Namespace) -> int:
                 "odometry": (2, 1000)}[args.layout]
     seed = defaults[0] if args.seed is None else args.seed
     count = defaults[1] if args.count is None else args.count
+    if args.only is not None and max(args.only) >= count:
+        raise ValueError(f"--only: indices must lie in [0, {count - 1}] for --count {count}, got "
+                         f"{max(args.only)}")
+    _claim_render_folder(args)
     common = dict(seed=seed, count=count, size=args.size, only=args.only,
                   progress=not args.no_progress)
     if args.layout == "raw":
@@ -200,15 +327,20 @@ def _add_render(sub: argparse._SubParsersAction) -> None:
     p.add_argument("layout", choices=["raw", "kitti2015", "kitti2012", "odometry"])
     p.add_argument("out", help="output folder")
     p.add_argument("--size", type=_parse_size, default=(416, 128), help="WxH (default 416x128)")
-    p.add_argument("--seed", type=int, default=None,
+    p.add_argument("--seed", type=_int_range(0, MAX_SEED), default=None,
                    help="world seed (default: raw 0, kitti2015 and kitti2012 1, odometry 2)")
-    p.add_argument("--count", type=int, default=None,
+    p.add_argument("--count", type=_int_range(1, 100_000), default=None,
                    help="frames (raw, odometry) or pairs (kitti2015, kitti2012); default 200 / "
                         "20 / 1000")
     p.add_argument("--only", type=_parse_indices, default=None,
                    help="render only these frame / pair indices, e.g. 0,5,9 (others skipped)")
-    p.add_argument("--drive", type=int, default=1, help="raw: drive number (default 1)")
-    p.add_argument("--sequence", type=int, default=0, help="odometry: sequence number (default 0)")
+    p.add_argument("--drive", type=_int_range(0, 9999), default=1,
+                   help="raw: drive number (default 1)")
+    p.add_argument("--sequence", type=_int_range(0, 99), default=0,
+                   help="odometry: sequence number (default 0)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace what this layout (and drive / sequence) already holds in OUT "
+                        "(without it a used one is refused; other contents stay)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_render)
 
@@ -251,16 +383,40 @@ def _need_sequence(args: argparse.Namespace) -> None:
         raise ValueError("--layout odometry needs --sequence SS")
 
 
-def _reporting_errors(command):
-    """Run ``command(args)``; a bad input (missing file, size mismatch, unknown method) is
-    printed as ``udf NAME: error: ...`` on stderr with exit status 2 instead of a traceback."""
-    def run(args: argparse.Namespace) -> int:
-        try:
-            return command(args)
-        except (FileNotFoundError, ValueError, NotImplementedError) as e:
-            print(f"udf {args.command}: error: {e}", file=sys.stderr)
-            return 2
-    return run
+#: Failures of the user's input or machine, printed as one line (exit status 2): files and
+#: folders (OSError), formats, shapes, configs and checkpoints (ValueError and the library's
+#: subclasses: KittiFormatError, CheckpointError, FolderError, ...), unsupported options
+#: (NotImplementedError), memory. Anything else is a bug and keeps its traceback.
+EXPECTED_ERRORS = (OSError, ValueError, NotImplementedError, MemoryError)
+#: What to do about an OSError, by errno, where its message does not say it.
+_OS_ADVICE = {errno.EACCES: "no permission: choose a path you can write to or fix its "
+                            "permissions",
+              errno.EPERM: "not permitted: choose another path",
+              errno.ENOSPC: "the disk is full: free some space or choose another disk",
+              errno.EROFS: "a read-only file system: choose another path"}
+
+
+def error_line(e: BaseException) -> str:
+    """The one line that reports an expected failure: an OSError as ``FILE: what happened
+    (what to do)``, anything else as its message, with line breaks folded."""
+    if isinstance(e, OSError) and e.strerror:
+        names = " -> ".join(str(n) for n in (e.filename, e.filename2) if n is not None)
+        text = f"{names}: {e.strerror}" if names else e.strerror
+        if e.errno in _OS_ADVICE:
+            text += f" ({_OS_ADVICE[e.errno]})"
+    elif type(e).__name__ == "OutOfMemoryError":
+        text = f"out of memory on the device ({str(e).splitlines()[0]}); use a smaller --size " \
+               f"or batch, or --device cpu"
+    else:
+        text = str(e) or type(e).__name__
+    return " ".join(text.split())
+
+
+class _Parser(argparse.ArgumentParser):
+    """An ArgumentParser whose usage errors are the one line ``udf CMD: error: WHAT``."""
+
+    def error(self, message: str):  # type: ignore[override]
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
 def _cmd_predict_images(args: argparse.Namespace) -> int:
@@ -294,6 +450,23 @@ def _cmd_predict_images(args: argparse.Namespace) -> int:
     return 0
 
 
+def _claim_predict_folder(args: argparse.Namespace) -> None:
+    """OUT of ``udf predict --data``: writable, stale temporary files removed, and the
+    prediction folders (kitti2015, kitti2012) or OUT/SS.txt (odometry) free, or cleared with
+    --overwrite."""
+    from .folders import check_output_folder, claim, remove_stale_temps
+
+    out = check_output_folder(args.out, "--out")
+    remove_stale_temps(out)
+    if args.layout == "odometry":
+        seq = f"{int(args.sequence):02d}" if str(args.sequence).isdigit() else args.sequence
+        owned = [out / f"{seq}.txt"]
+    else:
+        owned = [out / "flow", out / "disp_0", out / "mask", out / "rigid_ego",
+                 out / "rigid_align"]
+    claim(owned, args.overwrite, "udf predict")
+
+
 def _cmd_predict(args: argparse.Namespace) -> int:
     from . import evaluate
 
@@ -308,6 +481,7 @@ def _cmd_predict(args: argparse.Namespace) -> int:
         raise ValueError(f"{', '.join(given)}: only for images or a folder of frames; --data "
                          f"reads the calibration of its KITTI layout")
     _need_sequence(args)
+    _claim_predict_folder(args)
     predictor = _predictor_from_args(args)
     progress = not args.no_progress
     if args.layout in ("kitti2015", "kitti2012"):
@@ -345,13 +519,19 @@ def _add_predict(sub: argparse._SubParsersAction) -> None:
                    help="stereo baseline in metres (with --fx)")
     _add_method_args(p, data_required=False)
     p.add_argument("--out", required=True, help="output folder")
-    p.set_defaults(func=_reporting_errors(_cmd_predict))
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace the predictions OUT already holds (without it they are "
+                        "refused: one folder never mixes two runs)")
+    p.set_defaults(func=_cmd_predict)
 
 
 def _cmd_evaluate(args: argparse.Namespace) -> int:
     from . import evaluate
+    from .folders import check_output_file
 
     _need_sequence(args)
+    if args.json is not None:
+        check_output_file(args.json, "--json")
     progress = not args.no_progress
     if args.predictions is not None:
         label = f"predictions {args.predictions}"
@@ -417,14 +597,16 @@ def _add_evaluate(sub: argparse._SubParsersAction) -> None:
                    help="with --layout kitti2015: also score this kitti2012-layout folder and "
                         "take Table 1's Noc/Occ/All (KITTI 2012) columns from it, as the paper")
     p.add_argument("--json", default=None, help="write every number to this JSON file")
-    p.set_defaults(func=_reporting_errors(_cmd_evaluate))
+    p.set_defaults(func=_cmd_evaluate)
 
 
 def _cmd_export(args: argparse.Namespace) -> int:
     import torch
 
     from .checkpoints import export_checkpoint
+    from .folders import check_output_file
 
+    check_output_file(args.out, "OUT")
     dtype = torch.float32 if args.fp32 else torch.float16
     out = export_checkpoint(args.checkpoint, args.out, dtype=dtype)
     size = Path(args.out).stat().st_size
@@ -444,11 +626,11 @@ def _add_export(sub: argparse._SubParsersAction) -> None:
     p.add_argument("checkpoint", help="a training checkpoint file or run folder")
     p.add_argument("out", help="the file to write (atomically)")
     p.add_argument("--fp32", action="store_true", help="keep float32 weights")
-    p.set_defaults(func=_reporting_errors(_cmd_export))
+    p.set_defaults(func=_cmd_export)
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="udf", description="UnDepthflow for teaching: optical flow, stereo depth and ego-motion.")
     parser.add_argument("--version", action="version", version=f"udf {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
@@ -467,7 +649,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
-    return int(args.func(args) or 0)
+    try:
+        return int(args.func(args) or 0)
+    except EXPECTED_ERRORS as e:
+        print(f"udf {args.command}: error: {error_line(e)}", file=sys.stderr)
+        return 2
+    except RuntimeError as e:
+        if type(e).__name__ != "OutOfMemoryError":
+            raise
+        print(f"udf {args.command}: error: {error_line(e)}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

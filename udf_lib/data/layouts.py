@@ -50,10 +50,32 @@ from tqdm import tqdm
 from . import kitti
 from .synthetic import World, WorldConfig, kitti_intrinsics, render_sample, render_stereo
 
-__all__ = ["LAYOUTS", "world_for", "kitti2015_frames", "write_raw", "write_kitti2015",
-           "write_kitti2012", "write_odometry"]
+__all__ = ["LAYOUTS", "KITTI_FOLDERS", "owned_paths", "world_for", "kitti2015_frames",
+           "write_raw", "write_kitti2015", "write_kitti2012", "write_odometry"]
 
 LAYOUTS = ("raw", "kitti2015", "kitti2012", "odometry")
+
+
+#: The folders each scene-flow layout writes under OUT.
+KITTI_FOLDERS = {
+    "kitti2015": ("image_2", "image_3", "disp_occ_0", "disp_noc_0", "flow_occ", "flow_noc",
+                  "obj_map", "calib_cam_to_cam", "depth", "pose"),
+    "kitti2012": ("colored_0", "colored_1", "disp_occ", "disp_noc", "flow_occ", "flow_noc",
+                  "calib"),
+}
+
+
+def owned_paths(layout: str, out: str | Path, drive: int = 1, sequence: int = 0,
+                date: str = "2011_09_26") -> list[Path]:
+    """What a writer of ``layout`` writes under ``out``, and nothing else: raw the drive folder
+    (the date's ``calib_cam_to_cam.txt`` is shared by its drives), kitti2015 / kitti2012 their
+    folders (:data:`KITTI_FOLDERS`), odometry ``sequences/SS`` and ``poses/SS.txt``."""
+    out = Path(out)
+    if layout == "raw":
+        return [out / date / f"{date}_drive_{drive:04d}_sync"]
+    if layout == "odometry":
+        return [out / "sequences" / f"{sequence:02d}", out / "poses" / f"{sequence:02d}.txt"]
+    return [out / folder for folder in KITTI_FOLDERS[layout]]
 
 
 def world_for(seed: int, frames_needed: int) -> World:
