@@ -521,3 +521,17 @@ def test_an_exported_last_pt_is_not_resumed(tmp_path):
                                                     "be resumed"):
         train.run_stage(1, config, RAW, None, run, resume=True, progress=False,
                         log=lambda m: None)
+
+
+def test_a_save_killed_midway_leaves_no_temp_file_for_long(tmp_path):
+    """A kill -9 during a checkpoint save left .last.pt.XXXXXXXX.tmp (15 MB) that no later run
+    removed; the next run of the stage removes it before writing (other files stay)."""
+    config = tiny_config(steps=2)
+    run = tmp_path / "run"
+    train.run_stage(1, config, RAW, None, run, max_steps=1, progress=False, log=lambda m: None)
+    stale = run / "stage1" / ".last.pt.k3x9_q2z.tmp"
+    stale.write_bytes(b"PK\x03\x04 half a checkpoint")
+    kept = run / "stage1" / "notes.tmp"
+    kept.write_text("not an atomic write's\n")
+    train.run_stage(1, config, RAW, None, run, resume=True, progress=False, log=lambda m: None)
+    assert not stale.exists() and kept.exists()

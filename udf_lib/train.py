@@ -67,6 +67,7 @@ from .checkpoints import (CHECKPOINT_FORMAT, TRAINED, CheckpointError, Networks,
 from .data.datasets import Kitti2015Eval, RawPairs, training_pairs
 from .evaluate import ModelPredictor, evaluate_kitti2015
 from .fileio import atomic_write_bytes
+from .folders import remove_stale_temps
 from .geometry import disparity_to_depth, pose_vec_to_mat
 from .train_config import (STAGES, VAL_METRICS, StageConfig, TrainConfig,
                            config_to_dict)
@@ -685,6 +686,7 @@ def run_stage(stage: int, config: TrainConfig, data: PathLike, val: PathLike | N
     folder = out / f"stage{stage}"
     if env.is_main:
         folder.mkdir(parents=True, exist_ok=True)
+        remove_stale_temps(folder)   # of saves a kill interrupted (before anything is written)
     _barrier(env)
     nets, ckpt, config, restored = _stage_state(stage, config, out, init, resume)
     sched: StageConfig = config.stage(stage)
