@@ -1,12 +1,17 @@
-"""Rendering speed of the synthetic world (issue 3): stereo pairs per second on one core.
+"""Rendering speed of the synthetic world: stereo pairs per second on one core.
 
 A *pair* is what :func:`udf_lib.data.synthetic.render_sample` returns: left and right images of
 frames t and t + 1 with every ground truth (depth, disparities, flow, both validity masks of
-each, object map, pose). Frames are spread over the drive (no caching between calls). The
-target is at least 4 pairs/s at 416x128 on one core. Rates are printed by wall clock and by
-the process's CPU time; on a shared machine the CPU-time rate is the single-core figure.
+each, object map, pose). Frames are spread over the drive. The target (issue "A world that
+looks and moves like KITTI") is at least 2 pairs/s at 416x128 on one core.
 
-Usage: ``python benchmarks/render_speed.py [--pairs N] [--seed S]``
+``--before REV`` also times the renderer of git revision ``REV`` (the single-file
+``udf_lib/data/synthetic.py`` before the KITTI-like world; default ``d27606b``) in the same run,
+frame by frame in alternation, so that the ratio holds on a shared machine. Each frame's time is
+the best of ``--repeat`` runs, by this process's CPU time (what one core delivers when other jobs
+share the machine).
+
+Usage: ``python benchmarks/render_speed.py [--pairs N] [--seed S] [--before REV] [--size WxH]``
 """
 from __future__ import annotations
 
@@ -16,46 +21,93 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUME
     os.environ[_var] = "1"
 
 import argparse  # noqa: E402
+import importlib.util  # noqa: E402
+import platform  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+import tempfile  # noqa: E402
 import time  # noqa: E402
+from pathlib import Path  # noqa: E402
 
-import torch  # noqa: E402
+from udf_lib.data import synthetic  # noqa: E402
 
-from udf_lib.data.synthetic import make_world, render_sample, render_stereo  # noqa: E402
-
-
-def _rates(fn, frames: list[int]) -> tuple[float, float]:
-    """Calls per second of ``fn(frame)``: by wall clock and by this process's CPU time (the
-    latter is what one core delivers even when other jobs share the machine)."""
-    wall, cpu = time.perf_counter(), time.process_time()
-    for f in frames:
-        fn(f)
-    return len(frames) / (time.perf_counter() - wall), len(frames) / (time.process_time() - cpu)
+ROOT = Path(__file__).resolve().parents[1]
 
 
-def measure(size: tuple[int, int], pairs: int, seed: int) -> dict[str, tuple[float, float]]:
-    """``{"pairs": (wall, cpu), "frames": (wall, cpu)}`` rates at ``size``."""
-    world = make_world(seed=seed)
+def cpu_line() -> str:
+    """The CPU model and its vector / bf16 features, as ``lscpu`` reports them."""
+    try:
+        out = subprocess.run(["lscpu"], capture_output=True, text=True, check=True).stdout
+    except (OSError, subprocess.CalledProcessError):
+        return f"CPU: {platform.processor() or 'unknown'} (lscpu unavailable)"
+    info = dict(line.split(":", 1) for line in out.splitlines() if ":" in line)
+    flags = info.get("Flags", "").split()
+    return (f"CPU: {info.get('Model name', '?').strip()}; avx2 {'avx2' in flags}, avx512 "
+            f"{any(f.startswith('avx512') for f in flags)}, amx {any(f.startswith('amx') for f in flags)}")
+
+
+def old_renderer(rev: str):
+    """The single-file renderer of git revision ``rev``, imported as a module."""
+    src = subprocess.run(["git", "-C", str(ROOT), "show", f"{rev}:udf_lib/data/synthetic.py"],
+                         capture_output=True, text=True, check=True).stdout
+    path = Path(tempfile.mkdtemp()) / "synthetic_before.py"
+    path.write_text(src)
+    spec = importlib.util.spec_from_file_location("synthetic_before", path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["synthetic_before"] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+def frames_of(module, world, pairs: int) -> list[int]:
     step = max((world.n_frames - 9) // pairs, 1)
-    frames = list(range(7, world.n_frames - 2, step))[:pairs]
-    render_sample(world, 3, size)                       # warm-up
-    return {"pairs": _rates(lambda f: render_sample(world, f, size), frames),
-            "frames": _rates(lambda f: render_stereo(world, f, size), frames)}
+    return list(range(7, world.n_frames - 2, step))[:pairs]
+
+
+def best_time(fn, repeat: int) -> float:
+    best = float("inf")
+    for _ in range(repeat):
+        t = time.process_time()
+        fn()
+        best = min(best, time.process_time() - t)
+    return best
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--pairs", type=int, default=30, help="pairs per size (default 30)")
+    parser.add_argument("--pairs", type=int, default=12, help="pairs per renderer (default 12)")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--repeat", type=int, default=3, help="runs per frame (best counts)")
+    parser.add_argument("--size", default="416x128", help="WxH (default 416x128)")
+    parser.add_argument("--before", nargs="?", const="d27606b", default=None,
+                        help="also time the renderer of this git revision (default d27606b)")
     args = parser.parse_args()
+    size = tuple(int(v) for v in args.size.split("x"))
+    import torch
     torch.set_num_threads(1)
-    print(f"threads: torch {torch.get_num_threads()}, "
-          f"OMP_NUM_THREADS={os.environ['OMP_NUM_THREADS']}")
-    print(f"load average (1, 5, 15 min): {os.getloadavg()}")
-    for size in ((416, 128), (832, 256)):
-        r = measure(size, args.pairs, args.seed)
-        print(f"{size[0]}x{size[1]}: {r['pairs'][0]:6.2f} pairs/s wall, {r['pairs'][1]:6.2f} "
-              f"pairs/s CPU time (render_sample, all ground truth);  {r['frames'][0]:6.2f} / "
-              f"{r['frames'][1]:6.2f} stereo frames/s (render_stereo, images only)")
+    print(cpu_line())
+    print(f"threads: 1; load average (1, 5, 15 min): {os.getloadavg()}")
+    renderers = [("now", synthetic)]
+    if args.before:
+        renderers.insert(0, (f"before ({args.before})", old_renderer(args.before)))
+    worlds = {name: mod.make_world(seed=args.seed) for name, mod in renderers}
+    for name, mod in renderers:
+        mod.render_sample(worlds[name], 3, size)                    # warm-up
+    frames = {name: frames_of(mod, worlds[name], args.pairs) for name, mod in renderers}
+    total = {name: 0.0 for name, _ in renderers}
+    stereo = {name: 0.0 for name, _ in renderers}
+    for i in range(args.pairs):                     # alternate: the same load for both
+        for name, mod in renderers:
+            f = frames[name][i]
+            total[name] += best_time(lambda: mod.render_sample(worlds[name], f, size), args.repeat)
+            stereo[name] += best_time(lambda: mod.render_stereo(worlds[name], f, size), 1)
+    for name, _ in renderers:
+        print(f"{name:>16s} {size[0]}x{size[1]}: {args.pairs / total[name]:6.2f} pairs/s "
+              f"(render_sample, all ground truth), {args.pairs / stereo[name]:6.2f} stereo "
+              f"frames/s (render_stereo, images only), CPU time of one core")
+    if args.before:
+        (a, _), (b, _) = renderers
+        print(f"now / before: {total[a] / total[b]:.2f} of the pair rate")
 
 
 if __name__ == "__main__":

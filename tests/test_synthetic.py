@@ -15,9 +15,15 @@ from udf_lib.warp import backward_warp
 SIZE = (416, 128)
 
 
+#: the camera model off: the photometric tests below check geometry, texture and light, which
+#: sensor noise and the stereo cameras' gain difference would blur (tested on their own below)
+NO_SENSOR = dict(noise_read=0.0, noise_shot=0.0, stereo_gain=0.0, stereo_white_balance=0.0,
+                 vignetting=0.0, blur_sigma=0.0)
+
+
 @pytest.fixture(scope="module")
 def world() -> syn.World:
-    return syn.make_world(seed=3, length=600.0)
+    return syn.make_world(seed=3, length=600.0, **NO_SENSOR)
 
 
 @pytest.fixture(scope="module")
@@ -70,13 +76,84 @@ def test_intrinsics_are_kitti_scaled():
     np.testing.assert_allclose(syn.kitti_intrinsics((416, 128)), K, rtol=1e-12)
 
 
-def test_pose_conventions(samples):
+def test_pose_conventions(world, samples):
     s = samples[0]
     np.testing.assert_allclose(s.pose2 @ s.T12, s.pose1, atol=1e-12)
-    # the camera drives forward about 1 m per frame at constant height 1.65 m above the ground
+    # the camera drives forward by its speed profile's step (measured on the centreline: on a
+    # curve the lane 1.6 m beside it is up to 4 % longer or shorter), at constant height
+    frame = int(np.argmin([np.abs(world.camera_pose(f) - s.pose1).max()
+                           for f in range(world.n_frames - 1)]))
     forward = np.linalg.inv(s.T12)[:3, 3]
-    assert 0.95 < np.linalg.norm(forward) < 1.05 and forward[2] > 0.95
+    step = world.speed(frame)
+    assert 0.05 < step < 2.2
+    assert abs(np.linalg.norm(forward) - step) < 0.05 * step and forward[2] > 0.9 * step
     assert abs(s.pose1[1, 3]) < 1e-12
+
+
+def test_speed_profile_stands_accelerates_and_cruises():
+    """KITTI-like motion: standing frames (zero ego-motion), speeds up to about 2 m/frame, and
+    changes of speed within the configured acceleration and deceleration."""
+    cfg = syn.WorldConfig(seed=4)
+    world = syn.World(cfg)
+    s = world.traffic.s_cam
+    v = np.diff(s)
+    assert np.all(v >= 0) and v.max() <= cfg.cruise_speed[1] + 1e-9
+    assert (v == 0).sum() >= cfg.stop_frames[0] and world.traffic.standing
+    assert v.max() > 1.5 and np.percentile(v[v > 0], 10) < 1.0
+    dv = np.diff(v)
+    assert dv.max() <= cfg.acceleration + 1e-9
+    # braking: at most the deceleration, except the last, shorter step onto the stop line
+    onto_stop = np.r_[v[2:], 0.0] == 0
+    assert np.all((dv >= -cfg.deceleration - 1e-9) | (v[1:] == 0) | onto_stop)
+    first, last = world.traffic.standing[0]
+    pair = syn.render_sample(world, first, (96, 32))
+    np.testing.assert_allclose(pair.T12, np.eye(4), atol=1e-12)
+    static = pair.obj_map == 0
+    assert np.abs(pair.flow[static & pair.flow_occ_valid]).max() < 1e-6
+    with pytest.raises(ValueError, match="cruise_speed"):
+        syn.WorldConfig(cruise_speed=(2.0, 1.0))
+
+
+def test_camera_model_changes_images_not_ground_truth():
+    """Noise, gains, white balance, vignetting, blur and exposure act on the images only."""
+    plain = syn.render_sample(syn.make_world(seed=6, length=300.0, **NO_SENSOR), 40, (160, 64))
+    real = syn.render_sample(syn.make_world(seed=6, length=300.0), 40, (160, 64))
+    for name in ("depth1", "disp1", "flow", "flow_occ_valid", "flow_noc_valid",
+                 "disp_noc_valid", "obj_map", "T12"):
+        assert np.array_equal(getattr(plain, name), getattr(real, name)), name
+    assert np.abs(plain.left1 - real.left1).mean() > 0.003
+    # the two cameras differ (gain, white balance, their own noise): as KITTI's do
+    w = syn.make_world(seed=6, length=300.0)
+    assert not np.allclose(w.sensor.gains[0], w.sensor.gains[1])
+    # the noise is a fixed draw per world, frame and camera: rendering again gives the same
+    again = syn.render_sample(syn.make_world(seed=6, length=300.0), 40, (160, 64))
+    assert np.array_equal(again.left1, real.left1)
+
+
+def test_shadows_only_darken():
+    """Direct sunlight only adds light: with shadows, a pixel is at most as bright as without
+    them (except where the shadow's edge makes a pixel anti-aliased: its sub-samples sit
+    elsewhere on the texture), and a visible share of the image lies in shadow."""
+    lit = syn.render_stereo(syn.make_world(seed=2, length=400.0, shadows=False, **NO_SENSOR),
+                            120, (208, 64))[0]
+    shaded = syn.render_stereo(syn.make_world(seed=2, length=400.0, **NO_SENSOR), 120,
+                               (208, 64))[0]
+    assert ((shaded - lit).max(-1) > 1e-6).mean() < 0.01
+    assert ((lit - shaded).max(-1) > 0.05).mean() > 0.02
+
+
+def test_texture_everywhere():
+    """Few flat pixels (KITTI: about a tenth at 416 x 128): the 5 x 5 standard deviation of the
+    grey image exceeds 2/255 almost everywhere, and texture_contrast = 0 gives flat surfaces."""
+    def flat(img):
+        g = torch.from_numpy(img.mean(-1))[None, None].double()
+        m = torch.nn.functional.avg_pool2d(g, 5, 1)
+        sq = torch.nn.functional.avg_pool2d(g * g, 5, 1)
+        return float(((sq - m * m).clamp(min=0).sqrt() < 2 / 255).double().mean())
+    textured = syn.render_stereo(syn.make_world(seed=8, length=300.0, **NO_SENSOR), 60)[0]
+    plain = syn.render_stereo(syn.make_world(seed=8, length=300.0, texture_contrast=0.0,
+                                             **NO_SENSOR), 60)[0]
+    assert flat(textured) < 0.3 < flat(plain)
 
 
 def test_ground_pixels_lie_on_the_ground_plane(samples):
@@ -178,10 +255,10 @@ def test_same_seed_same_bytes_different_seed_different_world():
 
 
 def test_crossing_cars_never_drive_through_other_cars():
-    world = syn.make_world(seed=0, length=800.0)
-    crossing = [c for c in world.cars if c.cross_s is not None]
-    lane = [c for c in world.cars if c.cross_s is None]
-    assert crossing
+    world = syn.make_world(seed=0, length=800.0, lead_cars=(2, 2))
+    crossing = [c for c in world.cars if c.kind == "cross"]
+    lane = [c for c in world.cars if c.kind != "cross"]
+    assert crossing and any(c.kind == "lead" for c in lane)
     for car in crossing:
         t_centre = -car.s0 / car.v                    # frame at which it crosses the centreline
         for f in np.arange(np.floor(t_centre - 12 / abs(car.v)), t_centre + 12 / abs(car.v)):
@@ -189,6 +266,20 @@ def test_crossing_cars_never_drive_through_other_cars():
             for other in lane:
                 q = world.car_pose(other, int(f))[[0, 2], 3]
                 assert np.hypot(*(p - q)) > 3.0, (car, other, f)
+
+
+def test_lead_cars_keep_their_distance():
+    """Cars ahead in the camera's lane brake and stand before it, never closer than 6 m, and
+    never closer than a car length to each other."""
+    world = syn.make_world(seed=5, length=900.0, lead_cars=(2, 2))
+    lead = [c for c in world.cars if c.kind == "lead"]
+    assert len(lead) == 2
+    frames = np.arange(world.n_frames)
+    cam = world.traffic.s_cam
+    ahead = [world.traffic.car_s(c, frames) for c in lead]
+    assert np.min(ahead[0] - cam) >= 6.0 and np.min(ahead[1] - ahead[0]) >= 5.0
+    stand = world.traffic.standing[0]
+    assert np.ptp(ahead[0][stand[0]:stand[1] + 1]) < 3.0 or np.min(ahead[0] - cam) >= 6.0
 
 
 def test_bad_arguments_raise():

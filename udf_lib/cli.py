@@ -95,6 +95,9 @@ def _cmd_train(args: argparse.Namespace) -> int:
         config = replace(config, bf16=True)
     if args.split is not None:
         config = replace(config, split=args.split)
+    if args.data is None or (args.val is None and not args.no_val):
+        from .data.samples import ensure_samples
+        ensure_samples(("raw", "kitti2015"), DATA_SAMPLES)   # the drives: rendered on first use
     data = args.data or DATA_SAMPLES / "raw"
     val = None if args.no_val else (args.val or DATA_SAMPLES / "kitti2015")
     stages = train.STAGES if args.all else (args.stage,)
@@ -639,8 +642,41 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _cmd_samples(args: argparse.Namespace) -> int:
+    import json
+
+    from .data import samples
+
+    root = samples.SAMPLES_ROOT
+    if args.write_manifest:
+        print(f"udf samples: wrote {samples.write_manifest(root)}")
+        return 0
+    samples.ensure_samples(samples.PARTS, root, progress=not args.no_progress)
+    if args.verify:
+        manifest = json.loads((root / samples.MANIFEST).read_text())
+        for part in samples.PARTS:
+            samples.verify_part(root / part, manifest[part], part)
+            print(f"udf samples: data_samples/{part} verified ({len(manifest[part])} files)")
+    print(f"udf samples: {root} holds {', '.join(samples.PARTS)}")
+    return 0
+
+
+def _add_samples(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("samples", help="render the parts of data_samples/ not in the repository",
+                       description="data_samples/ ships the evaluation set; the training drives "
+                                   "(raw/) and the odometry sequence are rendered on first use "
+                                   "(by this command, udf demo, udf train and the notebooks), "
+                                   "verified against data_samples/manifest.json.")
+    p.add_argument("--verify", action="store_true",
+                   help="also check every file of every part against the manifest")
+    p.add_argument("--write-manifest", action="store_true",
+                   help="maintainers: write the manifest from the parts present")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_samples)
+
+
 _COMMANDS = [_add_info, _add_demo, _add_render, _add_train, _add_evaluate, _add_predict,
-             _add_export]
+             _add_export, _add_samples]
 
 
 def main(argv: Sequence[str] | None = None) -> int:

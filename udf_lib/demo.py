@@ -22,8 +22,9 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Callable, Mapping, Sequence, Union
 
-from .fileio import atomic_write_text
 from . import evaluate, train
+from .data.samples import SAMPLES_ROOT, ensure_samples
+from .fileio import atomic_write_text
 from .train_config import STAGES, Phase, StageConfig, TrainConfig
 
 __all__ = ["DATA_SAMPLES", "DEMO_TRAIN_SECONDS", "fast_mode", "demo_config", "demo_data",
@@ -31,7 +32,7 @@ __all__ = ["DATA_SAMPLES", "DEMO_TRAIN_SECONDS", "fast_mode", "demo_config", "de
 
 PathLike = Union[str, os.PathLike]
 #: The shipped rendered world (``data_samples/README.md``).
-DATA_SAMPLES = Path(__file__).resolve().parent.parent / "data_samples"
+DATA_SAMPLES = SAMPLES_ROOT
 #: Training time of the quick schedule (the whole demo must stay under 15 minutes on 2 cores).
 DEMO_TRAIN_SECONDS = 13 * 60.0
 
@@ -61,10 +62,12 @@ def demo_config(fast: bool = False) -> TrainConfig:
 
 
 def demo_data(out: Path, log: Callable[[str], None] = print) -> tuple[Path, Path]:
-    """``(raw, kitti2015)`` folders: the shipped ``data_samples/`` ones, or a small world
-    rendered into ``out/world/`` when they are missing."""
+    """``(raw, kitti2015)`` folders: the ``data_samples/`` ones (the training drives are
+    rendered on first use, :func:`udf_lib.data.samples.ensure_samples`), or a small world
+    rendered into ``out/world/`` where there is no ``data_samples/`` folder at all."""
     raw, val = DATA_SAMPLES / "raw", DATA_SAMPLES / "kitti2015"
-    if raw.is_dir() and val.is_dir():
+    if (DATA_SAMPLES / "manifest.json").is_file() or (raw.is_dir() and val.is_dir()):
+        ensure_samples(("raw", "kitti2015"), DATA_SAMPLES, log=log)
         return raw, val
     from .data import layouts
 

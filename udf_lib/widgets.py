@@ -39,6 +39,7 @@ from .alignment import ALIGN_FRACTION, refine_pose
 from .consistency import PAPER_DELTA, motion_mask
 from .data.datasets import Kitti2015Eval
 from .data.layouts import kitti2015_frames, world_for
+from .data.samples import MANIFEST, SHIPPED, ensure_samples
 from .data.synthetic import Sample, render_sample
 from .evaluate import ModelPredictor, load_predictor
 from .geometry import depth_to_disparity, disparity_to_depth, pose_vec_to_mat, rigid_flow
@@ -85,11 +86,15 @@ _SAMPLE_PARTS = ("raw", "kitti2015", "odometry")
 
 
 def _is_samples(folder: Path) -> bool:
-    return all((folder / part).is_dir() for part in _SAMPLE_PARTS)
+    """A ``data_samples/`` folder: all its parts, or the shipped ones and the manifest from which
+    the others are rendered on first use (:mod:`udf_lib.data.samples`)."""
+    return all((folder / part).is_dir() for part in _SAMPLE_PARTS) or (
+        (folder / MANIFEST).is_file() and all((folder / part).is_dir() for part in SHIPPED))
 
 
 def find_data_samples(start: PathLike | None = None) -> Path:
-    """The ``data_samples/`` folder (holding ``raw/``, ``kitti2015/``, ``odometry/``).
+    """The ``data_samples/`` folder (holding ``raw/``, ``kitti2015/``, ``odometry/``); parts
+    not in the repository are rendered on first use, with a progress bar.
 
     Looks in ``start`` (default: the current directory) and each of its parents, then next to the
     installed package (the repository root of an editable install).
@@ -102,7 +107,7 @@ def find_data_samples(start: PathLike | None = None) -> Path:
     candidates.append(Path(__file__).resolve().parents[1] / "data_samples")
     for folder in candidates:
         if _is_samples(folder):
-            return folder
+            return ensure_samples(_SAMPLE_PARTS, folder)
     searched = ", ".join(str(c) for c in candidates)
     raise FileNotFoundError(f"no data_samples/ folder with {'/, '.join(_SAMPLE_PARTS)}/ found; "
                             f"searched {searched}")

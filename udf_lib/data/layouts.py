@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import os
 import tempfile
+from dataclasses import replace
 from pathlib import Path
 from typing import Iterable, Sequence
 
@@ -79,11 +80,14 @@ def owned_paths(layout: str, out: str | Path, drive: int = 1, sequence: int = 0,
 
 
 def world_for(seed: int, frames_needed: int) -> World:
-    """The world of ``seed``, with the default length unless ``frames_needed`` needs more."""
+    """The world of ``seed``, with the default length unless ``frames_needed`` needs more (the
+    drive's frames depend on its speed profile: the road grows by half until they suffice)."""
     cfg = WorldConfig(seed=seed)
-    if frames_needed * cfg.speed > cfg.length:
-        cfg = WorldConfig(seed=seed, length=frames_needed * cfg.speed + 10.0)
-    return World(cfg)
+    world = World(cfg)
+    while world.n_frames < frames_needed:
+        cfg = replace(cfg, length=cfg.length * 1.5)
+        world = World(cfg)
+    return world
 
 
 def _write_text(path: Path, text: str) -> None:

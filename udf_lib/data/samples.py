@@ -1,0 +1,161 @@
+"""The shipped rendered world ``data_samples/``: what ships, what is rendered on first use.
+
+The repository holds at most 60 MB of data and checkpoints together; KITTI-like images with
+texture and sensor noise are about 100 KB each at 416 x 128. So the evaluation set
+``kitti2015/`` ships, and the training drives ``raw/`` and the odometry sequence ``odometry/``
+are rendered deterministically on first use, in place, by the commands that need them
+(``udf demo``, ``udf train`` with the default data, ``udf samples``, the notebooks), with a
+progress bar. Each part is rendered into a temporary folder, verified against
+``data_samples/manifest.json`` and only then renamed into place, so a part is either complete
+and verified or absent.
+
+Verification is by content statistics, not bytes: numpy's transcendental functions differ in
+their last bits between CPUs (AVX2, AVX-512), which can move a quantised value by one step
+(``tests/test_data_samples.py``). Per file the manifest stores, for a PNG or ``.npy`` map, its
+shape, dtype, mean, standard deviation and the means of its four quadrants; for a text file the
+count, sum and absolute sum of its numbers. A file passes within ``0.5`` units of the stored
+value (8-bit levels, 1/64 px of a flow, 1/256 px of a disparity; ``1e-5`` relative for ``.npy``
+and ``1e-9`` for text); a different world or frame misses by tens.
+"""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import tempfile
+from pathlib import Path
+from typing import Callable, Iterable
+
+import cv2
+import numpy as np
+
+from . import layouts
+
+__all__ = ["SAMPLES_ROOT", "PARTS", "RAW_SEEDS", "SHIPPED", "ensure_samples", "render_part",
+           "file_stats", "write_manifest", "verify_part"]
+
+#: the repository's ``data_samples/`` folder (next to the package in an editable install)
+SAMPLES_ROOT = Path(__file__).resolve().parents[2] / "data_samples"
+#: the eight training drives: drive d is the world of seed RAW_SEEDS[d], 25 frames each
+RAW_SEEDS = {1: 0, 2: 3, 3: 4, 4: 5, 5: 6, 6: 7, 7: 8, 8: 9}
+SIZE = (416, 128)
+PARTS = ("raw", "kitti2015", "odometry")
+#: the parts that are in the repository; the others are rendered on first use
+SHIPPED = ("kitti2015",)
+MANIFEST = "manifest.json"
+
+
+def render_part(part: str, out: Path, progress: bool = True) -> None:
+    """Render one part of ``data_samples/`` into ``out`` (the README's commands)."""
+    if part == "raw":
+        for drive, seed in RAW_SEEDS.items():
+            layouts.write_raw(out, seed=seed, count=25, size=SIZE, drive=drive, progress=progress)
+    elif part == "kitti2015":
+        layouts.write_kitti2015(out, seed=1, count=20, size=SIZE, progress=progress)
+    elif part == "odometry":
+        layouts.write_odometry(out, seed=2, count=900, size=SIZE, progress=progress)
+    else:
+        raise ValueError(f"unknown data_samples part {part!r}; parts: {', '.join(PARTS)}")
+
+
+def _numbers(path: Path) -> np.ndarray:
+    out = []
+    for token in path.read_text().split():
+        try:
+            out.append(float(token))
+        except ValueError:
+            continue
+    return np.array(out)
+
+
+def file_stats(path: Path) -> dict:
+    """The statistics the manifest keeps of one file (module docstring)."""
+    if path.suffix in (".png", ".npy"):
+        a = cv2.imread(str(path), cv2.IMREAD_UNCHANGED) if path.suffix == ".png" \
+            else np.load(path)
+        if a is None:
+            raise ValueError(f"{path}: not a readable PNG")
+        x = a.astype(np.float64)
+        h, w = x.shape[:2]
+        quads = [x[:h // 2, :w // 2], x[:h // 2, w // 2:], x[h // 2:, :w // 2], x[h // 2:, w // 2:]]
+        return {"shape": list(a.shape), "dtype": str(a.dtype),
+                "stats": [round(float(v), 4) for v in [x.mean(), x.std()]
+                          + [q.mean() for q in quads]]}
+    v = _numbers(path)
+    return {"numbers": [int(v.size), float(v.sum()), float(np.abs(v).sum())]}
+
+
+def _files(folder: Path) -> list[Path]:
+    return sorted(p for p in folder.rglob("*") if p.is_file() and not p.name.startswith("."))
+
+
+def write_manifest(root: Path = SAMPLES_ROOT, parts: Iterable[str] = PARTS) -> Path:
+    """Write ``root/manifest.json`` from the parts present (a maintainer's command, after
+    rendering every part with this code)."""
+    manifest = {part: {str(p.relative_to(root / part)): file_stats(p)
+                       for p in _files(root / part)} for part in parts}
+    path = root / MANIFEST
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(manifest, indent=0, sort_keys=True))
+    os.replace(tmp, path)
+    return path
+
+
+def _differs(expected: dict, got: dict) -> str | None:
+    if "numbers" in expected:
+        a, b = np.array(expected["numbers"]), np.array(got.get("numbers", [np.nan] * 3))
+        return None if np.allclose(a, b, rtol=1e-9, atol=1e-9) else f"numbers {b} != {a}"
+    if expected["shape"] != got.get("shape") or expected["dtype"] != got.get("dtype"):
+        return f"shape/dtype {got.get('shape')} {got.get('dtype')} != {expected['shape']} " \
+               f"{expected['dtype']}"
+    a, b = np.array(expected["stats"]), np.array(got["stats"])
+    tol = 1e-5 * np.abs(a) + 1e-4 if expected["dtype"].startswith("float") else 0.5
+    return None if np.all(np.abs(a - b) <= tol) else f"statistics {b} != {a}"
+
+
+def verify_part(folder: Path, expected: dict[str, dict], part: str) -> None:
+    """A ValueError naming the first file of ``folder`` that is missing, extra or differs from
+    the manifest's ``expected`` entries of ``part``."""
+    present = {str(p.relative_to(folder)) for p in _files(folder)}
+    missing, extra = sorted(set(expected) - present), sorted(present - set(expected))
+    if missing or extra:
+        raise ValueError(f"data_samples/{part}: {len(missing)} files missing (first: "
+                         f"{missing[:1]}), {len(extra)} unexpected (first: {extra[:1]})")
+    for rel, stats in expected.items():
+        why = _differs(stats, file_stats(folder / rel))
+        if why:
+            raise ValueError(f"data_samples/{part}/{rel} differs from the manifest: {why}")
+
+
+def ensure_samples(parts: Iterable[str] = PARTS, root: Path = SAMPLES_ROOT,
+                   progress: bool = True, log: Callable[[str], None] = print) -> Path:
+    """Make sure the ``parts`` of ``root`` exist: a missing one is rendered into a temporary
+    folder, verified against the manifest and renamed into place. Returns ``root``.
+
+    A part that exists is trusted (``udf samples --verify`` checks it). Without a manifest
+    (a folder made by hand), the parts must exist already.
+    """
+    root = Path(root)
+    manifest_path = root / MANIFEST
+    for part in parts:
+        if part not in PARTS:
+            raise ValueError(f"unknown data_samples part {part!r}; parts: {', '.join(PARTS)}")
+        if (root / part).is_dir():
+            continue
+        if not manifest_path.is_file():
+            raise FileNotFoundError(f"{root / part}: missing, and no {MANIFEST} to render it from")
+        expected = json.loads(manifest_path.read_text())[part]
+        log(f"udf: rendering data_samples/{part} on first use ({len(expected)} files; "
+            f"verified against {MANIFEST})")
+        for stale in root.glob(f".{part}.*.tmp"):
+            shutil.rmtree(stale, ignore_errors=True)
+        tmp = Path(tempfile.mkdtemp(dir=root, prefix=f".{part}.", suffix=".tmp"))
+        os.chmod(tmp, 0o755)              # mkdtemp makes it private; data is world-readable
+        try:
+            render_part(part, tmp, progress=progress)
+            verify_part(tmp, expected, part)
+            os.replace(tmp, root / part)
+        finally:
+            if tmp.exists():
+                shutil.rmtree(tmp, ignore_errors=True)
+    return root

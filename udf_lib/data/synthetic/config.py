@@ -1,0 +1,147 @@
+"""Every parameter of the synthetic world, in one documented dataclass.
+
+Lengths are metres, angles degrees, speeds metres per frame (KITTI records at 10 Hz, so
+1 m/frame = 36 km/h), image values linear in [0, 1] unless stated. A pair ``(lo, hi)`` is a range
+from which each world (drive) draws its own value with its seeded generator; a scalar is fixed.
+Nothing in the camera-model group changes the ground truth: it acts on the images only.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+__all__ = ["WorldConfig"]
+
+
+def _check_range(name: str, value, lo: float = float("-inf"), hi: float = float("inf")) -> None:
+    pair = value if isinstance(value, tuple) else (value, value)
+    if len(pair) != 2 or not (lo <= pair[0] <= pair[1] <= hi):
+        raise ValueError(f"WorldConfig.{name}: need {lo} <= low <= high <= {hi}, got {value!r}")
+
+
+@dataclass(frozen=True)
+class WorldConfig:
+    """The synthetic world's parameters (see the package docstring for the model).
+
+    Drive and layout:
+        seed: seed of the world; the same seed and config give the same world.
+        length: metres of road; the drive has as many frames as the camera needs to cover it.
+        camera_height: camera centre above the ground (KITTI 1.65 m).
+        baseline: stereo baseline (udf and the original code: 0.54 m).
+        lane_width: width of one lane.
+        lanes_per_direction: choices for the number of lanes each way (one drawn per world): 1
+            is a residential street with parked cars close to the camera, 2 an avenue.
+        wobble_pitch, wobble_roll: amplitudes of the camera's pitch and roll oscillation, a
+            function of the distance driven (a standing camera does not move).
+        curve_slopes, curve_wavelengths: the centreline ``x = sum_k A_k sin(2 pi z / L_k +
+            phi_k)`` with slope amplitudes ``curve_slopes`` (``A_k = slope_k L_k / 2 pi``).
+        intersection_spacing: range of the distance between cross streets.
+        building_gap: range of the gap between consecutive buildings of a city row.
+        zone_length: range of the length of the alternating city and open-land zones.
+        city_fraction: probability that the drive starts in a city zone.
+        draw_distance, haze_start: primitives within ``draw_distance`` of the camera are drawn;
+            surfaces fade into the backdrop between ``haze_start`` and ``draw_distance``.
+        backdrop_margin: distance of the backdrop cylinder beyond the farthest road point.
+
+    Motion (the camera's speed profile and the traffic):
+        cruise_speed: range of the cruise speed of each stretch of road (m/frame).
+        stretch_length: range of the length of a stretch of constant cruise speed.
+        acceleration, deceleration: the camera's limits, m/frame per frame (0.025 = 2.5 m/s^2).
+        stop_probability: probability that the camera stops before a cross street.
+        stop_frames: range of the number of standing frames of a stop.
+        traffic_speed: range of the speed of cars in the neighbouring and oncoming lanes.
+        traffic_spacing: mean distance between cars of the neighbouring and oncoming lanes.
+        lead_cars: range of the number of cars ahead in the camera's own lane; they follow the
+            camera's profile with a lag, so they stop in the queue before it.
+        parked_density: probability of a parked car per slot in city and in open land.
+
+    Materials and light:
+        texture_contrast: scale of every stochastic texture amplitude (0 = flat colours; the
+            default 1.3 matches real KITTI frames' gradient and detail statistics).
+        sun_elevation, sun_azimuth: range of the sun direction of a drive (azimuth relative to
+            the drive's start heading).
+        ambient: range of the sky's ambient light, relative to the sun's 1.
+        shadows: whether objects cast shadows (shadow rays towards the sun).
+
+    Camera model (images only):
+        exposure: range of a drive's exposure factor (1 = a sunlit ground at full scale).
+        gamma: the camera's response, ``display = linear ** (1 / gamma)``.
+        vignetting: relative fall-off at the image corners (``1 - v r^2``, ``r = 1`` there).
+        blur_sigma: optical blur (Gaussian sigma) in pixels of a 1242-wide image; scaled with the
+            output width.
+        noise_read, noise_shot: sensor noise ``sigma^2 = read^2 + shot * value`` (display units).
+        stereo_gain, stereo_white_balance: standard deviations of the right camera's gain and of
+            its per-channel white balance relative to the left camera (drawn per drive).
+    """
+    seed: int = 0
+    length: float = 1500.0
+    camera_height: float = 1.65
+    baseline: float = 0.54
+    lane_width: float = 3.2
+    lanes_per_direction: tuple[int, ...] = (1, 1, 2)
+    wobble_pitch: float = 0.4
+    wobble_roll: float = 0.25
+    curve_slopes: tuple[float, float, float] = (0.35, 0.22, 0.13)
+    curve_wavelengths: tuple[float, float, float] = (300.0, 170.0, 110.0)
+    intersection_spacing: tuple[float, float] = (110.0, 240.0)
+    building_gap: tuple[float, float] = (0.0, 5.0)
+    zone_length: tuple[float, float] = (150.0, 350.0)
+    city_fraction: float = 0.5
+    draw_distance: float = 160.0
+    haze_start: float = 100.0
+    backdrop_margin: float = 1500.0
+    cruise_speed: tuple[float, float] = (0.9, 2.1)
+    stretch_length: tuple[float, float] = (60.0, 220.0)
+    acceleration: float = 0.025
+    deceleration: float = 0.04
+    stop_probability: float = 0.35
+    stop_frames: tuple[int, int] = (4, 20)
+    traffic_speed: tuple[float, float] = (0.7, 1.6)
+    traffic_spacing: float = 40.0
+    lead_cars: tuple[int, int] = (0, 2)
+    parked_density: tuple[float, float] = (0.55, 0.2)
+    texture_contrast: float = 1.3
+    sun_elevation: tuple[float, float] = (15.0, 45.0)
+    sun_azimuth: tuple[float, float] = (0.0, 360.0)
+    ambient: tuple[float, float] = (0.12, 0.35)
+    shadows: bool = True
+    exposure: tuple[float, float] = (1.2, 1.7)
+    gamma: float = 2.2
+    vignetting: float = 0.25
+    blur_sigma: float = 0.8
+    noise_read: float = 0.006
+    noise_shot: float = 1.5e-4
+    stereo_gain: float = 0.03
+    stereo_white_balance: float = 0.015
+
+    def __post_init__(self) -> None:
+        for f in fields(self):                       # ranges given as lists become tuples
+            if isinstance(getattr(self, f.name), list):
+                object.__setattr__(self, f.name, tuple(getattr(self, f.name)))
+        if isinstance(self.seed, bool) or int(self.seed) != self.seed or self.seed < 0:
+            raise ValueError(f"WorldConfig.seed must be an integer >= 0, got {self.seed!r}")
+        if not self.length > 0:
+            raise ValueError(f"WorldConfig.length must be > 0, got {self.length}")
+        if not 0 < self.haze_start < self.draw_distance:
+            raise ValueError("WorldConfig: need 0 < haze_start < draw_distance, got "
+                             f"{self.haze_start}, {self.draw_distance}")
+        if not self.lanes_per_direction or any(n not in (1, 2) for n in self.lanes_per_direction):
+            raise ValueError("WorldConfig.lanes_per_direction: choices among 1 and 2, got "
+                             f"{self.lanes_per_direction!r}")
+        _check_range("cruise_speed", self.cruise_speed, 0.05, 5.0)
+        _check_range("traffic_speed", self.traffic_speed, 0.05, 5.0)
+        _check_range("stretch_length", self.stretch_length, 1.0)
+        _check_range("stop_frames", self.stop_frames, 0)
+        _check_range("lead_cars", self.lead_cars, 0, 6)
+        _check_range("sun_elevation", self.sun_elevation, 5.0, 90.0)
+        _check_range("ambient", self.ambient, 0.0, 10.0)
+        _check_range("exposure", self.exposure, 0.05, 20.0)
+        for name in ("acceleration", "deceleration", "gamma"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"WorldConfig.{name} must be > 0, got {getattr(self, name)}")
+        for name in ("stop_probability", "city_fraction", "vignetting"):
+            _check_range(name, getattr(self, name), 0.0, 1.0)
+        for name in ("texture_contrast", "blur_sigma", "noise_read", "noise_shot", "stereo_gain",
+                     "stereo_white_balance", "traffic_spacing"):
+            if not getattr(self, name) >= 0:
+                raise ValueError(f"WorldConfig.{name} must be >= 0, got {getattr(self, name)}")
+        _check_range("parked_density", tuple(sorted(self.parked_density)), 0.0, 1.0)

@@ -1,0 +1,338 @@
+"""The ray caster: first hits of camera rays, and shadow rays towards the sun.
+
+Rays leave one camera centre; a primitive is tested only against the rays whose pixels lie in
+its screen bounding box (boxes: slab test in the box frame; spheres: the quadratic), so a frame
+costs about one test per pixel and primitive it covers. The ground plane and the backdrop
+cylinder are hit analytically. Shadow rays start at the first hits and run towards the sun; a
+primitive is tested only against the hits inside its bounding rectangle seen from the sun.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from .layout import BOX, SPHERE, Prims
+
+if TYPE_CHECKING:
+    from .world import World
+
+__all__ = ["Rays", "camera_directions", "trace", "shadowed", "GROUND", "BACKDROP"]
+
+NEAR = 0.05                    # metres: a hit must be this far along the ray
+BACKDROP, GROUND = -2, -1      # primitive index of the backdrop and the ground in hit buffers
+_SHADOW_EPS = 0.02             # metres: a shadow ray starts this far from its surface
+_BOX_EDGES = np.array([(0, 1), (2, 3), (4, 5), (6, 7), (0, 2), (1, 3), (4, 6), (5, 7),
+                       (0, 4), (1, 5), (2, 6), (3, 7)])
+_CORNER_SIGNS = np.array([[(i >> 2) & 1, (i >> 1) & 1, i & 1] for i in range(8)]) * 2.0 - 1.0
+
+
+@dataclass
+class Rays:
+    """Rays from one camera centre: world directions (float32) and their pixel coordinates.
+
+    Grid rays go through the ``H x W`` pixel centres (arrays of shape ``(H, W)``), so a pixel box
+    is a pair of slices. Scattered rays are 1-D, sorted by ``v`` so that a band of rows is a
+    slice. The ray parameter ``t`` of a hit is its depth (directions have camera z = 1).
+    """
+    dx: np.ndarray
+    dy: np.ndarray
+    dz: np.ndarray
+    u: np.ndarray
+    v: np.ndarray
+    grid: bool
+    iy: np.ndarray = field(init=False)
+    d2: np.ndarray = field(init=False)
+
+    def __post_init__(self) -> None:
+        with np.errstate(divide="ignore"):
+            self.iy = (1.0 / self.dy).astype(np.float32)
+        self.d2 = self.dx * self.dx + self.dy * self.dy + self.dz * self.dz
+
+    @staticmethod
+    def from_camera(d_cam: np.ndarray, R: np.ndarray, u: np.ndarray, v: np.ndarray,
+                    grid: bool) -> "Rays":
+        """``d_cam``: ``(..., 3)`` camera-frame directions with z = 1 (ray parameter = depth)."""
+        d = (d_cam @ R.T).astype(np.float32)
+        return Rays(d[..., 0], d[..., 1], d[..., 2], u, v, grid)
+
+    def select(self, u0: float, u1: float, v0: float, v1: float):
+        """Index of the rays whose pixel lies in ``[u0, u1] x [v0, v1]`` (conservative)."""
+        if self.grid:
+            rows, cols = self.u.shape
+            r0, r1 = max(int(np.floor(v0)), 0), min(int(np.ceil(v1)) + 1, rows)
+            c0, c1 = max(int(np.floor(u0)), 0), min(int(np.ceil(u1)) + 1, cols)
+            return (slice(r0, r1), slice(c0, c1)) if r0 < r1 and c0 < c1 else None
+        i0, i1 = np.searchsorted(self.v, [v0, v1], side="left")[0], \
+            np.searchsorted(self.v, v1, side="right")
+        if i0 >= i1:
+            return None
+        band = self.u[i0:i1]
+        idx = i0 + np.flatnonzero((band >= u0) & (band <= u1))
+        return idx if idx.size else None
+
+
+def camera_directions(K: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``d = K^-1 [u, v, 1]``: ``(..., 3)`` camera-frame directions with z = 1."""
+    return np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones_like(u)], axis=-1)
+
+
+def _corners(prims: Prims) -> np.ndarray:
+    """World corners ``(N, 8, 3)`` of the primitives' boxes (a sphere's bounding cube)."""
+    half = prims.half.copy()
+    sphere = prims.kind == SPHERE
+    half[sphere] = prims.half[sphere, :1]
+    c, s = np.cos(prims.yaw), np.sin(prims.yaw)
+    local = _CORNER_SIGNS[None] * half[:, None, :]
+    out = np.empty_like(local)
+    out[..., 0] = local[..., 0] * c[:, None] + local[..., 2] * s[:, None]
+    out[..., 1] = local[..., 1]
+    out[..., 2] = -local[..., 0] * s[:, None] + local[..., 2] * c[:, None]
+    return out + prims.centre[:, None, :]
+
+
+def _screen_boxes(points: np.ndarray, edges: np.ndarray, origin: np.ndarray, R: np.ndarray,
+                  K: np.ndarray) -> np.ndarray:
+    """Pixel bounding boxes ``(N, 4) = u0, u1, v0, v1`` of convex point sets ``(N, M, 3)``
+    (world) whose hull has ``edges``; NaN where a set lies wholly behind the near plane. Edges
+    are clipped at the near plane, so a set beside the camera gets a tight box too."""
+    cam = (points - origin) @ R                                          # (N, M, 3)
+    near = 0.1
+    a, b = cam[:, edges[:, 0]], cam[:, edges[:, 1]]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        f = (near - a[..., 2]) / (b[..., 2] - a[..., 2])
+    clip = a + np.where((f > 0) & (f < 1), f, np.nan)[..., None] * (b - a)
+    pts = np.concatenate([np.where((cam[..., 2] >= near)[..., None], cam, np.nan), clip], axis=1)
+    z = np.maximum(pts[..., 2], near)
+    u = K[0, 0] * pts[..., 0] / z + K[0, 2]
+    v = K[1, 1] * pts[..., 1] / z + K[1, 2]
+    out = np.full((len(points), 4), np.nan)
+    seen = ~np.all(np.isnan(u), axis=1)
+    uu, vv = u[seen], v[seen]
+    out[seen] = np.stack([np.nanmin(uu, 1), np.nanmax(uu, 1), np.nanmin(vv, 1),
+                          np.nanmax(vv, 1)], axis=1)
+    return out
+
+
+def _in_view(boxes: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    w, h = size
+    return np.flatnonzero((boxes[:, 1] >= -1) & (boxes[:, 0] <= w) & (boxes[:, 3] >= -1)
+                          & (boxes[:, 2] <= h))
+
+
+_MAX_PAIRS = 200_000   # (ray, primitive) pairs tested at once: bounds the memory of a batch
+_BIG = 500            # a primitive with more rays than this is tested on its own
+
+
+def _counts(rays: Rays, boxes: np.ndarray, ids: np.ndarray):
+    """Rays per screen box of primitives ``ids`` (scattered rays: in its band of rows), and
+    where they start: ``(n, first, box width, row length, boxes)``."""
+    b = boxes[ids]
+    if rays.grid:
+        rows, cols = rays.u.shape
+        r0 = np.clip(np.floor(b[:, 2]), 0, rows).astype(np.int64)
+        r1 = np.clip(np.ceil(b[:, 3]) + 1, 0, rows).astype(np.int64)
+        c0 = np.clip(np.floor(b[:, 0]), 0, cols).astype(np.int64)
+        c1 = np.clip(np.ceil(b[:, 1]) + 1, 0, cols).astype(np.int64)
+        bw = np.maximum(c1 - c0, 0)
+        return np.maximum(r1 - r0, 0) * bw, r0 * cols + c0, bw, cols, b
+    i0 = np.searchsorted(rays.v, b[:, 2], side="left")
+    i1 = np.searchsorted(rays.v, b[:, 3], side="right")
+    n = np.maximum(i1 - i0, 0)
+    return n, i0, np.maximum(n, 1), 0, b
+
+
+def _split(rays: Rays, boxes: np.ndarray, ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``ids`` split into primitives with many rays (tested one by one) and with few (tested
+    together in batches of pairs, which saves the per-primitive overhead)."""
+    n = _counts(rays, boxes, ids)[0]
+    return ids[n > _BIG], ids[(n > 0) & (n <= _BIG)]
+
+
+def _pairs(rays: Rays, boxes: np.ndarray, ids: np.ndarray):
+    """Batches of ``(ray, primitive)`` pairs: ``(ray, prim)`` int64 arrays of flat ray indices
+    and primitive indices, every ray whose pixel lies in the screen box of primitive ``ids``
+    (the same rays as :meth:`Rays.select`), at most about ``_MAX_PAIRS`` a batch."""
+    n, first, bw, cols, b = _counts(rays, boxes, ids)
+    end = np.cumsum(n)
+    start = 0
+    while start < len(ids):
+        stop = int(np.searchsorted(end, (end[start - 1] if start else 0) + _MAX_PAIRS,
+                                   side="right"))
+        stop = max(stop, start + 1)
+        cnt = n[start:stop]
+        total = int(cnt.sum())
+        if total:
+            rep = np.repeat(np.arange(start, stop), cnt)
+            off = np.arange(total) - np.repeat(np.cumsum(cnt) - cnt, cnt)
+            ray = first[rep] + off // bw[rep] * cols + off % bw[rep] if rays.grid \
+                else first[rep] + off
+            if not rays.grid:                # the band of rows, then the columns
+                u = rays.u[ray]
+                keep = (u >= b[rep, 0]) & (u <= b[rep, 1])
+                ray, rep = ray[keep], rep[keep]
+            yield ray, ids[rep]
+        start = stop
+
+
+def _prim_frames(prims: Prims, origin: np.ndarray, prim: np.ndarray):
+    """Per pair: cos, sin of the yaw, the origin relative to the centre, the half sizes
+    (float32), for the primitives ``prim``."""
+    f32 = np.float32
+    rel = (origin - prims.centre).astype(f32)[prim]
+    return (np.cos(prims.yaw).astype(f32)[prim], np.sin(prims.yaw).astype(f32)[prim],
+            rel, prims.half.astype(f32)[prim])
+
+
+def _slabs(ox, oy, oz, dx, dy, dz, cs, sn, half, iy=None):
+    """Entry and exit parameters ``(tn, tf)`` of rays ``o + t d`` (world axes, relative to the
+    box centre) through yaw-oriented boxes (``cos, sin`` of the yaw, ``half`` sizes)."""
+    hx, hy, hz = (half[:, 0], half[:, 1], half[:, 2]) if isinstance(half, np.ndarray) else half
+    olx, olz = ox * cs - oz * sn, ox * sn + oz * cs
+    dlx, dlz = dx * cs - dz * sn, dx * sn + dz * cs
+    inv = 1.0 / dlx
+    t1, t2 = (-hx - olx) * inv, (hx - olx) * inv
+    tn, tf = np.minimum(t1, t2), np.maximum(t1, t2)
+    inv = 1.0 / dy if iy is None else iy
+    t1, t2 = (-hy - oy) * inv, (hy - oy) * inv
+    tn, tf = np.maximum(tn, np.minimum(t1, t2)), np.minimum(tf, np.maximum(t1, t2))
+    inv = 1.0 / dlz
+    t1, t2 = (-hz - olz) * inv, (hz - olz) * inv
+    return np.maximum(tn, np.minimum(t1, t2)), np.minimum(tf, np.maximum(t1, t2))
+
+
+def trace(world: "World", prims: Prims, origin: np.ndarray, R: np.ndarray, K: np.ndarray,
+          size: tuple[int, int], rays: Rays) -> tuple[np.ndarray, np.ndarray]:
+    """First hit of every ray: ray parameter ``t`` (float32, the depth) and primitive index
+    (int32; :data:`GROUND` and :data:`BACKDROP` for the ground and the backdrop)."""
+    dx, dz = rays.dx.astype(np.float64), rays.dz.astype(np.float64)
+    ox, oz = origin[0] - world.backdrop_centre[0], origin[2] - world.backdrop_centre[1]
+    a = dx * dx + dz * dz
+    b = ox * dx + oz * dz
+    c = ox * ox + oz * oz - world.backdrop_radius ** 2
+    t = ((-b + np.sqrt(b * b - a * c)) / a).astype(np.float32)
+    idx = np.full(t.shape, BACKDROP, np.int32)
+    tg = (world.ground_y - origin[1]) * rays.iy
+    ground = (rays.dy > 0) & (tg < t)
+    t[ground], idx[ground] = tg[ground], GROUND
+    boxes = _screen_boxes(_corners(prims), _BOX_EDGES, origin, R, K)
+    big, small = _split(rays, boxes, _in_view(boxes, size))
+    # Python floats are weak scalars for numpy: the per-ray arithmetic stays float32.
+    rel, half = (-(prims.centre - origin)).tolist(), prims.half.tolist()
+    cos, sin, kind = np.cos(prims.yaw).tolist(), np.sin(prims.yaw).tolist(), prims.kind.tolist()
+    for i in big.tolist():
+        sel = rays.select(*boxes[i])
+        if sel is None:
+            continue
+        ddx, ddy, ddz, tb = rays.dx[sel], rays.dy[sel], rays.dz[sel], t[sel]
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            if kind[i] == BOX:
+                tn, tf = _slabs(*rel[i], ddx, ddy, ddz, cos[i], sin[i], half[i], rays.iy[sel])
+                hit = (tn <= tf) & (tn > NEAR) & (tn < tb)
+            else:
+                ocx, ocy, ocz = rel[i]
+                bb = ddx * ocx + ddy * ocy + ddz * ocz
+                aa = rays.d2[sel]
+                disc = bb * bb - aa * (ocx * ocx + ocy * ocy + ocz * ocz - half[i][0] ** 2)
+                tn = (-bb - np.sqrt(np.maximum(disc, 0.0))) / aa
+                hit = (disc > 0) & (tn > NEAR) & (tn < tb)
+        t[sel] = np.where(hit, tn, tb)
+        idx[sel] = np.where(hit, np.int32(i), idx[sel])
+    tf_, if_ = t.ravel(), idx.ravel()                        # views: written in place
+    fdx, fdy, fdz, fiy, fd2 = (x.ravel() for x in (rays.dx, rays.dy, rays.dz, rays.iy, rays.d2))
+    for ray, prim in _pairs(rays, boxes, small):
+        cs, sn, rel, half = _prim_frames(prims, origin, prim)
+        ddx, ddy, ddz, tb = fdx[ray], fdy[ray], fdz[ray], tf_[ray]
+        sphere = prims.kind[prim] == SPHERE
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            tn, tf = _slabs(rel[:, 0], rel[:, 1], rel[:, 2], ddx, ddy, ddz, cs, sn, half, fiy[ray])
+            hit = (tn <= tf)
+            if sphere.any():
+                bb = ddx * rel[:, 0] + ddy * rel[:, 1] + ddz * rel[:, 2]
+                aa = fd2[ray]
+                disc = bb * bb - aa * ((rel * rel).sum(1) - half[:, 0] ** 2)
+                ts = (-bb - np.sqrt(np.maximum(disc, 0.0))) / aa
+                tn = np.where(sphere, ts, tn)
+                hit = np.where(sphere, disc > 0, hit)
+        hit &= (tn > NEAR) & (tn < tb)
+        if not hit.any():
+            continue
+        ray, prim, tn = ray[hit], prim[hit], tn[hit]
+        order = np.lexsort((tn, ray))                        # per ray, the nearest hit first
+        ray, prim, tn = ray[order], prim[order], tn[order]
+        first = np.ones(ray.size, bool)
+        first[1:] = ray[1:] != ray[:-1]
+        tf_[ray[first]], if_[ray[first]] = tn[first], prim[first]
+    return t, idx
+
+
+def _shadow_test(prims: Prims, origin: np.ndarray, L: np.ndarray, px, py, pz, ray: np.ndarray,
+                 prim: np.ndarray) -> np.ndarray:
+    """Whether the shadow rays from hits ``ray`` (``px, py, pz``: hits relative to ``origin``)
+    towards the sun ``L`` (float32) meet primitives ``prim``."""
+    cs, sn, rel, half = _prim_frames(prims, origin, prim)
+    qx, qy, qz = px[ray] + rel[:, 0], py[ray] + rel[:, 1], pz[ray] + rel[:, 2]
+    sphere = prims.kind[prim] == SPHERE
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        tn, tf = _slabs(qx, qy, qz, L[0], L[1], L[2], cs, sn, half)
+        hit = np.maximum(tn, _SHADOW_EPS) <= tf
+        if sphere.any():
+            bb = qx * L[0] + qy * L[1] + qz * L[2]
+            disc = bb * bb - (qx * qx + qy * qy + qz * qz - half[:, 0] ** 2)
+            hit = np.where(sphere, (disc > 0)
+                           & (-bb - np.sqrt(np.maximum(disc, 0.0)) > _SHADOW_EPS), hit)
+    return hit
+
+
+def shadowed(world: "World", prims: Prims, origin: np.ndarray, rays: Rays, t: np.ndarray,
+             idx: np.ndarray, need: np.ndarray) -> np.ndarray:
+    """Whether the first hits (``t``, ``idx`` of :func:`trace`) see the sun blocked by a
+    primitive: a boolean array of ``t``'s shape, tested where ``need`` (surfaces facing the
+    sun) is true. The sun direction is ``world.light.sun`` (unit, world frame, towards the sun).
+
+    The hits are projected onto a plane perpendicular to the sun (coordinates ``a, b``) and
+    along it (``c``); a primitive can only shade hits inside its projected bounding rectangle
+    and below it (``c`` less than its highest corner's), found by a sorted search on ``a``.
+    """
+    out = np.zeros(t.shape, bool)
+    todo = np.flatnonzero(need)
+    if todo.size == 0 or len(prims.kind) == 0:
+        return out
+    L = world.light.sun
+    e1 = np.cross(L, [0.0, 1.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(L, e1)
+    basis = np.stack([e1, e2, L]).astype(np.float32)                # (3, 3): rows a, b, c
+    ft = t.ravel()[todo]
+    hits = np.stack([ft * d.ravel()[todo] for d in (rays.dx, rays.dy, rays.dz)], 1)
+    abc = hits @ basis.T                                            # (n, 3), relative to origin
+    order = np.argsort(abc[:, 0], kind="stable")
+    todo, hits, abc = todo[order], hits[order], abc[order]
+    corners = (_corners(prims) - origin) @ basis.T.astype(np.float64)   # (N, 8, 3)
+    lo, hi = corners.min(1), corners.max(1)
+    i0 = np.searchsorted(abc[:, 0], lo[:, 0], side="left")
+    i1 = np.searchsorted(abc[:, 0], hi[:, 0], side="right")
+    n = np.maximum(i1 - i0, 0)
+    ids = np.flatnonzero(n)
+    fidx = idx.ravel()[todo]
+    Lf = L.astype(np.float32)
+    lit_out = out.ravel()
+    cuts = np.cumsum(n[ids])
+    start = 0
+    while start < ids.size:                    # batches of (hit, primitive) pairs
+        stop = max(int(np.searchsorted(cuts, (cuts[start - 1] if start else 0) + _MAX_PAIRS,
+                                       side="right")), start + 1)
+        batch = ids[start:stop]
+        cnt = n[batch]
+        prim = np.repeat(batch, cnt)
+        ray = np.repeat(i0[batch], cnt) + np.arange(int(cnt.sum())) \
+            - np.repeat(np.cumsum(cnt) - cnt, cnt)
+        keep = (abc[ray, 1] >= lo[prim, 1]) & (abc[ray, 1] <= hi[prim, 1]) \
+            & (abc[ray, 2] < hi[prim, 2]) & (fidx[ray] != prim)
+        ray, prim = ray[keep], prim[keep]
+        if ray.size:
+            hit = _shadow_test(prims, origin, Lf, hits[:, 0], hits[:, 1], hits[:, 2], ray, prim)
+            lit_out[todo[ray[hit]]] = True
+        start = stop
+    return out

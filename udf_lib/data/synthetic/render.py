@@ -1,0 +1,286 @@
+"""Rendering: shaded views of a world and a stereo pair of frames with exact ground truth.
+
+* **A view.** The centre ray of every pixel gives the ground truth and the colour; pixels on a
+  primitive boundary or a strong colour step (> ``_AA_THRESHOLD`` in display units to a
+  4-neighbour) get the mean of their centre and two more sub-samples (a box filter). Texture is
+  pre-filtered, so a sub-sample on its centre's primitive takes the centre's radiance, unless
+  the pixel holds a colour step; only the others are shaded.
+  Texture needs no supersampling: it is pre-filtered by the pixel footprint (:mod:`.texture`).
+  A hit is lit by the sun unless a shadow ray finds a primitive (:mod:`.light`, :mod:`.raycast`);
+  surfaces fade into the backdrop between ``haze_start`` and ``draw_distance``, the one
+  view-dependent effect (at most about 1/60 of a colour's contrast per metre of camera motion,
+  beyond 100 m). The sensor then makes the image (:mod:`.camera`).
+* **Ground truth** (pixel centres, left camera unless stated). ``depth`` is the ray parameter
+  (``d = K^-1 [u, v, 1]``: the z-depth); disparity ``baseline fx / depth``. Flow F12: the frame-1
+  surface point moves with its object (static: identity; moving car: its rigid motion) and is
+  projected into camera 2. ``flow_occ_valid`` (KITTI ``flow_occ``): the moved point is in front of
+  camera 2 (z > 0.1 m) and the flow fits the PNG format (|u|, |v| < 500 px); pixels whose point
+  leaves the view or is occluded are kept, as in KITTI. ``flow_noc_valid``: also inside the
+  frame-2 image and visible there -- a ray from camera 2 towards the moved point must hit the same
+  primitive no nearer than 0.1 % of its depth (exact visibility, no depth-map tolerance).
+  ``disp_occ_valid`` is everywhere true (the backdrop has finite depth); ``disp_noc_valid``: the
+  point lies in the right image and a ray from the right camera reaches it unoccluded.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .camera import check_size, develop, kitti_intrinsics
+from .layout import CROWN, SPHERE, Prims, rigid
+from .light import irradiance, to_linear
+from .materials import backdrop_colour, box_albedo, crown_albedo, ground_albedo
+from .raycast import BACKDROP, GROUND, Rays, camera_directions, shadowed, trace
+from .texture import footprint
+from .world import World
+
+__all__ = ["Sample", "render_sample", "render_stereo"]
+
+_AA_THRESHOLD = 0.3   # display-colour step between neighbours that triggers supersampling
+_AA_OFFSETS = np.array([[-1 / 3, -1 / 6], [1 / 3, 1 / 6]])   # + the centre: 3 samples a pixel
+_GID_BACKDROP, _GID_GROUND = 0, 1
+_F = np.float32
+
+
+def _shade(world: World, prims: Prims, origin: np.ndarray, rays: Rays, K: np.ndarray,
+           t: np.ndarray, idx: np.ndarray, sun_test) -> tuple[np.ndarray, np.ndarray]:
+    """Linear radiance ``(3,) + t.shape`` float32 of the first hits (lit, shadowed, hazy), and
+    whether each hit sees the sun. ``sun_test(need)`` returns that visibility (``t.shape``,
+    bool) for the hits where ``need`` (surfaces facing the sun) is true."""
+    cfg, light = world.config, world.light
+    sun = light.sun.astype(_F)
+    shape = t.shape
+    t, idx = t.ravel(), idx.ravel()
+    dx, dy, dz = rays.dx.ravel(), rays.dy.ravel(), rays.dz.ravel()
+    norm_d = np.sqrt(rays.d2.ravel())
+    pix_angle = 1.0 / K[0, 0]
+    # surfaces: hit in the primitive's frame, face, world normal, cosines to the sun and the ray
+    m = np.flatnonzero(idx >= 0)
+    k = idx[m]
+    rel = (prims.centre - origin)[k].astype(_F)
+    tm = t[m]
+    vx, vy, vz = tm * dx[m] - rel[:, 0], tm * dy[m] - rel[:, 1], tm * dz[m] - rel[:, 2]
+    cs, sn = np.cos(prims.yaw[k]).astype(_F), np.sin(prims.yaw[k]).astype(_F)
+    lx, ly, lz = vx * cs - vz * sn, vy, vx * sn + vz * cs
+    half = prims.half[k].astype(_F)
+    rx, ry, rz = np.abs(lx) / half[:, 0], np.abs(ly) / half[:, 1], np.abs(lz) / half[:, 2]
+    face = np.where((rx >= ry) & (rx >= rz), 0, np.where(ry >= rz, 1, 2))
+    sign = np.sign(np.where(face == 0, lx, np.where(face == 1, ly, lz))).astype(_F)
+    # world normals: local x = (cs, 0, -sn), y = (0, 1, 0), z = (sn, 0, cs)
+    nx = np.where(face == 0, cs, np.where(face == 2, sn, 0)) * sign
+    ny = np.where(face == 1, sign, 0).astype(_F)
+    nz = np.where(face == 0, -sn, np.where(face == 2, cs, 0)) * sign
+    sphere = prims.kind[k] == SPHERE
+    r = half[:, 0]
+    nx = np.where(sphere, vx / r, nx)
+    ny = np.where(sphere, vy / r, ny)
+    nz = np.where(sphere, vz / r, nz)
+    cos_sun = nx * sun[0] + ny * sun[1] + nz * sun[2]
+    need = idx == GROUND
+    need[m] = cos_sun > 0
+    lit_map = sun_test(need.reshape(shape)) if cfg.shadows else np.ones(shape, bool)
+    lit = lit_map.ravel().astype(_F)
+    out = np.zeros((3, t.size), _F)
+    dist = t * np.sqrt(dx * dx + dz * dz)
+    haze = np.clip((dist - cfg.haze_start) / (cfg.draw_distance - cfg.haze_start), 0, 1)
+    haze[idx == BACKDROP] = 1.0
+    hazy = np.flatnonzero(haze > 0)
+    th = t[hazy].astype(np.float64)
+    back = to_linear(backdrop_colour(world, origin[0] + th * dx[hazy], origin[1] + th * dy[hazy],
+                                     origin[2] + th * dz[hazy],
+                                     footprint(t[hazy] * norm_d[hazy], 1.0, pix_angle)), cfg.gamma)
+    g = np.flatnonzero(idx == GROUND)
+    tg = t[g].astype(np.float64)
+    rho = footprint(t[g] * norm_d[g], dy[g] / norm_d[g], pix_angle)
+    albedo = ground_albedo(world, origin[0] + tg * dx[g], origin[2] + tg * dz[g], rho)
+    out[:, g] = to_linear(albedo, cfg.gamma) * irradiance(light, np.full(g.size, -sun[1]),
+                                                          lit[g])
+    cos_inc = (nx * dx[m] + ny * dy[m] + nz * dz[m]) / norm_d[m]
+    rho = footprint(tm * norm_d[m], cos_inc, pix_angle)
+    la = np.where(face == 0, lz, lx)
+    lb = np.where(face == 1, lz, half[:, 1] - ly)
+    albedo = np.empty((3, k.size), _F)
+    mats = prims.mat[k]
+    for mat in np.unique(mats):
+        sel = np.flatnonzero(mats == mat)
+        ks = k[sel]
+        if mat == CROWN:
+            albedo[:, sel] = crown_albedo(world, lx[sel], ly[sel], lz[sel], r[sel],
+                                          prims.colour[ks], rho[sel])
+        else:
+            albedo[:, sel] = box_albedo(world, int(mat), la[sel], lb[sel], face[sel], sign[sel],
+                                        lx[sel], lz[sel], half[sel], prims.colour[ks],
+                                        prims.param[ks], prims.gid[ks], rho[sel])
+    out[:, m] = to_linear(np.clip(albedo, 0, 1), cfg.gamma) * irradiance(light, cos_sun, lit[m])
+    hz = haze[hazy]
+    out[:, hazy] = out[:, hazy] * (1 - hz) + back * hz
+    return out.reshape((3,) + shape), lit_map
+
+
+@dataclass
+class _View:
+    image: np.ndarray     # (H, W, 3) float32 in [0, 1]
+    depth: np.ndarray     # (H, W) float32 metres, at pixel centres
+    gid: np.ndarray       # (H, W) int64 primitive id (0 backdrop, 1 ground)
+    obj: np.ndarray       # (H, W) uint8 moving-object index
+
+
+def _gid_of(prims: Prims, idx: np.ndarray) -> np.ndarray:
+    return np.where(idx >= 0, prims.gid[np.maximum(idx, 0)],
+                    np.where(idx == GROUND, _GID_GROUND, _GID_BACKDROP))
+
+
+def _render_view(world: World, prims: Prims, pose: np.ndarray, K: np.ndarray,
+                 size: tuple[int, int], camera: int, frame: int) -> _View:
+    """One camera image (``camera`` 0 left, 1 right) with adaptive anti-aliasing, and its
+    ground truth at pixel centres (module docstring)."""
+    w, h = size
+    R, origin = pose[:3, :3], pose[:3, 3]
+    v, u = np.mgrid[0:h, 0:w].astype(np.float64)
+    rays = Rays.from_camera(camera_directions(K, u, v), R, u, v, grid=True)
+    t, idx = trace(world, prims, origin, R, K, size, rays)
+    radiance, lit = _shade(world, prims, origin, rays, K, t, idx, lambda need: ~shadowed(
+        world, prims, origin, rays, t, idx, need))
+    tone = np.sqrt(np.minimum(radiance, 1.0))                      # about display values
+    geometric, colour = np.zeros((h, w), bool), np.zeros((h, w), bool)
+    for a, b in (((slice(None), slice(1, None)), (slice(None), slice(None, -1))),
+                 ((slice(1, None), slice(None)), (slice(None, -1), slice(None)))):
+        step = idx[a] != idx[b]
+        geometric[a] |= step
+        geometric[b] |= step
+        step = np.abs(tone[(slice(None),) + a] - tone[(slice(None),) + b]).max(0) > _AA_THRESHOLD
+        colour[a] |= step
+        colour[b] |= step
+    ys, xs = np.nonzero(geometric | colour)
+    if ys.size:
+        n_sub = len(_AA_OFFSETS)
+        su = (xs[:, None] + _AA_OFFSETS[:, 0]).ravel()
+        sv = (ys[:, None] + _AA_OFFSETS[:, 1]).ravel()
+        order = np.argsort(sv, kind="stable")
+        sub = Rays.from_camera(camera_directions(K, su[order], sv[order]), R, su[order],
+                               sv[order], grid=False)
+        st, sidx = trace(world, prims, origin, R, K, size, sub)
+        # Sub-samples on their pixel centre's primitive take the centre's radiance (texture is
+        # pre-filtered), except in pixels of a colour step; the others are shaded.
+        other = sidx != np.repeat(idx[ys, xs], n_sub)[order]
+        shade = np.flatnonzero(other | np.repeat(colour[ys, xs], n_sub)[order])
+        scol = np.repeat(radiance[:, ys, xs], n_sub, axis=1)[:, order]
+        part = Rays(sub.dx[shade], sub.dy[shade], sub.dz[shade], sub.u[shade], sub.v[shade],
+                    grid=False)
+        parent_lit = np.repeat(lit[ys, xs], n_sub)[order][shade]
+        po, pt, pidx = other[shade], st[shade], sidx[shade]
+        scol[:, shade] = _shade(world, prims, origin, part, K, pt, pidx, lambda need: np.where(
+            po, ~shadowed(world, prims, origin, part, pt, pidx, need & po), parent_lit))[0]
+        back = np.empty_like(scol)
+        back[:, order] = scol
+        radiance[:, ys, xs] = (radiance[:, ys, xs] + back.reshape(3, -1, n_sub).sum(-1)) \
+            / (n_sub + 1)
+    image = develop(world.config, world.sensor, radiance.transpose(1, 2, 0), camera, frame)
+    obj = np.where(idx >= 0, prims.obj[np.maximum(idx, 0)], 0).astype(np.uint8)
+    return _View(image, t, _gid_of(prims, idx), obj)
+
+
+def _visible(world: World, prims: Prims, pose: np.ndarray, K: np.ndarray, size: tuple[int, int],
+             points: np.ndarray, gid: np.ndarray) -> np.ndarray:
+    """Whether camera-frame ``points`` ``(N, 3)`` (z > 0, inside the image) are seen by the camera
+    at ``pose``: a ray towards each must first hit primitive ``gid`` no nearer than 0.1 %."""
+    z = points[:, 2]
+    u = K[0, 0] * points[:, 0] / z + K[0, 2]
+    v = K[1, 1] * points[:, 1] / z + K[1, 2]
+    order = np.argsort(v, kind="stable")
+    d_cam = points[order] / z[order, None]  # z = 1: the ray parameter of the point is its depth
+    rays = Rays.from_camera(d_cam, pose[:3, :3], u[order], v[order], grid=False)
+    t, idx = trace(world, prims, pose[:3, 3], pose[:3, :3], K, size, rays)
+    seen = np.empty(len(points), bool)
+    seen[order] = (_gid_of(prims, idx) == gid[order]) & (t >= z[order] * (1 - 1e-3))
+    return seen
+
+
+@dataclass
+class Sample:
+    """A stereo pair of frames ``frame`` (1) and ``frame + 1`` (2) with exact ground truth.
+
+    Images ``(H, W, 3)`` float32 in [0, 1]; maps ``(H, W)``; all ground truth at pixel centres of
+    the left camera unless named ``_right``. Flow channel 0 is u, 1 is v (pixels).
+    """
+    left1: np.ndarray
+    right1: np.ndarray
+    left2: np.ndarray
+    right2: np.ndarray
+    depth1: np.ndarray           # float32 metres (z-depth)
+    depth2: np.ndarray
+    disp1: np.ndarray            # float32 px, baseline fx / depth1
+    disp1_right: np.ndarray      # float32 px, disparity of the right image of frame 1
+    flow: np.ndarray             # (H, W, 2) float32 F12
+    flow_occ_valid: np.ndarray   # bool: flow defined (KITTI flow_occ)
+    flow_noc_valid: np.ndarray   # bool: also in view and visible in frame 2 (KITTI flow_noc)
+    disp_occ_valid: np.ndarray   # bool: disparity defined (everywhere)
+    disp_noc_valid: np.ndarray   # bool: visible in the right image
+    obj_map: np.ndarray          # uint8, 0 background, k > 0 moving object k
+    K: np.ndarray                # (3, 3) float64 at the output size
+    baseline: float
+    T12: np.ndarray              # (4, 4) float64, X2 = T12 X1
+    pose1: np.ndarray            # (4, 4) camera-to-world of the left camera, frame 1
+    pose2: np.ndarray
+
+
+def _right_pose(pose: np.ndarray, baseline: float) -> np.ndarray:
+    return pose @ rigid(np.eye(3), np.array([baseline, 0.0, 0.0]))
+
+
+def render_stereo(world: World, frame: int, size: tuple[int, int] = (416, 128)
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """Left and right images ``(H, W, 3)`` float32 in [0, 1] of one frame."""
+    size = check_size(size)
+    K, pose, prims = kitti_intrinsics(size), world.camera_pose(frame), world.scene(frame)
+    left = _render_view(world, prims, pose, K, size, 0, frame).image
+    right = _render_view(world, prims, _right_pose(pose, world.config.baseline), K, size, 1,
+                         frame).image
+    return left, right
+
+
+def render_sample(world: World, frame: int, size: tuple[int, int] = (416, 128)) -> Sample:
+    """Render frames ``frame`` and ``frame + 1`` of the left and right cameras with all ground
+    truth (see the module docstring for the definitions of the validity masks)."""
+    size = check_size(size)
+    world.check_frame(frame + 1)
+    w, h = size
+    K, b = kitti_intrinsics(size), world.config.baseline
+    pose1, pose2 = world.camera_pose(frame), world.camera_pose(frame + 1)
+    scene1, scene2 = world.scene(frame), world.scene(frame + 1)
+    l1 = _render_view(world, scene1, pose1, K, size, 0, frame)
+    r1 = _render_view(world, scene1, _right_pose(pose1, b), K, size, 1, frame)
+    l2 = _render_view(world, scene2, pose2, K, size, 0, frame + 1)
+    r2 = _render_view(world, scene2, _right_pose(pose2, b), K, size, 1, frame + 1)
+    T12 = np.linalg.inv(pose2) @ pose1
+    v, u = np.mgrid[0:h, 0:w].astype(np.float64)
+    x1 = np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones_like(u)], -1) \
+        * l1.depth[..., None].astype(np.float64)
+    x2 = x1 @ T12[:3, :3].T + T12[:3, 3]
+    first = world.traffic.first_gid
+    car_of = np.where(l1.gid >= first, (l1.gid - first) // 2, -1)     # moving car of a pixel
+    for i in np.unique(car_of[car_of >= 0]):
+        car = world.cars[i]
+        M = np.linalg.inv(pose2) @ world.car_pose(car, frame + 1) \
+            @ np.linalg.inv(world.car_pose(car, frame)) @ pose1
+        on = car_of == i
+        x2[on] = x1[on] @ M[:3, :3].T + M[:3, 3]
+    z2 = x2[..., 2]
+    zc = np.maximum(z2, 1e-3)
+    u2, v2 = K[0, 0] * x2[..., 0] / zc + K[0, 2], K[1, 1] * x2[..., 1] / zc + K[1, 2]
+    flow = np.stack([u2 - u, v2 - v], -1)
+    occ = (z2 > 0.1) & np.all(np.abs(flow) < 500.0, axis=-1)
+    inside = occ & (u2 >= 0) & (u2 <= w - 1) & (v2 >= 0) & (v2 <= h - 1)
+    noc = np.zeros((h, w), bool)
+    noc[inside] = _visible(world, scene2, pose2, K, size, x2[inside], l1.gid[inside])
+    disp1 = (b * K[0, 0] / l1.depth).astype(np.float32)
+    in_right = u - disp1 >= 0
+    xr = x1 - np.array([b, 0.0, 0.0])
+    disp_noc = np.zeros((h, w), bool)
+    disp_noc[in_right] = _visible(world, scene1, _right_pose(pose1, b), K, size, xr[in_right],
+                                  l1.gid[in_right])
+    return Sample(l1.image, r1.image, l2.image, r2.image, l1.depth, l2.depth, disp1,
+                  (b * K[0, 0] / r1.depth).astype(np.float32),
+                  np.where(occ[..., None], flow, 0.0).astype(np.float32), occ, noc,
+                  np.ones((h, w), bool), disp_noc, l1.obj, K, float(b), T12, pose1, pose2)
