@@ -253,11 +253,11 @@ def _device(text: str) -> str:
         raise argparse.ArgumentTypeError(f"must be cpu, cuda, cuda:N or mps, got {text!r}") \
             from None
     if device.type == "cuda":
-        if torch.version.cuda is None:
+        if torch.version.cuda is None and torch.version.hip is None:
             raise argparse.ArgumentTypeError(
                 f"{text}: this torch ({torch.__version__}) is built without CUDA; use --device "
                 f"cpu, or install a CUDA build of torch")
-        count = torch.cuda.device_count()
+        count = torch.cuda.device_count() if torch.cuda.is_available() else 0
         if count == 0 or (device.index is not None and device.index >= count):
             raise argparse.ArgumentTypeError(f"{text}: {count} CUDA device(s) visible; use "
                                              f"--device cpu or one of cuda:0 .. cuda:{count - 1}"
