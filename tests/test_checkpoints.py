@@ -216,3 +216,26 @@ def test_unreadable_files_are_described_by_what_they_are(tmp_path):
         (tmp_path / name).write_bytes(data)
         with pytest.raises(ck.CheckpointError, match=f"{name}: {expected[name]}"):
             ck.load_checkpoint(tmp_path / name)
+
+
+def test_a_whole_file_the_reader_fails_on_is_not_called_truncated(tmp_path, monkeypatch):
+    """It used to be 'truncated ... delete it' even when the file was fine."""
+    good = tmp_path / "s.pt"
+    fake_checkpoint(good, stage=1)
+
+    def failing_reader(*args, **kwargs):
+        raise RuntimeError("unsupported storage type")
+
+    monkeypatch.setattr(torch, "load", failing_reader)
+    with pytest.raises(ck.CheckpointError, match="s.pt: a complete file that torch.load could "
+                                                 "not read .*unsupported storage type"):
+        ck.load_checkpoint(good)
+    monkeypatch.undo()
+
+    def no_permission(path, mode="r", *args, **kwargs):
+        raise PermissionError(13, "Permission denied", str(path))
+
+    monkeypatch.setattr(ck, "open", no_permission, raising=False)
+    with pytest.raises(ck.CheckpointError, match=r"s.pt: cannot be read \(Permission denied\); "
+                                                 "check its permissions"):
+        ck.load_checkpoint(good)
