@@ -497,17 +497,17 @@ def test_stage1_from_an_init_continues_that_flow_network(tmp_path):
     assert 0 < moved_from_init <= 1.5e-3 < moved_from_fresh
 
 
-def test_stage3_init_from_a_stage1_checkpoint_says_what_it_lacks(tmp_path):
+def test_stage3_init_from_a_stage1_export_says_what_it_lacks(tmp_path):
     """It used to say 'its disp network does not fit the config'."""
     config = tiny_config(steps=1)
     train.run_stage(1, config, RAW, None, tmp_path / "a", progress=False, log=lambda m: None)
-    with pytest.raises(train.CheckpointError, match=r"stage1/last.pt: a stage-1 checkpoint, which "
-                                                    r"holds no trained disp or pose network "
-                                                    r"\(trained: flow\); stage 3 starts from a "
-                                                    r"stage-2 checkpoint"):
-        train.run_stage(3, config, RAW, None, tmp_path / "b",
-                        init=tmp_path / "a" / "stage1" / "last.pt", progress=False,
-                        log=lambda m: None)
+    export_checkpoint(tmp_path / "a" / "stage1" / "last.pt", tmp_path / "s1.pt")
+    with pytest.raises(train.CheckpointError, match=r"s1.pt: holds no disp or pose network \(an "
+                                                    r"export of a stage-1 checkpoint, trained: "
+                                                    r"flow\); stage 3 starts from a stage-2 "
+                                                    r"checkpoint"):
+        train.run_stage(3, config, RAW, None, tmp_path / "b", init=tmp_path / "s1.pt",
+                        progress=False, log=lambda m: None)
 
 
 def test_an_exported_last_pt_is_not_resumed(tmp_path):

@@ -629,11 +629,11 @@ def _stage_state(stage: int, config: TrainConfig, out: Path, init: PathLike | No
         # original); stage 3 restores all three networks but not the optimizer. Stage 1 with an
         # init continues training a flow network with a fresh optimizer (ablations).
         names = ("flow",) if stage < 3 else ("flow", "disp", "pose")
-        untrained = [n for n in names if n not in prev.get("trained", names)]
-        if untrained:
+        absent = [n for n in names if not prev["models"][n]]   # an export keeps the trained
+        if absent:
             raise CheckpointError(
-                f"{init}: a stage-{prev.get('stage')} checkpoint, which holds no trained "
-                f"{' or '.join(untrained)} network (trained: {', '.join(prev['trained'])}); "
+                f"{init}: holds no {' or '.join(absent)} network (an export of a "
+                f"stage-{prev['stage']} checkpoint, trained: {', '.join(prev['trained'])}); "
                 f"stage {stage} starts from a stage-{stage - 1} checkpoint: train stage "
                 f"{stage - 1} first or pass its best.pt as --init")
         for name in names:
