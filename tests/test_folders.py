@@ -1,0 +1,81 @@
+"""udf_lib.folders: output paths checked before work, stale temporary files, owned paths and the
+settings of a resumed run."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from udf_lib import folders
+from udf_lib.fileio import atomic_write_text
+from udf_lib.folders import FolderError
+
+
+def test_stale_temps_are_those_of_atomic_writes_only(tmp_path: Path, monkeypatch) -> None:
+    import tempfile
+
+    made = []
+    real = tempfile.mkstemp
+
+    def keep(*args, **kwargs):       # the name an interrupted atomic write would leave
+        fd, name = real(*args, **kwargs)
+        made.append(Path(name))
+        return fd, name
+
+    monkeypatch.setattr(tempfile, "mkstemp", keep)
+    atomic_write_text(tmp_path / "sub" / "log.csv", "x\n")
+    monkeypatch.undo()
+    left = made[0]
+    left.write_text("half\n")                              # as if killed before os.replace
+    for name in ("notes.tmp", ".hidden.tmp", "last.pt"):
+        (tmp_path / name).write_text("mine\n")
+    assert folders.stale_temps(tmp_path) == [left]
+    assert folders.remove_stale_temps(tmp_path) == [left]
+    assert not left.exists()
+    assert sorted(p.name for p in tmp_path.iterdir() if p.is_file()) == [".hidden.tmp", "last.pt",
+                                                                         "notes.tmp"]
+
+
+def test_claim_refuses_or_clears_only_what_is_owned(tmp_path: Path) -> None:
+    (tmp_path / "flow").mkdir()
+    (tmp_path / "flow" / "000000_10.png").write_bytes(b"x")
+    (tmp_path / "empty").mkdir()
+    (tmp_path / "notes.txt").write_text("mine\n")
+    folders.claim([tmp_path / "empty", tmp_path / "missing"], False, "udf x")  # nothing held
+    with pytest.raises(FolderError, match="flow: holds the outputs of an earlier run, which "
+                                          "udf x would mix"):
+        folders.claim([tmp_path / "flow", tmp_path / "empty"], False, "udf x")
+    folders.claim([tmp_path / "flow"], True, "udf x")
+    assert not (tmp_path / "flow").exists() and (tmp_path / "notes.txt").is_file()
+
+
+def test_output_paths(tmp_path: Path) -> None:
+    (tmp_path / "f").write_text("x")
+    assert folders.check_output_folder(tmp_path / "new" / "deeper") == tmp_path / "new" / "deeper"
+    assert folders.check_output_file(tmp_path / "r.json") == tmp_path / "r.json"
+    with pytest.raises(FolderError, match="an existing file, not a folder"):
+        folders.check_output_folder(tmp_path / "f", "--out")
+    with pytest.raises(FolderError, match=f"--out {tmp_path / 'f' / 'x'}: {tmp_path / 'f'} is a "
+                                          "file, not a folder"):
+        folders.check_output_folder(tmp_path / "f" / "x", "--out")
+    with pytest.raises(FolderError, match="an existing folder, not a file"):
+        folders.check_output_file(tmp_path, "--json")
+
+
+def test_settings_difference_names_nested_keys() -> None:
+    run = {"seed": 0, "stage1": {"lr": 1e-3, "steps": 10}, "bf16": False}
+    given = {"seed": 0, "stage1": {"lr": 2e-3, "steps": 10}, "bf16": True, "extra": 1}
+    assert folders.settings_difference(run, given) == [
+        "bf16: False -> True", "extra: '(none)' -> 1", "stage1.lr: 0.001 -> 0.002"]
+
+
+def test_check_resume_compares_config_and_data(tmp_path: Path) -> None:
+    run = tmp_path / "run"
+    (run / "stage2").mkdir(parents=True)
+    (run / "stage2" / "config.json").write_text(json.dumps({"size": [64, 32], "seed": 1}))
+    folders.write_run_record(run, tmp_path / "raw", None)
+    folders.check_resume(run, {"size": (64, 32), "seed": 1}, tmp_path / "raw", None, (2, 3))
+    with pytest.raises(FolderError, match=r"seed: 1 -> 2; data: .*raw' -> .*other'"):
+        folders.check_resume(run, {"size": (64, 32), "seed": 2}, tmp_path / "other", None, (3,))
+    folders.check_resume(tmp_path / "fresh", {"seed": 5}, tmp_path, None)   # nothing to compare
