@@ -95,14 +95,14 @@ def _cmd_train(args: argparse.Namespace) -> int:
         config = replace(config, bf16=True)
     if args.split is not None:
         config = replace(config, split=args.split)
-    if args.data is None or (args.val is None and not args.no_val):
-        from .data.samples import ensure_samples
-        ensure_samples(("raw", "kitti2015"), DATA_SAMPLES)   # the drives: rendered on first use
     data = args.data or DATA_SAMPLES / "raw"
     val = None if args.no_val else (args.val or DATA_SAMPLES / "kitti2015")
     stages = train.STAGES if args.all else (args.stage,)
     seconds = None if args.minutes is None else 60.0 * args.minutes
     _prepare_run_folder(args, config, data, val, stages)
+    if args.data is None or (args.val is None and not args.no_val):
+        from .data.samples import ensure_samples
+        ensure_samples(("raw", "kitti2015"), DATA_SAMPLES)   # the drives: rendered on first use
     try:
         if args.init is not None and not args.all:
             train.run_stage(args.stage, config, data, val, args.out, init=args.init,
