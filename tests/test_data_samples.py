@@ -1,4 +1,8 @@
-"""The shipped ``data_samples/`` are what the commands of ``data_samples/README.md`` render.
+"""``data_samples/`` is what the commands of ``data_samples/README.md`` render.
+
+The evaluation set ``kitti2015/`` ships; ``raw/`` and ``odometry/`` are rendered on first use
+and verified against ``data_samples/manifest.json`` (:mod:`udf_lib.data.samples`; the module
+fixture below renders them where they are missing).
 
 A few files of each part are re-rendered into ``tmp_path`` through ``udf_lib.cli.main`` with the
 README's arguments (plus ``--only``) and compared with the shipped ones, with tolerances that
@@ -18,6 +22,7 @@ lands on the other side of a quantisation step then moves a PNG value by one ste
 """
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import cv2
@@ -25,8 +30,15 @@ import numpy as np
 import pytest
 
 from udf_lib.cli import main
+from udf_lib.data import samples as data_samples
 
 SAMPLES = Path(__file__).resolve().parents[1] / "data_samples"
+
+
+@pytest.fixture(scope="module", autouse=True)
+def rendered_parts():
+    """The parts not in the repository, rendered (and verified) on first use."""
+    data_samples.ensure_samples(root=SAMPLES, progress=False)
 DRIVE = "raw/2011_09_26/2011_09_26_drive_{:04d}_sync"
 #: the eight training drives: drive d is rendered from seed 0 (d = 1) or d + 1, 25 frames each
 RAW_SEEDS = {1: 0, 2: 3, 3: 4, 4: 5, 5: 6, 6: 7, 7: 8, 8: 9}
@@ -95,11 +107,16 @@ def test_comparison_can_fail(tmp_path):
         _same(tmp_path / "a.png", tmp_path / "c.png")
 
 
+def _tracked(folder: Path) -> list[Path]:
+    """The files of ``folder`` that are part of the repository (not rendered on first use)."""
+    rendered = {SAMPLES / part for part in data_samples.PARTS if part not in data_samples.SHIPPED}
+    return [p for p in folder.rglob("*") if p.is_file()
+            and not any(r in p.parents for r in rendered)]
+
+
 def test_sizes_and_counts():
-    files = [p for p in SAMPLES.rglob("*") if p.is_file()]
-    world = [p for p in files if "checkpoints" not in p.relative_to(SAMPLES).parts]
-    assert sum(p.stat().st_size for p in world) <= 40 * 2 ** 20
-    # the trained checkpoints have their own budget (issue "Results": 20 MB at most)
+    # the repository holds at most 60 MB of data and checkpoints together; checkpoints 20 MB
+    assert sum(p.stat().st_size for p in _tracked(SAMPLES)) <= 60 * 10 ** 6
     shipped = sorted((SAMPLES / "checkpoints").glob("*.pt"))
     assert [p.name for p in shipped] == ["stage1.pt", "stage2.pt", "stage3.pt", "stereo_only.pt"]
     assert sum(p.stat().st_size for p in shipped) <= 20 * 10 ** 6
@@ -113,6 +130,15 @@ def test_sizes_and_counts():
         assert len(list((SAMPLES / "odometry/sequences/00" / cam).glob("*.png"))) == 900
     for folder in ("disp_occ_0", "disp_noc_0", "flow_occ", "flow_noc", "obj_map", "depth"):
         assert len(list((SAMPLES / "kitti2015" / folder).iterdir())) == 20, folder
+
+
+def test_every_part_matches_the_manifest():
+    """The manifest lists exactly the files of every part, and each file's statistics match."""
+    manifest = json.loads((SAMPLES / data_samples.MANIFEST).read_text())
+    assert sorted(manifest) == sorted(data_samples.PARTS)
+    for part in data_samples.PARTS:
+        data_samples.verify_part(SAMPLES / part, manifest[part], part)
+    assert data_samples.RAW_SEEDS == RAW_SEEDS
 
 
 @pytest.mark.parametrize("drive,frames", [(1, (0, 24)), (8, (13,))])

@@ -17,8 +17,7 @@ SIZE = (416, 128)
 
 #: the camera model off: the photometric tests below check geometry, texture and light, which
 #: sensor noise and the stereo cameras' gain difference would blur (tested on their own below)
-NO_SENSOR = dict(noise_read=0.0, noise_shot=0.0, stereo_gain=0.0, stereo_white_balance=0.0,
-                 vignetting=0.0, blur_sigma=0.0)
+NO_SENSOR = syn.IDEAL_CAMERA
 
 
 @pytest.fixture(scope="module")

@@ -20,14 +20,17 @@ and ``1e-9`` for text); a different world or frame misses by tens.
 from __future__ import annotations
 
 import json
+import multiprocessing as mp
 import os
 import shutil
 import tempfile
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Callable, Iterable
 
 import cv2
 import numpy as np
+from tqdm.auto import tqdm
 
 from . import layouts
 
@@ -45,17 +48,48 @@ SHIPPED = ("kitti2015",)
 MANIFEST = "manifest.json"
 
 
-def render_part(part: str, out: Path, progress: bool = True) -> None:
-    """Render one part of ``data_samples/`` into ``out`` (the README's commands)."""
+def _tasks(part: str, chunk: int = 30) -> list[tuple[str, dict, int]]:
+    """The render calls of a part as ``(layout writer, arguments, frames)`` of at most ``chunk``
+    frames each (the README's commands, split with ``only``)."""
+    def split(count: int, chunk: int = chunk, **kw) -> list[tuple[str, dict, int]]:
+        return [(writer, {**kw, "count": count, "only": list(range(i, min(i + chunk, count)))},
+                 min(chunk, count - i)) for i in range(0, count, chunk)]
     if part == "raw":
-        for drive, seed in RAW_SEEDS.items():
-            layouts.write_raw(out, seed=seed, count=25, size=SIZE, drive=drive, progress=progress)
-    elif part == "kitti2015":
-        layouts.write_kitti2015(out, seed=1, count=20, size=SIZE, progress=progress)
-    elif part == "odometry":
-        layouts.write_odometry(out, seed=2, count=900, size=SIZE, progress=progress)
-    else:
-        raise ValueError(f"unknown data_samples part {part!r}; parts: {', '.join(PARTS)}")
+        writer = "write_raw"
+        return [t for drive, seed in RAW_SEEDS.items() for t in split(25, seed=seed,
+                                                                       drive=drive)]
+    if part == "kitti2015":
+        writer = "write_kitti2015"
+        return split(20, seed=1, chunk=10)
+    if part == "odometry":
+        writer = "write_odometry"
+        return split(900, seed=2)
+    raise ValueError(f"unknown data_samples part {part!r}; parts: {', '.join(PARTS)}")
+
+
+def _run(writer: str, out: str, kwargs: dict) -> None:
+    getattr(layouts, writer)(out, size=SIZE, progress=False, **kwargs)
+
+
+def render_part(part: str, out: Path, progress: bool = True, workers: int | None = None) -> None:
+    """Render one part of ``data_samples/`` into ``out`` (the README's commands), in chunks of
+    frames spread over ``workers`` processes (default: one per core; they are started with
+    ``spawn``, so a script that calls this needs the ``if __name__ == "__main__":`` guard)."""
+    tasks = _tasks(part)
+    workers = max(1, min(workers or os.cpu_count() or 1, len(tasks)))
+    bar = tqdm(total=sum(n for *_, n in tasks), desc=f"data_samples/{part}", unit="frame",
+               disable=not progress, dynamic_ncols=True)
+    with bar:
+        if workers == 1:
+            for writer, kwargs, n in tasks:
+                _run(writer, str(out), kwargs)
+                bar.update(n)
+            return
+        with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as pool:
+            jobs = {pool.submit(_run, writer, str(out), kwargs): n for writer, kwargs, n in tasks}
+            for job in as_completed(jobs):
+                job.result()
+                bar.update(jobs[job])
 
 
 def _numbers(path: Path) -> np.ndarray:
@@ -128,12 +162,14 @@ def verify_part(folder: Path, expected: dict[str, dict], part: str) -> None:
 
 
 def ensure_samples(parts: Iterable[str] = PARTS, root: Path = SAMPLES_ROOT,
-                   progress: bool = True, log: Callable[[str], None] = print) -> Path:
+                   progress: bool = True, log: Callable[[str], None] = print,
+                   workers: int | None = None) -> Path:
     """Make sure the ``parts`` of ``root`` exist: a missing one is rendered into a temporary
     folder, verified against the manifest and renamed into place. Returns ``root``.
 
     A part that exists is trusted (``udf samples --verify`` checks it). Without a manifest
-    (a folder made by hand), the parts must exist already.
+    (a folder made by hand), the parts must exist already. ``workers``: render processes
+    (default one per core).
     """
     root = Path(root)
     manifest_path = root / MANIFEST
@@ -152,7 +188,7 @@ def ensure_samples(parts: Iterable[str] = PARTS, root: Path = SAMPLES_ROOT,
         tmp = Path(tempfile.mkdtemp(dir=root, prefix=f".{part}.", suffix=".tmp"))
         os.chmod(tmp, 0o755)              # mkdtemp makes it private; data is world-readable
         try:
-            render_part(part, tmp, progress=progress)
+            render_part(part, tmp, progress=progress, workers=workers)
             verify_part(tmp, expected, part)
             os.replace(tmp, root / part)
         finally:

@@ -24,12 +24,17 @@ import numpy as np
 
 from .config import WorldConfig
 
-__all__ = ["KITTI_FULL_SIZE", "KITTI_FX", "KITTI_CX", "KITTI_CY", "kitti_intrinsics",
-           "check_size", "Sensor", "draw_sensor", "develop"]
+__all__ = ["KITTI_FULL_SIZE", "KITTI_FX", "KITTI_CX", "KITTI_CY", "IDEAL_CAMERA",
+           "kitti_intrinsics", "check_size", "Sensor", "draw_sensor", "develop"]
 
 #: KITTI's rectified intrinsics at the full 1242 x 375 resolution (most raw drives).
 KITTI_FULL_SIZE = (1242, 375)
 KITTI_FX, KITTI_CX, KITTI_CY = 721.5377, 609.5593, 172.854
+#: :class:`WorldConfig` overrides for a noise-free, perfectly matched pair of cameras (no
+#: vignetting or blur): the exact photometric identities of the course hold pixel for pixel
+#: (``make_world(seed, **IDEAL_CAMERA)``); the default camera is KITTI-like.
+IDEAL_CAMERA = dict(noise_read=0.0, noise_shot=0.0, stereo_gain=0.0, stereo_white_balance=0.0,
+                    vignetting=0.0, blur_sigma=0.0)
 
 
 def check_size(size: tuple[int, int]) -> tuple[int, int]:

@@ -56,7 +56,7 @@ class WorldConfig:
 
     Materials and light:
         texture_contrast: scale of every stochastic texture amplitude (0 = flat colours; the
-            default 1.3 matches real KITTI frames' gradient and detail statistics).
+            default 1.4 matches real KITTI frames' gradient and detail statistics).
         sun_elevation, sun_azimuth: range of the sun direction of a drive (azimuth relative to
             the drive's start heading).
         ambient: range of the sky's ambient light, relative to the sun's 1.
@@ -99,7 +99,7 @@ class WorldConfig:
     traffic_spacing: float = 40.0
     lead_cars: tuple[int, int] = (0, 2)
     parked_density: tuple[float, float] = (0.55, 0.2)
-    texture_contrast: float = 1.3
+    texture_contrast: float = 1.4
     sun_elevation: tuple[float, float] = (15.0, 45.0)
     sun_azimuth: tuple[float, float] = (0.0, 360.0)
     ambient: tuple[float, float] = (0.12, 0.35)

@@ -100,7 +100,8 @@ class Prims:
     half: np.ndarray      # (N, 3) half sizes (boxes) / radius in [:, 0] (spheres)
     mat: np.ndarray       # material
     colour: np.ndarray    # (N, 3) base colour (display values)
-    param: np.ndarray     # (N, 4) material parameters (window grid of buildings, ...)
+    param: np.ndarray     # (N, 4) material parameters (buildings: window cell width, style,
+    #                       facade kind, texture offset; car bodies: plate seed)
     gid: np.ndarray       # unique id of the primitive in the world (>= 2)
     obj: np.ndarray       # moving-object index k (0 = static)
 

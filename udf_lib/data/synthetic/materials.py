@@ -109,7 +109,7 @@ def _glass(la: np.ndarray, lb: np.ndarray, rho: np.ndarray, seed: int, tc: float
     return np.stack([refl * 0.8, refl * 0.9, refl * 1.05])
 
 
-def _facade(la, lb, top, col, kind, tone_seed, rho, seed, tc):
+def _facade(la, lb, col, kind, rho, seed, tc):
     """Wall colour of brick (0), plaster (1) or concrete (2) facades."""
     stain = fbm(la, lb, rho, 3.0, 3, seed + 10)
     streak = fbm(la, lb, rho, 0.5, 2, seed + 11, stretch=6.0)
@@ -139,7 +139,7 @@ def _building(la, lb, face, half, col, param, gid, rho, seed, tc):
     fa, fl = la / wc, (lb - 3.4) / 3.0
     cell_a, cell_f = np.floor(fa), np.floor(fl)
     fa, ff = fa - cell_a, fl - cell_f
-    wall = _facade(la, lb, top, col, kind, param[:, 3], rho, seed, tc)
+    wall = _facade(la + param[:, 3], lb, col, kind, rho, seed, tc)   # own patch of texture
     upper = (lb > 3.4) & (lb < top - 1.0)
     window = (fa > 0.22) & (fa < 0.78) & (ff > 0.25) & (ff < 0.8) & upper
     fw = 0.07 / (wc * 1.0)                                   # frame width in cell units

@@ -18,7 +18,7 @@ from .layout import BOX, SPHERE, Prims
 if TYPE_CHECKING:
     from .world import World
 
-__all__ = ["Rays", "camera_directions", "trace", "shadowed", "GROUND", "BACKDROP"]
+__all__ = ["Rays", "camera_directions", "scatter_order", "trace", "shadowed", "GROUND", "BACKDROP"]
 
 NEAR = 0.05                    # metres: a hit must be this far along the ray
 BACKDROP, GROUND = -2, -1      # primitive index of the backdrop and the ground in hit buffers
@@ -33,8 +33,10 @@ class Rays:
     """Rays from one camera centre: world directions (float32) and their pixel coordinates.
 
     Grid rays go through the ``H x W`` pixel centres (arrays of shape ``(H, W)``), so a pixel box
-    is a pair of slices. Scattered rays are 1-D, sorted by ``v`` so that a band of rows is a
-    slice. The ray parameter ``t`` of a hit is its depth (directions have camera z = 1).
+    is a pair of slices. Scattered rays are 1-D, in the order of their pixel cells
+    (:func:`scatter_order`), with ``cells[k]`` the index of the first ray of cell ``k`` (rows of
+    ``W + 2`` cells, ``size = (W, H)``): a box's rays of one row are one contiguous range. The
+    ray parameter ``t`` of a hit is its depth (directions have camera z = 1).
     """
     dx: np.ndarray
     dy: np.ndarray
@@ -42,20 +44,39 @@ class Rays:
     u: np.ndarray
     v: np.ndarray
     grid: bool
+    size: tuple[int, int] = (0, 0)
     iy: np.ndarray = field(init=False)
     d2: np.ndarray = field(init=False)
+    cells: np.ndarray = field(init=False)
 
     def __post_init__(self) -> None:
         with np.errstate(divide="ignore"):
             self.iy = (1.0 / self.dy).astype(np.float32)
         self.d2 = self.dx * self.dx + self.dy * self.dy + self.dz * self.dz
+        if not self.grid:
+            w, h = self.size
+            key = _cell_key(self.u, self.v, self.size)
+            if key.size and np.any(key[1:] < key[:-1]):
+                raise ValueError("scattered rays must come in scatter_order")
+            self.cells = np.searchsorted(key, np.arange((h + 2) * (w + 2) + 1))
 
     @staticmethod
     def from_camera(d_cam: np.ndarray, R: np.ndarray, u: np.ndarray, v: np.ndarray,
-                    grid: bool) -> "Rays":
-        """``d_cam``: ``(..., 3)`` camera-frame directions with z = 1 (ray parameter = depth)."""
+                    grid: bool, size: tuple[int, int] = (0, 0)) -> "Rays":
+        """``d_cam``: ``(..., 3)`` camera-frame directions with z = 1 (ray parameter = depth);
+        scattered rays (``grid=False``) in :func:`scatter_order`, with the image ``size``."""
         d = (d_cam @ R.T).astype(np.float32)
-        return Rays(d[..., 0], d[..., 1], d[..., 2], u, v, grid)
+        return Rays(d[..., 0], d[..., 1], d[..., 2], u, v, grid, size)
+
+    def rows(self, rows: slice) -> "Rays":
+        """The grid rays of a block of rows."""
+        return Rays(self.dx[rows], self.dy[rows], self.dz[rows], self.u[rows], self.v[rows],
+                    True, self.size)
+
+    def take(self, idx: np.ndarray) -> "Rays":
+        """The scattered rays ``idx`` (increasing), still in scatter order."""
+        return Rays(self.dx[idx], self.dy[idx], self.dz[idx], self.u[idx], self.v[idx], False,
+                    self.size)
 
     def select(self, u0: float, u1: float, v0: float, v1: float):
         """Index of the rays whose pixel lies in ``[u0, u1] x [v0, v1]`` (conservative)."""
@@ -64,13 +85,46 @@ class Rays:
             r0, r1 = max(int(np.floor(v0)), 0), min(int(np.ceil(v1)) + 1, rows)
             c0, c1 = max(int(np.floor(u0)), 0), min(int(np.ceil(u1)) + 1, cols)
             return (slice(r0, r1), slice(c0, c1)) if r0 < r1 and c0 < c1 else None
-        i0, i1 = np.searchsorted(self.v, [v0, v1], side="left")[0], \
-            np.searchsorted(self.v, v1, side="right")
-        if i0 >= i1:
-            return None
-        band = self.u[i0:i1]
-        idx = i0 + np.flatnonzero((band >= u0) & (band <= u1))
-        return idx if idx.size else None
+        ray, _ = _scattered_pairs(self, np.array([[u0, u1, v0, v1]]), np.array([0]))
+        return ray if ray.size else None
+
+
+def _cell_key(u: np.ndarray, v: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """Pixel cell of scattered rays: rows and columns shifted by one (sub-pixel offsets reach
+    -1/2), ``row * (W + 2) + column``."""
+    w, h = size
+    col = np.clip(np.floor(u).astype(np.int64) + 1, 0, w + 1)
+    row = np.clip(np.floor(v).astype(np.int64) + 1, 0, h + 1)
+    return row * (w + 2) + col
+
+
+def scatter_order(u: np.ndarray, v: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """The order in which scattered rays at pixel coordinates ``(u, v)`` enter :class:`Rays`."""
+    return np.argsort(_cell_key(u, v, size), kind="stable")
+
+
+def _scattered_pairs(rays: Rays, boxes: np.ndarray, ids: np.ndarray
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """Every ``(ray, primitive)`` pair of scattered rays inside the boxes of ``ids``: the cell
+    ranges of each box row, then the exact bounds."""
+    w, h = rays.size
+    cols = w + 2
+    b = boxes[ids]
+    r0 = np.clip(np.floor(b[:, 2]).astype(np.int64) + 1, 0, h + 1)
+    r1 = np.clip(np.floor(b[:, 3]).astype(np.int64) + 1, 0, h + 1)
+    c0 = np.clip(np.floor(b[:, 0]).astype(np.int64) + 1, 0, w + 1)
+    c1 = np.clip(np.floor(b[:, 1]).astype(np.int64) + 1, 0, w + 1)
+    nrow = np.maximum(r1 - r0 + 1, 0)
+    seg = np.repeat(np.arange(len(ids)), nrow)                     # (box, row) segments
+    row = r0[seg] + np.arange(seg.size) - np.repeat(np.cumsum(nrow) - nrow, nrow)
+    start = rays.cells[row * cols + c0[seg]]
+    count = rays.cells[row * cols + c1[seg] + 1] - start
+    rep = np.repeat(seg, count)
+    ray = np.repeat(start, count) + np.arange(int(count.sum())) \
+        - np.repeat(np.cumsum(count) - count, count)
+    u, v = rays.u[ray], rays.v[ray]
+    keep = (u >= b[rep, 0]) & (u <= b[rep, 1]) & (v >= b[rep, 2]) & (v <= b[rep, 3])
+    return ray[keep], ids[rep[keep]]
 
 
 def camera_directions(K: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -125,28 +179,25 @@ _MAX_PAIRS = 200_000   # (ray, primitive) pairs tested at once: bounds the memor
 _BIG = 500            # a primitive with more rays than this is tested on its own
 
 
-def _counts(rays: Rays, boxes: np.ndarray, ids: np.ndarray):
-    """Rays per screen box of primitives ``ids`` (scattered rays: in its band of rows), and
-    where they start: ``(n, first, box width, row length, boxes)``."""
+def _grid_counts(rays: Rays, boxes: np.ndarray, ids: np.ndarray):
+    """Grid rays per screen box of primitives ``ids``, and where they start:
+    ``(n, first, box width, row length)``."""
     b = boxes[ids]
-    if rays.grid:
-        rows, cols = rays.u.shape
-        r0 = np.clip(np.floor(b[:, 2]), 0, rows).astype(np.int64)
-        r1 = np.clip(np.ceil(b[:, 3]) + 1, 0, rows).astype(np.int64)
-        c0 = np.clip(np.floor(b[:, 0]), 0, cols).astype(np.int64)
-        c1 = np.clip(np.ceil(b[:, 1]) + 1, 0, cols).astype(np.int64)
-        bw = np.maximum(c1 - c0, 0)
-        return np.maximum(r1 - r0, 0) * bw, r0 * cols + c0, bw, cols, b
-    i0 = np.searchsorted(rays.v, b[:, 2], side="left")
-    i1 = np.searchsorted(rays.v, b[:, 3], side="right")
-    n = np.maximum(i1 - i0, 0)
-    return n, i0, np.maximum(n, 1), 0, b
+    rows, cols = rays.u.shape
+    r0 = np.clip(np.floor(b[:, 2]), 0, rows).astype(np.int64)
+    r1 = np.clip(np.ceil(b[:, 3]) + 1, 0, rows).astype(np.int64)
+    c0 = np.clip(np.floor(b[:, 0]), 0, cols).astype(np.int64)
+    c1 = np.clip(np.ceil(b[:, 1]) + 1, 0, cols).astype(np.int64)
+    bw = np.maximum(c1 - c0, 0)
+    return np.maximum(r1 - r0, 0) * bw, r0 * cols + c0, bw, cols
 
 
 def _split(rays: Rays, boxes: np.ndarray, ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``ids`` split into primitives with many rays (tested one by one) and with few (tested
     together in batches of pairs, which saves the per-primitive overhead)."""
-    n = _counts(rays, boxes, ids)[0]
+    if not rays.grid:                        # scattered rays: always in batches
+        return ids[:0], ids
+    n = _grid_counts(rays, boxes, ids)[0]
     return ids[n > _BIG], ids[(n > 0) & (n <= _BIG)]
 
 
@@ -154,7 +205,13 @@ def _pairs(rays: Rays, boxes: np.ndarray, ids: np.ndarray):
     """Batches of ``(ray, primitive)`` pairs: ``(ray, prim)`` int64 arrays of flat ray indices
     and primitive indices, every ray whose pixel lies in the screen box of primitive ``ids``
     (the same rays as :meth:`Rays.select`), at most about ``_MAX_PAIRS`` a batch."""
-    n, first, bw, cols, b = _counts(rays, boxes, ids)
+    if not rays.grid:
+        for start in range(0, len(ids), 64):
+            ray, prim = _scattered_pairs(rays, boxes, ids[start:start + 64])
+            if ray.size:
+                yield ray, prim
+        return
+    n, first, bw, cols = _grid_counts(rays, boxes, ids)
     end = np.cumsum(n)
     start = 0
     while start < len(ids):
@@ -166,13 +223,7 @@ def _pairs(rays: Rays, boxes: np.ndarray, ids: np.ndarray):
         if total:
             rep = np.repeat(np.arange(start, stop), cnt)
             off = np.arange(total) - np.repeat(np.cumsum(cnt) - cnt, cnt)
-            ray = first[rep] + off // bw[rep] * cols + off % bw[rep] if rays.grid \
-                else first[rep] + off
-            if not rays.grid:                # the band of rows, then the columns
-                u = rays.u[ray]
-                keep = (u >= b[rep, 0]) & (u <= b[rep, 1])
-                ray, rep = ray[keep], rep[keep]
-            yield ray, ids[rep]
+            yield first[rep] + off // bw[rep] * cols + off % bw[rep], ids[rep]
         start = stop
 
 
@@ -259,11 +310,9 @@ def trace(world: "World", prims: Prims, origin: np.ndarray, R: np.ndarray, K: np
         if not hit.any():
             continue
         ray, prim, tn = ray[hit], prim[hit], tn[hit]
-        order = np.lexsort((tn, ray))                        # per ray, the nearest hit first
-        ray, prim, tn = ray[order], prim[order], tn[order]
-        first = np.ones(ray.size, bool)
-        first[1:] = ray[1:] != ray[:-1]
-        tf_[ray[first]], if_[ray[first]] = tn[first], prim[first]
+        np.minimum.at(tf_, ray, tn)                          # per ray, the nearest hit
+        won = tn == tf_[ray]                                 # (a tie: the later primitive)
+        if_[ray[won]] = prim[won]
     return t, idx
 
 

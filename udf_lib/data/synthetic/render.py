@@ -31,7 +31,7 @@ from .camera import check_size, develop, kitti_intrinsics
 from .layout import CROWN, SPHERE, Prims, rigid
 from .light import irradiance, to_linear
 from .materials import backdrop_colour, box_albedo, crown_albedo, ground_albedo
-from .raycast import BACKDROP, GROUND, Rays, camera_directions, shadowed, trace
+from .raycast import BACKDROP, GROUND, Rays, camera_directions, scatter_order, shadowed, trace
 from .texture import footprint
 from .world import World
 
@@ -41,6 +41,9 @@ _AA_THRESHOLD = 0.3   # display-colour step between neighbours that triggers sup
 _AA_OFFSETS = np.array([[-1 / 3, -1 / 6], [1 / 3, 1 / 6]])   # + the centre: 3 samples a pixel
 _GID_BACKDROP, _GID_GROUND = 0, 1
 _F = np.float32
+#: hits shaded at once: numpy's temporaries of a block stay in the CPU cache (measured 3-4x
+#: faster value noise at 16k points than at 53k on this 2-core machine)
+_CHUNK = 16384
 
 
 def _shade(world: World, prims: Prims, origin: np.ndarray, rays: Rays, K: np.ndarray,
@@ -140,8 +143,14 @@ def _render_view(world: World, prims: Prims, pose: np.ndarray, K: np.ndarray,
     v, u = np.mgrid[0:h, 0:w].astype(np.float64)
     rays = Rays.from_camera(camera_directions(K, u, v), R, u, v, grid=True)
     t, idx = trace(world, prims, origin, R, K, size, rays)
-    radiance, lit = _shade(world, prims, origin, rays, K, t, idx, lambda need: ~shadowed(
-        world, prims, origin, rays, t, idx, need))
+    radiance, lit = np.empty((3, h, w), _F), np.empty((h, w), bool)
+    step = max(1, _CHUNK // w)
+    for r0 in range(0, h, step):           # blocks of rows: the temporaries stay in the cache
+        rows = slice(r0, r0 + step)
+        block, tb, ib = rays.rows(rows), t[rows], idx[rows]
+        radiance[:, rows], lit[rows] = _shade(world, prims, origin, block, K, tb, ib,
+                                              lambda need: ~shadowed(world, prims, origin,
+                                                                     block, tb, ib, need))
     tone = np.sqrt(np.minimum(radiance, 1.0))                      # about display values
     geometric, colour = np.zeros((h, w), bool), np.zeros((h, w), bool)
     for a, b in (((slice(None), slice(1, None)), (slice(None), slice(None, -1))),
@@ -157,21 +166,22 @@ def _render_view(world: World, prims: Prims, pose: np.ndarray, K: np.ndarray,
         n_sub = len(_AA_OFFSETS)
         su = (xs[:, None] + _AA_OFFSETS[:, 0]).ravel()
         sv = (ys[:, None] + _AA_OFFSETS[:, 1]).ravel()
-        order = np.argsort(sv, kind="stable")
+        order = scatter_order(su, sv, size)
         sub = Rays.from_camera(camera_directions(K, su[order], sv[order]), R, su[order],
-                               sv[order], grid=False)
+                               sv[order], grid=False, size=size)
         st, sidx = trace(world, prims, origin, R, K, size, sub)
         # Sub-samples on their pixel centre's primitive take the centre's radiance (texture is
         # pre-filtered), except in pixels of a colour step; the others are shaded.
         other = sidx != np.repeat(idx[ys, xs], n_sub)[order]
         shade = np.flatnonzero(other | np.repeat(colour[ys, xs], n_sub)[order])
         scol = np.repeat(radiance[:, ys, xs], n_sub, axis=1)[:, order]
-        part = Rays(sub.dx[shade], sub.dy[shade], sub.dz[shade], sub.u[shade], sub.v[shade],
-                    grid=False)
-        parent_lit = np.repeat(lit[ys, xs], n_sub)[order][shade]
-        po, pt, pidx = other[shade], st[shade], sidx[shade]
-        scol[:, shade] = _shade(world, prims, origin, part, K, pt, pidx, lambda need: np.where(
-            po, ~shadowed(world, prims, origin, part, pt, pidx, need & po), parent_lit))[0]
+        parent_lit = np.repeat(lit[ys, xs], n_sub)[order]
+        for c0 in range(0, shade.size, _CHUNK):
+            sel = shade[c0:c0 + _CHUNK]
+            part, po, pt, pidx, plit = sub.take(sel), other[sel], st[sel], sidx[sel], \
+                parent_lit[sel]
+            scol[:, sel] = _shade(world, prims, origin, part, K, pt, pidx, lambda need: np.where(
+                po, ~shadowed(world, prims, origin, part, pt, pidx, need & po), plit))[0]
         back = np.empty_like(scol)
         back[:, order] = scol
         radiance[:, ys, xs] = (radiance[:, ys, xs] + back.reshape(3, -1, n_sub).sum(-1)) \
@@ -188,9 +198,9 @@ def _visible(world: World, prims: Prims, pose: np.ndarray, K: np.ndarray, size: 
     z = points[:, 2]
     u = K[0, 0] * points[:, 0] / z + K[0, 2]
     v = K[1, 1] * points[:, 1] / z + K[1, 2]
-    order = np.argsort(v, kind="stable")
+    order = scatter_order(u, v, size)
     d_cam = points[order] / z[order, None]  # z = 1: the ray parameter of the point is its depth
-    rays = Rays.from_camera(d_cam, pose[:3, :3], u[order], v[order], grid=False)
+    rays = Rays.from_camera(d_cam, pose[:3, :3], u[order], v[order], grid=False, size=size)
     t, idx = trace(world, prims, pose[:3, 3], pose[:3, :3], K, size, rays)
     seen = np.empty(len(points), bool)
     seen[order] = (_gid_of(prims, idx) == gid[order]) & (t >= z[order] * (1 - 1e-3))

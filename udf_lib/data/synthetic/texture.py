@@ -26,6 +26,11 @@ _F = np.float32
 _TABLE = np.random.default_rng(20190127).random(_TABLE_SIZE * _TABLE_SIZE).astype(np.float32)
 #: the table with its first row and column repeated after the last: neighbours without wrapping
 _WRAPPED = np.pad(_TABLE.reshape(_TABLE_SIZE, _TABLE_SIZE), ((0, 1), (0, 1)), mode="wrap").ravel()
+#: per cell (row-major in the wrapped table) its corners (v00, v10, v01, v11), contiguous,
+#: viewed as one 16-byte value so that a single ``np.take`` gathers all four
+_QUADS16 = np.stack([_WRAPPED[:-_TABLE_SIZE - 2], _WRAPPED[1:-_TABLE_SIZE - 1],
+                     _WRAPPED[_TABLE_SIZE + 1:-1], _WRAPPED[_TABLE_SIZE + 2:]],
+                    axis=1).copy().view(np.complex128).ravel()   # 16 bytes a cell: fast take
 
 
 def hash01(seed: int, *cells: np.ndarray) -> np.ndarray:
@@ -43,15 +48,17 @@ def hash01(seed: int, *cells: np.ndarray) -> np.ndarray:
 def value_noise(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Smooth value noise in [0, 1] with unit cell size: the fixed table interpolated with a
     smoothstep at ``(a, b)`` (the table repeats every 256 units)."""
+    shape = np.broadcast(a, b).shape
+    a = np.broadcast_to(np.asarray(a, np.float32), shape).ravel()
+    b = np.broadcast_to(np.asarray(b, np.float32), shape).ravel()
     fa, fb = np.floor(a), np.floor(b)
     i = (fb.astype(np.int32) & (_TABLE_SIZE - 1)) * (_TABLE_SIZE + 1) \
         + (fa.astype(np.int32) & (_TABLE_SIZE - 1))
-    ta, tb = np.asarray(a - fa, np.float32), np.asarray(b - fb, np.float32)
+    ta, tb = a - fa, b - fb
     ta, tb = ta * ta * (3 - 2 * ta), tb * tb * (3 - 2 * tb)
-    v00, v10 = _WRAPPED[i], _WRAPPED[i + 1]
-    v01, v11 = _WRAPPED[i + _TABLE_SIZE + 1], _WRAPPED[i + _TABLE_SIZE + 2]
-    top = v00 + (v10 - v00) * ta
-    return top + (v01 + (v11 - v01) * ta - top) * tb
+    q = np.take(_QUADS16, i).view(np.float32).reshape(-1, 4)  # a cell's corners: one gather
+    top = q[:, 0] + (q[:, 1] - q[:, 0]) * ta
+    return (top + (q[:, 2] + (q[:, 3] - q[:, 2]) * ta - top) * tb).reshape(shape)
 
 
 def _fade(wavelength: float, rho: np.ndarray) -> np.ndarray:
