@@ -253,3 +253,15 @@ def test_train_never_mixes_two_runs_in_one_folder(tmp_path, capsys):
     assert torch.load(run / "stage1" / "last.pt", weights_only=True)["step"] == 2
     assert main(train + ["--data", str(other), "--overwrite", "--max-steps", "1"]) == 0
     assert json.loads((run / "run.json").read_text())["data"] == str(other.resolve())
+
+
+def test_export_does_not_replace_its_own_source(tmp_path, capsys):
+    run = tmp_path / "run" / "stage1"
+    run.mkdir(parents=True)
+    stage1 = Path(__file__).resolve().parents[1] / "data_samples" / "checkpoints" / "stage1.pt"
+    (run / "last.pt").write_bytes(stage1.read_bytes())
+    before = (run / "last.pt").read_bytes()
+    assert main(["export", str(tmp_path / "run"), str(run / "last.pt")]) == 2
+    assert "last.pt: the checkpoint itself; the export would replace it" in \
+        one_error_line(capsys, "export")
+    assert (run / "last.pt").read_bytes() == before

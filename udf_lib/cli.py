@@ -606,10 +606,15 @@ def _add_evaluate(sub: argparse._SubParsersAction) -> None:
 def _cmd_export(args: argparse.Namespace) -> int:
     import torch
 
-    from .checkpoints import export_checkpoint
-    from .folders import check_output_file
+    from .checkpoints import export_checkpoint, find_checkpoint
+    from .folders import FolderError, check_output_file
 
     check_output_file(args.out, "OUT")
+    source = find_checkpoint(args.checkpoint)
+    if Path(args.out).resolve() == source.resolve():
+        raise FolderError(f"OUT {args.out}: the checkpoint itself; the export would replace it "
+                          f"and drop its optimizer and RNG state (no --resume from it any more): "
+                          f"choose another file")
     dtype = torch.float32 if args.fp32 else torch.float16
     out = export_checkpoint(args.checkpoint, args.out, dtype=dtype)
     size = Path(args.out).stat().st_size
