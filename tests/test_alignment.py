@@ -11,7 +11,7 @@ import torch
 
 from udf_lib.alignment import refine_pose, rigid_align
 from udf_lib.geometry import (backproject, invert_pose, pixel_grid, pose_vec_to_mat, project,
-                              transform_points)
+                              rigid_flow, transform_points)
 from udf_lib.warp import backward_warp
 
 HAVE_RENDERER = importlib.util.find_spec("udf_lib.data.synthetic") is not None
@@ -307,6 +307,16 @@ def test_refine_pose_on_planes_and_moving_block():
 # ------------------------------------------------------------------ rendered samples
 
 
+def _moved_by_itself(sample) -> np.ndarray:
+    """Pixels of moving cars that moved by themselves in this pair: their flow differs from the
+    rigid flow of the static scene by more than 1 px (a car standing in a queue, or driving
+    ahead at the camera's speed, is a moving object of obj_map but moves like the scene here)."""
+    depth = torch.from_numpy(sample.depth1)[None, None].double()
+    rig = rigid_flow(depth, torch.from_numpy(sample.T12)[None], torch.from_numpy(sample.K)[None])
+    diff = np.linalg.norm(rig[0].permute(1, 2, 0).numpy() - sample.flow, axis=-1)
+    return (sample.obj_map > 0) & (diff > 1.0)
+
+
 @functools.lru_cache(maxsize=1)
 def rendered_batch(size: tuple[int, int] = (416, 128)):
     """Ground truth of two rendered frames of the synthetic world with moving cars, as a float64
@@ -317,7 +327,7 @@ def rendered_batch(size: tuple[int, int] = (416, 128)):
     samples = []
     for frame in CANDIDATE_FRAMES:
         sample = render_sample(world, frame, size=size)
-        if (sample.obj_map > 0).mean() >= MIN_OBJECT_FRACTION:
+        if _moved_by_itself(sample).mean() >= MIN_OBJECT_FRACTION:
             samples.append(sample)
         if len(samples) == 2:
             break
@@ -330,7 +340,7 @@ def rendered_batch(size: tuple[int, int] = (416, 128)):
     return dict(depth1=stack(lambda s: s.depth1[None]), depth2=stack(lambda s: s.depth2[None]),
                 flow=stack(lambda s: s.flow.transpose(2, 0, 1)),
                 visible=stack(lambda s: s.flow_noc_valid[None].astype(np.float64)),
-                obj=stack(lambda s: (s.obj_map[None] > 0).astype(np.float64)),
+                obj=stack(lambda s: _moved_by_itself(s)[None].astype(np.float64)),
                 K=stack(lambda s: s.K), T12=stack(lambda s: s.T12))
 
 

@@ -116,8 +116,9 @@ def _item(s):
 
 @pytest.fixture(scope="module")
 def world_sample():
-    # 160 x 64 (divisible by 8 for the 4 loss scales), a frame with a moving car near.
-    return render_sample(make_world(0), 56, (160, 64))
+    # 160 x 64 (divisible by 8 for the 4 loss scales), a frame with a moving car near: an
+    # oncoming car whose flow differs from the rigid flow by more than 6 px on 436 pixels
+    return render_sample(make_world(0), 62, (160, 64))
 
 
 @pytest.fixture(scope="module")
