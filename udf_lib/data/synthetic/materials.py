@@ -61,34 +61,42 @@ def ground_albedo(world: "World", x: np.ndarray, z: np.ndarray, rho: np.ndarray)
 
 def _paved(world: "World", s, off, a, cross, rho) -> np.ndarray:
     """Asphalt (grain, blotches, repaired patches, cracks, tyre tracks), worn markings, parking
-    bays, kerb stones and paving slabs, at road coordinates ``(s, off)``, ``a = |off|``."""
+    bays, kerb stones and paving slabs, at road coordinates ``(s, off)``, ``a = |off|``. Each
+    pattern is computed on the points of its own surface only."""
     lay, tc, seed = world.layout, world.config.texture_contrast, world.texture_seed
     lw = world.config.lane_width
     grain = fbm(s, off, rho, 0.5, 6, seed + 1, gain=0.85)
     blotch = fbm(s, off, rho, 9.0, 2, seed + 2)
-    patch = np.clip((cells(s, off, 3.5, 1.7, rho, seed + 3) - 0.84) * 25.0, 0.0, 1.0)
-    crack_n = value_noise(s / 1.9 + 17.0, off / 1.9 + 5.0)
-    crack = np.clip(1.0 - np.abs(crack_n - 0.5) / 0.012, 0, 1) * np.clip(2.0 - rho / 0.04, 0, 1)
-    lane_pos = np.mod(a, lw) - 0.5 * lw
-    tracks = np.exp(-((np.abs(lane_pos) - 0.8) / 0.3) ** 2) * (a < lay.road_edge)
-    tone = world.asphalt_tone * (1 + tc * (0.5 * grain + 0.3 * blotch - 0.2 * patch
-                                           - 0.4 * crack - 0.12 * tracks))
-    wear = np.clip(0.8 + tc * 0.6 * fbm(s, off, rho, 1.2, 2, seed + 4), 0.2, 1.0)
-    centre = lines(off, 1e4, 0.2, rho)
-    edge = lines(a - (lay.road_edge - 0.25), 1e4, 0.15, rho)
-    dash = lines(a - lw, 1e4, 0.14, rho) * lines(s - 1.75, 9.0, 3.5, rho) * (lay.lanes > 1)
-    bays = lines(s, 5.8, 0.12, rho) * ((a >= lay.road_edge) & (a < lay.park_edge))
-    mark = np.clip(centre + edge + dash + bays, 0, 1) * wear * (a < lay.park_edge) * ~cross
-    tone = np.where(a < lay.park_edge, tone + (0.82 - tone) * mark, tone)
-    kerb = (a >= lay.park_edge) & (a < lay.kerb_edge) & ~cross
-    kerb_tone = 0.6 * (1 + tc * (0.1 * grain - 0.3 * lines(s, 1.0, 0.02, rho)))
+    tone = np.empty(s.shape, _F)
+    asphalt = np.flatnonzero((a < lay.park_edge) | cross)
+    sa, oa, aa, ra = s[asphalt], off[asphalt], a[asphalt], rho[asphalt]
+    patch = np.clip((cells(sa, oa, 3.5, 1.7, ra, seed + 3) - 0.84) * 25.0, 0.0, 1.0)
+    crack_n = value_noise(sa / 1.9 + 17.0, oa / 1.9 + 5.0)
+    crack = np.clip(1.0 - np.abs(crack_n - 0.5) / 0.012, 0, 1) * np.clip(2.0 - ra / 0.04, 0, 1)
+    lane_pos = np.mod(aa, lw) - 0.5 * lw
+    tracks = np.exp(-((np.abs(lane_pos) - 0.8) / 0.3) ** 2) * (aa < lay.road_edge)
+    t = world.asphalt_tone * (1 + tc * (0.5 * grain[asphalt] + 0.3 * blotch[asphalt]
+                                        - 0.2 * patch - 0.4 * crack - 0.12 * tracks))
+    marked = np.flatnonzero(~cross[asphalt])            # markings: not on the cross streets
+    sm, om, am, rm = sa[marked], oa[marked], aa[marked], ra[marked]
+    wear = np.clip(0.8 + tc * 0.6 * fbm(sm, om, rm, 1.2, 2, seed + 4), 0.2, 1.0)
+    centre = lines(om, 1e4, 0.2, rm)
+    edge = lines(am - (lay.road_edge - 0.25), 1e4, 0.15, rm)
+    dash = lines(am - lw, 1e4, 0.14, rm) * lines(sm - 1.75, 9.0, 3.5, rm) * (lay.lanes > 1)
+    bays = lines(sm, 5.8, 0.12, rm) * (am >= lay.road_edge)
+    mark = np.clip(centre + edge + dash + bays, 0, 1) * wear
+    t[marked] += (0.82 - t[marked]) * mark
+    tone[asphalt] = t
+    kerb = np.flatnonzero((a >= lay.park_edge) & (a < lay.kerb_edge) & ~cross)
+    tone[kerb] = 0.6 * (1 + tc * (0.1 * grain[kerb] - 0.3 * lines(s[kerb], 1.0, 0.02, rho[kerb])))
     walk = (a >= lay.kerb_edge) & ~cross
-    slab = cells(s, off, 0.4, 0.4, rho, seed + 5, stagger=0.5)
-    grout = np.maximum(lines(off, 0.4, 0.015, rho), lines(s + 0.2 * np.floor(off / 0.4), 0.4,
-                                                          0.015, rho))
-    walk_tone = world.paving_tone * (1 + tc * (0.35 * (slab - 0.5) + 0.25 * grain
-                                               + 0.15 * blotch - 0.5 * grout))
-    tone = np.where(kerb, kerb_tone, np.where(walk, walk_tone, tone))
+    w = np.flatnonzero(walk)
+    sw, ow, rw = s[w], off[w], rho[w]
+    slab = cells(sw, ow, 0.4, 0.4, rw, seed + 5, stagger=0.5)
+    grout = np.maximum(lines(ow, 0.4, 0.015, rw), lines(sw + 0.2 * np.floor(ow / 0.4), 0.4,
+                                                        0.015, rw))
+    tone[w] = world.paving_tone * (1 + tc * (0.35 * (slab - 0.5) + 0.25 * grain[w]
+                                             + 0.15 * blotch[w] - 0.5 * grout))
     warm = np.where(walk, _F(0.96), _F(1.0))
     return np.stack([tone, tone * warm, tone * warm * warm + 0.01]).astype(_F)
 
@@ -115,21 +123,21 @@ def _facade(la, lb, col, kind, rho, seed, tc):
     streak = fbm(la, lb, rho, 0.5, 2, seed + 11, stretch=6.0)
     grain = fbm(la, lb, rho, 0.25, 4, seed + 12, gain=0.85)
     out = col * (1 + tc * (0.2 * stain + 0.15 * streak + 0.3 * grain))[None]
-    brick = kind == 0
-    if brick.any():
-        bt = cells(la, lb, 0.24, 0.075, rho, seed + 13, stagger=0.5)
-        row = np.floor(lb / 0.075)
-        mortar = np.maximum(lines(lb, 0.075, 0.012, rho),
-                            lines(la + 0.12 * np.mod(row, 2), 0.24, 0.012, rho))
-        b = col * (1 + tc * 0.45 * (bt - 0.5))[None]
-        b = _mix(b, _rgb(0.72, 0.7, 0.66), mortar * tc)
-        out = np.where(brick[None], b * (1 + tc * 0.08 * stain)[None], out)
-    concrete = kind == 2
-    if concrete.any():
-        panel = cells(la, lb, 3.0, 1.5, rho, seed + 14)
-        seam = np.maximum(lines(la, 3.0, 0.03, rho), lines(lb, 1.5, 0.03, rho))
-        c = out * (1 + tc * (0.12 * (panel - 0.5) - 0.4 * seam))[None]
-        out = np.where(concrete[None], c, out)
+    b = np.flatnonzero(kind == 0)
+    if b.size:
+        la_b, lb_b, rho_b = la[b], lb[b], rho[b]
+        bt = cells(la_b, lb_b, 0.24, 0.075, rho_b, seed + 13, stagger=0.5)
+        row = np.floor(lb_b / 0.075)
+        mortar = np.maximum(lines(lb_b, 0.075, 0.012, rho_b),
+                            lines(la_b + 0.12 * np.mod(row, 2), 0.24, 0.012, rho_b))
+        brick = col[:, b] * (1 + tc * 0.45 * (bt - 0.5))[None]
+        brick = _mix(brick, _rgb(0.72, 0.7, 0.66), mortar * tc)
+        out[:, b] = brick * (1 + tc * 0.08 * stain[b])[None]
+    c = np.flatnonzero(kind == 2)
+    if c.size:
+        panel = cells(la[c], lb[c], 3.0, 1.5, rho[c], seed + 14)
+        seam = np.maximum(lines(la[c], 3.0, 0.03, rho[c]), lines(lb[c], 1.5, 0.03, rho[c]))
+        out[:, c] = out[:, c] * (1 + tc * (0.12 * (panel - 0.5) - 0.4 * seam))[None]
     return out
 
 

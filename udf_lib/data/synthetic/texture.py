@@ -45,12 +45,20 @@ def hash01(seed: int, *cells: np.ndarray) -> np.ndarray:
     return h.astype(np.float32) * np.float32(1.0 / 4294967296.0)
 
 
+def _flat32(*arrays):
+    """The arrays as flat float32 (broadcast to a common shape where they differ), and that
+    shape."""
+    shape = np.shape(arrays[0])
+    if any(np.shape(x) != shape for x in arrays):
+        shape = np.broadcast_shapes(*(np.shape(x) for x in arrays))
+        arrays = [np.broadcast_to(x, shape) for x in arrays]
+    return (*(np.asarray(x, np.float32).ravel() for x in arrays), shape)
+
+
 def value_noise(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Smooth value noise in [0, 1] with unit cell size: the fixed table interpolated with a
     smoothstep at ``(a, b)`` (the table repeats every 256 units)."""
-    shape = np.broadcast(a, b).shape
-    a = np.broadcast_to(np.asarray(a, np.float32), shape).ravel()
-    b = np.broadcast_to(np.asarray(b, np.float32), shape).ravel()
+    a, b, shape = _flat32(a, b)
     fa, fb = np.floor(a), np.floor(b)
     i = (fb.astype(np.int32) & (_TABLE_SIZE - 1)) * (_TABLE_SIZE + 1) \
         + (fa.astype(np.int32) & (_TABLE_SIZE - 1))
@@ -85,8 +93,7 @@ def fbm(a: np.ndarray, b: np.ndarray, rho: np.ndarray, scale: float, octaves: in
         gain: amplitude ratio of consecutive octaves.
         stretch: the ``b`` wavelength is ``stretch`` times the ``a`` one (streaks, grain).
     """
-    shape = np.broadcast(a, b, rho).shape
-    a, b, rho = (np.broadcast_to(np.asarray(x, np.float32), shape).ravel() for x in (a, b, rho))
+    a, b, rho, shape = _flat32(a, b, rho)
     total = np.zeros(a.size, np.float32)
     amp, norm = 1.0, 0.0
     off = _offsets(seed, octaves)
