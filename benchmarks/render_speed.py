@@ -22,7 +22,6 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUME
 
 import argparse  # noqa: E402
 import importlib.util  # noqa: E402
-import platform  # noqa: E402
 import subprocess  # noqa: E402
 import sys  # noqa: E402
 import tempfile  # noqa: E402
@@ -30,20 +29,16 @@ import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 from udf_lib.data import synthetic  # noqa: E402
+from udf_lib.machine import cpu_description  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def cpu_line() -> str:
-    """The CPU model and its vector / bf16 features, as ``lscpu`` reports them."""
-    try:
-        out = subprocess.run(["lscpu"], capture_output=True, text=True, check=True).stdout
-    except (OSError, subprocess.CalledProcessError):
-        return f"CPU: {platform.processor() or 'unknown'} (lscpu unavailable)"
-    info = dict(line.split(":", 1) for line in out.splitlines() if ":" in line)
-    flags = info.get("Flags", "").split()
-    return (f"CPU: {info.get('Model name', '?').strip()}; avx2 {'avx2' in flags}, avx512 "
-            f"{any(f.startswith('avx512') for f in flags)}, amx {any(f.startswith('amx') for f in flags)}")
+    """The CPU model and its vector / bf16 features (``udf info``'s figures)."""
+    d = cpu_description()
+    return (f"CPU: {d['model']}; avx2 {d['avx2']}, avx512 {d['avx512']}, amx {d['amx']}, "
+            f"bf16 units {d['native_bf16']}")
 
 
 def old_renderer(rev: str):

@@ -340,7 +340,8 @@ def rendered_batch(size: tuple[int, int] = (416, 128)):
     return dict(depth1=stack(lambda s: s.depth1[None]), depth2=stack(lambda s: s.depth2[None]),
                 flow=stack(lambda s: s.flow.transpose(2, 0, 1)),
                 visible=stack(lambda s: s.flow_noc_valid[None].astype(np.float64)),
-                obj=stack(lambda s: _moved_by_itself(s)[None].astype(np.float64)),
+                obj=stack(lambda s: (s.obj_map[None] > 0).astype(np.float64)),
+                moved=stack(lambda s: _moved_by_itself(s)[None].astype(np.float64)),
                 K=stack(lambda s: s.K), T12=stack(lambda s: s.T12))
 
 
@@ -358,5 +359,6 @@ def test_refine_pose_on_rendered_samples():
         t_err, r_err = _pose_error(T_ref, s["T12"])
         assert (t_err < 0.01).all(), (dtype, t_err)
         assert (r_err < 0.05).all(), (dtype, r_err)
-        moving_in_region = (region * b["obj"]).sum(dim=(1, 2, 3)) / b["obj"].sum(dim=(1, 2, 3))
+        moved = b["moved"]
+        moving_in_region = (region * moved).sum(dim=(1, 2, 3)) / moved.sum(dim=(1, 2, 3))
         assert (moving_in_region < 0.02).all(), moving_in_region

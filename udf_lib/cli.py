@@ -43,6 +43,17 @@ def _cmd_info(args: argparse.Namespace) -> int:
         ("torch threads", str(torch.get_num_threads())),
         ("interop threads", str(torch.get_num_interop_threads())),
     ]
+    from .machine import cpu_description
+
+    cpu = cpu_description()
+    yes = {True: "yes", False: "no"}
+    rows += [("cpu", str(cpu["model"])),
+             ("cpu vectors", f"torch dispatches {cpu['torch_capability']}; avx2 "
+                             f"{yes[cpu['avx2']]}, avx512 {yes[cpu['avx512']]}"),
+             ("cpu bf16 units", f"{yes[cpu['native_bf16']]} (avx512_bf16 "
+                                f"{yes[cpu['avx512_bf16']]}, amx {yes[cpu['amx']]}): "
+                                + ("bf16_stages run in bf16" if cpu["native_bf16"] else
+                                   "bf16_stages stay in float32 (emulated bf16 is slower)"))]
     width = max(len(k) for k, _ in rows)
     for key, value in rows:
         print(f"{key:<{width}}  {value}")
@@ -50,7 +61,8 @@ def _cmd_info(args: argparse.Namespace) -> int:
 
 
 def _add_info(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("info", help="print versions, device and thread count")
+    p = sub.add_parser("info", help="print versions, device, threads and the CPU's vector and "
+                                    "bf16 features")
     p.set_defaults(func=_cmd_info)
 
 
