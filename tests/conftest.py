@@ -12,3 +12,13 @@ def one_thread():
     torch.set_num_threads(1)
     yield
     torch.set_num_threads(threads)
+
+
+@pytest.fixture(scope="session", autouse=True)
+def data_samples_rendered():
+    """The parts of data_samples/ that are not in the repository (raw/, odometry/), rendered on
+    first use and verified against data_samples/manifest.json before any test reads them (a
+    fresh clone: a few minutes with one process per core; afterwards nothing)."""
+    from udf_lib.data.samples import ensure_samples
+
+    ensure_samples(progress=False, log=lambda message: None)

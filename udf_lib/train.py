@@ -770,7 +770,8 @@ def run_stage(stage: int, config: TrainConfig, data: PathLike, val: PathLike | N
             if size not in datasets:
                 datasets[size] = training_pairs(data, config.split, size, augment=config.augment,
                                                 seed=config.seed,
-                                                time_swap=stage in config.time_swap_stages)
+                                                time_swap=stage in config.time_swap_stages,
+                                                photometric=config.photometric_augment)
             dataset = datasets[size]
             items = stream_items(len(dataset), config.seed, stage, position, phase.batch_size)
             batch = load_batch(dataset, items[env.rank::env.world_size], dev,

@@ -172,6 +172,9 @@ class TrainConfig:
             fp32,fp32_contiguous``). The tutorial preset turns it on.
         seed: seeds the initial weights, the data order and the augmentations.
         augment: the paper's left-right mirror swap and time-order swap, each with p = 0.5.
+        photometric_augment: brightness, contrast, gamma, colour and noise on the four images
+            (:mod:`udf_lib.data.augment`; the original code has it commented out, so off in
+            the ``paper`` preset; off in ``tutorial`` too until a measurement shows it helps).
         time_swap_stages: the stages whose augmentation includes the time-order swap (paper:
             all). The tutorial preset keeps it for stage 1 only: with it, half of the pairs
             move forward and half backward, so the gradient of the photometric rigid loss on
@@ -203,6 +206,7 @@ class TrainConfig:
     channels_last: bool = False
     seed: int = 0
     augment: bool = True
+    photometric_augment: bool = False
     time_swap_stages: tuple[int, ...] = (1, 2, 3)
     align_selection: str = "paper"
     max_nonfinite: int = 20

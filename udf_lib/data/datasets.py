@@ -57,6 +57,7 @@ import torch
 from torch import Tensor
 from torch.utils.data import Dataset
 
+from udf_lib.data.augment import photometric_augment
 from udf_lib.data.kitti import (
     KittiFormatError,
     StereoCalib,
@@ -328,6 +329,9 @@ class RawPairs(Dataset):
             which left ``K`` unchanged.
         time_swap: with ``augment``, also swap the time order (the paper); False keeps only the
             mirror swap (the coin flips stay the same, so the mirrored items do not change).
+        photometric: also apply :func:`~udf_lib.data.augment.photometric_augment` (the
+            original code's commented-out brightness, gamma and colour, plus contrast and
+            noise), drawn from the same generator after the coin flips.
         split: ``"all"`` drives of ``root``, or ``"paper"``: without the drives that hold a
             KITTI 2015 training frame (:data:`~udf_lib.data.splits.KITTI2015_TRAIN_DRIVES`;
             the ones left out are listed in :attr:`excluded`).
@@ -339,7 +343,7 @@ class RawPairs(Dataset):
 
     def __init__(self, root: PathLike, size: Size | None = PAPER_SIZE, augment: bool = False,
                  seed: int = 0, mirror_cx: bool = True, time_swap: bool = True,
-                 split: str = "all") -> None:
+                 split: str = "all", photometric: bool = False) -> None:
         if not isinstance(seed, (int, np.integer)) or seed < 0:
             raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
         if split not in RAW_SPLITS:
@@ -347,6 +351,7 @@ class RawPairs(Dataset):
         self.root = Path(root)
         self.size = _check_size(size)
         self.augment = augment
+        self.photometric = photometric
         self.time_swap = time_swap
         self.seed = int(seed)
         self.mirror_cx = mirror_cx
@@ -406,14 +411,16 @@ class RawPairs(Dataset):
         sample, original = _load_four(paths, self.size)
         sample.update(_stereo_tensors(self.calibs[calib_index], original, self.size, paths[0]))
         mirrored = time_swapped = False
+        rng = np.random.default_rng((self.seed, self.epoch, index))
         if self.augment:
-            rng = np.random.default_rng((self.seed, self.epoch, index))
             mirrored, time_swapped = bool(rng.random() < 0.5), bool(rng.random() < 0.5)
             time_swapped = time_swapped and self.time_swap
         if mirrored:
             sample = stereo_mirror_swap(sample, self.mirror_cx)
         if time_swapped:
             sample = time_order_swap(sample)
+        if self.photometric:      # after the coin flips: they stay what they were without it
+            sample = photometric_augment(sample, rng)
         sample["mirrored"] = torch.tensor(mirrored)
         sample["time_swapped"] = torch.tensor(time_swapped)
         return sample
@@ -453,7 +460,7 @@ def training_pairs(root: PathLike, split: str = "all", size: Size | None = PAPER
     """The training set of ``split`` (:data:`~udf_lib.data.splits.TRAIN_SPLITS`): ``"all"`` /
     ``"paper"`` (:class:`RawPairs` of a raw-layout ``root``) or ``"odometry"``
     (:class:`OdometryPairs` of sequences 00-08 of an odometry ``root``). ``kwargs`` go to the
-    Dataset (``augment``, ``seed``, ``mirror_cx``, ``time_swap``)."""
+    Dataset (``augment``, ``seed``, ``mirror_cx``, ``time_swap``, ``photometric``)."""
     if split == "odometry":
         return OdometryPairs(root, size, **kwargs)
     return RawPairs(root, size, split=split, **kwargs)
