@@ -209,9 +209,11 @@ class OdometryPairs(RawPairs):
 
     def __init__(self, root: PathLike, size: Size | None = PAPER_SIZE, augment: bool = False,
                  seed: int = 0, mirror_cx: bool = True, time_swap: bool = True,
-                 sequences: Sequence[str | int] = ODOMETRY_TRAIN_SEQUENCES) -> None:
+                 sequences: Sequence[str | int] = ODOMETRY_TRAIN_SEQUENCES,
+                 photometric: bool = False) -> None:
         self.sequences = [f"{int(s):02d}" if str(s).isdigit() else str(s) for s in sequences]
-        super().__init__(root, size, augment, seed, mirror_cx, time_swap)
+        super().__init__(root, size, augment, seed, mirror_cx, time_swap,
+                         photometric=photometric)
 
     def _find_pairs(self) -> None:
         for seq in self.sequences:
