@@ -13,10 +13,12 @@ lands on the other side of a quantisation step then moves a PNG value by one ste
 
 * text files (poses, calibrations, times): the same tokens; numbers equal to a relative
   ``1e-9`` (float64 round-off is ~1e-16; a wrong world differs at 1e-2 or more);
-* ``.npy`` arrays: same dtype and shape, values equal to a relative ``1e-5`` (float32);
-* PNGs: same dtype and shape; at most one quantisation step (1/255 of an 8-bit image, 1/64 px
-  of a flow, 1/256 px of a disparity) on at most 0.5 % of the values, and every other value
-  exact. A different world, a different noise draw or a moved object changes most values by
+* ``.npy`` arrays: same dtype and shape, values equal to a relative ``1e-5`` (float32) but on
+  at most 0.05 % of them (a ray that grazes an edge may hit the other surface);
+* PNGs: same dtype and shape; at most 0.5 % of the values differ, nearly all by one
+  quantisation step (1/255 of an 8-bit image, 1/64 px of a flow, 1/256 px of a disparity); at
+  most 0.05 % by more (a last bit can move a hit across the edge of a texture cell, a window or
+  an anti-aliasing decision, where the colour jumps). A different world, a different noise draw or a moved object changes most values by
   many steps. The PNG *bytes* also depend on the zlib level and version of the encoder, which
   carry no information about the world.
 """
@@ -50,8 +52,9 @@ def _render(tmp_path: Path, *args: str) -> Path:
     return out
 
 
-#: share of PNG values that may differ by one quantisation step (see the module docstring)
-PNG_STEP_SHARE = 0.005
+#: share of PNG values that may differ at all, and by more than one quantisation step (see the
+#: module docstring)
+PNG_STEP_SHARE, PNG_JUMP_SHARE = 0.005, 0.0005
 TEXT_RTOL, NPY_RTOL = 1e-9, 1e-5
 
 
@@ -76,13 +79,15 @@ def _same(shipped: Path, fresh: Path) -> None:
         assert a is not None and b is not None
         assert a.dtype == b.dtype and a.shape == b.shape, shipped
         diff = np.abs(a.astype(np.int64) - b.astype(np.int64))
-        assert diff.max() <= 1, f"{shipped}: values differ by up to {diff.max()} from a fresh render"
+        assert (diff > 1).mean() <= PNG_JUMP_SHARE, \
+            f"{shipped}: values differ by up to {diff.max()} from a fresh render"
         assert (diff > 0).mean() <= PNG_STEP_SHARE, \
             f"{shipped}: {100 * (diff > 0).mean():.2f} % of values differ from a fresh render"
     elif shipped.suffix == ".npy":
         a, b = np.load(shipped), np.load(fresh)
         assert a.dtype == b.dtype and a.shape == b.shape, shipped
-        assert np.allclose(a, b, rtol=NPY_RTOL, atol=0), f"{shipped} differs from a fresh render"
+        close = np.isclose(a, b, rtol=NPY_RTOL, atol=0)
+        assert close.mean() >= 1 - PNG_JUMP_SHARE, f"{shipped} differs from a fresh render"
     else:
         _same_text(shipped, fresh)
 
