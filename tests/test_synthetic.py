@@ -277,8 +277,8 @@ def test_lead_cars_keep_their_distance():
     cam = world.traffic.s_cam
     ahead = [world.traffic.car_s(c, frames) for c in lead]
     assert np.min(ahead[0] - cam) >= 6.0 and np.min(ahead[1] - ahead[0]) >= 5.0
-    stand = world.traffic.standing[0]
-    assert np.ptp(ahead[0][stand[0]:stand[1] + 1]) < 3.0 or np.min(ahead[0] - cam) >= 6.0
+    # they follow the camera's profile: they stand too (before a stop, as the camera does)
+    assert np.any(np.diff(ahead[0]) == 0) and np.any(np.diff(ahead[1]) == 0)
 
 
 def test_bad_arguments_raise():

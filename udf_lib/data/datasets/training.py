@@ -180,7 +180,8 @@ class RawPairs(Dataset):
         sample, original = _load_four(paths, self.size)
         sample.update(_stereo_tensors(self.calibs[calib_index], original, self.size, paths[0]))
         mirrored = time_swapped = False
-        rng = np.random.default_rng((self.seed, self.epoch, index))
+        rng = np.random.default_rng((self.seed, self.epoch, index)) \
+            if self.augment or self.photometric else None
         if self.augment:
             mirrored, time_swapped = bool(rng.random() < 0.5), bool(rng.random() < 0.5)
             time_swapped = time_swapped and self.time_swap

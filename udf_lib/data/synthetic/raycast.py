@@ -79,14 +79,12 @@ class Rays:
                     self.size)
 
     def select(self, u0: float, u1: float, v0: float, v1: float):
-        """Index of the rays whose pixel lies in ``[u0, u1] x [v0, v1]`` (conservative)."""
-        if self.grid:
-            rows, cols = self.u.shape
-            r0, r1 = max(int(np.floor(v0)), 0), min(int(np.ceil(v1)) + 1, rows)
-            c0, c1 = max(int(np.floor(u0)), 0), min(int(np.ceil(u1)) + 1, cols)
-            return (slice(r0, r1), slice(c0, c1)) if r0 < r1 and c0 < c1 else None
-        ray, _ = _scattered_pairs(self, np.array([[u0, u1, v0, v1]]), np.array([0]))
-        return ray if ray.size else None
+        """Grid rays whose pixel lies in ``[u0, u1] x [v0, v1]`` (conservative): a pair of
+        slices, or None (scattered rays are selected in batches, :func:`_scattered_pairs`)."""
+        rows, cols = self.u.shape
+        r0, r1 = max(int(np.floor(v0)), 0), min(int(np.ceil(v1)) + 1, rows)
+        c0, c1 = max(int(np.floor(u0)), 0), min(int(np.ceil(u1)) + 1, cols)
+        return (slice(r0, r1), slice(c0, c1)) if r0 < r1 and c0 < c1 else None
 
 
 def _cell_key(u: np.ndarray, v: np.ndarray, size: tuple[int, int]) -> np.ndarray:
