@@ -46,9 +46,11 @@ def tiny_config(steps: int = 4, phases=((0, 64, 32, 2),), lr: float = 1e-3,
                 checkpoint_every: int = 100, **kw) -> TrainConfig:
     stage = StageConfig(steps, tuple(Phase(*p) for p in phases), lr=lr, val_every=0,
                         checkpoint_every=checkpoint_every)
-    # float32 everywhere unless a test asks (the preset's stage-1 bf16 would blur exact checks)
+    # float32 everywhere unless a test asks (the preset's stage-1 bf16 would blur exact checks);
+    # no class-time budget (a plan measures steps first: test_budget.py tests it)
     return replace(TrainConfig.preset("tutorial"), size=(64, 32), network_width=0.25,
-                   stage1=stage, stage2=stage, stage3=stage, **{"bf16_stages": (), **kw})
+                   stage1=stage, stage2=stage, stage3=stage,
+                   **{"bf16_stages": (), "stage_minutes": None, **kw})
 
 
 def fixed_batch(size=(64, 32), n: int = 2) -> dict[str, torch.Tensor]:

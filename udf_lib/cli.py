@@ -111,6 +111,9 @@ def _cmd_train(args: argparse.Namespace) -> int:
     val = None if args.no_val else (args.val or DATA_SAMPLES / "kitti2015")
     stages = train.STAGES if args.all else (args.stage,)
     seconds = None if args.minutes is None else 60.0 * args.minutes
+    plan = not args.no_plan
+    if seconds is None and plan and config.stage_minutes and not args.all:
+        seconds = 60.0 * config.stage_minutes[args.stage - 1]
     _prepare_run_folder(args, config, data, val, stages)
     if args.data is None or (args.val is None and not args.no_val):
         from .data.samples import ensure_samples
@@ -119,11 +122,12 @@ def _cmd_train(args: argparse.Namespace) -> int:
         if args.init is not None and not args.all:
             train.run_stage(args.stage, config, data, val, args.out, init=args.init,
                             resume=args.resume, device=args.device, max_steps=args.max_steps,
-                            seconds=seconds, progress=not args.no_progress)
+                            seconds=seconds, progress=not args.no_progress,
+                            plan=plan and seconds is not None)
         else:
             train.run_all(config, data, val, args.out, stages, resume=args.resume,
                           device=args.device, max_steps=args.max_steps, seconds=seconds,
-                          progress=not args.no_progress)
+                          progress=not args.no_progress, plan=plan)
     except train.NonFiniteLossError as e:
         print(f"udf train: error: {e}", file=sys.stderr)
         return 1
@@ -192,8 +196,12 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--max-steps", type=_int_range(1), default=None,
                    help="stop each stage at this step (and save)")
     p.add_argument("--minutes", type=_minutes, default=None,
-                   help="stop after M minutes of training and save (--all: shared by the "
-                        "stages in proportion to their steps)")
+                   help="training budget in minutes (--all: shared by the stages in proportion "
+                        "to the config's stage_minutes, else to their steps); the schedule is "
+                        "planned to fit it from this machine's measured step times (default: "
+                        "the config's stage_minutes, tutorial 10 per stage; paper: none)")
+    p.add_argument("--no-plan", action="store_true",
+                   help="keep the schedule's step counts; --minutes only stops the run")
     p.add_argument("--seed", type=_int_range(0, MAX_SEED), default=None,
                    help="seed (default: the preset's, 0)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -309,6 +317,15 @@ def _claim_render_folder(args: argparse.Namespace) -> None:
     claim(owned, args.overwrite, "udf render")
 
 
+def _parse_world(text: str) -> dict:
+    from .data.synthetic.config import world_overrides
+
+    try:
+        return world_overrides(text)
+    except (ValueError, TypeError) as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+
+
 def _cmd_render(args: argparse.Namespace) -> int:
     from .data import layouts
 
@@ -321,7 +338,7 @@ def _cmd_render(args: argparse.Namespace) -> int:
                          f"{max(args.only)}")
     _claim_render_folder(args)
     common = dict(seed=seed, count=count, size=args.size, only=args.only,
-                  progress=not args.no_progress)
+                  progress=not args.no_progress, world=args.world)
     if args.layout == "raw":
         out = layouts.write_raw(args.out, drive=args.drive, **common)
     elif args.layout == "kitti2015":
@@ -356,6 +373,9 @@ def _add_render(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--overwrite", action="store_true",
                    help="replace what this layout (and drive / sequence) already holds in OUT "
                         "(without it a used one is refused; other contents stay)")
+    p.add_argument("--world", type=_parse_world, default=None, metavar="NAME=VALUE;...",
+                   help="WorldConfig overrides, e.g. 'cruise_speed=1.5,2.8;texture_contrast=1.0' "
+                        "(ranges as lo,hi; default: the KITTI-like defaults)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_render)
 

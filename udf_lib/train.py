@@ -59,13 +59,14 @@ import torch.distributed as dist
 from torch import Tensor, nn
 from tqdm.auto import tqdm
 
-from . import losses
+from . import budget, losses
 from .alignment import refine_pose
 from .checkpoints import (CHECKPOINT_FORMAT, TRAINED, CheckpointError, Networks,
                           build_networks, find_checkpoint, load_checkpoint,
                           networks_from_checkpoint, save_checkpoint)
 from .data.datasets import Kitti2015Eval, RawPairs, training_pairs
-from .evaluate import ModelPredictor, evaluate_kitti2015
+from .evaluate import ModelPredictor, ZeroPredictor, evaluate_kitti2015
+from .evaluate.diagnostics import epe_vs_zero, flow_diagnostics
 from .fileio import atomic_write_bytes
 from .folders import remove_stale_temps
 from .geometry import disparity_to_depth, pose_vec_to_mat
@@ -425,16 +426,50 @@ def _predictor(nets: Networks, stage: int, config: TrainConfig,
                           size=config.size, device=device, name=f"stage {stage}")
 
 
+#: Stages whose validation adds the learning diagnostics (the stages that train the flow).
+DIAGNOSED_STAGES = (1, 3)
+
+
+def zero_flow_metrics(val_root: PathLike, config: TrainConfig) -> dict[str, float]:
+    """The metrics of zero flow (and zero disparity) on ``val_root`` at ``config.size``: the
+    reference of :func:`validate`'s ``flow.epe_noc_vs_zero``."""
+    return evaluate_kitti2015(ZeroPredictor(), val_root, size=config.size, progress=False)
+
+
 def validate(nets: Networks, stage: int, config: TrainConfig, val_root: PathLike,
-             device: torch.device) -> dict[str, float]:
+             device: torch.device, zero: Mapping[str, float] | None = None
+             ) -> dict[str, float]:
     """Every KITTI 2015 metric of the stage's networks on ``val_root`` at ``config.size``
     (:func:`~udf_lib.evaluate.evaluate_kitti2015`), plus ``score``
-    (:func:`validation_score`). The networks are back in training mode afterwards."""
-    metrics = evaluate_kitti2015(_predictor(nets, stage, config, device), val_root,
-                                 size=config.size, progress=False)
+    (:func:`validation_score`). The networks are back in training mode afterwards.
+
+    In the stages that train the flow (:data:`DIAGNOSED_STAGES`) also the learning diagnostics
+    of :mod:`udf_lib.evaluate.diagnostics`: ``flow.mag_pred``, ``flow.mag_true``,
+    ``flow.grad_fraction`` and, given ``zero`` (:func:`zero_flow_metrics`),
+    ``flow.epe_noc_vs_zero``."""
+    predictor = _predictor(nets, stage, config, device)
+    metrics = evaluate_kitti2015(predictor, val_root, size=config.size, progress=False)
+    if stage in DIAGNOSED_STAGES:
+        metrics.update(flow_diagnostics(predictor, val_root, config.size))
+        if zero is not None:
+            metrics["flow.epe_noc_vs_zero"] = epe_vs_zero(metrics, zero)
     nets.train()
     metrics["score"] = validation_score(stage, metrics)
     return metrics
+
+
+def diagnosis_line(metrics: Mapping[str, float]) -> str:
+    """The diagnostics of :func:`validate` in words (empty when there are none)."""
+    parts = []
+    if "flow.epe_noc_vs_zero" in metrics:
+        parts.append(f"EPE-noc {metrics['flow.epe_noc_vs_zero']:.2f} of zero flow's")
+    if "flow.mag_pred" in metrics:
+        parts.append(f"|F| predicted {metrics['flow.mag_pred']:.2f} px vs true "
+                     f"{metrics['flow.mag_true']:.2f} px")
+    if "flow.grad_fraction" in metrics:
+        parts.append(f"photometric gradient on {100 * metrics['flow.grad_fraction']:.0f}% of "
+                     f"pixels")
+    return "; ".join(parts)
 
 
 def _grey(h: int, w: int) -> np.ndarray:
@@ -646,11 +681,94 @@ def _stage_state(stage: int, config: TrainConfig, out: Path, init: PathLike | No
     return nets, None, config, ()
 
 
+def measure_stage(nets: Networks, stage: int, config: TrainConfig, data: PathLike,
+                  val: PathLike | None, device: torch.device, steps: int = 3
+                  ) -> tuple[dict[str, float], float]:
+    """The machine's seconds per step of each curriculum phase of ``stage`` (batch loading
+    included; the median of ``steps`` steps after one warm-up step) and of one validation
+    (0 without ``val``), measured on a copy of ``nets`` with its own optimizer: the networks,
+    the data order and the random state of the run are left as they were."""
+    import copy
+
+    state = rng_state()
+    trial = copy.deepcopy(nets).to(device).train()
+    if config.channels_last:
+        trial.to(memory_format=torch.channels_last)
+    try:
+        params = set_trainable(trial, stage)
+        optimizer = make_optimizer(params, config.stage(stage).lr)
+        objective = StageObjective(trial, stage, config)
+        times: dict[str, float] = {}
+        for phase, n in budget.phase_steps(config.stage(stage)):
+            key = budget.phase_key(phase)
+            if not n or key in times:
+                continue
+            dataset = training_pairs(data, config.split, (phase.width, phase.height),
+                                     augment=config.augment, seed=config.seed,
+                                     time_swap=stage in config.time_swap_stages,
+                                     photometric=config.photometric_augment)
+            items = stream_items(len(dataset), config.seed + 1, stage, 0,
+                                 phase.batch_size * (steps + 1))
+            seconds = []
+            for k in range(steps + 1):
+                t0 = time.monotonic()
+                batch = load_batch(dataset, items[k * phase.batch_size:(k + 1) *
+                                                  phase.batch_size], device,
+                                   config.channels_last)
+                train_step(objective, optimizer, batch, config.stage(stage).lr_at(0))
+                seconds.append(time.monotonic() - t0)
+            times[key] = float(np.median(seconds[1:]))
+        validation = 0.0
+        if val is not None:
+            t0 = time.monotonic()
+            validate(trial, stage, config, val, device)
+            validation = time.monotonic() - t0
+    finally:
+        set_rng_state(state)
+    return times, validation
+
+
+def plan_stage(nets: Networks, stage: int, config: TrainConfig, data: PathLike,
+               val: PathLike | None, device: torch.device, seconds: float,
+               at_start: bool = False) -> tuple[TrainConfig, budget.StagePlan]:
+    """``config`` with stage ``stage``'s schedule scaled to fit ``seconds`` on this machine
+    (:mod:`udf_lib.budget`; the measurement's own time counts against the budget), and the
+    plan."""
+    t0 = time.monotonic()
+    times, validation = measure_stage(nets, stage, config, data, val, device)
+    spent = time.monotonic() - t0
+    sched = config.stage(stage)
+    left = max(seconds - spent, 1e-3)
+    val_s = validation if val is not None else 0.0
+    factor = budget.plan_factor(sched, left, times, val_s, at_start)
+
+    def scaled(f: float) -> TrainConfig:
+        factors = [1.0, 1.0, 1.0]
+        factors[stage - 1] = f
+        return config.scaled_schedule(tuple(factors)) if f < 1 else config
+
+    planned = scaled(factor)
+    # the step counts are rounded (and the validation interval with them): shrink a little
+    # more until the rounded schedule's prediction fits too
+    while (factor > 1 / sched.steps and budget.predicted_seconds(
+            planned.stage(stage), times, val_s, at_start) > budget.MARGIN * left):
+        factor = max(factor * 0.97, 1 / sched.steps)
+        planned = scaled(factor)
+    new = planned.stage(stage)
+    plan = budget.StagePlan(
+        stage=stage, budget_s=float(seconds), factor=factor, scheduled_steps=sched.steps,
+        planned_steps=new.steps, step_seconds=times, validation_s=validation,
+        validations=budget.validations(new, at_start) if val is not None else 0,
+        predicted_s=spent + budget.predicted_seconds(new, times, val_s, at_start),
+        measure_s=spent)
+    return planned, plan
+
+
 def run_stage(stage: int, config: TrainConfig, data: PathLike, val: PathLike | None,
               out: PathLike, *, init: PathLike | None = None, resume: bool = False,
               device: str | torch.device | None = None, max_steps: int | None = None,
               seconds: float | None = None, progress: bool = True,
-              env: Distributed | None = None,
+              env: Distributed | None = None, plan: bool = False,
               log: Callable[[str], None] = print) -> StageResult:
     """Train stage ``stage`` into ``out/stageN/``.
 
@@ -671,6 +789,12 @@ def run_stage(stage: int, config: TrainConfig, data: PathLike, val: PathLike | N
         device: default CUDA when available, else CPU (under torchrun: this rank's GPU).
         max_steps: stop (and save) once the stage's step counter reaches this.
         seconds: stop (and save) after this many seconds of training in this call.
+        plan: with ``seconds``, a stage that starts afresh first measures this machine's step
+            and validation times and scales its schedule to fit ``seconds``
+            (:func:`plan_stage`, :mod:`udf_lib.budget`): the curriculum, the cool-down and the
+            validations then all happen within the budget instead of the clock cutting the
+            recipe short. The plan is written to ``out/stageN/plan.json`` and logged; the
+            scaled schedule is the run's config (a resume keeps it).
         progress: show a tqdm bar (rank 0).
         env: the distributed context (default: :func:`init_distributed`).
         log: where messages go (rank 0).
@@ -689,6 +813,15 @@ def run_stage(stage: int, config: TrainConfig, data: PathLike, val: PathLike | N
         remove_stale_temps(folder)   # of saves a kill interrupted (before anything is written)
     _barrier(env)
     nets, ckpt, config, restored = _stage_state(stage, config, out, init, resume)
+    clock = time.monotonic()
+    if plan and seconds is not None and ckpt is None and not env.enabled:
+        at_start = bool(config.stage(stage).val_every) and val is not None and \
+            set(trainable_networks(stage)) <= set(restored)
+        config, stage_plan = plan_stage(nets, stage, config, data, val, dev, seconds, at_start)
+        if env.is_main:
+            atomic_write_bytes(folder / "plan.json",
+                               json.dumps(stage_plan.to_dict(), indent=1).encode())
+            log(stage_plan.summary())
     sched: StageConfig = config.stage(stage)
     if env.is_main:
         atomic_write_bytes(folder / "config.json",
@@ -723,10 +856,11 @@ def run_stage(stage: int, config: TrainConfig, data: PathLike, val: PathLike | N
     target = sched.steps if max_steps is None else min(sched.steps, max_steps)
     bar = tqdm(total=sched.steps, initial=step, desc=f"stage {stage}", unit="step",
                disable=not (progress and main), dynamic_ncols=True)
-    start = time.monotonic()
+    start = clock   # the plan's measurement counts against the budget
     consecutive = 0
     last_terms: dict[str, float] = {}
     validated_at = -1
+    zero: dict[str, float] | None = None
 
     def save(finished: bool) -> None:
         if main:
@@ -735,11 +869,13 @@ def run_stage(stage: int, config: TrainConfig, data: PathLike, val: PathLike | N
                                         nonfinite_total, elapsed, finished))
 
     def validate_now() -> None:
-        nonlocal best, validated_at
+        nonlocal best, validated_at, zero
         if not main or val is None:
             return
         validated_at = step
-        metrics = validate(nets, stage, config, val, dev)
+        if zero is None and stage in DIAGNOSED_STAGES:
+            zero = zero_flow_metrics(val, config)
+        metrics = validate(nets, stage, config, val, dev, zero)
         val_log.write({"step": step, **metrics})
         if board is not None:
             for k, v in metrics.items():
@@ -754,7 +890,9 @@ def run_stage(stage: int, config: TrainConfig, data: PathLike, val: PathLike | N
                             _checkpoint(nets, optimizer, config, stage, step, position, best,
                                         nonfinite_total, elapsed, False))
             keys += " (best)"
-        bar.write(f"stage {stage} step {step}: validation {keys}")
+        diagnosis = diagnosis_line(metrics)
+        bar.write(f"stage {stage} step {step}: validation {keys}"
+                  + (f" ({diagnosis})" if diagnosis else ""))
 
     try:
         if step == 0 and sched.val_every and set(trainable_networks(stage)) <= set(restored):
@@ -839,23 +977,37 @@ def run_stage(stage: int, config: TrainConfig, data: PathLike, val: PathLike | N
 def run_all(config: TrainConfig, data: PathLike, val: PathLike | None, out: PathLike,
             stages: Sequence[int] = STAGES, *, resume: bool = False,
             device: str | torch.device | None = None, max_steps: int | None = None,
-            seconds: float | None = None, progress: bool = True,
+            seconds: float | None = None, progress: bool = True, plan: bool = False,
+            shares: Sequence[float] | None = None,
             log: Callable[[str], None] = print) -> list[StageResult]:
     """Stages ``stages`` in sequence, each starting from the previous one's best checkpoint.
 
-    ``seconds`` is the budget of the whole call: each stage gets a share of what is left in
-    proportion to its scheduled steps (time a stage does not use passes to the next).
+    ``seconds`` is the budget of the whole call: each stage gets a share of what is left, in
+    proportion to ``shares`` (one weight per stage of ``stages``; default: the config's
+    ``stage_minutes`` where set, else the scheduled steps), so time a stage does not use passes
+    to the next. Without ``seconds``, a config with ``stage_minutes`` gives each stage its own
+    budget when ``plan`` is set. ``plan``: each stage plans its schedule to its budget
+    (:func:`run_stage`).
     """
     env = init_distributed(device)
+    if shares is None:
+        shares = ([config.stage_minutes[s - 1] for s in stages] if config.stage_minutes
+                  else [float(config.stage(s).steps) for s in stages])
+    weights = [float(w) for w in shares]
+    if len(weights) != len(stages) or min(weights) <= 0:
+        raise ValueError(f"run_all: shares must be one positive weight per stage {tuple(stages)}"
+                         f", got {shares!r}")
     results = []
     start = time.monotonic()
     for i, stage in enumerate(stages):
-        budget = None
+        budget_s = None
         if seconds is not None:
             left = seconds - (time.monotonic() - start)
-            steps_left = [config.stage(s).steps for s in stages[i:]]
-            budget = max(0.0, left * steps_left[0] / sum(steps_left))
+            budget_s = max(0.0, left * weights[i] / sum(weights[i:]))
+        elif plan and config.stage_minutes:
+            budget_s = 60.0 * config.stage_minutes[stage - 1]
         results.append(run_stage(stage, config, data, val, out, resume=resume, device=device,
-                                 max_steps=max_steps, seconds=budget, progress=progress,
-                                 env=env, log=log))
+                                 max_steps=max_steps, seconds=budget_s, progress=progress,
+                                 env=env, plan=plan and budget_s is not None and budget_s > 0,
+                                 log=log))
     return results

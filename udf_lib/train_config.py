@@ -185,6 +185,11 @@ class TrainConfig:
             fallen (``RESULTS.md``, "What we changed" and claim 4).
         align_selection: the rigid alignment's region rule in stage 3 (``"paper"``/``"original"``).
         max_nonfinite: stop after this many consecutive non-finite losses (each is skipped).
+        stage_minutes: the class-time budget of each stage (1, 2, 3), or None (the paper:
+            steps only). ``udf train`` and :func:`udf_lib.train.run_all` plan each stage to its
+            budget on the machine at hand (:mod:`udf_lib.budget`): the schedule keeps its shape
+            (curriculum, warm-up, cool-down, validations) and shrinks where a step is slower
+            than the recipe's step counts assume; it never grows. ``--minutes`` overrides it.
         split: the training frames of the data folder (:func:`udf_lib.data.datasets.training_pairs`):
             ``"all"`` drives of a raw-layout folder; ``"paper"`` (the paper preset): without
             the raw drives that hold a KITTI 2015 training frame; ``"odometry"``: sequences
@@ -211,6 +216,7 @@ class TrainConfig:
     align_selection: str = "paper"
     max_nonfinite: int = 20
     split: str = "all"
+    stage_minutes: tuple[float, float, float] | None = None
 
     def __post_init__(self) -> None:
         w, h = self.size
@@ -227,6 +233,12 @@ class TrainConfig:
                              f"{self.networks!r}")
         if self.census_weight < 0 or self.max_nonfinite < 1 or self.seed < 0:
             raise ValueError("TrainConfig: census_weight >= 0, max_nonfinite >= 1, seed >= 0")
+        if self.stage_minutes is not None:
+            minutes = tuple(float(m) for m in self.stage_minutes)
+            if len(minutes) != 3 or not all(m > 0 for m in minutes):
+                raise ValueError(f"TrainConfig.stage_minutes must be three positive numbers "
+                                 f"(stages 1, 2, 3) or None, got {self.stage_minutes!r}")
+            object.__setattr__(self, "stage_minutes", minutes)
         if self.split not in TRAIN_SPLITS:
             raise ValueError(f"TrainConfig.split must be one of {TRAIN_SPLITS}, got "
                              f"{self.split!r}")
@@ -300,7 +312,7 @@ class TrainConfig:
             return cls(name="tutorial", size=(416, 128), networks="tutorial", stage1=stage1,
                        stage2=stage2, stage3=stage3, loss=LossConfig.original(),
                        flow_both_directions=False, bf16=False, bf16_stages=(1,),
-                       channels_last=True, time_swap_stages=(1,))
+                       channels_last=True, time_swap_stages=(1,), stage_minutes=(10.0, 10.0, 10.0))
         raise ValueError(f"unknown training preset {name!r}; expected one of {TRAIN_PRESETS}")
 
 

@@ -43,7 +43,7 @@ import os
 import tempfile
 from dataclasses import replace
 from pathlib import Path
-from typing import Iterable, Sequence
+from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
 from tqdm import tqdm
@@ -79,10 +79,14 @@ def owned_paths(layout: str, out: str | Path, drive: int = 1, sequence: int = 0,
     return [out / folder for folder in KITTI_FOLDERS[layout]]
 
 
-def world_for(seed: int, frames_needed: int) -> World:
+def world_for(seed: int, frames_needed: int,
+              world: Mapping[str, Any] | None = None) -> World:
     """The world of ``seed``, with the default length unless ``frames_needed`` needs more (the
-    drive's frames depend on its speed profile: the road grows by half until they suffice)."""
-    cfg = WorldConfig(seed=seed)
+    drive's frames depend on its speed profile: the road grows by half until they suffice).
+    ``world``: overrides of :class:`~udf_lib.data.synthetic.WorldConfig` fields (e.g.
+    ``{"cruise_speed": (1.5, 2.8)}``; :func:`~udf_lib.data.synthetic.config.world_overrides`
+    parses them from text)."""
+    cfg = WorldConfig(seed=seed, **dict(world or {}))
     world = World(cfg)
     while world.n_frames < frames_needed:
         cfg = replace(cfg, length=cfg.length * 1.5)
@@ -130,10 +134,11 @@ def _progress(items: list[int], desc: str, progress: bool):
 
 def write_raw(out: str | Path, seed: int = 0, count: int = 200, size: tuple[int, int] = (416, 128),
               date: str = "2011_09_26", drive: int = 1, only: Sequence[int] | None = None,
-              progress: bool = True) -> Path:
+              progress: bool = True,
+              world: Mapping[str, Any] | None = None) -> Path:
     """Render ``count`` consecutive stereo frames in the KITTI raw layout; returns the drive
     folder ``OUT/DATE/DATE_drive_NNNN_sync``."""
-    world = world_for(seed, count)
+    world = world_for(seed, count, world)
     root = Path(out) / date
     drive_dir = root / f"{date}_drive_{drive:04d}_sync"
     kitti.write_calib_cam_to_cam(root / "calib_cam_to_cam.txt", kitti_intrinsics(size),
@@ -156,9 +161,10 @@ def kitti2015_frames(world: World, count: int) -> np.ndarray:
 
 def write_kitti2015(out: str | Path, seed: int = 1, count: int = 20,
                     size: tuple[int, int] = (416, 128), only: Sequence[int] | None = None,
-                    progress: bool = True) -> Path:
+                    progress: bool = True,
+                    world: Mapping[str, Any] | None = None) -> Path:
     """Render ``count`` pairs with every ground truth in the KITTI 2015 layout (+ udf extras)."""
-    world = world_for(seed, 2 * count + 10)   # pairs at least 2 frames apart
+    world = world_for(seed, 2 * count + 10, world)   # pairs at least 2 frames apart
     root = Path(out)
     frames = kitti2015_frames(world, count)
     for i in _progress(_indices(count, only, "pair"), "kitti2015 pairs", progress):
@@ -181,10 +187,11 @@ def write_kitti2015(out: str | Path, seed: int = 1, count: int = 20,
 
 def write_kitti2012(out: str | Path, seed: int = 1, count: int = 20,
                     size: tuple[int, int] = (416, 128), only: Sequence[int] | None = None,
-                    progress: bool = True) -> Path:
+                    progress: bool = True,
+                    world: Mapping[str, Any] | None = None) -> Path:
     """Render ``count`` pairs with their ground truth in the KITTI 2012 layout: the pairs of
     :func:`write_kitti2015` for the same ``seed``, ``count`` and ``size``."""
-    world = world_for(seed, 2 * count + 10)
+    world = world_for(seed, 2 * count + 10, world)
     root = Path(out)
     frames = kitti2015_frames(world, count)
     for i in _progress(_indices(count, only, "pair"), "kitti2012 pairs", progress):
@@ -205,10 +212,11 @@ def write_kitti2012(out: str | Path, seed: int = 1, count: int = 20,
 
 def write_odometry(out: str | Path, seed: int = 2, count: int = 1000,
                    size: tuple[int, int] = (416, 128), sequence: int = 0,
-                   only: Sequence[int] | None = None, progress: bool = True) -> Path:
+                   only: Sequence[int] | None = None, progress: bool = True,
+                   world: Mapping[str, Any] | None = None) -> Path:
     """Render a ``count``-frame stereo sequence in the KITTI odometry layout; returns
     ``OUT/sequences/SS``."""
-    world = world_for(seed, count)
+    world = world_for(seed, count, world)
     root = Path(out)
     seq = root / "sequences" / f"{sequence:02d}"
     poses = world.trajectory(count)

@@ -37,10 +37,10 @@ size give the same images on the same platform, and the same to one quantisation
 from __future__ import annotations
 
 from .camera import IDEAL_CAMERA, KITTI_CX, KITTI_CY, KITTI_FULL_SIZE, KITTI_FX, kitti_intrinsics
-from .config import WorldConfig
+from .config import WorldConfig, world_overrides
 from .render import Sample, render_sample, render_stereo
 from .world import World, make_world
 
-__all__ = ["WorldConfig", "World", "Sample", "make_world", "render_sample", "render_stereo",
+__all__ = ["WorldConfig", "world_overrides", "World", "Sample", "make_world", "render_sample", "render_stereo",
            "kitti_intrinsics", "IDEAL_CAMERA", "KITTI_FULL_SIZE", "KITTI_FX", "KITTI_CX",
            "KITTI_CY"]

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, fields
 
-__all__ = ["WorldConfig"]
+__all__ = ["WorldConfig", "world_overrides"]
 
 
 def _check_range(name: str, value, lo: float = float("-inf"), hi: float = float("inf")) -> None:
@@ -145,3 +145,47 @@ class WorldConfig:
             if not getattr(self, name) >= 0:
                 raise ValueError(f"WorldConfig.{name} must be >= 0, got {getattr(self, name)}")
         _check_range("parked_density", tuple(sorted(self.parked_density)), 0.0, 1.0)
+
+
+def world_overrides(text: str) -> dict:
+    """Parse ``"name=value;name=lo,hi;..."`` into :class:`WorldConfig` overrides (what
+    ``udf render --world`` takes): a value with a comma is a tuple, ``true``/``false`` are bools,
+    numbers keep the type of the field's default (an int field takes an int). The seed is not
+    an override (``--seed``).
+
+    Raises:
+        ValueError: an unknown field, a malformed item or a value the field refuses (the message
+            names it).
+    """
+    known = {f.name: f for f in fields(WorldConfig) if f.name != "seed"}
+    defaults = WorldConfig()
+    out: dict = {}
+    for item in (part.strip() for part in text.split(";")):
+        if not item:
+            continue
+        name, sep, value = item.partition("=")
+        name = name.strip()
+        if not sep or name not in known:
+            raise ValueError(f"world override {item!r}: expected NAME=VALUE with NAME one of "
+                             f"{sorted(known)}")
+        default = getattr(defaults, name)
+
+        def scalar(v: str, like):
+            v = v.strip()
+            if isinstance(like, bool):
+                if v.lower() not in ("true", "false", "1", "0"):
+                    raise ValueError(f"world override {name}: {v!r} is not true/false")
+                return v.lower() in ("true", "1")
+            try:
+                return int(v) if isinstance(like, int) else float(v)
+            except ValueError:
+                raise ValueError(f"world override {name}: {v!r} is not a number") from None
+
+        if isinstance(default, tuple):
+            parts = value.split(",")
+            out[name] = tuple(scalar(v, default[min(i, len(default) - 1)])
+                              for i, v in enumerate(parts))
+        else:
+            out[name] = scalar(value, default)
+    WorldConfig(**out)      # validates the values now, with the field names in the message
+    return out

@@ -1,0 +1,165 @@
+"""Tests of udf_lib.budget (planning a stage to a time budget) and of its use by run_stage, and
+of the learning diagnostics (udf_lib.evaluate.diagnostics) against analytic truths and the
+rendered ground truth."""
+from __future__ import annotations
+
+import json
+import shutil
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+import torch
+
+from udf_lib import budget, train
+from udf_lib.demo import DATA_SAMPLES
+from udf_lib.evaluate import GroundTruthPredictor, ZeroPredictor, evaluate_kitti2015
+from udf_lib.evaluate.diagnostics import (GRAD_THRESHOLD, epe_vs_zero, flow_diagnostics,
+                                          image_gradient)
+from udf_lib.train_config import Phase, StageConfig, TrainConfig
+
+RAW = DATA_SAMPLES / "raw"
+VAL = DATA_SAMPLES / "kitti2015"
+
+pytestmark = pytest.mark.usefixtures("one_thread")
+
+TWO_PHASES = StageConfig(1000, (Phase(0, 208, 64, 8), Phase(400, 416, 128, 4)),
+                         val_every=250)
+TIMES = {"208x64x8": 0.5, "416x128x4": 1.0}
+
+
+def test_phase_steps_and_validations_count_the_schedule():
+    assert [(budget.phase_key(p), n) for p, n in budget.phase_steps(TWO_PHASES)] == [
+        ("208x64x8", 400), ("416x128x4", 600)]
+    assert budget.validations(TWO_PHASES) == 4                       # 250, 500, 750, 1000
+    assert budget.validations(replace(TWO_PHASES, steps=1001)) == 5  # ... and the end
+    assert budget.validations(TWO_PHASES, at_start=True) == 5
+    assert budget.validations(replace(TWO_PHASES, val_every=0)) == 1
+    short = replace(TWO_PHASES, steps=300)   # the second phase never starts
+    assert [n for _, n in budget.phase_steps(short)] == [300, 0]
+
+
+def test_plan_factor_solves_the_budget_equation():
+    # 400 * 0.5 + 600 * 1.0 = 800 s of steps, 4 validations of 10 s: f = (300 - 40) / 800
+    f = budget.plan_factor(TWO_PHASES, 300.0, TIMES, 10.0, margin=1.0)
+    assert f == pytest.approx(260 / 800)
+    assert budget.plan_factor(TWO_PHASES, 300.0, TIMES, 10.0, margin=0.5) == \
+        pytest.approx(110 / 800)
+    assert budget.plan_factor(TWO_PHASES, 1e6, TIMES, 10.0) == 1.0       # never longer
+    assert budget.plan_factor(TWO_PHASES, 1.0, TIMES, 10.0) == 1 / 1000  # at least a step
+    assert budget.predicted_seconds(TWO_PHASES, TIMES, 10.0) == pytest.approx(840.0)
+    with pytest.raises(ValueError, match="416x128x4"):
+        budget.plan_factor(TWO_PHASES, 300.0, {"208x64x8": 0.5}, 10.0)
+
+
+def test_a_scaled_schedule_fits_the_budget_it_was_planned_for():
+    config = TrainConfig.preset("tutorial")
+    for seconds in (400.0, 900.0, 1500.0):
+        f = budget.plan_factor(config.stage1, seconds, TIMES, 10.0, margin=1.0)
+        planned = config.scaled_schedule((f, 1.0, 1.0)).stage1
+        assert planned.steps == pytest.approx(2500 * f, abs=1)
+        # rounding of the step counts and intervals moves the prediction by a few steps
+        assert budget.predicted_seconds(planned, TIMES, 10.0) == pytest.approx(seconds, rel=0.04)
+        assert [p.width for p in planned.phases] == [208, 416]   # the curriculum stays
+        assert planned.cooldown_steps == round(1000 * f)
+
+
+def small_config(steps: int = 40) -> TrainConfig:
+    stage = StageConfig(steps, (Phase(0, 64, 32, 2), Phase(steps // 2, 128, 32, 2)), lr=1e-3,
+                        val_every=steps // 2, checkpoint_every=100, cooldown_steps=steps // 4)
+    return replace(TrainConfig.preset("tutorial"), size=(128, 32), network_width=0.25,
+                   stage1=stage, stage2=stage, stage3=stage, bf16_stages=())
+
+
+@pytest.fixture(scope="module")
+def small_val(tmp_path_factory) -> Path:
+    root = tmp_path_factory.mktemp("val")
+    for folder in VAL.iterdir():
+        (root / folder.name).mkdir()
+        for f in folder.iterdir():
+            if f.name[:6] in ("000000", "000001"):
+                shutil.copy(f, root / folder.name / f.name)
+    return root
+
+
+def test_measuring_leaves_the_networks_and_the_random_state_alone(small_val):
+    config = small_config()
+    nets = train.build_networks(config, seed=3)
+    before = {k: v.clone() for k, v in nets.flow.state_dict().items()}
+    torch.manual_seed(7)
+    expected = torch.rand(3)
+    torch.manual_seed(7)
+    times, validation = train.measure_stage(nets, 1, config, RAW, small_val,
+                                            torch.device("cpu"), steps=1)
+    assert torch.equal(torch.rand(3), expected)
+    assert all(torch.equal(v, nets.flow.state_dict()[k]) for k, v in before.items())
+    assert set(times) == {"64x32x2", "128x32x2"} and all(t > 0 for t in times.values())
+    assert validation > 0
+
+
+def test_a_planned_stage_shrinks_its_schedule_to_the_budget_and_says_so(tmp_path, small_val):
+    """Given far less time than 40 steps need, the plan keeps the curriculum and the cool-down,
+    scales them down, writes plan.json, and the run finishes its (shorter) schedule."""
+    config = small_config(steps=400)
+    lines: list[str] = []
+    result = train.run_stage(1, config, RAW, small_val, tmp_path / "run", seconds=20.0,
+                             plan=True, progress=False, log=lines.append)
+    plan = json.loads((tmp_path / "run" / "stage1" / "plan.json").read_text())
+    assert plan["scheduled_steps"] == 400 and 1 <= plan["planned_steps"] < 400
+    assert plan["predicted_s"] <= 20.0 + 1e-6 or plan["planned_steps"] == 1
+    assert any(line.startswith("stage 1: plan") for line in lines)
+    ckpt = train.load_checkpoint(tmp_path / "run" / "stage1" / "last.pt")
+    sched = ckpt["config"]["stage1"]
+    assert sched["steps"] == plan["planned_steps"] and len(sched["phases"]) in (1, 2)
+    assert result.step == plan["planned_steps"] and result.finished
+
+
+def test_without_a_plan_the_clock_only_stops_the_run(tmp_path):
+    config = small_config(steps=400)
+    result = train.run_stage(1, config, RAW, None, tmp_path / "run", seconds=2.0, plan=False,
+                             progress=False, log=lambda m: None)
+    assert not (tmp_path / "run" / "stage1" / "plan.json").exists()
+    assert result.step < 400 and not result.finished
+
+
+# ------------------------------------------------------------------------------ diagnostics
+
+
+def test_image_gradient_of_a_ramp_is_its_slope():
+    x = torch.arange(40, dtype=torch.float32) * 0.01       # 0.01 per pixel, horizontally
+    img = x.view(1, 1, 1, 40).expand(1, 3, 20, 40).clone()
+    g = image_gradient(img)
+    assert g.shape == (1, 1, 20, 40)
+    assert torch.allclose(g[..., 1:-1], torch.full_like(g[..., 1:-1], 0.01), atol=1e-6)
+    assert image_gradient(torch.full((1, 3, 8, 8), 0.5)).abs().max() == 0
+
+
+def test_diagnostics_of_the_truth_and_of_zero_flow():
+    """The ground truth predicts exactly the true magnitude, zero flow none; zero flow's EPE-noc
+    is the true magnitude (the identity the ratio rests on)."""
+    truth = flow_diagnostics(GroundTruthPredictor(), VAL, (416, 128))
+    zero = flow_diagnostics(ZeroPredictor(), VAL, (416, 128))
+    assert truth["flow.mag_pred"] == pytest.approx(truth["flow.mag_true"], rel=1e-6)
+    assert zero["flow.mag_pred"] == 0.0 and zero["flow.mag_true"] == truth["flow.mag_true"]
+    z = evaluate_kitti2015(ZeroPredictor(), VAL, size=(416, 128), progress=False)
+    assert z["flow.epe_noc"] == pytest.approx(truth["flow.mag_true"], rel=1e-5)
+    assert epe_vs_zero(z, z) == 1.0
+    # textured world: most pixels give the photometric term a gradient, not all (out of view)
+    assert 0.5 < truth["flow.grad_fraction"] < zero["flow.grad_fraction"] <= 1.0
+    assert GRAD_THRESHOLD == 1 / 255
+
+
+def test_validation_logs_the_diagnostics(tmp_path, small_val):
+    config = small_config(steps=2)
+    train.run_stage(1, config, RAW, small_val, tmp_path / "run", progress=False,
+                    log=lambda m: None)
+    import csv
+    with open(tmp_path / "run" / "stage1" / "val.csv", newline="") as f:
+        row = list(csv.DictReader(f))[-1]
+    z = evaluate_kitti2015(ZeroPredictor(), small_val, size=(128, 32), progress=False)
+    assert float(row["flow.epe_noc_vs_zero"]) == pytest.approx(
+        float(row["flow.epe_noc"]) / z["flow.epe_noc"], rel=1e-6)
+    assert float(row["flow.mag_true"]) == pytest.approx(z["flow.epe_noc"], rel=1e-5)
+    assert 0 <= float(row["flow.grad_fraction"]) <= 1
+    line = train.diagnosis_line({k: float(v) for k, v in row.items()})
+    assert "of zero flow's" in line and "px vs true" in line

@@ -1,0 +1,123 @@
+"""Planning a training stage to a time budget, from the step times of the machine at hand.
+
+A schedule (:class:`~udf_lib.train_config.StageConfig`) counts steps; a class counts minutes.
+On a CPU without bf16 units a step takes 2-3 times as long as on one with them, so a stage cut
+off by the clock ends wherever the clock stops it: before its resolution curriculum reaches the
+full size, before its learning rate cools down, with the checkpoint of a half-run. A *plan*
+keeps the recipe's shape and shrinks it: every step count of the stage (its length, the phase
+starts, the warm-up and cool-down, the validation and checkpoint intervals) is multiplied by one
+factor ``f`` (:meth:`~udf_lib.train_config.TrainConfig.scaled_schedule`), chosen so that the
+predicted time fits the budget:
+
+    predicted(f) = f * sum_p n_p * t_p + V * t_val  <=  margin * budget
+
+with ``n_p`` the steps of curriculum phase ``p``, ``t_p`` its measured seconds per step (batch
+loading included), ``V`` the number of validations (the same for every ``f``: the interval
+scales too) and ``t_val`` the measured seconds of one validation. ``f`` is at most 1: a plan
+never trains longer than the recipe.
+
+:func:`plan_factor` is that formula; ``udf_lib.train`` measures ``t_p`` and ``t_val``
+(:func:`udf_lib.train.measure_stage`) and applies the plan (``run_stage(..., plan=True)``,
+``udf train --minutes M``, ``udf demo``).
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from typing import Any, Mapping
+
+from .train_config import Phase, StageConfig
+
+__all__ = ["MARGIN", "phase_key", "phase_steps", "validations", "predicted_seconds",
+           "plan_factor", "StagePlan"]
+
+#: Share of the budget a plan fills: the rest absorbs the noise of step times on a shared CPU
+#: and the checkpoint writes.
+MARGIN = 0.92
+
+
+def phase_key(phase: Phase) -> str:
+    """``"WxHxB"``, the name of a phase's step time."""
+    return f"{phase.width}x{phase.height}x{phase.batch_size}"
+
+
+def phase_steps(sched: StageConfig) -> list[tuple[Phase, int]]:
+    """Each curriculum phase with its number of steps in ``sched``."""
+    starts = [p.start_step for p in sched.phases] + [sched.steps]
+    return [(p, max(0, min(b, sched.steps) - min(a, sched.steps)))
+            for p, a, b in zip(sched.phases, starts, starts[1:])]
+
+
+def validations(sched: StageConfig, at_start: bool = False) -> int:
+    """How many validations a full run of ``sched`` does: every ``val_every`` steps and at the
+    end (once if they coincide), plus one at step 0 with ``at_start``."""
+    if not sched.val_every:
+        return 1 + int(at_start)
+    return sched.steps // sched.val_every + int(sched.steps % sched.val_every != 0) \
+        + int(at_start)
+
+
+def predicted_seconds(sched: StageConfig, step_seconds: Mapping[str, float],
+                      validation_seconds: float, at_start: bool = False) -> float:
+    """The time a full run of ``sched`` takes: steps times their phase's seconds plus the
+    validations (the module docstring's ``predicted(1)`` for this schedule)."""
+    train = sum(n * step_seconds[phase_key(p)] for p, n in phase_steps(sched))
+    return train + validations(sched, at_start) * validation_seconds
+
+
+def plan_factor(sched: StageConfig, budget_seconds: float, step_seconds: Mapping[str, float],
+                validation_seconds: float, at_start: bool = False,
+                margin: float = MARGIN) -> float:
+    """The largest ``f <= 1`` with ``predicted(f) <= margin * budget`` (module docstring).
+
+    Args:
+        sched: the recipe's schedule of the stage.
+        budget_seconds: wall time the stage may take.
+        step_seconds: seconds per step of each phase, keyed by :func:`phase_key`.
+        validation_seconds: seconds of one validation.
+        at_start: the stage also validates at step 0.
+        margin: share of the budget to fill.
+
+    Returns:
+        ``f`` in ``(0, 1]``; at least one step's worth (``1 / sched.steps``) even when the
+        validations alone exceed the budget.
+    """
+    if budget_seconds <= 0 or not 0 < margin <= 1:
+        raise ValueError(f"plan_factor: budget must be > 0 and margin in (0, 1], got "
+                         f"{budget_seconds}, {margin}")
+    missing = [phase_key(p) for p, n in phase_steps(sched) if n and
+               phase_key(p) not in step_seconds]
+    if missing:
+        raise ValueError(f"plan_factor: no step time for phases {missing}")
+    train = sum(n * step_seconds[phase_key(p)] for p, n in phase_steps(sched))
+    fixed = validations(sched, at_start) * validation_seconds
+    if train <= 0:
+        return 1.0
+    f = (margin * budget_seconds - fixed) / train
+    return float(min(1.0, max(f, 1.0 / sched.steps)))
+
+
+@dataclass(frozen=True)
+class StagePlan:
+    """What a plan decided and why: written to ``RUN/stageN/plan.json`` and into the report."""
+
+    stage: int
+    budget_s: float
+    factor: float
+    scheduled_steps: int
+    planned_steps: int
+    step_seconds: dict[str, float]
+    validation_s: float
+    validations: int
+    predicted_s: float
+    measure_s: float
+
+    def summary(self) -> str:
+        """One line for the log and the demo report."""
+        steps = ", ".join(f"{k} {v:.3f} s" for k, v in self.step_seconds.items())
+        return (f"stage {self.stage}: plan {self.planned_steps} of {self.scheduled_steps} "
+                f"scheduled steps (x{self.factor:.2f}) for a budget of {self.budget_s:.0f} s: "
+                f"measured steps {steps}, validation {self.validation_s:.1f} s x "
+                f"{self.validations}; predicted {self.predicted_s:.0f} s")
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
