@@ -72,6 +72,13 @@ def one_error_line(capsys, command: str) -> str:
     (["train", "--stage", "1", "--device", "tpu"], "--device: must be cpu, cuda, cuda:N or mps"),
     (["train", "--stage", "1", "--resume", "--overwrite"], "not allowed with argument"),
     (["demo", "--minutes", "0"], "--minutes: must be a finite number of minutes > 0"),
+    (["render", "raw", "OUT", "--world", "cruise=2"], "--world: world override 'cruise=2': "
+                                                      "expected NAME=VALUE"),
+    (["render", "raw", "OUT", "--world", "cruise_speed=3,1"],
+     "--world: WorldConfig.cruise_speed: need 0.05 <= low <= high <= 5.0"),
+    (["render", "raw", "OUT", "--world", "shadows=maybe"], "--world: world override shadows: "
+                                                          "'maybe' is not true/false"),
+    (["render", "raw", "OUT", "--world", "texture_contrast=x"], "'x' is not a number"),
 ])
 def test_bad_arguments_are_refused_at_parse_time_in_one_line(tmp_path, capsys, monkeypatch,
                                                               argv, message):
@@ -115,6 +122,28 @@ def test_render_refuses_a_used_folder_and_overwrite_replaces_only_its_own(tmp_pa
     assert sorted(p.name for p in (out / "flow_occ").iterdir()) == ["000000_10.png",
                                                                     "000001_10.png"]
     assert (out / "notes.txt").read_text() == "mine\n"         # not the render's: kept
+
+
+def test_render_world_overrides_change_the_world(tmp_path, capsys):
+    """--world renders another world from the same seed: without texture contrast the images
+    are flatter; the default text of an override reproduces the default world exactly."""
+    import cv2
+
+    from udf_lib.data.synthetic.config import world_overrides
+    assert world_overrides("cruise_speed=1.5,2.5; shadows=false;lead_cars=1,3") == {
+        "cruise_speed": (1.5, 2.5), "shadows": False, "lead_cars": (1, 3)}
+    from udf_lib.data.look import look_statistics
+    runs = {"default": [], "same": ["--world", "texture_contrast=1.4"],
+            "flat": ["--world", "texture_contrast=0"]}
+    images = {}
+    for name, extra in runs.items():
+        assert main(["render", "kitti2015", str(tmp_path / name), "--size", "208x64", "--count",
+                     "1", "--no-progress", *extra]) == 0
+        images[name] = cv2.imread(str(tmp_path / name / "image_2" / "000000_10.png"))[..., ::-1]
+    assert (images["same"] == images["default"]).all()
+    # coarse-scale gradient: texture, not the sensor noise (which area-downsampling averages)
+    coarse = {k: look_statistics([v])["grad104"] for k, v in images.items()}
+    assert coarse["flat"] < 0.9 * coarse["default"]      # 0.067 vs 0.079 at seed 1
 
 
 def test_render_raw_drives_share_a_folder_but_not_a_calibration(tmp_path, capsys):

@@ -33,8 +33,14 @@ __all__ = ["DATA_SAMPLES", "DEMO_TRAIN_SECONDS", "fast_mode", "demo_config", "de
 PathLike = Union[str, os.PathLike]
 #: The shipped rendered world (``data_samples/README.md``).
 DATA_SAMPLES = SAMPLES_ROOT
-#: Training time of the quick schedule (the whole demo must stay under 15 minutes on 2 cores).
-DEMO_TRAIN_SECONDS = 13 * 60.0
+#: The whole demo's target time (the issue's 15 minutes on 2 cores, with a minute to spare).
+DEMO_TOTAL_SECONDS = 14 * 60.0
+#: Time kept for the evaluation after training (zero, OpenCV, the demo run and the shipped
+#: checkpoints on 20 pairs, and the report).
+EVALUATION_RESERVE_SECONDS = 75.0
+#: Training time when the data is already there (the budget is what is left of
+#: :data:`DEMO_TOTAL_SECONDS` after preparing the data, less the evaluation's reserve).
+DEMO_TRAIN_SECONDS = DEMO_TOTAL_SECONDS - EVALUATION_RESERVE_SECONDS
 
 
 def fast_mode() -> bool:
@@ -42,23 +48,24 @@ def fast_mode() -> bool:
     return os.environ.get("UDF_FAST", "") not in ("", "0")
 
 
-#: Fractions of the tutorial schedule in the demo, stages 1, 2, 3: 1250 / 300 / 150 steps, about
-#: 10 minutes here. Stage 1 gets the largest share because stage 3 needs a trained flow
-#: (RESULTS.md, "The demo's stage 3": from a fifth of stage 1, stage 3 undid stage 2's disparity).
-DEMO_SCHEDULE = (0.5, 0.2, 0.15)
+#: Shares of the training budget, stages 1, 2, 3. Every stage is planned to its share from the
+#: step times measured on the machine at hand (:mod:`udf_lib.budget`), so each keeps its
+#: curriculum and cool-down however fast the CPU is. Stage 1 gets the largest share because
+#: stages 2 and 3 need a trained flow (RESULTS.md, "The demo's stage 3").
+DEMO_SHARES = (0.45, 0.3, 0.25)
 
 
 def demo_config(fast: bool = False) -> TrainConfig:
-    """The ``tutorial`` recipe on the demo's quick schedule, :data:`DEMO_SCHEDULE` (with the
-    time budget of :func:`run_demo` as the real limit). ``fast``: 64 x 32 images,
-    quarter-width networks, two steps per stage."""
-    config = TrainConfig.preset("tutorial").scaled_schedule(DEMO_SCHEDULE)
+    """The ``tutorial`` recipe (planned to the demo's budget by :func:`run_demo`). ``fast``:
+    64 x 32 images, quarter-width networks, two steps per stage, no plan."""
+    config = TrainConfig.preset("tutorial")
     if not fast:
         return config
     stage = StageConfig(2, (Phase(0, 64, 32, 2),), lr=1e-3, val_every=0, checkpoint_every=2)
     # float32 throughout: bf16 autocast brings nothing on such small tensors
     return replace(config, name="tutorial (smoke)", size=(64, 32), network_width=0.25,
-                   stage1=stage, stage2=stage, stage3=stage, bf16_stages=())
+                   stage1=stage, stage2=stage, stage3=stage, bf16_stages=(),
+                   stage_minutes=None)
 
 
 def demo_data(out: Path, log: Callable[[str], None] = print) -> tuple[Path, Path]:
@@ -126,6 +133,56 @@ def _plot_losses(folder: Path, out: Path) -> Path:
     return path
 
 
+#: What each stage's validation curve in the report shows (a key of its ``val.csv``).
+CURVE_KEYS = {1: ("flow.epe_noc", "flow EPE-noc (px)"), 2: ("disp.d1_all", "disparity D1-all"),
+              3: ("score", "Fl-all + D1-all")}
+
+
+def _plot_validation(folder: Path, out: Path) -> Path:
+    """Each stage's validation curve (``val.csv``), with zero flow's EPE-noc for stage 1."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 3, figsize=(12, 3.2))
+    for stage, ax in zip(STAGES, axes):
+        key, label = CURVE_KEYS[stage]
+        rows = [r for r in _read_log(folder / f"stage{stage}" / "val.csv") if key in r]
+        if rows:
+            ax.plot([r["step"] for r in rows], [r[key] for r in rows], "o-", ms=3)
+            last = rows[-1]
+            if stage == 1 and "flow.epe_noc_vs_zero" in last:
+                ax.axhline(last[key] / last["flow.epe_noc_vs_zero"], color="grey", ls="--",
+                           lw=0.8, label="zero flow")
+                ax.legend(fontsize=8)
+        ax.set_title(f"stage {stage} validation: {label}")
+        ax.set_xlabel("step")
+    fig.tight_layout()
+    path = out / "validation_curves.png"
+    _save_figure(fig, path)
+    plt.close(fig)
+    return path
+
+
+def _plan_lines(results: Sequence[train.StageResult]) -> list[str]:
+    """The plan of each stage (``plan.json``), as report lines."""
+    import json
+
+    from .budget import StagePlan
+
+    lines = []
+    for r in results:
+        path = r.folder / "plan.json"
+        if path.is_file():
+            lines.append("* " + StagePlan(**json.loads(path.read_text())).summary())
+    if not lines:
+        return []
+    return ["", "Each stage first measured this machine's step and validation times and scaled "
+            "its schedule (steps, curriculum, warm-up, cool-down, validation interval) to its "
+            f"share {DEMO_SHARES} of the budget (`udf_lib.budget`):", "", *lines]
+
+
 def _save_figure(fig, path: Path) -> None:
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".png", dir=path.parent)
     os.close(fd)
@@ -183,10 +240,15 @@ def run_demo(out: PathLike = "runs/demo", fast: bool | None = None,
     run = out / "run"
     if run.exists():
         shutil.rmtree(run)
-    budget = DEMO_TRAIN_SECONDS if train_seconds is None else train_seconds
-    log(f"udf demo: training the three stages ({config.name} recipe, at most "
-        f"{budget / 60:.1f} min) on {raw}")
-    results = train.run_all(config, raw, val, run, seconds=budget, progress=progress, log=log)
+    if train_seconds is None:
+        budget = DEMO_TOTAL_SECONDS - (time.monotonic() - start) - EVALUATION_RESERVE_SECONDS
+        budget = max(budget, 60.0)
+    else:
+        budget = train_seconds
+    log(f"udf demo: training the three stages ({config.name} recipe, planned to "
+        f"{budget / 60:.1f} min, shares {DEMO_SHARES}) on {raw}")
+    results = train.run_all(config, raw, val, run, seconds=budget, progress=progress, log=log,
+                            plan=not fast, shares=DEMO_SHARES)
     train_minutes = (time.monotonic() - start) / 60
 
     log(f"udf demo: evaluating on {val}")
@@ -205,6 +267,7 @@ def run_demo(out: PathLike = "runs/demo", fast: bool | None = None,
                 evaluate.load_predictor(path), val, size="auto", progress=False)
 
     figure = _plot_losses(run, out)
+    curves = _plot_validation(run, out)
     lines = [
         "# udf demo report",
         "",
@@ -223,6 +286,9 @@ def run_demo(out: PathLike = "runs/demo", fast: bool | None = None,
         lines.append(f"| {r.stage} | {r.step} / {config.stage(r.stage).steps} | {first:.4f} | "
                      f"{last:.4f} | {best} (step {r.best.get('step', '--')}) |")
     lines += _kept_start_notes(results)
+    lines += _plan_lines(results)
+    lines += ["", "Validation curves (stage 1 beside zero flow):", "",
+              f"![validation]({curves.name})"]
     lines += ["", "Loss curves (dashed: the resolution curriculum's switch; the loss of the "
               "last phase is summarised above):", "", f"![losses]({figure.name})", ""]
     for r in results:
