@@ -20,6 +20,8 @@ below DIS on at least one world), stage 2 D1-all at most 25 %.
     python benchmarks/worlds.py --render-only               # render the worlds (~2 min each)
     python benchmarks/worlds.py --minutes 10                # stage 1 on every world
     python benchmarks/worlds.py --minutes 10 --stages 1,2   # then stage 2 from each best.pt
+    python benchmarks/worlds.py --jobs 2 --stages 1,2 --stage2-worlds kitti_like
+                                 # two runs side by side, one thread each (what was run)
     python benchmarks/worlds.py --table-only                # re-print from OUT/
 """
 from __future__ import annotations
@@ -30,6 +32,7 @@ import json
 import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -118,20 +121,63 @@ def read_val(folder: Path) -> list[dict[str, float]]:
         return [{k: float(v) for k, v in r.items() if v != ""} for r in csv.DictReader(f)]
 
 
-def train(out: Path, name: str, stage: int, recipe: str, minutes: float, tag: str) -> None:
+def train_command(out: Path, name: str, stage: int, recipe: str, minutes: float,
+                  tag: str) -> list[str]:
     run = out / name / f"run_{tag}"
     args = ["train", "--stage", str(stage), "--config", recipe, "--minutes", str(minutes),
             "--data", str(out / name / "raw"), "--val", str(out / name / "kitti2015"),
             "--out", str(run), "--no-progress"]
     if stage == 1:
         args.append("--overwrite")
-    udf(*args, log=run.parent / f"train_{tag}_stage{stage}.log")
+    return args
+
+
+def train_all(out: Path, names: list[str], stages: list[int], recipe: str, minutes: float,
+              tag: str, jobs: int, stage2_worlds: list[str]) -> None:
+    """Each world's stages in sequence; with ``jobs`` 2, two worlds side by side, each process
+    with one thread (each then gets one core of two: a stricter budget than two threads
+    alone, as a 2-thread step is only a little faster than a 1-thread step here)."""
+    env = dict(os.environ)
+    if jobs > 1:
+        env.update(OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
+    queue = [(n, s) for s in stages for n in names if s == 1 or n in stage2_worlds]
+    running: list[tuple[subprocess.Popen, Path, str]] = []
+    busy: set[str] = set()
+    while queue or running:
+        for item in list(queue):
+            name, stage = item
+            if len(running) >= jobs:
+                break
+            # a world's stage 2 waits for its stage 1
+            if name in busy:
+                continue
+            args = train_command(out, name, stage, recipe, minutes, tag)
+            log = out / name / f"train_{tag}_stage{stage}.log"
+            print("+ udf " + " ".join(args), flush=True)
+            f = open(log, "w")
+            proc = subprocess.Popen([sys.executable, "-m", "udf_lib.cli", *args], cwd=ROOT,
+                                    stdout=f, stderr=subprocess.STDOUT, env=env)
+            running.append((proc, log, name))
+            busy.add(name)
+            queue.remove(item)
+        for proc, log, name in list(running):
+            if proc.poll() is not None:
+                running.remove((proc, log, name))
+                busy.discard(name)
+                if proc.returncode:
+                    raise SystemExit(f"training failed ({proc.returncode}), see {log}")
+        time.sleep(2)
 
 
 def table(out: Path, stages: list[int], tag: str) -> str:
     key = {1: "flow.epe_noc", 2: "disp.d1_all"}
-    lines = [f"CPU: {cpu_description()}", "", "| world | overrides | flat | grad | detail | "
-             "grad208 | mean flow (px) |", "|---|---|---|---|---|---|---|"]
+    d = cpu_description()
+    lines = [f"CPU: {d['model']}; avx2 {d['avx2']}, avx512 {d['avx512']}, amx {d['amx']}, "
+             f"bf16 units {d['native_bf16']}", "",
+             "Training runs: `OUT/NAME/train_TAG_stageN.log`; the plan each made: "
+             "`OUT/NAME/run_TAG/stageN/plan.json`.", "",
+             "| world | overrides | flat | grad | detail | grad208 | mean flow (px) |",
+             "|---|---|---|---|---|---|---|"]
     for name in WORLDS:
         lk = out / name / "look.json"
         refs_path = out / name / "references.json"
@@ -149,6 +195,8 @@ def table(out: Path, stages: list[int], tag: str) -> str:
         refs = json.loads(refs_path.read_text()) if refs_path.exists() else {}
         for stage in stages:
             rows = read_val(out / name / f"run_{tag}" / f"stage{stage}")
+            if not rows:
+                continue
             k = key[stage]
             zero = refs.get("zero", {}).get(k, float("nan"))
             cv = refs.get("opencv", {}).get(k, float("nan"))
@@ -170,6 +218,10 @@ def main() -> int:
     p.add_argument("--tag", default="tutorial", help="name of the runs (OUT/NAME/run_TAG)")
     p.add_argument("--minutes", type=float, default=10.0)
     p.add_argument("--stages", default="1")
+    p.add_argument("--jobs", type=int, default=1, choices=(1, 2),
+                   help="worlds trained side by side (2: one thread each)")
+    p.add_argument("--stage2-worlds", default=",".join(WORLDS),
+                   help="the worlds that also train stage 2 (with --stages 1,2)")
     p.add_argument("--render-only", action="store_true")
     p.add_argument("--table-only", action="store_true")
     args = p.parse_args()
@@ -182,9 +234,8 @@ def main() -> int:
             look(args.out, name)
             references(args.out, name)
         if not args.render_only:
-            for name in names:
-                for stage in stages:
-                    train(args.out, name, stage, args.recipe, args.minutes, args.tag)
+            train_all(args.out, names, stages, args.recipe, args.minutes, args.tag, args.jobs,
+                      args.stage2_worlds.split(","))
     print(table(args.out, stages, args.tag))
     return 0
 

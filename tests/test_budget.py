@@ -57,11 +57,11 @@ def test_a_scaled_schedule_fits_the_budget_it_was_planned_for():
     for seconds in (400.0, 900.0, 1500.0):
         f = budget.plan_factor(config.stage1, seconds, TIMES, 10.0, margin=1.0)
         planned = config.scaled_schedule((f, 1.0, 1.0)).stage1
-        assert planned.steps == pytest.approx(2500 * f, abs=1)
+        assert planned.steps == pytest.approx(config.stage1.steps * f, abs=1)
         # rounding of the step counts and intervals moves the prediction by a few steps
         assert budget.predicted_seconds(planned, TIMES, 10.0) == pytest.approx(seconds, rel=0.04)
         assert [p.width for p in planned.phases] == [208, 416]   # the curriculum stays
-        assert planned.cooldown_steps == round(1000 * f)
+        assert planned.cooldown_steps == round(config.stage1.cooldown_steps * f)
 
 
 def small_config(steps: int = 40) -> TrainConfig:

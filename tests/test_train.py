@@ -185,6 +185,8 @@ def test_config_round_trip_and_presets():
         assert (sc.steps, sc.lr, sc.warmup_steps, sc.phases) == (200_000, 1e-4, 0,
                                                                   (Phase(0, 832, 256, 4),))
     assert paper.loss == train.losses.LossConfig() and not paper.flow_both_directions
+    assert paper.stage_minutes is None                  # the paper counts steps, not minutes
+    assert TrainConfig.preset("tutorial").stage_minutes == (10.0, 10.0, 10.0)
     with pytest.raises(ValueError, match="unknown keys"):
         config_from_dict({**config_to_dict(paper), "nonsense": 1})
     with pytest.raises(ValueError, match="multiples of 8"):

@@ -296,22 +296,23 @@ class TrainConfig:
             return cls(name="paper", size=(w, h), networks="paper", stage1=stage, stage2=stage,
                        stage3=stage, loss=LossConfig(), split="paper")
         if name == "tutorial":
-            # Stage 1 (levers measured by benchmarks/convergence.py and stage1_budget.py): the
-            # first 750 steps at half resolution (motions halved, steps ~4x cheaper) with twice
-            # the batch, then the full tutorial size; lr 1e-3 with a 20-step warm-up (a 200-step
-            # warm-up or lr 1e-4 stays at zero flow for the whole class), a linear cool-down
-            # over the last 1000 steps, bf16 autocast: 2500 steps in ~10 minutes on 2 cores.
-            # (1500 steps at half resolution, or lr 2e-3, were worse in 10 minutes.)
+            # Stage 1, sized for the KITTI-like world on a CPU without bf16 units (AVX2, float32):
+            # 208 x 64 in batches of 8 (motions halved, steps ~2x cheaper), then the tutorial
+            # size for the last quarter; lr 1e-3 with a 20-step warm-up and a linear cool-down;
+            # the loss on both flow directions (benchmarks/README.md, "Stage 1 on the KITTI-like
+            # world": EPE-noc 8.31 / 7.63 at steps 125 / 250 with it, 9.76 / 8.58 without;
+            # census instead of SSIM was worse, 8.52 / 7.70 at 250 / 500 and 40 % slower steps).
+            # udf train plans it to 10 minutes (stage_minutes) on the machine at hand.
             stage1 = StageConfig(
-                2500, (Phase(0, 208, 64, 8), Phase(750, 416, 128, 4)), lr=1e-3,
-                warmup_steps=20, val_every=250, checkpoint_every=100, cooldown_steps=1000)
+                1600, (Phase(0, 208, 64, 8), Phase(1200, 416, 128, 4)), lr=1e-3,
+                warmup_steps=20, val_every=320, checkpoint_every=100, cooldown_steps=600)
             stage2 = StageConfig(1500, (Phase(0, 208, 64, 8), Phase(500, 416, 128, 4)),
                                  lr=2e-4, warmup_steps=50, val_every=250, checkpoint_every=100)
             stage3 = _single(1000, 416, 128, 4, lr=1e-4, warmup_steps=20, val_every=250,
                              checkpoint_every=100)
             return cls(name="tutorial", size=(416, 128), networks="tutorial", stage1=stage1,
                        stage2=stage2, stage3=stage3, loss=LossConfig.original(),
-                       flow_both_directions=False, bf16=False, bf16_stages=(1,),
+                       flow_both_directions=True, bf16=False, bf16_stages=(1,),
                        channels_last=True, time_swap_stages=(1,), stage_minutes=(10.0, 10.0, 10.0))
         raise ValueError(f"unknown training preset {name!r}; expected one of {TRAIN_PRESETS}")
 
