@@ -648,3 +648,30 @@ def test_ground_truth_of_another_size_names_its_file(tmp_path: Path, folder: str
     with pytest.raises(KittiFormatError, match=f"{folder}/{name}: ground truth of 64x30 pixels "
                                                "for images of 64x32"):
         Kitti2015Eval(tmp_path / "k15", size=(32, 16))[0]
+
+
+def test_image_cache_gives_the_files_values_and_stays_within_its_budget(raw_root: Path) -> None:
+    """A cached dataset returns exactly what reading the files returns, item after item and
+    after augmentation; a returned image may be changed without changing the cache; the cache
+    never holds more than its budget (least recently used dropped)."""
+    from udf_lib.data.datasets.common import ImageCache, load_image
+    cached = RawPairs(raw_root, (64, 32), augment=True, seed=3)
+    plain = RawPairs(raw_root, (64, 32), augment=True, seed=3, cache_bytes=0)
+    for epoch in (0, 1):
+        cached.set_epoch(epoch)
+        plain.set_epoch(epoch)
+        for i in (0, 1, 0):
+            a, b = cached[i], plain[i]
+            assert all(torch.equal(a[k], b[k]) for k in ("L1", "R1", "L2", "R2", "K"))
+            a["L1"].zero_()                          # the caller's copy, not the cache's
+    assert plain.cache.bytes == 0 and cached.cache.bytes > 0
+    path = cached.pairs[0][0][0]
+    one = load_image(path, (64, 32))[0]
+    small = ImageCache(max_bytes=2 * one.numel() * one.element_size())
+    for paths, _ in cached.pairs[:3]:
+        for p in paths:
+            small.get(p, (64, 32))
+    assert small.bytes <= small.max_bytes and len(small._items) == 2
+    assert torch.equal(small.get(path, (64, 32))[0], one)
+    with pytest.raises(ValueError, match="max_bytes"):
+        ImageCache(-1)

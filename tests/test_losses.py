@@ -539,3 +539,24 @@ def test_census_loss_rejects_bad_input():
         L.census_loss(a[..., :6, :], a[..., :6, :], torch.ones(B, 1, 6, W))
     with pytest.raises(ValueError, match="image must have shape"):
         L.census_transform(torch.rand(B, 2, H, W))
+
+
+def test_pose_gate_opens_only_for_a_pose_that_explains_the_motion():
+    """L2 is L1 shifted 2 px left: at depth 10 m and fx 20 px the camera moved 1 m to the right
+    (T12 translation x = -1 m) -- that pose passes the gate; the opposite translation and
+    standing still do not. The gate passes the values and keeps the gradient per sample."""
+    from udf_lib.losses import gate_gradient, pose_beats_identity
+    torch.manual_seed(0)
+    left1 = torch.rand(3, 3, 16, 32)
+    left2 = torch.roll(left1, -2, 3)
+    depth = torch.full((3, 1, 16, 32), 10.0)
+    K = torch.tensor([[20.0, 0, 16], [0, 20, 8], [0, 0, 1]]).expand(3, 3, 3)
+    T = torch.eye(4).repeat(3, 1, 1)
+    T[0, 0, 3], T[1, 0, 3] = -1.0, 1.0          # right, wrong, standing still
+    gate = pose_beats_identity(left1, left2, depth, T, K, torch.ones(3, 1, 16, 32))
+    assert gate.tolist() == [True, False, False]
+    d = torch.rand(3, 1, 4, 4, requires_grad=True)
+    gated = gate_gradient([d], gate)[0]
+    assert torch.equal(gated, d)
+    gated.sum().backward()
+    assert d.grad[0].abs().min() == 1 and d.grad[1:].abs().max() == 0

@@ -108,6 +108,31 @@ def test_stage1_options_add_their_terms():
     assert float(terms["census"].detach()) > 0
 
 
+@pytest.mark.parametrize("stage", [2, 3])
+def test_the_rigid_depth_gate_changes_gradients_not_values(stage):
+    """With the gate the loss is the same number; where it is closed for every sample (random
+    networks: the pose explains nothing) the depth gets the stereo term's gradient only, which
+    differs from the ungated gradient; MotionNet's gradient is the same."""
+    config = tiny_config()
+    gated = replace(config, rigid_depth_gate="pose_beats_identity")
+    batch, grads, totals = fixed_batch(), {}, {}
+    for name, c in (("paper", config), ("gated", gated)):
+        nets = train.build_networks(c, seed=4)
+        train.set_trainable(nets, stage)
+        total, terms = train.compute_stage_loss(nets, batch, stage, c)
+        total.backward()
+        totals[name] = float(total.detach())
+        grads[name] = {n: p.grad.clone() for n, p in nets.named_parameters()
+                       if p.grad is not None}
+        if name == "gated":
+            assert float(terms["depth_gate"]) == 0.0
+    assert totals["gated"] == pytest.approx(totals["paper"], rel=1e-6)
+    disp = [n for n in grads["paper"] if n.startswith("disp.")]
+    pose = [n for n in grads["paper"] if n.startswith("pose.")]
+    assert any(not torch.allclose(grads["paper"][n], grads["gated"][n]) for n in disp)
+    assert all(torch.allclose(grads["paper"][n], grads["gated"][n], atol=1e-7) for n in pose)
+
+
 def _loss_and_grads(config, stage: int, mode: str):
     nets, batch = train.build_networks(config), fixed_batch()
     if mode == "channels_last":

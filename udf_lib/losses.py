@@ -530,6 +530,47 @@ def stage2_loss(left1: Sequence[Tensor], right1: Sequence[Tensor], left2: Sequen
     return total, {"st": st, **st_terms, "rig1": rig1, "total": total}
 
 
+#: How much better than standing still the pose must reconstruct frame 1 before the rigid term
+#: may move the depth (:func:`pose_beats_identity`): a 10 % lower photometric error.
+POSE_GATE_MARGIN = 0.1
+
+
+def pose_beats_identity(left1: Tensor, left2: Tensor, depth1: Tensor, T12: Tensor, K: Tensor,
+                        visible1: Tensor, margin: float = POSE_GATE_MARGIN) -> Tensor:
+    """Per sample: does the rigid flow of ``(D1, T12)`` reconstruct ``L1`` from ``L2`` better
+    than no motion at all? ``mean |L1 - warp(L2, F_rig)| O1 < (1 - margin) mean |L1 - L2| O1``.
+
+    The measured criterion of ``TrainConfig.rigid_depth_gate``: while MotionNet still predicts
+    a wrong pose, the rigid term ``l_rig^1`` pulls the depth towards whatever makes that pose
+    fit (RESULTS.md, claim 4: Stereo-only D1 15.7 % against 24.4 % with the rigid term); once
+    the pose explains the images better than standing still, its pull carries information.
+    No gradient.
+
+    Args:
+        left1, left2: ``(B, 3, H, W)`` frames 1 and 2.
+        depth1: ``(B, 1, H, W)`` depth of ``L1`` (metres); T12: ``(B, 4, 4)``; K: ``(B, 3, 3)``.
+        visible1: ``(B, 1, H, W)`` ``O1``.
+        margin: the required relative improvement.
+
+    Returns:
+        ``(B,)`` bool.
+    """
+    with torch.no_grad():
+        recon = backward_warp(left2, rigid_flow(depth1, T12, K))[0]
+        weight = visible1.expand_as(left1)
+        den = weight.sum(dim=(1, 2, 3)).clamp(min=EPS)
+        pose_err = ((recon - left1).abs() * weight).sum(dim=(1, 2, 3)) / den
+        still_err = ((left2 - left1).abs() * weight).sum(dim=(1, 2, 3)) / den
+        return pose_err < (1.0 - margin) * still_err
+
+
+def gate_gradient(xs: Sequence[Tensor], gate: Tensor) -> list[Tensor]:
+    """``xs`` with their values unchanged and their gradient kept only for the samples where
+    ``gate`` ``(B,)`` is true (``g x + (1 - g) SG(x)``)."""
+    g = gate.to(xs[0].dtype).view(-1, *([1] * (xs[0].dim() - 1)))
+    return [g * x + (1.0 - g) * x.detach() for x in xs]
+
+
 def stage3_loss(left1: Sequence[Tensor], right1: Sequence[Tensor], left2: Sequence[Tensor],
                 flow12: Sequence[Tensor], disp1: Sequence[Tensor], depth1: Sequence[Tensor],
                 K: Sequence[Tensor], T12: Tensor, T12_refined: Tensor,

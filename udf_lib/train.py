@@ -236,15 +236,29 @@ def compute_stage_loss(nets: Networks, batch: Mapping[str, Tensor], stage: int,
     depth1 = losses.depth_pyramid(disp1, K, baseline)
     pr1 = losses.image_pyramid(R1)
     if stage == 2:
-        return losses.stage2_loss(p1, pr1, p2, disp1, depth1, K, T12, visible, cfg)
+        if config.rigid_depth_gate == "none":
+            return losses.stage2_loss(p1, pr1, p2, disp1, depth1, K, T12, visible, cfg)
+        gate = losses.pose_beats_identity(p1[0], p2[0], depth1[0].detach(), T12.detach(), K[0],
+                                          visible[0])
+        total, terms = losses.stage2_loss(p1, pr1, p2, disp1, losses.gate_gradient(depth1, gate),
+                                          K, T12, visible, cfg)
+        terms["depth_gate"] = gate.float().mean()
+        return total, terms
     f12 = _as_float(f12)
     with torch.no_grad(), _autocast(device, bf16):
         disp2 = nets.disp.left_disparity(L2, R2)[0].float()   # no right decoder needed
     depth2 = disparity_to_depth(disp2, K[0][:, 0, 0], baseline)
     T_refined, _ = refine_pose(depth1[0], depth2, T12, K[0], f12[0], visible[0],
                                selection=config.align_selection)
+    gate = None
+    if config.rigid_depth_gate != "none":
+        gate = losses.pose_beats_identity(p1[0], p2[0], depth1[0].detach(), T_refined.detach(),
+                                          K[0], visible[0])
+        depth1 = losses.gate_gradient(depth1, gate)
     total, terms = losses.stage3_loss(p1, pr1, p2, f12, disp1, depth1, K, T12, T_refined,
                                       visible, cfg)
+    if gate is not None:
+        terms["depth_gate"] = gate.float().mean()
     if config.census_weight:
         terms["census"] = _census_term(p1, p2, f12, visible)
         total = total + config.census_weight * terms["census"]
@@ -684,8 +698,9 @@ def _stage_state(stage: int, config: TrainConfig, out: Path, init: PathLike | No
 def measure_stage(nets: Networks, stage: int, config: TrainConfig, data: PathLike,
                   val: PathLike | None, device: torch.device, steps: int = 3
                   ) -> tuple[dict[str, float], float]:
-    """The machine's seconds per step of each curriculum phase of ``stage`` (batch loading
-    included; the median of ``steps`` steps after one warm-up step) and of one validation
+    """The machine's seconds per step of each curriculum phase of ``stage`` (batch loading from
+    the dataset's image cache included, as after the first epoch; the median of ``steps`` steps
+    after one warm-up step) and of one validation
     (0 without ``val``), measured on a copy of ``nets`` with its own optimizer: the networks,
     the data order and the random state of the run are left as they were."""
     import copy
@@ -711,10 +726,10 @@ def measure_stage(nets: Networks, stage: int, config: TrainConfig, data: PathLik
                                  phase.batch_size * (steps + 1))
             seconds = []
             for k in range(steps + 1):
-                t0 = time.monotonic()
-                batch = load_batch(dataset, items[k * phase.batch_size:(k + 1) *
-                                                  phase.batch_size], device,
-                                   config.channels_last)
+                chosen = items[k * phase.batch_size:(k + 1) * phase.batch_size]
+                load_batch(dataset, chosen, device)   # decoded once: the steady state, where
+                t0 = time.monotonic()                 # the dataset's cache holds every frame
+                batch = load_batch(dataset, chosen, device, config.channels_last)
                 train_step(objective, optimizer, batch, config.stage(stage).lr_at(0))
                 seconds.append(time.monotonic() - t0)
             times[key] = float(np.median(seconds[1:]))

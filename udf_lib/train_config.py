@@ -44,6 +44,8 @@ __all__ = ["Phase", "StageConfig", "TrainConfig", "TRAIN_PRESETS", "STAGES", "VA
 
 #: The preset names of :meth:`TrainConfig.preset`.
 TRAIN_PRESETS = ("paper", "tutorial")
+#: The choices of :attr:`TrainConfig.rigid_depth_gate`.
+RIGID_DEPTH_GATES = ("none", "pose_beats_identity")
 #: The stages: 1 flow, 2 disparity + pose (flow frozen), 3 everything.
 STAGES = (1, 2, 3)
 #: Validation score of each stage (lower is better), chosen as the paper's tables rank methods:
@@ -190,6 +192,13 @@ class TrainConfig:
             budget on the machine at hand (:mod:`udf_lib.budget`): the schedule keeps its shape
             (curriculum, warm-up, cool-down, validations) and shrinks where a step is slower
             than the recipe's step counts assume; it never grows. ``--minutes`` overrides it.
+        rigid_depth_gate: whether the rigid terms (stage 2 ``l_rig^1``, stage 3 ``l_rig``) move
+            the depth: ``"none"`` (the paper: always) or ``"pose_beats_identity"``: only for the
+            samples where the pose (MotionNet's in stage 2, the refined one in stage 3), with the
+            current depth, reconstructs frame 1 at least 10 % better than no motion
+            (:func:`udf_lib.losses.pose_beats_identity`, measured per sample and step; the rigid
+            terms always train the pose). The share of open samples is logged as
+            ``depth_gate``.
         split: the training frames of the data folder (:func:`udf_lib.data.datasets.training_pairs`):
             ``"all"`` drives of a raw-layout folder; ``"paper"`` (the paper preset): without
             the raw drives that hold a KITTI 2015 training frame; ``"odometry"``: sequences
@@ -217,6 +226,7 @@ class TrainConfig:
     max_nonfinite: int = 20
     split: str = "all"
     stage_minutes: tuple[float, float, float] | None = None
+    rigid_depth_gate: str = "none"
 
     def __post_init__(self) -> None:
         w, h = self.size
@@ -239,6 +249,9 @@ class TrainConfig:
                 raise ValueError(f"TrainConfig.stage_minutes must be three positive numbers "
                                  f"(stages 1, 2, 3) or None, got {self.stage_minutes!r}")
             object.__setattr__(self, "stage_minutes", minutes)
+        if self.rigid_depth_gate not in RIGID_DEPTH_GATES:
+            raise ValueError(f"TrainConfig.rigid_depth_gate must be one of "
+                             f"{RIGID_DEPTH_GATES}, got {self.rigid_depth_gate!r}")
         if self.split not in TRAIN_SPLITS:
             raise ValueError(f"TrainConfig.split must be one of {TRAIN_SPLITS}, got "
                              f"{self.split!r}")

@@ -151,12 +151,47 @@ def _check_size(size: Size | None) -> Size | None:
     return int(size[0]), int(size[1])
 
 
-def _load_four(paths: Sequence[str], size: Size | None) -> tuple[dict[str, Tensor], Size]:
+class ImageCache:
+    """Decoded, resized images kept in memory, least recently used dropped first, up to
+    ``max_bytes``: a training run reads every frame once per epoch, and decoding and resizing a
+    PNG costs as much as a fifth of a stage-1 step on a 2-core CPU (0.14 of 0.66 s for a batch of
+    8 at 208 x 64, measured once). :meth:`get` returns a copy, so a caller may change it."""
+
+    def __init__(self, max_bytes: int) -> None:
+        from collections import OrderedDict
+
+        if max_bytes < 0:
+            raise ValueError(f"ImageCache: max_bytes must be >= 0, got {max_bytes}")
+        self.max_bytes = int(max_bytes)
+        self.bytes = 0
+        self._items: "OrderedDict[tuple[str, Size | None], tuple[Tensor, Size]]" = OrderedDict()
+
+    def get(self, path: str, size: Size | None) -> tuple[Tensor, Size]:
+        """:func:`load_image` of ``(path, size)``, from memory when it was loaded before."""
+        key = (str(path), size)
+        hit = self._items.get(key)
+        if hit is not None:
+            self._items.move_to_end(key)
+            return hit[0].clone(), hit[1]
+        image, original = load_image(path, size)
+        n = image.numel() * image.element_size()
+        if n <= self.max_bytes:
+            self._items[key] = (image.clone(), original)
+            self.bytes += n
+            while self.bytes > self.max_bytes:
+                _, (old, _) = self._items.popitem(last=False)
+                self.bytes -= old.numel() * old.element_size()
+        return image, original
+
+
+def _load_four(paths: Sequence[str], size: Size | None, cache: ImageCache | None = None
+               ) -> tuple[dict[str, Tensor], Size]:
     """The images ``L1, R1, L2, R2`` at ``size`` and their common original size (W0, H0)."""
     sample: dict[str, Tensor] = {}
     original: Size | None = None
     for key, path in zip(IMAGE_KEYS, paths):
-        sample[key], this = load_image(path, size)
+        sample[key], this = (cache.get(path, size) if cache is not None
+                             else load_image(path, size))
         if original is not None and this != original:
             raise ValueError(f"{path}: image size {this} differs from {original} of {paths[0]}")
         original = this

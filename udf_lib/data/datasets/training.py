@@ -14,15 +14,21 @@ from torch import Tensor
 from torch.utils.data import Dataset
 
 from udf_lib.data.augment import photometric_augment
-from udf_lib.data.datasets.common import (PAPER_SIZE, DatasetError, PathLike, Size, _check_size,
+from udf_lib.data.datasets.common import (PAPER_SIZE, DatasetError, ImageCache, PathLike, Size,
+                                          _check_size,
                                           _consecutive_pairs, _list_names, _load_four,
                                           _require_dir, _require_file, _require_files,
                                           _stereo_tensors, mirror_intrinsics)
 from udf_lib.data.kitti import StereoCalib, read_calib_cam_to_cam, read_odometry_calib
 from udf_lib.data.splits import ODOMETRY_TRAIN_SEQUENCES, RAW_SPLITS, excluded_by_split
 
-__all__ = ["stereo_mirror_swap", "time_order_swap", "RawPairs", "OdometryPairs",
+__all__ = ["CACHE_BYTES", "stereo_mirror_swap", "time_order_swap", "RawPairs", "OdometryPairs",
            "training_pairs"]
+
+#: Memory for decoded training images per dataset (:class:`~udf_lib.data.datasets.common.
+#: ImageCache`): all of ``data_samples/raw`` at 416 x 128 (256 MB), or ~200 KITTI pairs at
+#: 832 x 256; 0 turns the cache off.
+CACHE_BYTES = 768 * 2 ** 20
 
 
 def stereo_mirror_swap(sample: dict[str, Tensor], mirror_cx: bool = True) -> dict[str, Tensor]:
@@ -104,6 +110,8 @@ class RawPairs(Dataset):
         split: ``"all"`` drives of ``root``, or ``"paper"``: without the drives that hold a
             KITTI 2015 training frame (:data:`~udf_lib.data.splits.KITTI2015_TRAIN_DRIVES`;
             the ones left out are listed in :attr:`excluded`).
+        cache_bytes: memory for decoded, resized images (:class:`~udf_lib.data.datasets.common.
+            ImageCache`, least recently used dropped first; 0: read every file every time).
 
     Raises:
         DatasetError: missing root, calibration file, ``image_02``/``image_03`` folder or a
@@ -112,7 +120,8 @@ class RawPairs(Dataset):
 
     def __init__(self, root: PathLike, size: Size | None = PAPER_SIZE, augment: bool = False,
                  seed: int = 0, mirror_cx: bool = True, time_swap: bool = True,
-                 split: str = "all", photometric: bool = False) -> None:
+                 split: str = "all", photometric: bool = False,
+                 cache_bytes: int = CACHE_BYTES) -> None:
         if not isinstance(seed, (int, np.integer)) or seed < 0:
             raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
         if split not in RAW_SPLITS:
@@ -126,6 +135,7 @@ class RawPairs(Dataset):
         self.mirror_cx = mirror_cx
         self.epoch = 0
         self.split = split
+        self.cache = ImageCache(cache_bytes)
         self.calibs: list[StereoCalib] = []
         #: ``(L1, R1, L2, R2)`` paths and the index into :attr:`calibs` of every item.
         self.pairs: list[tuple[tuple[str, str, str, str], int]] = []
@@ -177,7 +187,7 @@ class RawPairs(Dataset):
     def __getitem__(self, index: int) -> dict[str, Tensor]:
         index = range(len(self.pairs))[index]  # negative indices as lists do; IndexError past end
         paths, calib_index = self.pairs[index]
-        sample, original = _load_four(paths, self.size)
+        sample, original = _load_four(paths, self.size, self.cache)
         sample.update(_stereo_tensors(self.calibs[calib_index], original, self.size, paths[0]))
         mirrored = time_swapped = False
         rng = np.random.default_rng((self.seed, self.epoch, index)) \
@@ -211,10 +221,10 @@ class OdometryPairs(RawPairs):
     def __init__(self, root: PathLike, size: Size | None = PAPER_SIZE, augment: bool = False,
                  seed: int = 0, mirror_cx: bool = True, time_swap: bool = True,
                  sequences: Sequence[str | int] = ODOMETRY_TRAIN_SEQUENCES,
-                 photometric: bool = False) -> None:
+                 photometric: bool = False, cache_bytes: int = CACHE_BYTES) -> None:
         self.sequences = [f"{int(s):02d}" if str(s).isdigit() else str(s) for s in sequences]
         super().__init__(root, size, augment, seed, mirror_cx, time_swap,
-                         photometric=photometric)
+                         photometric=photometric, cache_bytes=cache_bytes)
 
     def _find_pairs(self) -> None:
         for seq in self.sequences:
