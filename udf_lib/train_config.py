@@ -319,9 +319,12 @@ class TrainConfig:
             stage1 = StageConfig(
                 1600, (Phase(0, 208, 64, 8), Phase(1200, 416, 128, 4)), lr=1e-3,
                 warmup_steps=20, val_every=320, checkpoint_every=100, cooldown_steps=600)
+            # Stages 2 and 3 validate less often than before (300 / 500 steps): a stage-3
+            # validation (alignment and mask included) takes ~10 s on an AVX2 laptop, and a plan
+            # keeps the number of validations, so each one is a share of the 10 minutes.
             stage2 = StageConfig(1500, (Phase(0, 208, 64, 8), Phase(500, 416, 128, 4)),
-                                 lr=2e-4, warmup_steps=50, val_every=250, checkpoint_every=100)
-            stage3 = _single(1000, 416, 128, 4, lr=1e-4, warmup_steps=20, val_every=250,
+                                 lr=2e-4, warmup_steps=50, val_every=300, checkpoint_every=100)
+            stage3 = _single(1000, 416, 128, 4, lr=1e-4, warmup_steps=20, val_every=500,
                              checkpoint_every=100)
             return cls(name="tutorial", size=(416, 128), networks="tutorial", stage1=stage1,
                        stage2=stage2, stage3=stage3, loss=LossConfig.original(),
