@@ -322,8 +322,12 @@ class TrainConfig:
             # Stages 2 and 3 validate less often than before (300 / 500 steps): a stage-3
             # validation (alignment and mask included) takes ~10 s on an AVX2 laptop, and a plan
             # keeps the number of validations, so each one is a share of the 10 minutes.
+            # Stage 2 cools down over its last third as stage 1 does: at a constant rate its
+            # validation D1-all swung by 0.1-0.35 between neighbouring validations near the end
+            # of a 10-minute run (benchmarks/README.md, "rigid depth gate").
             stage2 = StageConfig(1500, (Phase(0, 208, 64, 8), Phase(500, 416, 128, 4)),
-                                 lr=2e-4, warmup_steps=50, val_every=300, checkpoint_every=100)
+                                 lr=2e-4, warmup_steps=50, val_every=300, checkpoint_every=100,
+                                 cooldown_steps=500)
             stage3 = _single(1000, 416, 128, 4, lr=1e-4, warmup_steps=20, val_every=500,
                              checkpoint_every=100)
             return cls(name="tutorial", size=(416, 128), networks="tutorial", stage1=stage1,
