@@ -1,6 +1,29 @@
 """Shared fixtures of the test suite."""
+import shutil
+from pathlib import Path
+
 import pytest
 import torch
+
+
+@pytest.fixture(scope="module")
+def small_val(tmp_path_factory) -> Path:
+    """The first three pairs of the shipped evaluation set (validation is per image)."""
+    return copy_val_pairs(tmp_path_factory.mktemp("val"), 3)
+
+
+def copy_val_pairs(root: Path, count: int) -> Path:
+    """The first ``count`` pairs of the shipped evaluation set ``data_samples/kitti2015``, copied
+    into ``root`` (every folder of the layout; validation is per image)."""
+    from udf_lib.demo import DATA_SAMPLES
+
+    names = {f"{i:06d}" for i in range(count)}
+    for folder in (DATA_SAMPLES / "kitti2015").iterdir():
+        (root / folder.name).mkdir()
+        for f in folder.iterdir():
+            if f.name[:6] in names:
+                shutil.copy(f, root / folder.name / f.name)
+    return root
 
 
 @pytest.fixture(scope="module")

@@ -4,7 +4,6 @@ rendered ground truth."""
 from __future__ import annotations
 
 import json
-import shutil
 from dataclasses import replace
 from pathlib import Path
 
@@ -69,17 +68,6 @@ def small_config(steps: int = 40) -> TrainConfig:
                         val_every=steps // 2, checkpoint_every=100, cooldown_steps=steps // 4)
     return replace(TrainConfig.preset("tutorial"), size=(128, 32), network_width=0.25,
                    stage1=stage, stage2=stage, stage3=stage, bf16_stages=())
-
-
-@pytest.fixture(scope="module")
-def small_val(tmp_path_factory) -> Path:
-    root = tmp_path_factory.mktemp("val")
-    for folder in VAL.iterdir():
-        (root / folder.name).mkdir()
-        for f in folder.iterdir():
-            if f.name[:6] in ("000000", "000001"):
-                shutil.copy(f, root / folder.name / f.name)
-    return root
 
 
 def test_measuring_leaves_the_networks_and_the_random_state_alone(small_val):

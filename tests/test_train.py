@@ -30,18 +30,6 @@ VAL = DATA_SAMPLES / "kitti2015"
 pytestmark = pytest.mark.usefixtures("one_thread")
 
 
-@pytest.fixture(scope="module")
-def small_val(tmp_path_factory) -> Path:
-    """The first three pairs of the shipped evaluation set (validation is per image)."""
-    root = tmp_path_factory.mktemp("val")
-    for folder in VAL.iterdir():
-        (root / folder.name).mkdir()
-        for f in folder.iterdir():
-            if f.name[:6] in ("000000", "000001", "000002"):
-                shutil.copy(f, root / folder.name / f.name)
-    return root
-
-
 def tiny_config(steps: int = 4, phases=((0, 64, 32, 2),), lr: float = 1e-3,
                 checkpoint_every: int = 100, **kw) -> TrainConfig:
     stage = StageConfig(steps, tuple(Phase(*p) for p in phases), lr=lr, val_every=0,

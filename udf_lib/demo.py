@@ -20,7 +20,7 @@ import tempfile
 import time
 from dataclasses import replace
 from pathlib import Path
-from typing import Callable, Mapping, Sequence, Union
+from typing import Any, Callable, Mapping, Sequence, Union
 
 from . import evaluate, train
 from .data.samples import SAMPLES_ROOT, ensure_samples
@@ -33,11 +33,11 @@ __all__ = ["DATA_SAMPLES", "DEMO_TRAIN_SECONDS", "fast_mode", "demo_config", "de
 PathLike = Union[str, os.PathLike]
 #: The shipped rendered world (``data_samples/README.md``).
 DATA_SAMPLES = SAMPLES_ROOT
-#: The whole demo's target time (the issue's 15 minutes on 2 cores, with a minute to spare).
-DEMO_TOTAL_SECONDS = 14 * 60.0
+#: The whole demo's target time (the issue's 15 minutes on 2 cores, with half a minute to spare).
+DEMO_TOTAL_SECONDS = 14.5 * 60.0
 #: Time kept for the evaluation after training (zero, OpenCV, the demo run and the shipped
-#: checkpoints on 20 pairs, and the report).
-EVALUATION_RESERVE_SECONDS = 75.0
+#: checkpoints on 20 pairs, and the report: 24 s on the 2-core AVX2 machine of session 6).
+EVALUATION_RESERVE_SECONDS = 60.0
 #: Training time when the data is already there (the budget is what is left of
 #: :data:`DEMO_TOTAL_SECONDS` after preparing the data, less the evaluation's reserve).
 DEMO_TRAIN_SECONDS = DEMO_TOTAL_SECONDS - EVALUATION_RESERVE_SECONDS
@@ -51,8 +51,10 @@ def fast_mode() -> bool:
 #: Shares of the training budget, stages 1, 2, 3. Every stage is planned to its share from the
 #: step times measured on the machine at hand (:mod:`udf_lib.budget`), so each keeps its
 #: curriculum and cool-down however fast the CPU is. Stage 1 gets the largest share because
-#: stages 2 and 3 need a trained flow (RESULTS.md, "The demo's stage 3").
-DEMO_SHARES = (0.45, 0.3, 0.25)
+#: stages 2 and 3 need a trained flow; stage 3 the smallest: in the session-6 demo its 55 steps
+#: (a quarter of the time) never beat its start -- the rigid term pulled the depth of a
+#: 4-minute stage 2 away (D1-all 0.40 -> 0.74), so its best.pt was stage 2's networks.
+DEMO_SHARES = (0.5, 0.35, 0.15)
 
 
 def demo_config(fast: bool = False) -> TrainConfig:
@@ -104,7 +106,8 @@ def _loss_summary(rows: list[dict[str, float]]) -> tuple[float, float, int]:
     return (sum(r["total"] for r in first) / k, sum(r["total"] for r in final) / k, len(last))
 
 
-def _plot_losses(folder: Path, out: Path) -> Path:
+def _three_panels(path: Path, draw: Callable[[int, Any], None]) -> Path:
+    """A 1 x 3 figure, ``draw(stage, axes)`` for each stage, written atomically to ``path``."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -112,6 +115,16 @@ def _plot_losses(folder: Path, out: Path) -> Path:
 
     fig, axes = plt.subplots(1, 3, figsize=(12, 3.2))
     for stage, ax in zip(STAGES, axes):
+        draw(stage, ax)
+        ax.set_xlabel("step")
+    fig.tight_layout()
+    _save_figure(fig, path)
+    plt.close(fig)
+    return path
+
+
+def _plot_losses(folder: Path, out: Path) -> Path:
+    def draw(stage: int, ax: Any) -> None:
         rows = _read_log(folder / f"stage{stage}" / "log.csv")
         if rows:
             steps, total = [r["step"] for r in rows], [r["total"] for r in rows]
@@ -125,12 +138,7 @@ def _plot_losses(folder: Path, out: Path) -> Path:
                 if (r0["width"], r0["height"]) != (r1["width"], r1["height"]):
                     ax.axvline(r1["step"], color="grey", ls="--", lw=0.8)
         ax.set_title(f"stage {stage} total loss")
-        ax.set_xlabel("step")
-    fig.tight_layout()
-    path = out / "loss_curves.png"
-    _save_figure(fig, path)
-    plt.close(fig)
-    return path
+    return _three_panels(out / "loss_curves.png", draw)
 
 
 #: What each stage's validation curve in the report shows (a key of its ``val.csv``).
@@ -140,13 +148,7 @@ CURVE_KEYS = {1: ("flow.epe_noc", "flow EPE-noc (px)"), 2: ("disp.d1_all", "disp
 
 def _plot_validation(folder: Path, out: Path) -> Path:
     """Each stage's validation curve (``val.csv``), with zero flow's EPE-noc for stage 1."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(1, 3, figsize=(12, 3.2))
-    for stage, ax in zip(STAGES, axes):
+    def draw(stage: int, ax: Any) -> None:
         key, label = CURVE_KEYS[stage]
         rows = [r for r in _read_log(folder / f"stage{stage}" / "val.csv") if key in r]
         if rows:
@@ -157,12 +159,7 @@ def _plot_validation(folder: Path, out: Path) -> Path:
                            lw=0.8, label="zero flow")
                 ax.legend(fontsize=8)
         ax.set_title(f"stage {stage} validation: {label}")
-        ax.set_xlabel("step")
-    fig.tight_layout()
-    path = out / "validation_curves.png"
-    _save_figure(fig, path)
-    plt.close(fig)
-    return path
+    return _three_panels(out / "validation_curves.png", draw)
 
 
 def _plan_lines(results: Sequence[train.StageResult]) -> list[str]:
