@@ -250,7 +250,8 @@ def test_an_unusable_checkpoint_is_one_line(tmp_path, capsys, k15):
 def tiny_config_file(tmp_path: Path) -> Path:
     stage = StageConfig(2, (Phase(0, 64, 32, 2),), val_every=0)
     config = replace(TrainConfig.preset("tutorial"), size=(64, 32), network_width=0.25,
-                     stage1=stage, stage2=stage, stage3=stage, bf16_stages=())
+                     stage1=stage, stage2=stage, stage3=stage, bf16_stages=(),
+                     stage_minutes=None)   # no plan: the tests of planning are test_budget.py
     path = tmp_path / "tiny.json"
     path.write_text(json.dumps(config_to_dict(config)))
     return path
@@ -294,3 +295,27 @@ def test_export_does_not_replace_its_own_source(tmp_path, capsys):
     assert "last.pt: the checkpoint itself; the export would replace it" in \
         one_error_line(capsys, "export")
     assert (run / "last.pt").read_bytes() == before
+
+
+def test_train_plans_to_the_configs_minutes_unless_told_not_to(tmp_path, capsys):
+    """A config with stage_minutes (the tutorial preset: 10 per stage) is planned by default;
+    --minutes plans to another budget; --no-plan keeps the step counts."""
+    raw = tmp_path / "raw"
+    assert render(raw, "raw") == 0
+    stage = StageConfig(400, (Phase(0, 64, 32, 2),), val_every=0)
+    config = replace(TrainConfig.preset("tutorial"), size=(64, 32), network_width=0.25,
+                     stage1=stage, stage2=stage, stage3=stage, bf16_stages=(),
+                     stage_minutes=(0.05, 1.0, 1.0))
+    path = tmp_path / "tiny.json"
+    path.write_text(json.dumps(config_to_dict(config)))
+    base = ["train", "--stage", "1", "--config", str(path), "--data", str(raw), "--no-val",
+            "--no-progress", "--overwrite"]
+    assert main(base + ["--out", str(tmp_path / "a")]) == 0
+    plan = json.loads((tmp_path / "a" / "stage1" / "plan.json").read_text())
+    assert plan["budget_s"] == pytest.approx(3.0) and plan["planned_steps"] < 400
+    assert "stage 1: plan" in capsys.readouterr().out
+    assert main(base + ["--out", str(tmp_path / "b"), "--minutes", "0.1"]) == 0
+    assert json.loads((tmp_path / "b" / "stage1" / "plan.json").read_text())["budget_s"] == \
+        pytest.approx(6.0)
+    assert main(base + ["--out", str(tmp_path / "c"), "--no-plan", "--max-steps", "2"]) == 0
+    assert not (tmp_path / "c" / "stage1" / "plan.json").exists()

@@ -33,11 +33,12 @@ __all__ = ["DATA_SAMPLES", "DEMO_TRAIN_SECONDS", "fast_mode", "demo_config", "de
 PathLike = Union[str, os.PathLike]
 #: The shipped rendered world (``data_samples/README.md``).
 DATA_SAMPLES = SAMPLES_ROOT
-#: The whole demo's target time (the issue's 15 minutes on 2 cores, with half a minute to spare).
-DEMO_TOTAL_SECONDS = 14.5 * 60.0
+#: The whole demo's target time (the issue's 15 minutes on 2 cores, with a minute to spare; the
+#: demo took 12.9 minutes on the 2-core AVX2 machine of session 6).
+DEMO_TOTAL_SECONDS = 14 * 60.0
 #: Time kept for the evaluation after training (zero, OpenCV, the demo run and the shipped
-#: checkpoints on 20 pairs, and the report: 24 s on the 2-core AVX2 machine of session 6).
-EVALUATION_RESERVE_SECONDS = 60.0
+#: checkpoints on 20 pairs, and the report: 24 s on that machine).
+EVALUATION_RESERVE_SECONDS = 75.0
 #: Training time when the data is already there (the budget is what is left of
 #: :data:`DEMO_TOTAL_SECONDS` after preparing the data, less the evaluation's reserve).
 DEMO_TRAIN_SECONDS = DEMO_TOTAL_SECONDS - EVALUATION_RESERVE_SECONDS
