@@ -53,8 +53,10 @@ def test_plan_factor_solves_the_budget_equation():
 
 def test_a_scaled_schedule_fits_the_budget_it_was_planned_for():
     config = TrainConfig.preset("tutorial")
-    for seconds in (400.0, 900.0, 1500.0):
+    full = budget.predicted_seconds(config.stage1, TIMES, 10.0)
+    for seconds in (0.3 * full, 0.6 * full, 0.9 * full):
         f = budget.plan_factor(config.stage1, seconds, TIMES, 10.0, margin=1.0)
+        assert f < 1
         planned = config.scaled_schedule((f, 1.0, 1.0)).stage1
         assert planned.steps == pytest.approx(config.stage1.steps * f, abs=1)
         # rounding of the step counts and intervals moves the prediction by a few steps
@@ -85,16 +87,23 @@ def test_measuring_leaves_the_networks_and_the_random_state_alone(small_val):
     assert validation > 0
 
 
-def test_a_planned_stage_shrinks_its_schedule_to_the_budget_and_says_so(tmp_path, small_val):
-    """Given far less time than 40 steps need, the plan keeps the curriculum and the cool-down,
-    scales them down, writes plan.json, and the run finishes its (shorter) schedule."""
+def test_a_planned_stage_shrinks_its_schedule_to_the_budget_and_says_so(tmp_path, small_val,
+                                                                        monkeypatch):
+    """Given far less time than 400 steps need, the plan keeps the curriculum and the
+    cool-down, scales them down, writes plan.json, and the run finishes its (shorter) schedule.
+    The machine's times are stated (pessimistic ones: this test's steps take less), so that the
+    plan is known and the run's clock never cuts it short on a loaded machine."""
+    times = {"64x32x2": 0.2, "128x32x2": 0.4}
+    monkeypatch.setattr(train, "measure_stage", lambda *a, **k: (times, 1.0))
     config = small_config(steps=400)
     lines: list[str] = []
-    result = train.run_stage(1, config, RAW, small_val, tmp_path / "run", seconds=20.0,
+    result = train.run_stage(1, config, RAW, small_val, tmp_path / "run", seconds=40.0,
                              plan=True, progress=False, log=lines.append)
     plan = json.loads((tmp_path / "run" / "stage1" / "plan.json").read_text())
+    expected = budget.plan_factor(config.stage1, 40.0 - plan["measure_s"], times, 1.0)
+    assert plan["factor"] <= expected and plan["factor"] > 0.9 * expected
     assert plan["scheduled_steps"] == 400 and 1 <= plan["planned_steps"] < 400
-    assert plan["predicted_s"] <= 20.0 + 1e-6 or plan["planned_steps"] == 1
+    assert plan["predicted_s"] <= 40.0
     assert any(line.startswith("stage 1: plan") for line in lines)
     ckpt = train.load_checkpoint(tmp_path / "run" / "stage1" / "last.pt")
     sched = ckpt["config"]["stage1"]

@@ -319,3 +319,13 @@ def test_train_plans_to_the_configs_minutes_unless_told_not_to(tmp_path, capsys)
         pytest.approx(6.0)
     assert main(base + ["--out", str(tmp_path / "c"), "--no-plan", "--max-steps", "2"]) == 0
     assert not (tmp_path / "c" / "stage1" / "plan.json").exists()
+    # the same recipe resumes its planned run (the saved config is the scaled one); another
+    # recipe is still refused
+    resume = [a for a in base if a != "--overwrite"] + ["--out", str(tmp_path / "a"),
+                                                       "--resume"]
+    assert main(resume) == 0
+    other = tmp_path / "other.json"
+    other.write_text(json.dumps(config_to_dict(config.with_stage(1, lr=5e-4))))
+    capsys.readouterr()
+    assert main([a if a != str(path) else str(other) for a in resume]) == 2
+    assert "stage1.lr: 0.0001 -> 0.0005" in one_error_line(capsys, "train")

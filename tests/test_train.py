@@ -71,9 +71,10 @@ def test_steps_lower_the_stage_loss_and_train_only_its_networks(stage):
     torch.manual_seed(0)
     nets = train.build_networks(config)
     batch = fixed_batch()
-    if stage == 3:
-        _steps(nets, 1, config, batch, 10)
-        _steps(nets, 2, config, batch, 10)
+    if stage == 3:   # from trained stages 1 and 2 (10 steps each sufficed while stage 1
+        # scored one flow direction; with both, 10 left a start whose next 8 steps rose 0.4 %)
+        _steps(nets, 1, config, batch, 20)
+        _steps(nets, 2, config, batch, 20)
     before = {n: params_of(getattr(nets, n)) for n in ("flow", "disp", "pose")}
     with torch.no_grad():
         loss0 = float(train.compute_stage_loss(nets, batch, stage, config)[0])
@@ -224,8 +225,8 @@ def test_cooldown_falls_linearly_to_the_final_fraction_at_the_last_step():
     half = TrainConfig.preset("tutorial").with_stage(1, steps=100, cooldown_steps=40)
     assert half.scaled_schedule(0.5).stage1.cooldown_steps == 20
     per_stage = TrainConfig.preset("tutorial").scaled_schedule((0.5, 0.2, 0.15))
-    assert [per_stage.stage(s).steps for s in (1, 2, 3)] == [1250, 300, 150]
-    assert per_stage.stage1.phases[1].start_step == 375 and per_stage.stage1.cooldown_steps == 500
+    assert [per_stage.stage(s).steps for s in (1, 2, 3)] == [800, 300, 150]     # 1600, 1500, 1000
+    assert per_stage.stage1.phases[1].start_step == 600 and per_stage.stage1.cooldown_steps == 300
     with pytest.raises(ValueError, match="three"):
         half.scaled_schedule((0.5, 0.2))
     with pytest.raises(ValueError, match="cooldown"):

@@ -136,6 +136,31 @@ def _cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
+def _as_planned(out, config, stages):
+    """``config`` as the run in ``out`` planned it: the stage whose ``config.json``
+    :func:`~udf_lib.folders.check_resume` compares (the first of ``stages`` that has one) was
+    scaled by the factor of its ``plan.json``; the same recipe given again is the same run."""
+    import json as _json
+
+    from .folders import FolderError
+
+    have = [s for s in stages if (out / f"stage{s}" / "config.json").is_file()] or \
+        [s for s in (1, 2, 3) if (out / f"stage{s}" / "config.json").is_file()]
+    if not have or not (out / f"stage{have[0]}" / "plan.json").is_file():
+        return config
+    path = out / f"stage{have[0]}" / "plan.json"
+    try:
+        factor = float(_json.loads(path.read_text(encoding="utf-8"))["factor"])
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        raise FolderError(f"{path}: not a readable plan ({e}); resume cannot check the run's "
+                          f"settings") from None
+    if not 0 < factor < 1:
+        return config
+    factors = [1.0, 1.0, 1.0]
+    factors[have[0] - 1] = factor
+    return config.scaled_schedule(tuple(factors))
+
+
 def _prepare_run_folder(args: argparse.Namespace, config, data, val, stages) -> None:
     """The run folder before training: writable; its stale temporary files removed; a stage
     folder that holds a run refused unless --resume (then with the run's own settings,
@@ -150,7 +175,7 @@ def _prepare_run_folder(args: argparse.Namespace, config, data, val, stages) -> 
         return
     remove_stale_temps(out)
     if args.resume:
-        check_resume(out, config_to_dict(config), data, val, stages)
+        check_resume(out, config_to_dict(_as_planned(out, config, stages)), data, val, stages)
     else:
         claim([out / f"stage{s}" for s in stages], args.overwrite, "udf train")
     if not (args.resume and (out / RUN_RECORD).is_file()):

@@ -29,11 +29,13 @@ The pieces, in the order one evaluation runs through them:
    with the paper's own KITTI numbers (:data:`PAPER_TABLE1` ...) as reference rows.
 
 One module per step, each importing only from the ones above it: :mod:`.predictors` (1),
-:mod:`.resize` (2), :mod:`.scoring` (3), :mod:`.files` (4), :mod:`.tables` (5). Every public name
-is importable from ``udf_lib.evaluate``.
+:mod:`.resize` (2), :mod:`.scoring` (3), :mod:`.diagnostics` (whether a training run learns:
+:func:`flow_diagnostics`), :mod:`.files` (4), :mod:`.tables` (5). Every public name is
+importable from ``udf_lib.evaluate``.
 """
 from __future__ import annotations
 
+from .diagnostics import GRAD_THRESHOLD, epe_vs_zero, flow_diagnostics, image_gradient
 from .files import (
     FilePredictor,
     evaluate_odometry_file,
@@ -84,6 +86,10 @@ from .tables import (
 
 __all__ = [
     "MAIN_ROW",
+    "GRAD_THRESHOLD",
+    "epe_vs_zero",
+    "flow_diagnostics",
+    "image_gradient",
     "ROW_LABELS",
     "Prediction",
     "Predictor",
