@@ -88,7 +88,7 @@ def plan_factor(sched: StageConfig, budget_seconds: float, step_seconds: Mapping
                phase_key(p) not in step_seconds]
     if missing:
         raise ValueError(f"plan_factor: no step time for phases {missing}")
-    train = sum(n * step_seconds[phase_key(p)] for p, n in phase_steps(sched))
+    train = predicted_seconds(sched, step_seconds, 0.0)
     fixed = validations(sched, at_start) * validation_seconds
     if train <= 0:
         return 1.0
