@@ -531,6 +531,30 @@ def test_stage1_from_an_init_continues_that_flow_network(tmp_path):
     assert 0 < moved_from_init <= 1.5e-3 < moved_from_fresh
 
 
+@pytest.mark.parametrize("init", ["random", "flow"])
+def test_stage2_disp_pyramid_starts_from_the_flow_pyramid_only_when_asked(tmp_path, init):
+    config = tiny_config(steps=1, disp_pyramid_init=init)
+    train.run_stage(1, config, RAW, None, tmp_path, progress=False, log=lambda m: None)
+    train.run_stage(2, config, RAW, None, tmp_path, progress=False, log=lambda m: None)
+    flow1 = train.load_checkpoint(tmp_path / "stage1" / "last.pt")["models"]["flow"]
+    models = train.load_checkpoint(tmp_path / "stage2" / "last.pt")["models"]
+    pyramid = {k[len("pyramid."):]: v for k, v in models["disp"].items()
+               if k.startswith("pyramid.")}
+    flow_pyramid = {k[len("pyramid."):]: v for k, v in flow1.items() if k.startswith("pyramid.")}
+    assert pyramid.keys() == flow_pyramid.keys() and pyramid
+    gap = max(float((pyramid[k] - v).abs().max()) for k, v in flow_pyramid.items())
+    if init == "flow":   # one Adam step (lr 1e-3) from the copy, and the flow itself untouched
+        assert 0 < gap <= 1.5e-3
+    else:                # independent random initialisations
+        assert gap > 0.05
+    assert all(torch.equal(models["flow"][k], v) for k, v in flow1.items())
+
+
+def test_disp_pyramid_init_rejects_unknown_values():
+    with pytest.raises(ValueError, match="disp_pyramid_init must be one of"):
+        tiny_config(disp_pyramid_init="stage1")
+
+
 def test_stage3_init_from_a_stage1_export_says_what_it_lacks(tmp_path):
     """It used to say 'its disp network does not fit the config'."""
     config = tiny_config(steps=1)

@@ -691,6 +691,8 @@ def _stage_state(stage: int, config: TrainConfig, out: Path, init: PathLike | No
             except RuntimeError as e:
                 raise CheckpointError(f"{init}: its {name} network does not fit the config "
                                       f"{config.name!r} ({str(e).splitlines()[0]})") from None
+        if stage == 2 and config.disp_pyramid_init == "flow":
+            nets.disp.pyramid.load_state_dict(nets.flow.pyramid.state_dict())
         return nets, None, config, names
     return nets, None, config, ()
 

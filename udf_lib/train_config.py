@@ -46,6 +46,8 @@ __all__ = ["Phase", "StageConfig", "TrainConfig", "TRAIN_PRESETS", "STAGES", "VA
 TRAIN_PRESETS = ("paper", "tutorial")
 #: The choices of :attr:`TrainConfig.rigid_depth_gate`.
 RIGID_DEPTH_GATES = ("none", "pose_beats_identity")
+#: The choices of :attr:`TrainConfig.disp_pyramid_init`.
+DISP_PYRAMID_INITS = ("random", "flow")
 #: The stages: 1 flow, 2 disparity + pose (flow frozen), 3 everything.
 STAGES = (1, 2, 3)
 #: Validation score of each stage (lower is better), chosen as the paper's tables rank methods:
@@ -199,6 +201,13 @@ class TrainConfig:
             (:func:`udf_lib.losses.pose_beats_identity`, measured per sample and step; the rigid
             terms always train the pose). The share of open samples is logged as
             ``depth_gate``.
+        disp_pyramid_init: how stage 2 starts PWC-Disp's feature pyramid: ``"random"`` (the
+            paper and the original code: disparity and pose start from scratch) or ``"flow"``:
+            a copy of the stage-1 PWC-Flow's pyramid (the two pyramids have the same layers;
+            features trained to match frames are a start for matching a stereo pair). Only the
+            pyramid is copied: the decoders see a 9-channel horizontal cost volume instead of
+            the flow's 2-D one, and stay random. Stage 2 trains the copy; the flow network
+            keeps its own.
         split: the training frames of the data folder (:func:`udf_lib.data.datasets.training_pairs`):
             ``"all"`` drives of a raw-layout folder; ``"paper"`` (the paper preset): without
             the raw drives that hold a KITTI 2015 training frame; ``"odometry"``: sequences
@@ -227,6 +236,7 @@ class TrainConfig:
     split: str = "all"
     stage_minutes: tuple[float, float, float] | None = None
     rigid_depth_gate: str = "none"
+    disp_pyramid_init: str = "random"
 
     def __post_init__(self) -> None:
         w, h = self.size
@@ -252,6 +262,9 @@ class TrainConfig:
         if self.rigid_depth_gate not in RIGID_DEPTH_GATES:
             raise ValueError(f"TrainConfig.rigid_depth_gate must be one of "
                              f"{RIGID_DEPTH_GATES}, got {self.rigid_depth_gate!r}")
+        if self.disp_pyramid_init not in DISP_PYRAMID_INITS:
+            raise ValueError(f"TrainConfig.disp_pyramid_init must be one of "
+                             f"{DISP_PYRAMID_INITS}, got {self.disp_pyramid_init!r}")
         if self.split not in TRAIN_SPLITS:
             raise ValueError(f"TrainConfig.split must be one of {TRAIN_SPLITS}, got "
                              f"{self.split!r}")

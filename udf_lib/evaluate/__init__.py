@@ -30,7 +30,9 @@ The pieces, in the order one evaluation runs through them:
 
 One module per step, each importing only from the ones above it: :mod:`.predictors` (1),
 :mod:`.resize` (2), :mod:`.scoring` (3), :mod:`.diagnostics` (whether a training run learns:
-:func:`flow_diagnostics`), :mod:`.files` (4), :mod:`.tables` (5). Every public name is
+:func:`flow_diagnostics`), :mod:`.reconstruction` (what can be measured on frames without ground
+truth: :func:`reconstruction_error`, :func:`left_right_consistency`, :func:`ramp_share`),
+:mod:`.files` (4), :mod:`.tables` (5). Every public name is
 importable from ``udf_lib.evaluate``.
 """
 from __future__ import annotations
@@ -58,6 +60,12 @@ from .predictors import (
     fill_invalid_disparity,
     load_predictor,
     make_predictor,
+)
+from .reconstruction import (
+    disparity_flow,
+    left_right_consistency,
+    ramp_share,
+    reconstruction_error,
 )
 from .resize import disparity_to_original, flow_to_original, mask_to_original
 from .scoring import (
@@ -90,6 +98,10 @@ __all__ = [
     "epe_vs_zero",
     "flow_diagnostics",
     "image_gradient",
+    "disparity_flow",
+    "reconstruction_error",
+    "left_right_consistency",
+    "ramp_share",
     "ROW_LABELS",
     "Prediction",
     "Predictor",
