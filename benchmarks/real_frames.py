@@ -9,8 +9,8 @@ In ``FOLDER`` it finds:
 * **flow pairs**: ``PREFIX_K.png`` and ``PREFIX_{K+1}.png`` (consecutive frames of one camera);
 * **stereo pairs**: ``PREFIX_left.png`` and ``PREFIX_right.png`` (one rectified pair).
 
-Every image is resized (pixel-area average, :func:`udf_lib.data.datasets.common.resize_image`)
-to the model's input size (the checkpoint config's, 416 x 128 for the tutorial preset), and every
+Every image is resized as ``udf predict`` resizes it (pixel-area average in float,
+:func:`udf_lib.data.datasets.common.resize_image`) to the model's input size (the checkpoint config's, 416 x 128 for the tutorial preset), and every
 method runs on those same images. For each pair and method it prints
 (:mod:`udf_lib.evaluate.reconstruction`):
 
@@ -78,8 +78,13 @@ def find_pairs(folder: Path) -> tuple[list[tuple[Path, Path]], list[tuple[Path, 
     return flow, stereo
 
 
+def _read(path: Path, size: tuple[int, int]) -> np.ndarray:
+    """``(H, W, 3)`` float32 RGB in [0, 1] at ``size``, resized as ``udf predict`` does."""
+    return resize_image(read_frame(path).astype(np.float32) / np.float32(255.0), size)
+
+
 def _tensor(rgb: np.ndarray) -> torch.Tensor:
-    return torch.from_numpy(rgb).permute(2, 0, 1)[None].float() / 255
+    return torch.from_numpy(np.ascontiguousarray(rgb.transpose(2, 0, 1)))[None]
 
 
 def _flows(nets_by_name: dict, img1: np.ndarray, img2: np.ndarray) -> dict[str, torch.Tensor]:
@@ -137,7 +142,7 @@ def measure(folder: Path, checkpoints: list[Path]) -> dict:
     results = {"folder": str(folder), "size": list(size), "cpu": cpu_description(),
                "flow": [], "stereo": []}
     for a, b in flow_pairs:
-        img1, img2 = (resize_image(read_frame(p), size) for p in (a, b))
+        img1, img2 = (_read(p, size) for p in (a, b))
         flows = _flows(nets_by_name, img1, img2)
         t1, t2 = _tensor(img1), _tensor(img2)
         inside = _common_inside(flows, t2)
@@ -145,7 +150,7 @@ def measure(folder: Path, checkpoints: list[Path]) -> dict:
                        "mean_flow_px": float(f.norm(dim=1).mean())} for name, f in flows.items()}
         results["flow"].append({"pair": f"{a.name} -> {b.name}", "methods": rows})
     for a, b in stereo_pairs:
-        left, right = (resize_image(read_frame(p), size) for p in (a, b))
+        left, right = (_read(p, size) for p in (a, b))
         disps, unmatched = _disparities(nets_by_name, left, right)
         tl, tr = _tensor(left), _tensor(right)
         flows = {name: disparity_flow(dl) for name, (dl, _) in disps.items()}

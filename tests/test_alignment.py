@@ -123,6 +123,29 @@ def test_original_selection_matches_paper_when_all_visible_and_excludes_occluded
     assert r_paper.sum().item() == b * h * w // 8
 
 
+def test_relative_selection_ranks_by_distance_over_range():
+    """q~ = q^ (1 + e): the relative rule keeps the quarter with the smallest e, the paper's the
+    quarter with the smallest e ||q^||, which near points win."""
+    b, h, w = 1, 16, 20
+    q_hat = _cloud(b, h, w, torch.float64, seed=11)
+    e = torch.rand(b, 1, h, w, generator=torch.Generator().manual_seed(12),
+                   dtype=torch.float64) * 0.05
+    q_tilde = q_hat * (1 + e)
+    ones = torch.ones(b, 1, h, w, dtype=torch.float64)
+    _, relative = rigid_align(q_hat, q_tilde, ones, selection="relative")
+    _, paper = rigid_align(q_hat, q_tilde, ones)
+    k = math.ceil(0.25 * h * w)
+    by_e = np.zeros(h * w, bool)
+    by_e[np.argsort(e.flatten().numpy())[:k]] = True
+    by_abs = np.zeros(h * w, bool)
+    by_abs[np.argsort((e * q_hat.norm(dim=1, keepdim=True)).flatten().numpy())[:k]] = True
+    assert np.array_equal(relative.flatten().numpy() > 0, by_e)
+    assert np.array_equal(paper.flatten().numpy() > 0, by_abs)
+    assert not np.array_equal(by_e, by_abs)
+    with pytest.raises(ValueError, match="selection must be one of"):
+        rigid_align(q_hat, q_tilde, ones, selection="nearest")
+
+
 def test_reflection_guard_mirrored_cloud():
     """Target = mirror image of the source: the unconstrained optimum is a reflection."""
     b, h, w = 2, 10, 10

@@ -21,6 +21,11 @@ Where the original code differs (``shared/reference/original_code_notes.md`` sec
   below the 25th percentile over *all* pixels (nearest rank, as TF's
   ``percentile(..., interpolation='nearest')``) - ``selection="original"``. When fewer than a
   quarter of the pixels are visible that region contains occluded pixels.
+* ``selection="relative"`` (not in the paper or the code; an option for the claim-5 study of
+  issue "Results on the KITTI-like world"): the paper's rule, with the points ranked by their
+  distance relative to their range, ``||Q^1 - Q~1|| / ||Q^1||``. Stereo depth errors grow with
+  the distance, so an absolute ranking fills ``R`` with near points, where a car that moves with
+  the camera looks static; ranked relatively, far static points compete on equal terms.
 * rotation: the code takes ``dR = V U^T`` with no reflection check; by default the sign of the
   last singular direction is fixed so that ``det(dR) = +1`` (``proper_rotation=False`` reproduces
   the code).
@@ -40,6 +45,7 @@ __all__ = [
     "ALIGN_FRACTION",
     "ALIGN_VISIBLE_THRESHOLD",
     "ORIGINAL_OCCLUDED_FACTOR",
+    "SELECTIONS",
     "rigid_align",
     "refine_pose",
 ]
@@ -56,7 +62,9 @@ _MIN_POINTS = 3
 #: Relative size of the second singular value below which the points are collinear (degenerate).
 _RANK_TOL = 1e-9
 
-Selection = Literal["paper", "original"]
+Selection = Literal["paper", "original", "relative"]
+#: The region rules of :func:`rigid_align`.
+SELECTIONS = ("paper", "original", "relative")
 
 
 def _check_points(x: Tensor, name: str) -> None:
@@ -67,7 +75,7 @@ def _check_points(x: Tensor, name: str) -> None:
 def _select_region(dist: Tensor, valid: Tensor, fraction: float, selection: Selection) -> Tensor:
     """Boolean ``(B, N)`` region ``R`` from distances ``(B, N)`` and boolean validity ``(B, N)``."""
     b, n = dist.shape
-    if selection == "paper":
+    if selection in ("paper", "relative"):
         n_valid = valid.sum(dim=1)
         k = torch.ceil(fraction * n_valid.to(torch.float64)).long()
         order = torch.where(valid, dist, torch.full_like(dist, math.inf)).argsort(dim=1)
@@ -137,8 +145,9 @@ def rigid_align(q_hat: Tensor, q_tilde: Tensor, valid: Tensor, fraction: float =
         proper_rotation: guard against reflections (``det(dR) = +1``); ``False`` reproduces the
             original ``dR = V U^T``.
         visible_threshold: threshold on ``valid`` (original code: 0.75).
-        selection: ``"paper"`` or ``"original"`` (percentile over all pixels, occluded ones
-            pushed up by a factor of 10000).
+        selection: ``"paper"``, ``"original"`` (percentile over all pixels, occluded ones
+            pushed up by a factor of 10000) or ``"relative"`` (the paper's rule on
+            ``||Q^1 - Q~1|| / ||Q^1||``).
 
     Returns:
         ``delta_T``: ``(B, 4, 4)`` in the dtype of ``q_hat``, mapping ``Q^1`` onto ``Q~1``; the
@@ -154,8 +163,8 @@ def rigid_align(q_hat: Tensor, q_tilde: Tensor, valid: Tensor, fraction: float =
         raise ValueError(f"valid must have shape {(b, 1, h, w)}, got {tuple(valid.shape)}")
     if not 0.0 < fraction <= 1.0:
         raise ValueError(f"fraction must be in (0, 1], got {fraction}")
-    if selection not in ("paper", "original"):
-        raise ValueError(f"selection must be 'paper' or 'original', got {selection!r}")
+    if selection not in SELECTIONS:
+        raise ValueError(f"selection must be one of {SELECTIONS}, got {selection!r}")
     x = q_hat.detach().reshape(b, 3, -1).to(torch.float64)
     y = q_tilde.detach().reshape(b, 3, -1).to(torch.float64)
     finite = torch.isfinite(x).all(dim=1) & torch.isfinite(y).all(dim=1)
@@ -163,6 +172,8 @@ def rigid_align(q_hat: Tensor, q_tilde: Tensor, valid: Tensor, fraction: float =
     y = torch.where(finite.unsqueeze(1), y, torch.zeros_like(y))
     is_valid = (valid.detach().reshape(b, -1) >= visible_threshold) & finite
     dist = (x - y).norm(dim=1)
+    if selection == "relative":
+        dist = dist / x.norm(dim=1).clamp(min=1e-6)
     region = _select_region(dist, is_valid, fraction, selection) & finite
     delta_T = _kabsch(x, y, region.to(torch.float64), proper_rotation)
     return delta_T.to(q_hat.dtype), region.reshape(b, 1, h, w).to(q_hat.dtype)

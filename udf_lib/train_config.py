@@ -36,6 +36,7 @@ from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any, Mapping
 
+from .alignment import SELECTIONS
 from .data.splits import TRAIN_SPLITS
 from .losses import LossConfig
 
@@ -187,7 +188,9 @@ class TrainConfig:
             repository command): after 1000 steps of stage 2 it still predicted
             ``t_z = 0.001 m`` (truth -1.0 m per frame) for every pair and ``l_rig^1`` had not
             fallen (``RESULTS.md``, "What we changed" and claim 4).
-        align_selection: the rigid alignment's region rule in stage 3 (``"paper"``/``"original"``).
+        align_selection: the rigid alignment's region rule in stage 3 and in evaluation
+            (:data:`udf_lib.alignment.SELECTIONS`: ``"paper"``, ``"original"``, or
+            ``"relative"``, ranked by the distance relative to the point's range).
         max_nonfinite: stop after this many consecutive non-finite losses (each is skipped).
         stage_minutes: the class-time budget of each stage (1, 2, 3), or None (the paper:
             steps only). ``udf train`` and :func:`udf_lib.train.run_all` plan each stage to its
@@ -268,8 +271,8 @@ class TrainConfig:
         if self.split not in TRAIN_SPLITS:
             raise ValueError(f"TrainConfig.split must be one of {TRAIN_SPLITS}, got "
                              f"{self.split!r}")
-        if self.align_selection not in ("paper", "original"):
-            raise ValueError(f"TrainConfig.align_selection must be 'paper' or 'original', got "
+        if self.align_selection not in SELECTIONS:
+            raise ValueError(f"TrainConfig.align_selection must be one of {SELECTIONS}, got "
                              f"{self.align_selection!r}")
 
     def uses_bf16(self, stage: int, native: bool = True) -> bool:

@@ -128,7 +128,7 @@ class ModelPredictor(Predictor):
         pose_net: ``(img1, img2) -> (B, 6)`` pose vector of ``T12``.
         align: run the rigid alignment (needs all three networks).
         delta: motion-mask threshold in pixels (paper 3; the original code's default 4).
-        selection: the alignment's region rule, ``"paper"`` or ``"original"``.
+        selection: the alignment's region rule (:data:`~udf_lib.alignment.SELECTIONS`).
         size: input size ``(W, H)`` (paper: 832 x 256).
         device: where the networks run (default: their parameters' device).
         name: the label in tables.
