@@ -44,10 +44,10 @@ from udf_lib.baselines import opencv_disparity, opencv_flow  # noqa: E402
 from udf_lib.checkpoints import load_checkpoint, networks_from_checkpoint  # noqa: E402
 from udf_lib.data.datasets.common import resize_image  # noqa: E402
 from udf_lib.evaluate import (disparity_flow, fill_invalid_disparity,  # noqa: E402
-                              left_right_consistency, ramp_share, reconstruction_error)
+                              inside_all, left_right_consistency, ramp_share,
+                              reconstruction_error)
 from udf_lib.machine import cpu_description  # noqa: E402
 from udf_lib.predict import read_frame  # noqa: E402
-from udf_lib.warp import backward_warp  # noqa: E402
 
 DEFAULT_CHECKPOINT = ROOT / "data_samples" / "checkpoints" / "stage3.pt"
 FLOW_NAME = re.compile(r"^(?P<prefix>.+)_(?P<k>\d+)\.png$")
@@ -120,13 +120,6 @@ def _disparities(nets_by_name: dict, left: np.ndarray, right: np.ndarray
     return out, unmatched
 
 
-def _common_inside(flows: dict[str, torch.Tensor], like: torch.Tensor) -> torch.Tensor:
-    mask = torch.ones_like(like[:, :1])
-    for flow in flows.values():
-        mask = mask * backward_warp(like, flow)[1]
-    return mask
-
-
 def measure(folder: Path, checkpoints: list[Path]) -> dict:
     """Every figure of the module docstring, as a JSON-ready dict."""
     nets_by_name, size = {}, None
@@ -145,7 +138,7 @@ def measure(folder: Path, checkpoints: list[Path]) -> dict:
         img1, img2 = (_read(p, size) for p in (a, b))
         flows = _flows(nets_by_name, img1, img2)
         t1, t2 = _tensor(img1), _tensor(img2)
-        inside = _common_inside(flows, t2)
+        inside = inside_all(list(flows.values()))
         rows = {name: {**reconstruction_error(t1, t2, f, inside),
                        "mean_flow_px": float(f.norm(dim=1).mean())} for name, f in flows.items()}
         results["flow"].append({"pair": f"{a.name} -> {b.name}", "methods": rows})
@@ -155,7 +148,7 @@ def measure(folder: Path, checkpoints: list[Path]) -> dict:
         tl, tr = _tensor(left), _tensor(right)
         flows = {name: disparity_flow(dl) for name, (dl, _) in disps.items()}
         flows["zero"] = torch.zeros_like(next(iter(flows.values())))
-        inside = _common_inside(flows, tr)
+        inside = inside_all(list(flows.values()))
         rows = {}
         for name, flow in flows.items():
             row = reconstruction_error(tl, tr, flow, inside)

@@ -9,7 +9,7 @@ import torch
 
 from udf_lib.data import kitti
 from udf_lib.demo import DATA_SAMPLES
-from udf_lib.evaluate import (disparity_flow, left_right_consistency, ramp_share,
+from udf_lib.evaluate import (disparity_flow, inside_all, left_right_consistency, ramp_share,
                               reconstruction_error)
 
 VAL = DATA_SAMPLES / "kitti2015"
@@ -159,3 +159,18 @@ def test_the_real_frames_benchmark_finds_its_pairs_and_measures_every_method(tmp
     empty.mkdir()
     with pytest.raises(SystemExit, match="empty: no PREFIX_K.png"):
         script.find_pairs(empty)
+
+
+def test_inside_all_keeps_the_pixels_every_flow_keeps_inside():
+    h, w = 6, 10
+    right = torch.zeros(1, 2, h, w)
+    right[:, 0] = 2.0                               # the last two columns leave the image
+    up = torch.zeros(1, 2, h, w)
+    up[:, 1] = -1.5                                 # the first two rows leave it
+    inside = inside_all([right, up])
+    expected = torch.zeros(1, 1, h, w)
+    expected[..., 2:, :w - 2] = 1.0
+    assert torch.equal(inside, expected)
+    assert torch.equal(inside_all([torch.zeros(1, 2, h, w)]), torch.ones(1, 1, h, w))
+    with pytest.raises(ValueError, match="at least one flow"):
+        inside_all([])

@@ -63,7 +63,7 @@ from .viz import depth_to_color, disparity_to_color, flow_to_color
 
 __all__ = ["IMAGE_SUFFIXES", "OUTPUT_ENTRIES", "PredictInputError", "FramePair", "Summary",
            "frame_pairs", "read_frame", "check_frames", "camera_for", "restrict_predictor",
-           "predict_frames"]
+           "pair_batch", "predict_frames"]
 
 PathLike = Union[str, os.PathLike]
 #: File name endings read as images (case-insensitive).
@@ -394,8 +394,20 @@ def _tensor(rgb: np.ndarray, size: tuple[int, int] | None) -> torch.Tensor:
     return torch.from_numpy(np.ascontiguousarray(image.transpose(2, 0, 1)))[None]
 
 
-def _batch(pair: FramePair, camera: StereoCalib | None, size: tuple[int, int] | None,
-           original: tuple[int, int]) -> dict[str, torch.Tensor]:
+def pair_batch(pair: FramePair, camera: StereoCalib | None, size: tuple[int, int] | None,
+               original: tuple[int, int]) -> dict[str, torch.Tensor]:
+    """The batch a :class:`~udf_lib.evaluate.predictors.Predictor` takes for one pair.
+
+    Args:
+        pair: the frames (:func:`frame_pairs`).
+        camera: the stereo camera at the images' own size (:func:`camera_for`), or None.
+        size: the network's input size ``(W, H)`` (None: the images' own).
+        original: the images' own size ``(W0, H0)``.
+
+    Returns:
+        ``L1`` and, where the pair has them, ``L2, R1, R2``: ``(1, 3, H, W)`` float32 RGB in
+        [0, 1]; with a camera ``K`` ``(1, 3, 3)`` scaled to ``size`` and ``baseline`` ``(1,)``.
+    """
     batch = {"L1": _tensor(read_frame(pair.left1), size)}
     if pair.motion:
         batch["L2"] = _tensor(read_frame(pair.left2), size)
@@ -510,7 +522,7 @@ def predict_frames(predictor: Predictor, pairs: Sequence[FramePair], out: PathLi
     try:
         poses = []
         for pair in tqdm(pairs, desc="predict", unit="pair", disable=not progress):
-            rows = predictor.predict(_batch(pair, camera, predictor.size, size))
+            rows = predictor.predict(pair_batch(pair, camera, predictor.size, size))
             _write_pair(stage, pair.name, rows, camera, size)
             if rows[""].T12 is not None:
                 poses.append(rows[""].T12[0].detach().cpu().double().numpy())

@@ -63,6 +63,7 @@ from .predictors import (
 )
 from .reconstruction import (
     disparity_flow,
+    inside_all,
     left_right_consistency,
     ramp_share,
     reconstruction_error,
@@ -99,6 +100,7 @@ __all__ = [
     "flow_diagnostics",
     "image_gradient",
     "disparity_flow",
+    "inside_all",
     "reconstruction_error",
     "left_right_consistency",
     "ramp_share",

@@ -24,13 +24,16 @@ means as plain floats, averaged over the batch.
 """
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import torch
 from torch import Tensor
 
 from ..losses import census_loss, dssim, masked_mean
 from ..warp import backward_warp
 
-__all__ = ["disparity_flow", "reconstruction_error", "left_right_consistency", "ramp_share"]
+__all__ = ["disparity_flow", "inside_all", "reconstruction_error", "left_right_consistency",
+           "ramp_share"]
 
 
 def _check_image_pair(target: Tensor, source: Tensor) -> None:
@@ -47,6 +50,24 @@ def disparity_flow(disp_left: Tensor) -> Tensor:
     if disp_left.dim() != 4 or disp_left.shape[1] != 1:
         raise ValueError(f"disp_left must be (B, 1, H, W), got {tuple(disp_left.shape)}")
     return torch.cat([-disp_left, torch.zeros_like(disp_left)], 1)
+
+
+def inside_all(flows: Sequence[Tensor]) -> Tensor:
+    """``(B, 1, H, W)`` float, 1 where the sample point ``p + F(p)`` of every flow in ``flows``
+    (each ``(B, 2, H, W)``, pixels) lies inside the image: the pixels on which methods can be
+    compared with :func:`reconstruction_error` (pass it as ``mask``)."""
+    if not flows:
+        raise ValueError("inside_all needs at least one flow")
+    inside = None
+    for flow in flows:
+        if flow.dim() != 4 or flow.shape[1] != 2:
+            raise ValueError(f"every flow must be (B, 2, H, W), got {tuple(flow.shape)}")
+        h, w = flow.shape[-2:]
+        u = torch.arange(w, dtype=flow.dtype, device=flow.device) + flow[:, :1]
+        v = torch.arange(h, dtype=flow.dtype, device=flow.device)[:, None] + flow[:, 1:]
+        here = ((u >= 0) & (u <= w - 1) & (v >= 0) & (v <= h - 1)).to(torch.float32)
+        inside = here if inside is None else inside * here
+    return inside
 
 
 @torch.no_grad()
