@@ -9,7 +9,8 @@ the test set with the model's own depth and pose and, in turn, its optical flow 
 ground-truth flow (depth of frame 2 has no ground truth in the KITTI 2015 layout, so the depth
 stays predicted), and the share of moving pixels in the image for scale.
 
-    python experiments/region_r.py --checkpoint data_samples/checkpoints/stage3.pt
+    python experiments/region_r.py --checkpoint data_samples/checkpoints/stage3.pt \
+        [--selection relative]
 """
 from __future__ import annotations
 
@@ -20,7 +21,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from udf_lib.alignment import refine_pose
+from udf_lib.alignment import SELECTIONS, refine_pose
 from udf_lib.data.datasets import Kitti2015Eval
 from udf_lib.evaluate import load_predictor
 from udf_lib.geometry import disparity_to_depth
@@ -32,9 +33,13 @@ def main() -> None:
     p.add_argument("--checkpoint", required=True, help="a stage-2 or stage-3 checkpoint")
     p.add_argument("--data", default="runs/world/test_kitti2015")
     p.add_argument("--json", default=None)
+    p.add_argument("--selection", choices=SELECTIONS, default=None,
+                   help="the region rule (default: the checkpoint's align_selection); "
+                        "'relative' ranks by distance over depth (the claim-5 lever)")
     args = p.parse_args()
     torch.set_grad_enabled(False)
     model = load_predictor(args.checkpoint, align=True)
+    selection = args.selection or model.selection
     data = Kitti2015Eval(args.data, model.size)
     counts = {"predicted flow": np.zeros(2), "ground-truth flow": np.zeros(2)}
     moving_share = []
@@ -55,11 +60,11 @@ def main() -> None:
             visible = occlusion_mask(model.flow_net(b["L2"], b["L1"])[0])
             if name == "ground-truth flow":   # only pixels with a flow ground truth
                 visible = visible * valid_gt.float()
-            _, region = refine_pose(d1, d2, T, K, F12, visible, selection=model.selection)
+            _, region = refine_pose(d1, d2, T, K, F12, visible, selection=selection)
             counts[name] += (float((region.bool() & moving).sum()), float(moving.sum()))
     out = {name: c[0] / max(c[1], 1) for name, c in counts.items()}
     out["moving share of the image"] = float(np.mean(moving_share))
-    print(f"# {args.checkpoint} on {args.data} ({len(data)} pairs)")
+    print(f"# {args.checkpoint} on {args.data} ({len(data)} pairs), region rule {selection!r}")
     print(f"moving pixels: {100 * out['moving share of the image']:.1f}% of the image "
           f"(R is 25% of the valid pixels: a random R would hold ~25% of them)")
     for name in counts:

@@ -124,8 +124,9 @@ def test_original_selection_matches_paper_when_all_visible_and_excludes_occluded
 
 
 def test_relative_selection_ranks_by_distance_over_range():
-    """q~ = q^ (1 + e): the relative rule keeps the quarter with the smallest e, the paper's the
-    quarter with the smallest e ||q^||, which near points win."""
+    """q~ = q^ (1 + e): the relative rule (distance over depth Z) keeps the quarter with the
+    smallest e ||q^|| / Z, the paper's the quarter with the smallest e ||q^||, which near points
+    win."""
     b, h, w = 1, 16, 20
     q_hat = _cloud(b, h, w, torch.float64, seed=11)
     e = torch.rand(b, 1, h, w, generator=torch.Generator().manual_seed(12),
@@ -136,7 +137,8 @@ def test_relative_selection_ranks_by_distance_over_range():
     _, paper = rigid_align(q_hat, q_tilde, ones)
     k = math.ceil(0.25 * h * w)
     by_e = np.zeros(h * w, bool)
-    by_e[np.argsort(e.flatten().numpy())[:k]] = True
+    rel = e * q_hat.norm(dim=1, keepdim=True) / q_hat[:, 2:3]
+    by_e[np.argsort(rel.flatten().numpy())[:k]] = True
     by_abs = np.zeros(h * w, bool)
     by_abs[np.argsort((e * q_hat.norm(dim=1, keepdim=True)).flatten().numpy())[:k]] = True
     assert np.array_equal(relative.flatten().numpy() > 0, by_e)

@@ -23,9 +23,11 @@ Where the original code differs (``shared/reference/original_code_notes.md`` sec
   quarter of the pixels are visible that region contains occluded pixels.
 * ``selection="relative"`` (not in the paper or the code; an option for the claim-5 study of
   issue "Results on the KITTI-like world"): the paper's rule, with the points ranked by their
-  distance relative to their range, ``||Q^1 - Q~1|| / ||Q^1||``. Stereo depth errors grow with
-  the distance, so an absolute ranking fills ``R`` with near points, where a car that moves with
-  the camera looks static; ranked relatively, far static points compete on equal terms.
+  distance relative to their depth, ``||Q^1 - Q~1|| / Z^1`` (``Z^1`` the depth of ``Q^1`` in
+  camera 2). Stereo depth errors grow with the distance (one pixel of disparity is ``Z^2 / (fx
+  B)`` metres), so an absolute ranking fills ``R`` with near points, among them nearby cars
+  that move a metre per frame, while far static points are pushed out by their depth error;
+  ranked relatively, far static points compete on equal terms.
 * rotation: the code takes ``dR = V U^T`` with no reflection check; by default the sign of the
   last singular direction is fixed so that ``det(dR) = +1`` (``proper_rotation=False`` reproduces
   the code).
@@ -147,7 +149,7 @@ def rigid_align(q_hat: Tensor, q_tilde: Tensor, valid: Tensor, fraction: float =
         visible_threshold: threshold on ``valid`` (original code: 0.75).
         selection: ``"paper"``, ``"original"`` (percentile over all pixels, occluded ones
             pushed up by a factor of 10000) or ``"relative"`` (the paper's rule on
-            ``||Q^1 - Q~1|| / ||Q^1||``).
+            ``||Q^1 - Q~1|| / Z^1``, the depth of ``Q^1``).
 
     Returns:
         ``delta_T``: ``(B, 4, 4)`` in the dtype of ``q_hat``, mapping ``Q^1`` onto ``Q~1``; the
@@ -173,7 +175,7 @@ def rigid_align(q_hat: Tensor, q_tilde: Tensor, valid: Tensor, fraction: float =
     is_valid = (valid.detach().reshape(b, -1) >= visible_threshold) & finite
     dist = (x - y).norm(dim=1)
     if selection == "relative":
-        dist = dist / x.norm(dim=1).clamp(min=1e-6)
+        dist = dist / x[:, 2].abs().clamp(min=1e-6)
     region = _select_region(dist, is_valid, fraction, selection) & finite
     delta_T = _kabsch(x, y, region.to(torch.float64), proper_rotation)
     return delta_T.to(q_hat.dtype), region.reshape(b, 1, h, w).to(q_hat.dtype)

@@ -190,7 +190,7 @@ class TrainConfig:
             fallen (``RESULTS.md``, "What we changed" and claim 4).
         align_selection: the rigid alignment's region rule in stage 3 and in evaluation
             (:data:`udf_lib.alignment.SELECTIONS`: ``"paper"``, ``"original"``, or
-            ``"relative"``, ranked by the distance relative to the point's range).
+            ``"relative"``, ranked by the distance relative to the point's depth).
         max_nonfinite: stop after this many consecutive non-finite losses (each is skipped).
         stage_minutes: the class-time budget of each stage (1, 2, 3), or None (the paper:
             steps only). ``udf train`` and :func:`udf_lib.train.run_all` plan each stage to its
