@@ -560,3 +560,29 @@ def test_pose_gate_opens_only_for_a_pose_that_explains_the_motion():
     assert torch.equal(gated, d)
     gated.sum().backward()
     assert d.grad[0].abs().min() == 1 and d.grad[1:].abs().max() == 0
+
+
+
+def test_pose_rivals_flow_opens_only_for_a_rigid_flow_as_good_as_the_optical_flow():
+    """The same shifted pair: the optical flow (-2, 0) explains it exactly. The right pose with
+    the right depth rivals it; the right pose with a depth twice too far (a 1 px shift) does
+    not, nor does standing still; against a useless optical flow the right pose and the
+    half-right one both pass (the yardstick is the optical flow, not the truth)."""
+    from udf_lib.losses import pose_rivals_flow
+    torch.manual_seed(0)
+    left1 = torch.rand(3, 3, 16, 32)
+    left2 = torch.roll(left1, -2, 3)
+    depth = torch.full((3, 1, 16, 32), 10.0)
+    depth[1] = 20.0
+    K = torch.tensor([[20.0, 0, 16], [0, 20, 8], [0, 0, 1]]).expand(3, 3, 3)
+    T = torch.eye(4).repeat(3, 1, 1)
+    T[0, 0, 3], T[1, 0, 3] = -1.0, -1.0          # right / right pose, wrong depth / still
+    visible = torch.ones(3, 1, 16, 32)
+    visible[..., -3:] = 0                        # the columns that wrap around in the roll
+    flow = torch.zeros(3, 2, 16, 32)
+    flow[:, 0] = -2.0
+    assert pose_rivals_flow(left1, left2, depth, T, K, flow, visible).tolist() == [
+        True, False, False]
+    useless = torch.full((3, 2, 16, 32), 5.0)
+    assert pose_rivals_flow(left1, left2, depth, T, K, useless, visible)[:2].tolist() == [
+        True, True]

@@ -97,13 +97,17 @@ def test_stage1_options_add_their_terms():
     assert float(terms["census"].detach()) > 0
 
 
+@pytest.mark.parametrize("gate, open_share", [("pose_beats_identity", 0.0),
+                                               ("pose_rivals_flow", 1.0)])
 @pytest.mark.parametrize("stage", [2, 3])
-def test_the_rigid_depth_gate_changes_gradients_not_values(stage):
-    """With the gate the loss is the same number; where it is closed for every sample (random
-    networks: the pose explains nothing) the depth gets the stereo term's gradient only, which
-    differs from the ungated gradient; MotionNet's gradient is the same."""
+def test_the_rigid_depth_gate_changes_gradients_not_values(stage, gate, open_share):
+    """With the gate the loss is the same number. Random networks: the pose explains nothing, so
+    ``pose_beats_identity`` is closed for every sample and the depth gets the stereo term's
+    gradient only, which differs from the ungated gradient; the random flow explains even less
+    than a random pose, so ``pose_rivals_flow`` is open for every sample and every gradient is
+    the ungated one. MotionNet's gradient is the same either way."""
     config = tiny_config()
-    gated = replace(config, rigid_depth_gate="pose_beats_identity")
+    gated = replace(config, rigid_depth_gate=gate)
     batch, grads, totals = fixed_batch(), {}, {}
     for name, c in (("paper", config), ("gated", gated)):
         nets = train.build_networks(c, seed=4)
@@ -114,11 +118,12 @@ def test_the_rigid_depth_gate_changes_gradients_not_values(stage):
         grads[name] = {n: p.grad.clone() for n, p in nets.named_parameters()
                        if p.grad is not None}
         if name == "gated":
-            assert float(terms["depth_gate"]) == 0.0
+            assert float(terms["depth_gate"]) == open_share
     assert totals["gated"] == pytest.approx(totals["paper"], rel=1e-6)
     disp = [n for n in grads["paper"] if n.startswith("disp.")]
     pose = [n for n in grads["paper"] if n.startswith("pose.")]
-    assert any(not torch.allclose(grads["paper"][n], grads["gated"][n]) for n in disp)
+    same_disp = [torch.allclose(grads["paper"][n], grads["gated"][n], atol=1e-7) for n in disp]
+    assert all(same_disp) if open_share == 1.0 else not all(same_disp)
     assert all(torch.allclose(grads["paper"][n], grads["gated"][n], atol=1e-7) for n in pose)
 
 

@@ -67,6 +67,10 @@ __all__ = [
     "stage1_loss",
     "stage2_loss",
     "stage3_loss",
+    "POSE_GATE_MARGIN",
+    "pose_beats_identity",
+    "pose_rivals_flow",
+    "gate_gradient",
     "CENSUS_RADIUS",
     "census_transform",
     "census_loss",
@@ -556,12 +560,46 @@ def pose_beats_identity(left1: Tensor, left2: Tensor, depth1: Tensor, T12: Tenso
         ``(B,)`` bool.
     """
     with torch.no_grad():
-        recon = backward_warp(left2, rigid_flow(depth1, T12, K))[0]
-        weight = visible1.expand_as(left1)
-        den = weight.sum(dim=(1, 2, 3)).clamp(min=EPS)
-        pose_err = ((recon - left1).abs() * weight).sum(dim=(1, 2, 3)) / den
-        still_err = ((left2 - left1).abs() * weight).sum(dim=(1, 2, 3)) / den
+        pose_err = _reconstruction_l1(left1, left2, rigid_flow(depth1, T12, K), visible1)
+        still_err = _reconstruction_l1(left1, left2, torch.zeros_like(left1[:, :2]), visible1)
         return pose_err < (1.0 - margin) * still_err
+
+
+def _reconstruction_l1(left1: Tensor, left2: Tensor, flow: Tensor, visible1: Tensor) -> Tensor:
+    """``(B,)`` per-sample ``mean |L1 - warp(L2, F)| O1`` (no gradient)."""
+    recon = backward_warp(left2, flow)[0]
+    weight = visible1.expand_as(left1)
+    den = weight.sum(dim=(1, 2, 3)).clamp(min=EPS)
+    return ((recon - left1).abs() * weight).sum(dim=(1, 2, 3)) / den
+
+
+def pose_rivals_flow(left1: Tensor, left2: Tensor, depth1: Tensor, T12: Tensor, K: Tensor,
+                     flow12: Tensor, visible1: Tensor, margin: float = POSE_GATE_MARGIN) -> Tensor:
+    """Per sample: does the rigid flow of ``(D1, T12)`` reconstruct ``L1`` from ``L2`` nearly as
+    well as the optical flow does? ``mean |L1 - warp(L2, F_rig)| O1 < (1 + margin) mean |L1 -
+    warp(L2, F_opt)| O1``.
+
+    A stricter criterion for ``TrainConfig.rigid_depth_gate`` than :func:`pose_beats_identity`:
+    the optical flow (trained in stage 1) is the measured yardstick of how well a motion can
+    explain the pair. The rigid flow reaches it only when the pose and the depth are both nearly
+    right (static scenes; moving objects keep it a little above), so the rigid term moves the
+    depth only to refine a solution that already fits, never to make a wrong pose fit. No
+    gradient.
+
+    Args:
+        left1, left2: ``(B, 3, H, W)`` frames 1 and 2.
+        depth1: ``(B, 1, H, W)`` depth of ``L1`` (metres); T12: ``(B, 4, 4)``; K: ``(B, 3, 3)``.
+        flow12: ``(B, 2, H, W)`` the optical flow ``F12`` (pixels).
+        visible1: ``(B, 1, H, W)`` ``O1``.
+        margin: the allowed relative excess over the optical flow's error.
+
+    Returns:
+        ``(B,)`` bool.
+    """
+    with torch.no_grad():
+        rigid_err = _reconstruction_l1(left1, left2, rigid_flow(depth1, T12, K), visible1)
+        flow_err = _reconstruction_l1(left1, left2, flow12, visible1)
+        return rigid_err < (1.0 + margin) * flow_err
 
 
 def gate_gradient(xs: Sequence[Tensor], gate: Tensor) -> list[Tensor]:

@@ -175,6 +175,16 @@ def _as_float(xs: Sequence[Tensor]) -> list[Tensor]:
     return [x.float() for x in xs]
 
 
+def _depth_gate(config: TrainConfig, left1: Tensor, left2: Tensor, depth1: Tensor, T12: Tensor,
+                K: Tensor, flow12: Sequence[Tensor] | None, visible1: Tensor) -> Tensor:
+    """``(B,)`` bool: the samples whose rigid terms may move the depth (``config.rigid_depth_gate``,
+    finest scale, no gradient)."""
+    if config.rigid_depth_gate == "pose_rivals_flow":
+        return losses.pose_rivals_flow(left1, left2, depth1.detach(), T12.detach(), K,
+                                       flow12[0].detach().float(), visible1)
+    return losses.pose_beats_identity(left1, left2, depth1.detach(), T12.detach(), K, visible1)
+
+
 def compute_stage_loss(nets: Networks, batch: Mapping[str, Tensor], stage: int,
                        config: TrainConfig) -> tuple[Tensor, dict[str, Tensor]]:
     """The loss of one training step of stage 1, 2 or 3 (see the module docstring).
@@ -205,8 +215,10 @@ def compute_stage_loss(nets: Networks, batch: Mapping[str, Tensor], stage: int,
     with _autocast(device, bf16):
         if stage == 2:
             with torch.no_grad():
-                f21 = nets.flow(L2, L1)
-            f12 = None
+                if config.rigid_depth_gate == "pose_rivals_flow":
+                    f12, f21 = nets.flow.bidirectional(L1, L2)
+                else:
+                    f12, f21 = None, nets.flow(L2, L1)
         else:
             f12, f21 = nets.flow.bidirectional(L1, L2)
     f21 = _as_float(f21)
@@ -238,8 +250,7 @@ def compute_stage_loss(nets: Networks, batch: Mapping[str, Tensor], stage: int,
     if stage == 2:
         if config.rigid_depth_gate == "none":
             return losses.stage2_loss(p1, pr1, p2, disp1, depth1, K, T12, visible, cfg)
-        gate = losses.pose_beats_identity(p1[0], p2[0], depth1[0].detach(), T12.detach(), K[0],
-                                          visible[0])
+        gate = _depth_gate(config, p1[0], p2[0], depth1[0], T12, K[0], f12, visible[0])
         total, terms = losses.stage2_loss(p1, pr1, p2, disp1, losses.gate_gradient(depth1, gate),
                                           K, T12, visible, cfg)
         terms["depth_gate"] = gate.float().mean()
@@ -252,8 +263,7 @@ def compute_stage_loss(nets: Networks, batch: Mapping[str, Tensor], stage: int,
                                selection=config.align_selection)
     gate = None
     if config.rigid_depth_gate != "none":
-        gate = losses.pose_beats_identity(p1[0], p2[0], depth1[0].detach(), T_refined.detach(),
-                                          K[0], visible[0])
+        gate = _depth_gate(config, p1[0], p2[0], depth1[0], T_refined, K[0], f12, visible[0])
         depth1 = losses.gate_gradient(depth1, gate)
     total, terms = losses.stage3_loss(p1, pr1, p2, f12, disp1, depth1, K, T12, T_refined,
                                       visible, cfg)

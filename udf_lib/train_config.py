@@ -46,7 +46,7 @@ __all__ = ["Phase", "StageConfig", "TrainConfig", "TRAIN_PRESETS", "STAGES", "VA
 #: The preset names of :meth:`TrainConfig.preset`.
 TRAIN_PRESETS = ("paper", "tutorial")
 #: The choices of :attr:`TrainConfig.rigid_depth_gate`.
-RIGID_DEPTH_GATES = ("none", "pose_beats_identity")
+RIGID_DEPTH_GATES = ("none", "pose_beats_identity", "pose_rivals_flow")
 #: The choices of :attr:`TrainConfig.disp_pyramid_init`.
 DISP_PYRAMID_INITS = ("random", "flow")
 #: The stages: 1 flow, 2 disparity + pose (flow frozen), 3 everything.
@@ -202,7 +202,10 @@ class TrainConfig:
             samples where the pose (MotionNet's in stage 2, the refined one in stage 3), with the
             current depth, reconstructs frame 1 at least 10 % better than no motion
             (:func:`udf_lib.losses.pose_beats_identity`, measured per sample and step; the rigid
-            terms always train the pose). The share of open samples is logged as
+            terms always train the pose); or ``"pose_rivals_flow"``: only where that rigid
+            reconstruction is within 10 % of the optical flow's own
+            (:func:`udf_lib.losses.pose_rivals_flow`; stage 2 then also runs the frozen flow
+            network forward, ``F12``, at about 10 % of a step). The share of open samples is logged as
             ``depth_gate``.
         disp_pyramid_init: how stage 2 starts PWC-Disp's feature pyramid: ``"random"`` (the
             paper and the original code: disparity and pose start from scratch) or ``"flow"``:
