@@ -490,14 +490,14 @@ def test_model_predictor_predicts_without_autograd():
 
 def test_evaluate_package_imports_one_way():
     """Each module of udf_lib.evaluate imports only from the modules above it (predictors ->
-    resize -> scoring -> diagnostics -> files -> tables), and every public name is importable
-    from the package."""
+    resize -> scoring -> diagnostics -> reconstruction -> files -> tables), and every public
+    name is importable from the package."""
     import ast
     import importlib
     from pathlib import Path
 
     import udf_lib.evaluate as package
-    order = ["predictors", "resize", "scoring", "diagnostics", "files", "tables"]
+    order = ["predictors", "resize", "scoring", "diagnostics", "reconstruction", "files", "tables"]
     folder = Path(package.__file__).parent
     assert sorted(p.stem for p in folder.glob("*.py")) == sorted(order + ["__init__"])
     for i, name in enumerate(order):
