@@ -106,7 +106,7 @@ def test_the_rigid_depth_gate_changes_gradients_not_values(stage, gate, open_sha
     gradient only, which differs from the ungated gradient; the random flow explains even less
     than a random pose, so ``pose_rivals_flow`` is open for every sample and every gradient is
     the ungated one. MotionNet's gradient is the same either way."""
-    config = tiny_config()
+    config = tiny_config(rigid_depth_gate="none")
     gated = replace(config, rigid_depth_gate=gate)
     batch, grads, totals = fixed_batch(), {}, {}
     for name, c in (("paper", config), ("gated", gated)):

@@ -10,8 +10,9 @@ Two presets, :meth:`TrainConfig.preset`:
 * ``tutorial``: the same method sized for a 2-core laptop CPU: 416 x 128, the tutorial networks,
   and the levers that make it learn in class time, each a field below (resolution curriculum,
   higher learning rate with a linear warm-up and a linear cool-down, larger batches at low
-  resolution, loss on both flow directions, optional census photometric term, bf16 autocast).
-  Stage 1 is sized to take 10 minutes on this machine (``benchmarks/stage1_budget.py``), and runs
+  resolution, loss on both flow directions, optional census photometric term, bf16 autocast,
+  the rigid terms' depth gradient gated by :func:`~udf_lib.losses.pose_rivals_flow`). Each stage
+  is planned to 10 minutes on the machine at hand (:attr:`TrainConfig.stage_minutes`), and runs
   under bf16 autocast where the CPU has bf16 matrix units (:attr:`TrainConfig.bf16_stages`);
   stages 2 and 3 stay float32 (``--bf16`` forces bf16 everywhere: 2-2.5x faster steps, but
   MotionNet's gradients overflowed in stage 2 in a smoke test; such steps are skipped). The loss
@@ -344,6 +345,12 @@ class TrainConfig:
             # Stage 2 cools down over its last third as stage 1 does: at a constant rate its
             # validation D1-all swung by 0.1-0.35 between neighbouring validations near the end
             # of a 10-minute run (benchmarks/README.md, "rigid depth gate").
+            # The rigid terms move the depth only where the rigid flow already explains the pair
+            # within 10 % of the optical flow (pose_rivals_flow): the paper's ungated rigid term
+            # pulls the depth towards whatever fits MotionNet's still-wrong pose (RESULTS.md,
+            # claim 4). On the KITTI-like world, 480 steps of stage 2: validation D1-all 20.4 %
+            # at step 384 against 31.3 % ungated (benchmarks/README.md, "Stage 2: the depth
+            # gate against the flow").
             stage2 = StageConfig(1500, (Phase(0, 208, 64, 8), Phase(500, 416, 128, 4)),
                                  lr=2e-4, warmup_steps=50, val_every=300, checkpoint_every=100,
                                  cooldown_steps=500)
@@ -352,7 +359,8 @@ class TrainConfig:
             return cls(name="tutorial", size=(416, 128), networks="tutorial", stage1=stage1,
                        stage2=stage2, stage3=stage3, loss=LossConfig.original(),
                        flow_both_directions=True, bf16=False, bf16_stages=(1,),
-                       channels_last=True, time_swap_stages=(1,), stage_minutes=(10.0, 10.0, 10.0))
+                       channels_last=True, time_swap_stages=(1,), stage_minutes=(10.0, 10.0, 10.0),
+                       rigid_depth_gate="pose_rivals_flow")
         raise ValueError(f"unknown training preset {name!r}; expected one of {TRAIN_PRESETS}")
 
 
