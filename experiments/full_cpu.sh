@@ -1,14 +1,18 @@
 #!/usr/bin/env bash
-# The full CPU recipe of RESULTS.md (issue "Results"): render a training world larger than
-# data_samples/ and held-out test sets (seeds never used for training or validation), then train
-# the tutorial preset through the three stages with a longer schedule, and a Stereo-only run.
+# The full CPU recipe of RESULTS.md (issue "Results on the KITTI-like world"): render a training
+# world larger than data_samples/ and held-out test sets (seeds never used for training or
+# validation, here or in benchmarks/worlds.py), then train the tutorial preset through the
+# three stages with the steps of experiments/full_cpu.json (no class-time plan), and a
+# Stereo-only run.
 #
-#   bash experiments/full_cpu.sh            # ~1 h 30 min on a 2-core CPU; resumable: rerun it
+#   bash experiments/full_cpu.sh            # ~1 h 55 min on a 2-core AVX2 CPU; resumable: rerun it
 #
 # Output (git-ignored): runs/world/{raw,test_kitti2015,test_odometry}, runs/full/stage{1,2,3},
 # runs/stereo_only/stage2. Validation (best-checkpoint choice) uses data_samples/kitti2015 (seed 1);
-# the test sets use seeds 101 (KITTI 2015 layout, 200 pairs) and 109, 110 (odometry sequences 09, 10).
-# Afterwards: python experiments/results.py (exports the checkpoints, evaluates every table row).
+# the test sets use seeds 201 (KITTI 2015 layout, 200 pairs) and 209, 210 (odometry sequences
+# 09, 10). The training drives are seeds 10-13 (data_samples/ uses 0-9, benchmarks/worlds.py
+# 101-123). Afterwards: python experiments/results.py (exports the checkpoints, evaluates every
+# table row) and bash experiments/ablations.sh.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 # waiting threads spin only briefly (libgomp), then sleep: a 2-thread run then survives other
@@ -25,23 +29,20 @@ render() {  # render LAYOUT OUT ARGS... unless OUT/.done exists (so a rerun skip
     fi
 }
 mkdir -p "$W/raw" "$W/test_kitti2015" "$W/test_odometry"
-# training world: 4 drives x 300 frames, seeds 10-13; test sets: seeds 101, 109, 110
+# training world: 4 drives x 300 frames, seeds 10-13; test sets: seeds 201, 209, 210
 ( render raw "$W/raw" --seed 10 --count 300 --drive 1
   render raw "$W/raw" --seed 11 --count 300 --drive 2
-  render kitti2015 "$W/test_kitti2015" --seed 101 --count 200
-  render odometry "$W/test_odometry" --seed 109 --count 500 --sequence 9 ) &
+  render kitti2015 "$W/test_kitti2015" --seed 201 --count 200
+  render odometry "$W/test_odometry" --seed 209 --count 500 --sequence 9 ) &
 ( render raw "$W/raw" --seed 12 --count 300 --drive 3
   render raw "$W/raw" --seed 13 --count 300 --drive 4
-  render odometry "$W/test_odometry" --seed 110 --count 500 --sequence 10 ) &
+  render odometry "$W/test_odometry" --seed 210 --count 500 --sequence 10 ) &
 wait
 "$PY" experiments/make_configs.py
 # the three stages (PWC-only = stage1/best.pt, Ego-motion = stage2/best.pt, Full = stage3/best.pt)
-# (--max-steps 4500 equals the config's stage-1 length; it matters only for the run behind
-# RESULTS.md, which began with a 6000-step stage 1 -- the same schedule up to step 4500 -- and
-# was cut to 4500 to fit the session: a resumed stage keeps the config it started with.)
 for stage in 1 2 3; do
     "$UDF" train --stage $stage --config experiments/full_cpu.json --data "$W/raw" \
-        --val data_samples/kitti2015 --out runs/full --resume --no-progress --max-steps 4500
+        --val data_samples/kitti2015 --out runs/full --resume --no-progress
 done
 # Stereo-only (Table 2): stage 2 from the same stage-1 flow with lambda_rig = 0
 "$UDF" train --stage 2 --config experiments/stereo_only.json --data "$W/raw" \
