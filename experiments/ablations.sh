@@ -1,13 +1,16 @@
 #!/usr/bin/env bash
 # Measured analyses behind RESULTS.md's claim-by-claim section (after full_cpu.sh and results.py).
 #
-#   bash experiments/ablations.sh          # ~15 min on 2 CPU cores
+#   bash experiments/ablations.sh          # ~45 min on 2 CPU cores
 #
 # 1. claim 3: PWC-only trained further on stage 3's exact schedule with the stage-1 loss alone
 #    (is the Full model's better flow due to stage 3's losses or to 1200 more steps?);
 # 2. claims 1-2: the rigid flow's error split into its depth and pose parts (ground truth swapped
 #    in for each), for the Ego-motion (stage 2) and Full (stage 3) checkpoints;
-# 3. claim 5: the moving pixels inside region R with the optical flow and with the true flow.
+# 3. claim 5: the moving pixels inside region R with the optical flow and with the true flow,
+#    for the paper's region rule and for the lever (ranked by distance over depth);
+# 4. claim 4: stage 2 with the paper's ungated rigid term from the same stage-1 checkpoint (the
+#    recipe gates its depth gradient: rigid_depth_gate="pose_rivals_flow").
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export GOMP_SPINCOUNT=${GOMP_SPINCOUNT:-10000}
@@ -28,3 +31,12 @@ done
 # 3. claim 5: moving pixels inside region R, with the model's optical flow and with the true flow
 "$PY" experiments/region_r.py --checkpoint data_samples/checkpoints/stage3.pt --data "$TEST" \
     --json runs/results/region_r_stage3.json | tee runs/results/region_r_stage3.md
+"$PY" experiments/region_r.py --checkpoint data_samples/checkpoints/stage3.pt --data "$TEST" \
+    --selection relative --json runs/results/region_r_stage3_relative.json \
+    | tee runs/results/region_r_stage3_relative.md
+# 4. claim 4: the paper's ungated rigid term in stage 2
+"$UDF" train --stage 2 --config experiments/ungated.json --data runs/world/raw \
+    --val data_samples/kitti2015 --init runs/full/stage1/best.pt --out runs/ungated \
+    --resume --no-progress
+[ -e runs/results/kitti_ungated.json ] || "$UDF" evaluate --data "$TEST" \
+    --checkpoint runs/ungated/stage2/best.pt --no-progress --json runs/results/kitti_ungated.json
