@@ -348,12 +348,13 @@ class TrainConfig:
             # The rigid terms move the depth only where the rigid flow already explains the pair
             # within 10 % of the optical flow (pose_rivals_flow): the paper's ungated rigid term
             # pulls the depth towards whatever fits MotionNet's still-wrong pose (RESULTS.md,
-            # claim 4). On the KITTI-like world, 480 steps of stage 2: validation D1-all 20.4 %
-            # at step 384 against 31.3 % ungated (benchmarks/README.md, "Stage 2: the depth
-            # gate against the flow").
-            stage2 = StageConfig(1500, (Phase(0, 208, 64, 8), Phase(500, 416, 128, 4)),
-                                 lr=2e-4, warmup_steps=50, val_every=300, checkpoint_every=100,
-                                 cooldown_steps=500)
+            # claim 4). Stage 2 runs at the full size from its first step: a 208 x 64 phase
+            # first was slower per second of training. benchmarks/README.md, "Stage 2: the depth
+            # gate against the flow": at 480 steps D1-all 20.4 % gated against 27.7 % ungated;
+            # planned to 10 minutes, best D1-all 20.3 % at the full size against 21.9 % with a
+            # 208 x 64 phase first (0.28 against 0.52 after ~140 steps).
+            stage2 = _single(1500, 416, 128, 4, lr=2e-4, warmup_steps=50, val_every=300,
+                             checkpoint_every=100, cooldown_steps=500)
             stage3 = _single(1000, 416, 128, 4, lr=1e-4, warmup_steps=20, val_every=500,
                              checkpoint_every=100)
             return cls(name="tutorial", size=(416, 128), networks="tutorial", stage1=stage1,
