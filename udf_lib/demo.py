@@ -33,9 +33,10 @@ __all__ = ["DATA_SAMPLES", "DEMO_TRAIN_SECONDS", "fast_mode", "demo_config", "de
 PathLike = Union[str, os.PathLike]
 #: The shipped rendered world (``data_samples/README.md``).
 DATA_SAMPLES = SAMPLES_ROOT
-#: The whole demo's target time (the issue's 15 minutes on 2 cores, with a minute to spare; the
-#: demo took 12.9 minutes on the 2-core AVX2 machine of session 6).
-DEMO_TOTAL_SECONDS = 14 * 60.0
+#: The whole demo's target time (the issue's 15 minutes on 2 cores, with half a minute to spare;
+#: with 14 minutes the demo took 12.9 minutes on the 2-core AVX2 machine of sessions 6 and 7:
+#: the evaluation needs 24 s of its 75 s reserve).
+DEMO_TOTAL_SECONDS = 14.5 * 60.0
 #: Time kept for the evaluation after training (zero, OpenCV, the demo run and the shipped
 #: checkpoints on 20 pairs, and the report: 24 s on that machine).
 EVALUATION_RESERVE_SECONDS = 75.0
@@ -54,8 +55,11 @@ def fast_mode() -> bool:
 #: curriculum and cool-down however fast the CPU is. Stage 1 gets the largest share because
 #: stages 2 and 3 need a trained flow; stage 3 the smallest: in the session-6 demo its 55 steps
 #: (a quarter of the time) never beat its start -- the rigid term pulled the depth of a
-#: 4-minute stage 2 away (D1-all 0.40 -> 0.74), so its best.pt was stage 2's networks.
-DEMO_SHARES = (0.5, 0.35, 0.15)
+#: 4-minute stage 2 away (D1-all 0.40 -> 0.74), so its best.pt was stage 2's networks. Since
+#: stage 2 gates that pull and trains at the full size (session 7) it learns faster: with
+#: shares (0.5, 0.35, 0.15) the demo ended at D1-all 30.1 % (target 35 %) and EPE-noc 60.3 % of
+#: zero flow's (target 60 %), so stage 1 now has a little more of the budget.
+DEMO_SHARES = (0.55, 0.30, 0.15)
 
 
 def demo_config(fast: bool = False) -> TrainConfig:
