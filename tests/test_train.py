@@ -205,6 +205,10 @@ def test_config_round_trip_and_presets():
                                                                   (Phase(0, 832, 256, 4),))
     assert paper.loss == train.losses.LossConfig() and not paper.flow_both_directions
     assert paper.stage_minutes is None                  # the paper counts steps, not minutes
+    # the levers of the claims are options; the paper preset keeps the paper's behaviour
+    assert (paper.rigid_depth_gate, paper.align_selection, paper.disp_pyramid_init) == (
+        "none", "paper", "random")
+    assert TrainConfig.preset("tutorial").rigid_depth_gate == "pose_rivals_flow"
     assert TrainConfig.preset("tutorial").stage_minutes == (10.0, 10.0, 10.0)
     with pytest.raises(ValueError, match="unknown keys"):
         config_from_dict({**config_to_dict(paper), "nonsense": 1})

@@ -355,7 +355,11 @@ class TrainConfig:
             # 208 x 64 phase first (0.28 against 0.52 after ~140 steps).
             stage2 = _single(1500, 416, 128, 4, lr=2e-4, warmup_steps=50, val_every=300,
                              checkpoint_every=100, cooldown_steps=500)
-            stage3 = _single(1000, 416, 128, 4, lr=1e-4, warmup_steps=20, val_every=500,
+            # Stage 3 warms up over its first 30 %: its fresh Adam at 1e-4, after stage 2 cooled
+            # to 2e-5, first threw the depth off (demo: D1-all 0.28 -> 0.46 in 14 steps); with
+            # the long warm-up the stage beat its start from step 30 of 60 instead of step 60
+            # (benchmarks/README.md, "Stage 3's start").
+            stage3 = _single(1000, 416, 128, 4, lr=1e-4, warmup_steps=300, val_every=500,
                              checkpoint_every=100)
             return cls(name="tutorial", size=(416, 128), networks="tutorial", stage1=stage1,
                        stage2=stage2, stage3=stage3, loss=LossConfig.original(),
