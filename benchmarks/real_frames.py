@@ -40,7 +40,8 @@ import torch
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from udf_lib.baselines import opencv_disparity, opencv_flow  # noqa: E402
+from udf_lib.baselines import (opencv_disparity, opencv_flow,  # noqa: E402
+                               opencv_right_disparity, search_range)
 from udf_lib.checkpoints import load_checkpoint, networks_from_checkpoint  # noqa: E402
 from udf_lib.data.datasets.common import resize_image  # noqa: E402
 from udf_lib.evaluate import (disparity_flow, fill_invalid_disparity,  # noqa: E402
@@ -99,12 +100,11 @@ def _flows(nets_by_name: dict, img1: np.ndarray, img2: np.ndarray) -> dict[str, 
 
 
 def _sgbm(left: np.ndarray, right: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
-    nd = 16 * int(np.ceil(left.shape[1] / 5 / 16))
+    nd = search_range(left.shape[1])
     d_left = opencv_disparity(left, right, "sgbm", num_disparities=nd)
-    mirrored = opencv_disparity(right[:, ::-1].copy(), left[:, ::-1].copy(), "sgbm",
-                                num_disparities=nd)[:, ::-1]
+    d_right = opencv_right_disparity(left, right, "sgbm", num_disparities=nd)
     unmatched = float((d_left <= 0).mean())
-    return fill_invalid_disparity(d_left), fill_invalid_disparity(mirrored.copy()), unmatched
+    return fill_invalid_disparity(d_left), fill_invalid_disparity(d_right), unmatched
 
 
 def _disparities(nets_by_name: dict, left: np.ndarray, right: np.ndarray

@@ -3,7 +3,7 @@ import cv2
 import numpy as np
 import pytest
 
-from udf_lib.baselines import opencv_disparity, opencv_flow
+from udf_lib.baselines import opencv_disparity, opencv_flow, opencv_right_disparity, search_range
 
 
 def texture(h, w, seed=0):
@@ -34,6 +34,23 @@ def test_disparity_recovers_a_shift(method):
     assert disp.shape == (96, 128)
     inner = disp[16:-16, 40:-16]
     assert abs(np.median(inner[inner > 0]) - 6.0) < 0.5
+
+
+def test_right_disparity_recovers_the_shift_with_its_blind_band_on_the_right():
+    """The right image's disparity of the same pair is +6 as well; the band the matcher cannot
+    search (SGBM's first num_disparities columns of its left view) lies at the right image's
+    right edge, so the mirroring is undone."""
+    big = texture(96, 160, seed=1)
+    left, right = big[4:100, 20:148], big[4:100, 26:154]
+    d_right = opencv_right_disparity(left, right, "sgbm", num_disparities=32)
+    assert d_right.shape == (96, 128) and d_right.dtype == np.float32
+    inner = d_right[16:-16, 16:-40]
+    assert abs(np.median(inner[inner > 0]) - 6.0) < 0.5
+    assert (d_right[:, -24:] > 0).mean() < 0.1 < (d_right[:, :24] > 0).mean()
+
+
+def test_search_range_is_a_fifth_of_the_width_in_steps_of_16():
+    assert [search_range(w) for w in (128, 416, 1242)] == [32, 96, 256]
 
 
 def test_unknown_methods_are_named():

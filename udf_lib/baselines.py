@@ -11,10 +11,17 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-__all__ = ["FLOW_METHODS", "STEREO_METHODS", "opencv_flow", "opencv_disparity"]
+__all__ = ["FLOW_METHODS", "STEREO_METHODS", "search_range", "opencv_flow", "opencv_disparity",
+           "opencv_right_disparity"]
 
 FLOW_METHODS = ("dis_ultrafast", "dis_fast", "dis_medium", "farneback")
 STEREO_METHODS = ("sgbm", "sgbm_3way", "bm")
+
+
+def search_range(width: int) -> int:
+    """The stereo search range used for images ``width`` pixels wide: a fifth of the width,
+    rounded up to a multiple of 16 (KITTI's largest disparities are about 0.18 W)."""
+    return 16 * int(np.ceil(width / 5 / 16))
 
 
 def _gray(img: np.ndarray) -> np.ndarray:
@@ -87,3 +94,18 @@ def opencv_disparity(left: np.ndarray, right: np.ndarray, method: str = "sgbm",
     raw = matcher.compute(gl, gr).astype(np.float32) / 16.0   # fixed point, 4 fractional bits
     raw[raw <= 0] = 0.0
     return raw
+
+
+def opencv_right_disparity(left: np.ndarray, right: np.ndarray, method: str = "sgbm",
+                           num_disparities: int = 64, block_size: int = 5) -> np.ndarray:
+    """The right image's disparity by the same matcher: :func:`opencv_disparity` of the mirrored
+    pair (the mirrored right image is the left view of the mirrored scene), mirrored back.
+
+    Returns:
+        ``(H, W)`` float32 ``d_R >= 0`` in pixels: the right pixel ``x`` matches the left pixel
+        ``x + d_R(x)``; 0 where OpenCV found no valid match.
+    """
+    mirrored = opencv_disparity(np.ascontiguousarray(np.asarray(right)[:, ::-1]),
+                                np.ascontiguousarray(np.asarray(left)[:, ::-1]), method,
+                                num_disparities, block_size)
+    return np.ascontiguousarray(mirrored[:, ::-1])

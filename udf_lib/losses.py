@@ -534,9 +534,18 @@ def stage2_loss(left1: Sequence[Tensor], right1: Sequence[Tensor], left2: Sequen
     return total, {"st": st, **st_terms, "rig1": rig1, "total": total}
 
 
-#: How much better than standing still the pose must reconstruct frame 1 before the rigid term
-#: may move the depth (:func:`pose_beats_identity`): a 10 % lower photometric error.
+#: The margin of the depth gates: how much better than standing still the pose must reconstruct
+#: frame 1 (:func:`pose_beats_identity`: a 10 % lower photometric error), or how much worse
+#: than the optical flow it may (:func:`pose_rivals_flow`: at most 10 % higher).
 POSE_GATE_MARGIN = 0.1
+
+
+def _reconstruction_l1(left1: Tensor, left2: Tensor, flow: Tensor, visible1: Tensor) -> Tensor:
+    """``(B,)`` per-sample ``mean |L1 - warp(L2, F)| O1`` (no gradient)."""
+    recon = backward_warp(left2, flow)[0]
+    weight = visible1.expand_as(left1)
+    den = weight.sum(dim=(1, 2, 3)).clamp(min=EPS)
+    return ((recon - left1).abs() * weight).sum(dim=(1, 2, 3)) / den
 
 
 def pose_beats_identity(left1: Tensor, left2: Tensor, depth1: Tensor, T12: Tensor, K: Tensor,
@@ -563,14 +572,6 @@ def pose_beats_identity(left1: Tensor, left2: Tensor, depth1: Tensor, T12: Tenso
         pose_err = _reconstruction_l1(left1, left2, rigid_flow(depth1, T12, K), visible1)
         still_err = _reconstruction_l1(left1, left2, torch.zeros_like(left1[:, :2]), visible1)
         return pose_err < (1.0 - margin) * still_err
-
-
-def _reconstruction_l1(left1: Tensor, left2: Tensor, flow: Tensor, visible1: Tensor) -> Tensor:
-    """``(B,)`` per-sample ``mean |L1 - warp(L2, F)| O1`` (no gradient)."""
-    recon = backward_warp(left2, flow)[0]
-    weight = visible1.expand_as(left1)
-    den = weight.sum(dim=(1, 2, 3)).clamp(min=EPS)
-    return ((recon - left1).abs() * weight).sum(dim=(1, 2, 3)) / den
 
 
 def pose_rivals_flow(left1: Tensor, left2: Tensor, depth1: Tensor, T12: Tensor, K: Tensor,

@@ -205,9 +205,9 @@ class TrainConfig:
             (:func:`udf_lib.losses.pose_beats_identity`, measured per sample and step; the rigid
             terms always train the pose); or ``"pose_rivals_flow"``: only where that rigid
             reconstruction is within 10 % of the optical flow's own
-            (:func:`udf_lib.losses.pose_rivals_flow`; stage 2 then also runs the frozen flow
-            network forward, ``F12``, at about 10 % of a step). The share of open samples is logged as
-            ``depth_gate``.
+            (:func:`udf_lib.losses.pose_rivals_flow`; stage 2 then also computes the frozen
+            flow network's ``F12``, in the same no-grad bidirectional pass as ``F21``). The share
+            of open samples is logged as ``depth_gate``.
         disp_pyramid_init: how stage 2 starts PWC-Disp's feature pyramid: ``"random"`` (the
             paper and the original code: disparity and pose start from scratch) or ``"flow"``:
             a copy of the stage-1 PWC-Flow's pyramid (the two pyramids have the same layers;

@@ -11,7 +11,6 @@ Predictions read from files are :class:`udf_lib.evaluate.files.FilePredictor`.
 """
 from __future__ import annotations
 
-import math
 import os
 from abc import ABC, abstractmethod
 from collections.abc import Mapping, Sequence
@@ -24,7 +23,8 @@ import torch
 from torch import Tensor, nn
 
 from ..alignment import Selection, refine_pose
-from ..baselines import FLOW_METHODS, STEREO_METHODS, opencv_disparity, opencv_flow
+from ..baselines import (FLOW_METHODS, STEREO_METHODS, opencv_disparity, opencv_flow,
+                         search_range)
 from ..checkpoints import find_checkpoint, load_checkpoint, networks_from_checkpoint
 from ..consistency import PAPER_DELTA, motion_mask
 from ..data.datasets import PAPER_SIZE
@@ -270,8 +270,8 @@ class OpenCVPredictor(Predictor):
     Args:
         flow_method: one of :data:`~udf_lib.baselines.FLOW_METHODS` or None.
         stereo_method: one of :data:`~udf_lib.baselines.STEREO_METHODS` or None.
-        num_disparities: stereo search range in pixels; None: a fifth of the image width
-            (rounded up to 16; KITTI's largest disparities are about 0.18 W).
+        num_disparities: stereo search range in pixels; None:
+            :func:`~udf_lib.baselines.search_range` of the image width.
         size: input size ``(W, H)``; None (default) runs at the original resolution.
     """
 
@@ -303,7 +303,7 @@ class OpenCVPredictor(Predictor):
             pred.flow = torch.from_numpy(np.stack(flows)).permute(0, 3, 1, 2)
         if self.stereo_method is not None:
             w = batch["L1"].shape[-1]
-            nd = self.num_disparities or 16 * math.ceil(w / 5 / 16)
+            nd = self.num_disparities or search_range(w)
             disps = [fill_invalid_disparity(opencv_disparity(
                 _to_hwc_image(batch["L1"][i]), _to_hwc_image(batch["R1"][i]), self.stereo_method,
                 num_disparities=nd)) for i in range(n)]

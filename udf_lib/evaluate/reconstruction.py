@@ -30,7 +30,7 @@ import torch
 from torch import Tensor
 
 from ..losses import census_loss, dssim, masked_mean
-from ..warp import backward_warp
+from ..warp import backward_warp, sample_positions
 
 __all__ = ["disparity_flow", "inside_all", "reconstruction_error", "left_right_consistency",
            "ramp_share"]
@@ -40,8 +40,6 @@ def _check_image_pair(target: Tensor, source: Tensor) -> None:
     if target.dim() != 4 or target.shape[1] != 3 or target.shape != source.shape:
         raise ValueError(f"target and source must be (B, 3, H, W) of one shape, got "
                          f"{tuple(target.shape)} and {tuple(source.shape)}")
-
-
 
 
 def disparity_flow(disp_left: Tensor) -> Tensor:
@@ -60,11 +58,8 @@ def inside_all(flows: Sequence[Tensor]) -> Tensor:
         raise ValueError("inside_all needs at least one flow")
     inside = None
     for flow in flows:
-        if flow.dim() != 4 or flow.shape[1] != 2:
-            raise ValueError(f"every flow must be (B, 2, H, W), got {tuple(flow.shape)}")
         h, w = flow.shape[-2:]
-        u = torch.arange(w, dtype=flow.dtype, device=flow.device) + flow[:, :1]
-        v = torch.arange(h, dtype=flow.dtype, device=flow.device)[:, None] + flow[:, 1:]
+        u, v = sample_positions(flow).split(1, dim=1)   # checks the shape
         here = ((u >= 0) & (u <= w - 1) & (v >= 0) & (v <= h - 1)).to(torch.float32)
         inside = here if inside is None else inside * here
     return inside
