@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Measured analyses behind RESULTS.md's claim-by-claim section (after full_cpu.sh and results.py).
 #
-#   bash experiments/ablations.sh          # ~45 min on 2 CPU cores
+#   bash experiments/ablations.sh          # ~1 h 35 min on 2 CPU cores; resumable
 #
 # 1. claim 3: PWC-only trained further on stage 3's exact schedule with the stage-1 loss alone
 #    (is the Full model's better flow due to stage 3's losses or to 1200 more steps?);
@@ -10,7 +10,9 @@
 # 3. claim 5: the moving pixels inside region R with the optical flow and with the true flow,
 #    for the paper's region rule and for the lever (ranked by distance over depth);
 # 4. claim 4: stage 2 with the paper's ungated rigid term from the same stage-1 checkpoint (the
-#    recipe gates its depth gradient: rigid_depth_gate="pose_rivals_flow").
+#    recipe gates its depth gradient: rigid_depth_gate="pose_rivals_flow");
+# 5. claim 6: stage 3 from the recipe's stage-2 checkpoint with the moving region's own
+#    photometric term (experiments/moving.json, LossConfig.lambda_move = 1).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export GOMP_SPINCOUNT=${GOMP_SPINCOUNT:-10000}
@@ -40,3 +42,9 @@ done
     --resume --no-progress
 [ -e runs/results/kitti_ungated.json ] || "$UDF" evaluate --data "$TEST" \
     --checkpoint runs/ungated/stage2/best.pt --no-progress --json runs/results/kitti_ungated.json
+# 5. claim 6: the moving region's own photometric term in stage 3
+"$UDF" train --stage 3 --config experiments/moving.json --data runs/world/raw \
+    --val data_samples/kitti2015 --init runs/full/stage2/best.pt --out runs/moving \
+    --resume --no-progress
+[ -e runs/results/kitti_moving.json ] || "$UDF" evaluate --data "$TEST" \
+    --checkpoint runs/moving/stage3/best.pt --no-progress --json runs/results/kitti_moving.json

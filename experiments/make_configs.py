@@ -12,6 +12,9 @@
   flow beat PWC-only because of stage 3's losses, or only because it trained longer?
 * ``ungated.json`` (ablation for claim 4): stage 2 with the paper's ungated rigid term
   (``rigid_depth_gate="none"``) from the same stage-1 checkpoint: the lever's row.
+* ``moving.json`` (lever for claim 6): stage 3 from the recipe's stage-2 checkpoint with the
+  moving region's own photometric term (``LossConfig.lambda_move = 1``): does more weight on the
+  moving objects' flow give a better motion mask?
 
 Run from the repository root: ``python experiments/make_configs.py`` (the shell recipe does).
 """
@@ -27,14 +30,16 @@ HERE = Path(__file__).resolve().parent
 
 
 def configs() -> dict[str, TrainConfig]:
-    """The four configs by file stem."""
+    """The five configs by file stem."""
     base = replace(TrainConfig.preset("tutorial"), stage_minutes=None, bf16_stages=())
     full = replace(base.scaled_schedule((1.5, 1.0, 1.0)), name="full_cpu")
     stereo = replace(full.scaled_schedule((1.0, 0.5, 1.0)), name="stereo_only",
                      loss=replace(full.loss, lambda_rig=0.0))
     longer = replace(full, name="pwc_longer", stage1=full.stage3)
     ungated = replace(full, name="ungated", rigid_depth_gate="none")
-    return {"full_cpu": full, "stereo_only": stereo, "pwc_longer": longer, "ungated": ungated}
+    moving = replace(full, name="moving", loss=replace(full.loss, lambda_move=1.0))
+    return {"full_cpu": full, "stereo_only": stereo, "pwc_longer": longer, "ungated": ungated,
+            "moving": moving}
 
 
 def main() -> None:

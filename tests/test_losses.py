@@ -384,6 +384,37 @@ def test_stage3_masks_follow_motion_mask():
     assert torch.allclose(terms["opt_sm"], expected)
 
 
+def test_stage3_moving_photometric_term():
+    """lambda_move adds lambda_move * sum_s Psi(L1, L~1, O1 M1) to the total (the paper's loss,
+    and no extra term, at 0); the term reaches the optical flow alone, and is 0 where nothing
+    moves (F_opt = F_rig')."""
+    b = _batch(n_scales=2)
+    total0, terms0 = _stage(3, b)
+    assert "opt_ph_move" not in terms0
+    total, terms = _stage(3, b, L.LossConfig(lambda_move=2.0))
+    expected = 0.0
+    for s, (f, d, k, v, i1, i2) in enumerate(zip(b["flow12"], b["depth1"], b["K"],
+                                                 b["visible1"], b["left1"], b["left2"])):
+        m = motion_mask(f, rigid_flow(d, b["T12_refined"], k), v, 3.0, s)
+        assert 0 < m.mean() < 1
+        recon = backward_warp(i2, f)[0]
+        err = (0.85 * L.dssim(i1, recon, "reflect") + 0.15 * (i1 - recon).abs()).mean(1, True)
+        expected = expected + (err * v * m).sum() / (v * m).sum()
+    assert torch.allclose(terms["opt_ph_move"], expected)
+    assert torch.allclose(total, total0 + 2.0 * expected)
+    for k in terms0:
+        if k != "total":
+            assert torch.allclose(terms[k], terms0[k]), k
+    leaves = [b["flow12"][0], b["disp1"][0], b["pose"]]
+    grads = torch.autograd.grad(terms["opt_ph_move"], leaves, allow_unused=True)
+    assert grads[0] is not None and grads[0].abs().sum() > 0
+    assert all(g is None or g.abs().sum() == 0 for g in grads[1:])
+    still = dict(b, flow12=[rigid_flow(d, b["T12_refined"], k).detach()
+                            for d, k in zip(b["depth1"], b["K"])])
+    _, terms_still = _stage(3, still, L.LossConfig(lambda_move=2.0))
+    assert terms_still["opt_ph_move"] == 0
+
+
 @pytest.mark.parametrize("config", [L.LossConfig(), L.LossConfig.original()],
                          ids=["paper", "original"])
 @pytest.mark.parametrize("case", ["zero_masks", "one_masks", "constant_images"])

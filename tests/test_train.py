@@ -97,6 +97,21 @@ def test_stage1_options_add_their_terms():
     assert float(terms["census"].detach()) > 0
 
 
+def test_stage3_moving_term_reaches_the_training_loss():
+    """``config.loss.lambda_move`` adds its weighted term to stage 3's total in a training step
+    (and the term is logged); without it the total has no such term."""
+    config = tiny_config(rigid_depth_gate="none")
+    torch.manual_seed(0)
+    nets = train.build_networks(config)
+    batch = fixed_batch()
+    with torch.no_grad():
+        total0, terms0 = train.compute_stage_loss(nets, batch, 3, config)
+        moving = replace(config, loss=replace(config.loss, lambda_move=3.0))
+        total, terms = train.compute_stage_loss(nets, batch, 3, moving)
+    assert "opt_ph_move" not in terms0 and float(terms["opt_ph_move"]) > 0
+    assert torch.allclose(total, total0 + 3.0 * terms["opt_ph_move"])
+
+
 @pytest.mark.parametrize("gate, open_share", [("pose_beats_identity", 0.0),
                                                ("pose_rivals_flow", 1.0)])
 @pytest.mark.parametrize("stage", [2, 3])

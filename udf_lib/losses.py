@@ -17,7 +17,7 @@ Totals, summed (not averaged) over the pyramid scales as in the original code:
 * :func:`stage2_loss`: ``lambda_st l_st + lambda_rig l_rig^1`` with ``M1 = 0`` (PWC-Disp and
   MotionNet);
 * :func:`stage3_loss`: ``l_opt-ph + lambda_sm l_opt-sm + lambda_st l_st + lambda_rig l_rig +
-  lambda_con l_con`` (everything).
+  lambda_con l_con`` (everything; optionally ``+ lambda_move l_opt-ph^M``, not in the paper).
 
 Inputs over scales are lists, finest first: scale ``s`` has size ``(H / 2^s, W / 2^s)``; flows
 and disparities are in pixels of their own scale, intrinsics are those of that scale
@@ -121,6 +121,12 @@ class LossConfig:
         rig1_depth_gradient: in stage 3, let ``l_rig^1`` (MotionNet pose) also train the depth.
             The paper says ``l_rig^1`` is there to supervise MotionNet; the code stops the depth
             gradient in it (``False``, the default). In stage 2 it always trains both.
+        lambda_move: weight of ``l_opt-ph^M = Psi(L1, L~1, O1 M1)`` in stage 3, the optical
+            flow's photometric error averaged over the moving region alone. Not in the paper
+            (0, the default, is the paper's loss): ``l_opt-ph`` averages over all visible pixels,
+            so moving objects (a few percent of them) steer the flow little, while the motion
+            mask of claim 6 can be no better than the flow on them. ``lambda_move = 1`` gives
+            the moving region the weight it would have if it filled the image.
     """
 
     lambda_sm: float = 10.0
@@ -138,6 +144,7 @@ class LossConfig:
     consistency_penalty: Literal["l1", "charbonnier"] = "l1"
     stereo_scale_weights: Style = "paper"
     rig1_depth_gradient: bool = False
+    lambda_move: float = 0.0
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -616,7 +623,8 @@ def stage3_loss(left1: Sequence[Tensor], right1: Sequence[Tensor], left2: Sequen
                 visible1: Sequence[Tensor], config: LossConfig = LossConfig()
                 ) -> tuple[Tensor, dict[str, Tensor]]:
     """Stage 3 (everything): ``l_opt-ph + lambda_sm l_opt-sm + lambda_st l_st + lambda_rig l_rig +
-    lambda_con l_con``, summed over scales.
+    lambda_con l_con`` (``+ lambda_move l_opt-ph^M`` where ``config.lambda_move > 0``), summed
+    over scales.
 
     At scale ``s``: ``F_rig' = F_rig(D1, SG(T'12))`` (gradient to the depth only), ``F_rig =
     F_rig(D1, T12)`` (to the pose; the depth is detached unless
@@ -637,20 +645,25 @@ def stage3_loss(left1: Sequence[Tensor], right1: Sequence[Tensor], left2: Sequen
 
     Returns:
         ``(total, {"opt_ph", "opt_sm", "st", "st_image", "st_smooth", "st_lr", "rig1", "rig2",
-        "rig", "con", "total"})``, terms unweighted.
+        "rig", "con", "total"})``, terms unweighted; with ``config.lambda_move > 0`` also
+        ``"opt_ph_move"`` (``l_opt-ph^M``, added to the total with that weight).
     """
     _check_lists(left1=left1, right1=right1, left2=left2, flow12=flow12, disp1=disp1,
                  depth1=depth1, K=K, visible1=visible1)
     st, st_terms = stereo_loss(left1, right1, disp1, config)
     T_ref = T12_refined.detach()
-    opt_ph = opt_sm = rig1 = rig2 = con = 0.0
+    opt_ph = opt_sm = rig1 = rig2 = con = opt_ph_move = 0.0
     for s, (img1, img2, flow, depth, Ks, vis) in enumerate(
             zip(left1, left2, flow12, depth1, K, visible1)):
         flow_rig_ref = rigid_flow(depth, T_ref, Ks)
         depth_pose = depth if config.rig1_depth_gradient else depth.detach()
         flow_rig = rigid_flow(depth_pose, T12, Ks)
         moving = motion_mask(flow, flow_rig_ref, vis, config.delta, s, config.visible_threshold)
-        opt_ph = opt_ph + _flow_photometric(img1, img2, flow, vis, config)
+        recon = backward_warp(img2, flow)[0]
+        opt_ph = opt_ph + photometric_loss(img1, recon, vis, config.alpha, config.photometric)
+        if config.lambda_move:
+            opt_ph_move = opt_ph_move + photometric_loss(img1, recon, vis * moving, config.alpha,
+                                                         config.photometric)
         opt_sm = opt_sm + config.smooth_flow_scale * smoothness_loss(flow, img1, moving,
                                                                      config.beta)
         rig1 = rig1 + rigid_loss(img1, img2, flow_rig, vis, moving, config.alpha,
@@ -661,8 +674,13 @@ def stage3_loss(left1: Sequence[Tensor], right1: Sequence[Tensor], left2: Sequen
     rig = rig1 + rig2
     total = (opt_ph + config.lambda_sm * opt_sm + config.lambda_st * st
              + config.lambda_rig * rig + config.lambda_con * con)
-    return total, {"opt_ph": opt_ph, "opt_sm": opt_sm, "st": st, **st_terms, "rig1": rig1,
-                   "rig2": rig2, "rig": rig, "con": con, "total": total}
+    terms = {"opt_ph": opt_ph, "opt_sm": opt_sm, "st": st, **st_terms, "rig1": rig1,
+             "rig2": rig2, "rig": rig, "con": con}
+    if config.lambda_move:
+        total = total + config.lambda_move * opt_ph_move
+        terms["opt_ph_move"] = opt_ph_move
+    terms["total"] = total
+    return total, terms
 
 
 # --------------------------------------------------------------------------- census (UnFlow)
