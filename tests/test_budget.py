@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import json
 from dataclasses import replace
-from pathlib import Path
 
 import pytest
 import torch
@@ -94,7 +93,7 @@ def test_a_planned_stage_shrinks_its_schedule_to_the_budget_and_says_so(tmp_path
     The machine's times are stated (pessimistic ones: this test's steps take less), so that the
     plan is known and the run's clock never cuts it short on a loaded machine."""
     times = {"64x32x2": 0.2, "128x32x2": 0.4}
-    monkeypatch.setattr(train, "measure_stage", lambda *a, **k: (times, 1.0))
+    monkeypatch.setattr(train.planning, "measure_stage", lambda *a, **k: (times, 1.0))
     config = small_config(steps=400)
     lines: list[str] = []
     result = train.run_stage(1, config, RAW, small_val, tmp_path / "run", seconds=40.0,

@@ -18,8 +18,10 @@ import torch
 from udf_lib import train
 from udf_lib.checkpoints import export_checkpoint
 from udf_lib.cli import main as cli_main
+from udf_lib.data.datasets import RawPairs
 from udf_lib.demo import DATA_SAMPLES, run_demo
 from udf_lib.evaluate import load_predictor
+from udf_lib.losses import LossConfig
 from udf_lib.train_config import (Phase, StageConfig, TrainConfig, config_from_dict,
                                   config_to_dict, load_config)
 
@@ -42,7 +44,7 @@ def tiny_config(steps: int = 4, phases=((0, 64, 32, 2),), lr: float = 1e-3,
 
 
 def fixed_batch(size=(64, 32), n: int = 2) -> dict[str, torch.Tensor]:
-    dataset = train.RawPairs(RAW, size, augment=False)
+    dataset = RawPairs(RAW, size, augment=False)
     return train.load_batch(dataset, [(i * 37, 0) for i in range(n)], torch.device("cpu"))
 
 
@@ -218,7 +220,7 @@ def test_config_round_trip_and_presets():
         sc = paper.stage(s)
         assert (sc.steps, sc.lr, sc.warmup_steps, sc.phases) == (200_000, 1e-4, 0,
                                                                   (Phase(0, 832, 256, 4),))
-    assert paper.loss == train.losses.LossConfig() and not paper.flow_both_directions
+    assert paper.loss == LossConfig() and not paper.flow_both_directions
     assert paper.stage_minutes is None                  # the paper counts steps, not minutes
     # the levers of the claims are options; the paper preset keeps the paper's behaviour
     assert (paper.rigid_depth_gate, paper.align_selection, paper.disp_pyramid_init) == (
@@ -267,10 +269,10 @@ def test_bf16_stages_turn_autocast_on_per_stage(monkeypatch):
         replace(config, bf16_stages=(4,))
     # The CPU's capability is injected, never read from the machine: this test must give the
     # same answer on an AVX2-only laptop and on a CPU with AMX / AVX512-BF16 units.
-    monkeypatch.setattr(train, "native_bf16", lambda device: True)
+    monkeypatch.setattr(train.objective, "native_bf16", lambda device: True)
     seen = []
-    real = train._autocast
-    monkeypatch.setattr(train, "_autocast", lambda device, enabled: seen.append(enabled)
+    real = train.objective._autocast
+    monkeypatch.setattr(train.objective, "_autocast", lambda device, enabled: seen.append(enabled)
                         or real(device, enabled))
     nets = train.build_networks(config)
     batch = fixed_batch()
@@ -278,7 +280,7 @@ def test_bf16_stages_turn_autocast_on_per_stage(monkeypatch):
     train.compute_stage_loss(nets, batch, 2, config)
     assert seen[0] is True and seen[1:] and not any(seen[1:])
     # a CPU without bf16 matrix units stays in float32 unless bf16 is forced
-    monkeypatch.setattr(train, "native_bf16", lambda device: False)
+    monkeypatch.setattr(train.objective, "native_bf16", lambda device: False)
     seen.clear()
     train.compute_stage_loss(nets, batch, 1, config)
     train.compute_stage_loss(nets, batch, 1, replace(config, bf16=True))
@@ -307,11 +309,11 @@ def test_kill_and_resume_equals_uninterrupted(tmp_path, monkeypatch):
             raise KeyboardInterrupt  # a kill after the step-2 checkpoint and step 3
         return real_step(*args, **kw)
 
-    monkeypatch.setattr(train, "train_step", killed_at_step_4)
+    monkeypatch.setattr(train.stages, "train_step", killed_at_step_4)
     with pytest.raises(KeyboardInterrupt):
         train.run_stage(1, config, RAW, None, b, progress=False, log=lambda m: None)
     assert train.load_checkpoint(b / "stage1" / "last.pt")["step"] == 2
-    monkeypatch.setattr(train, "train_step", real_step)
+    monkeypatch.setattr(train.stages, "train_step", real_step)
     resumed = train.run_stage(1, config, RAW, None, b, resume=True, progress=False,
                               log=lambda m: None)
     assert resumed.finished and resumed.step == 5
@@ -381,7 +383,7 @@ def test_non_finite_losses_are_skipped_then_stop_the_run(tmp_path, monkeypatch):
             terms = {**terms, "total": total}
         return total, terms
 
-    monkeypatch.setattr(train, "compute_stage_loss", nan_on_second_call)
+    monkeypatch.setattr(train.objective, "compute_stage_loss", nan_on_second_call)
     run = tmp_path / "run"
     result = train.run_stage(1, tiny_config(steps=3), RAW, None, run, progress=False,
                              log=lambda m: None)
@@ -393,7 +395,7 @@ def test_non_finite_losses_are_skipped_then_stop_the_run(tmp_path, monkeypatch):
         total, terms = real(nets, batch, stage, config)
         return total * float("inf"), terms
 
-    monkeypatch.setattr(train, "compute_stage_loss", always_nan)
+    monkeypatch.setattr(train.objective, "compute_stage_loss", always_nan)
     nets0 = train.build_networks(tiny_config(), seed=1)
     with pytest.raises(train.NonFiniteLossError, match="3 consecutive non-finite"):
         train.run_stage(1, tiny_config(steps=10, max_nonfinite=3), RAW, None, tmp_path / "nan",
