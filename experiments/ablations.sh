@@ -20,11 +20,7 @@ UDF=${UDF:-.venv/bin/udf}
 PY=${PY:-.venv/bin/python}
 TEST=runs/world/test_kitti2015
 mkdir -p runs/results
-"$UDF" train --stage 1 --config experiments/pwc_longer.json --data runs/world/raw \
-    --val data_samples/kitti2015 --init runs/full/stage1/best.pt --out runs/pwc_longer \
-    --resume --no-progress
-[ -e runs/results/kitti_pwc_longer.json ] || "$UDF" evaluate --data "$TEST" \
-    --checkpoint runs/pwc_longer/stage1/best.pt --no-progress --json runs/results/kitti_pwc_longer.json
+# the analyses first (evaluation only, minutes), then the trainings (claim 4, 6, 3)
 for s in 2 3; do
     "$PY" experiments/rigid_flow_decomposition.py --checkpoint data_samples/checkpoints/stage$s.pt \
         --pwc data_samples/checkpoints/stage1.pt --data "$TEST" \
@@ -48,3 +44,9 @@ done
     --resume --no-progress
 [ -e runs/results/kitti_moving.json ] || "$UDF" evaluate --data "$TEST" \
     --checkpoint runs/moving/stage3/best.pt --no-progress --json runs/results/kitti_moving.json
+# 1. claim 3: PWC-only trained further with the stage-1 loss alone
+"$UDF" train --stage 1 --config experiments/pwc_longer.json --data runs/world/raw \
+    --val data_samples/kitti2015 --init runs/full/stage1/best.pt --out runs/pwc_longer \
+    --resume --no-progress
+[ -e runs/results/kitti_pwc_longer.json ] || "$UDF" evaluate --data "$TEST" \
+    --checkpoint runs/pwc_longer/stage1/best.pt --no-progress --json runs/results/kitti_pwc_longer.json

@@ -1,0 +1,173 @@
+"""Odometry errors of Tables 3 and 4 (``metrics.md`` section 5): the ATE of 5-frame snippets and
+KITTI's t_err / r_err over 100-800 m segments."""
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+from .conventions import ArrayLike, ODOMETRY_LENGTHS, _array, _poses
+
+
+def relative_poses(poses: ArrayLike) -> np.ndarray:
+    """Frame-to-frame poses ``T_{i,i+1} = P_{i+1}^-1 P_i`` of a trajectory.
+
+    Args:
+        poses: ``(N, 4, 4)`` or ``(N, 3, 4)`` camera-to-world poses ``P_i`` (KITTI
+            ``poses/SS.txt``).
+
+    Returns:
+        ``(N-1, 4, 4)``; ``T_{i,i+1}`` maps camera-i coordinates to camera-(i+1) coordinates
+        (the project's ``T12``, what MotionNet predicts).
+    """
+    P = _poses(poses, "poses")
+    return np.linalg.inv(P[1:]) @ P[:-1]
+
+
+def chain_relative_poses(rel: ArrayLike) -> np.ndarray:
+    """Camera-to-world trajectory from frame-to-frame poses, ``P_0 = I``,
+    ``P_{i+1} = P_i T_{i,i+1}^-1`` (inverse of :func:`relative_poses`; UDF accumulates the same
+    product as world-to-camera ``T_{i,i+1} ... T_{0,1}`` and writes its inverse).
+
+    Args:
+        rel: ``(N-1, 4, 4)`` or ``(N-1, 3, 4)`` poses ``T_{i,i+1}`` (camera i -> camera i+1).
+
+    Returns:
+        ``(N, 4, 4)`` camera-to-world poses.
+    """
+    T = _poses(rel, "rel")
+    out = np.empty((T.shape[0] + 1, 4, 4))
+    out[0] = np.eye(4)
+    inv = np.linalg.inv(T)
+    for i in range(T.shape[0]):
+        out[i + 1] = out[i] @ inv[i]
+    return out
+
+
+def trajectory_snippets(poses: ArrayLike, length: int = 5) -> np.ndarray:
+    """Camera positions of every ``length``-frame snippet, in the snippet's first frame.
+
+    Snippet i holds frames ``i .. i+length-1`` as ``P_i^-1 P_{i+j}`` (the SfMLearner / UDF
+    ``pose_gt_data`` snippets: the first frame is the origin). Seq 09 (1591 poses) gives 1587.
+
+    Args:
+        poses: ``(N, 4, 4)`` or ``(N, 3, 4)`` camera-to-world poses.
+        length: frames per snippet (5 in the paper).
+
+    Returns:
+        ``(N - length + 1, length, 3)`` positions in metres.
+    """
+    P = _poses(poses, "poses")
+    if length < 2 or P.shape[0] < length:
+        raise ValueError(f"need length >= 2 and at least length={length} poses, got {P.shape[0]}")
+    n = P.shape[0] - length + 1
+    idx = np.arange(n)[:, None] + np.arange(length)[None, :]
+    local = np.linalg.inv(P[:n])[:, None] @ P[idx]
+    xyz = local[..., :3, 3]
+    xyz[:, 0] = 0.0   # exactly the origin, as in the snippet files (inv(P) P leaves ~1e-16 m)
+    return xyz
+
+
+def snippet_ate(gt_xyz: ArrayLike, pred_xyz: ArrayLike) -> float:
+    """Absolute trajectory error of one snippet with its least-squares scale (metrics.md §5.1).
+
+    ``pred += gt[0] - pred[0]``; ``s = sum(gt . pred) / sum(pred . pred)``;
+    ``ATE = sqrt(sum_j ||s pred_j - gt_j||^2) / N``. As SfMLearner and UDF, the root of the
+    sum is divided by N, not sqrt(N): it is not a true RMSE. No rotation alignment.
+
+    Args:
+        gt_xyz, pred_xyz: ``(N, 3)`` camera positions in metres (prediction in any scale).
+
+    Returns:
+        The ATE in metres.
+    """
+    g = _array(gt_xyz, "gt_xyz")
+    p = _array(pred_xyz, "pred_xyz")
+    if g.ndim != 2 or g.shape[1] != 3 or p.shape != g.shape:
+        raise ValueError(f"gt_xyz and pred_xyz must both have shape (N, 3), "
+                         f"got {g.shape}, {p.shape}")
+    return float(_ate(g[None], p[None])[0])
+
+
+def _ate(g: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """:func:`snippet_ate` of ``(S, N, 3)`` snippets -> ``(S,)``."""
+    p = p + (g[:, :1] - p[:, :1])
+    pp = np.sum(p * p, axis=(1, 2))
+    s = np.sum(g * p, axis=(1, 2)) / np.where(pp > 0, pp, 1.0)
+    err = s[:, None, None] * p - g
+    return np.sqrt(np.sum(err ** 2, axis=(1, 2))) / g.shape[1]
+
+
+def ate_over_snippets(gt_poses: ArrayLike, pred_poses: ArrayLike, length: int = 5
+                      ) -> dict[str, float]:
+    """Table 3's ATE: :func:`snippet_ate` of every ``length``-frame snippet of a sequence.
+
+    Args:
+        gt_poses, pred_poses: ``(N, 4, 4)`` or ``(N, 3, 4)`` camera-to-world trajectories of the
+            same frames (a prediction from MotionNet: :func:`chain_relative_poses` of its
+            ``T_{i,i+1}``; its scale does not matter).
+        length: snippet length (5).
+
+    Returns:
+        ``{"ate_mean", "ate_std"}`` in metres over all snippets (std with ddof = 0).
+    """
+    g = trajectory_snippets(gt_poses, length)
+    p = trajectory_snippets(pred_poses, length)
+    if p.shape != g.shape:
+        raise ValueError(f"gt_poses and pred_poses differ in length: {g.shape[0] + length - 1} "
+                         f"vs {p.shape[0] + length - 1} poses")
+    ate = _ate(g, p)
+    return {"ate_mean": float(ate.mean()), "ate_std": float(ate.std())}
+
+
+def kitti_odometry_errors(gt_poses: ArrayLike, pred_poses: ArrayLike, first: int = 9,
+                          step: int = 10, lengths: Sequence[float] = ODOMETRY_LENGTHS
+                          ) -> dict[str, float]:
+    """Table 4's KITTI odometry errors t_err (%) and r_err (deg / 100 m), metrics.md §5.2.
+
+    ``dist[k]`` is the cumulative GT path length. For every start frame ``f`` in
+    ``first, first + step, ...`` and every length L, the segment ends at the first frame ``l``
+    with ``dist[l] > dist[f] + L`` (skipped if there is none); its error pose is
+    ``E = (P_f^-1 P_l)^-1 (G_f^-1 G_l)``, with rotation angle ``arccos((tr R_E - 1) / 2)`` and
+    translation ``||t_E||``, each divided by L. ``t_err = 100 mean(t / L)``,
+    ``r_err = 100 mean(r / L) 180 / pi``, the mean over **all** (f, L) segments.
+
+    Args:
+        gt_poses, pred_poses: ``(N, 4, 4)`` or ``(N, 3, 4)`` camera-to-world poses, metres (no
+            alignment is applied: the paper's trajectory is metric).
+        first: the first start frame. Default 9, as UDF (``xrange(9, N, 10)``), which produced
+            the paper's Table 4; the KITTI devkit and other ports use 0 (a difference of a few
+            hundredths of a percent on real data).
+        step: frames between start frames (10 = 1 s at 10 Hz).
+        lengths: segment lengths in metres (100, 200, ..., 800).
+
+    Returns:
+        ``{"t_err", "r_err"}``; NaN when no segment fits (a trajectory shorter than the
+        smallest length). Computed in float64 (the devkit uses float32).
+    """
+    G = _poses(gt_poses, "gt_poses")
+    P = _poses(pred_poses, "pred_poses")
+    if G.shape != P.shape:
+        raise ValueError(f"gt_poses has {G.shape[0]} poses, pred_poses {P.shape[0]}")
+    if first < 0 or step < 1:
+        raise ValueError(f"need first >= 0 and step >= 1, got first={first}, step={step}")
+    steps = np.linalg.norm(np.diff(G[:, :3, 3], axis=0), axis=1)
+    dist = np.concatenate([[0.0], np.cumsum(steps)])
+    starts = np.arange(first, G.shape[0], step)
+    L = np.asarray(lengths, dtype=np.float64)
+    f = np.repeat(starts, L.size)
+    seg = np.tile(L, starts.size)
+    last = np.searchsorted(dist, dist[f] + seg, side="right")
+    keep = last < G.shape[0]
+    f, last, seg = f[keep], last[keep], seg[keep]
+    if f.size == 0:
+        return {"t_err": math.nan, "r_err": math.nan}
+    delta_gt = np.linalg.inv(G[f]) @ G[last]
+    delta_pred = np.linalg.inv(P[f]) @ P[last]
+    E = np.linalg.inv(delta_pred) @ delta_gt
+    cos = np.clip((np.trace(E[:, :3, :3], axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0)
+    r = np.arccos(cos)
+    t = np.linalg.norm(E[:, :3, 3], axis=1)
+    return {"t_err": float(100.0 * np.mean(t / seg)),
+            "r_err": float(100.0 * np.degrees(np.mean(r / seg)))}
