@@ -233,7 +233,7 @@ def test_a_real_bug_keeps_its_traceback(monkeypatch):
     def broken(args):
         raise KeyError("a bug")
 
-    monkeypatch.setattr(cli, "_cmd_info", broken)
+    monkeypatch.setattr(cli.training, "_cmd_info", broken)
     with pytest.raises(KeyError):
         main(["info"])
 

@@ -1,0 +1,63 @@
+"""The ``udf`` command line: thin sub-commands over the library.
+
+``udf --version``; ``udf info`` (versions, device, threads). Each sub-command is registered by
+an ``_add_<name>(subparsers)`` function that sets ``func`` on its parser: :mod:`.training`
+(``info``, ``demo``, ``train``), :mod:`.rendering` (``render``, ``samples``), :mod:`.inference`
+(``predict``, ``evaluate``, ``export``); :mod:`.args` holds the argument checks and
+:func:`error_line`, the one line every expected error becomes.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from typing import Sequence
+
+#: libgomp (torch's OpenMP on Linux) lets a waiting thread spin 300,000 times before it sleeps.
+#: On a 2-core laptop anything else running (a browser, a second job) then stalls a 2-thread
+#: training step up to 20x (0.25 -> 5 s measured here); a short spin keeps the idle speed and
+#: degrades gracefully. Set before torch is imported (the sub-commands import it lazily); an
+#: explicit GOMP_SPINCOUNT or OMP_WAIT_POLICY in the environment wins.
+DEFAULT_GOMP_SPINCOUNT = "10000"
+if "OMP_WAIT_POLICY" not in os.environ:
+    os.environ.setdefault("GOMP_SPINCOUNT", DEFAULT_GOMP_SPINCOUNT)
+
+from .. import __version__  # noqa: E402  (after the environment, before any torch import)
+from .args import EXPECTED_ERRORS, _Parser, error_line  # noqa: E402
+from .inference import _add_evaluate, _add_export, _add_predict  # noqa: E402
+from .rendering import _add_render, _add_samples  # noqa: E402
+from .training import _add_demo, _add_info, _add_train  # noqa: E402
+
+__all__ = ["main", "build_parser", "error_line", "EXPECTED_ERRORS", "DEFAULT_GOMP_SPINCOUNT"]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(
+        prog="udf", description="UnDepthflow for teaching: optical flow, stereo depth and ego-motion.")
+    parser.add_argument("--version", action="version", version=f"udf {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for add in _COMMANDS:
+        add(sub)
+    return parser
+
+
+_COMMANDS = [_add_info, _add_demo, _add_render, _add_train, _add_evaluate, _add_predict,
+             _add_export, _add_samples]
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 2
+    try:
+        return int(args.func(args) or 0)
+    except EXPECTED_ERRORS as e:
+        print(f"udf {args.command}: error: {error_line(e)}", file=sys.stderr)
+        return 2
+    except RuntimeError as e:
+        if type(e).__name__ != "OutOfMemoryError":
+            raise
+        print(f"udf {args.command}: error: {error_line(e)}", file=sys.stderr)
+        return 2

@@ -1,0 +1,118 @@
+"""``udf render`` and ``udf samples``: the rendered world in KITTI's layouts."""
+from __future__ import annotations
+
+import argparse
+
+from .args import MAX_SEED, _int_range, _parse_indices, _parse_size, _parse_world
+
+
+def _claim_render_folder(args: argparse.Namespace) -> None:
+    """The render's OUT: writable, its stale temporary files removed, and what the layout
+    writes there (udf_lib.data.layouts.owned_paths) free, or cleared with --overwrite. A raw
+    date's calib_cam_to_cam.txt, shared by its drives, must be for this --size while other
+    drives use it."""
+    from ..data import layouts
+    from ..data.kitti import read_calib_cam_to_cam
+    from ..folders import FolderError, check_output_folder, claim, remove_stale_temps
+
+    out = check_output_folder(args.out, "OUT")
+    remove_stale_temps(out)
+    owned = layouts.owned_paths(args.layout, out, args.drive, args.sequence)
+    if args.layout == "raw":
+        calib = owned[0].parent / "calib_cam_to_cam.txt"
+        others = [d for d in calib.parent.glob("*_drive_*_sync") if d != owned[0]]
+        if calib.is_file() and not others:
+            owned.append(calib)
+        elif calib.is_file() and read_calib_cam_to_cam(calib).size != tuple(args.size):
+            w, h = read_calib_cam_to_cam(calib).size or ("?", "?")
+            raise FolderError(f"{calib}: the calibration of {len(others)} other drive(s), for "
+                              f"{w}x{h} images; render this drive at --size {w}x{h} or into "
+                              f"another folder")
+    claim(owned, args.overwrite, "udf render")
+
+
+def _cmd_render(args: argparse.Namespace) -> int:
+    from ..data import layouts
+
+    defaults = {"raw": (0, 200), "kitti2015": (1, 20), "kitti2012": (1, 20),
+                "odometry": (2, 1000)}[args.layout]
+    seed = defaults[0] if args.seed is None else args.seed
+    count = defaults[1] if args.count is None else args.count
+    if args.only is not None and max(args.only) >= count:
+        raise ValueError(f"--only: indices must lie in [0, {count - 1}] for --count {count}, got "
+                         f"{max(args.only)}")
+    _claim_render_folder(args)
+    common = dict(seed=seed, count=count, size=args.size, only=args.only,
+                  progress=not args.no_progress, world=args.world)
+    if args.layout == "raw":
+        out = layouts.write_raw(args.out, drive=args.drive, **common)
+    elif args.layout == "kitti2015":
+        out = layouts.write_kitti2015(args.out, **common)
+    elif args.layout == "kitti2012":
+        out = layouts.write_kitti2012(args.out, **common)
+    else:
+        out = layouts.write_odometry(args.out, sequence=args.sequence, **common)
+    print(f"udf render {args.layout}: wrote {out}")
+    return 0
+
+
+def _add_render(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("render", help="render the synthetic world in a KITTI layout",
+                       description="Render the procedural stereo world (udf_lib.data.synthetic) in "
+                                   "KITTI's raw, 2015 scene-flow, 2012 stereo/flow or odometry "
+                                   "layout.")
+    p.add_argument("layout", choices=["raw", "kitti2015", "kitti2012", "odometry"])
+    p.add_argument("out", help="output folder")
+    p.add_argument("--size", type=_parse_size, default=(416, 128), help="WxH (default 416x128)")
+    p.add_argument("--seed", type=_int_range(0, MAX_SEED), default=None,
+                   help="world seed (default: raw 0, kitti2015 and kitti2012 1, odometry 2)")
+    p.add_argument("--count", type=_int_range(1, 100_000), default=None,
+                   help="frames (raw, odometry) or pairs (kitti2015, kitti2012); default 200 / "
+                        "20 / 1000")
+    p.add_argument("--only", type=_parse_indices, default=None,
+                   help="render only these frame / pair indices, e.g. 0,5,9 (others skipped)")
+    p.add_argument("--drive", type=_int_range(0, 9999), default=1,
+                   help="raw: drive number (default 1)")
+    p.add_argument("--sequence", type=_int_range(0, 99), default=0,
+                   help="odometry: sequence number (default 0)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace what this layout (and drive / sequence) already holds in OUT "
+                        "(without it a used one is refused; other contents stay)")
+    p.add_argument("--world", type=_parse_world, default=None, metavar="NAME=VALUE;...",
+                   help="WorldConfig overrides, e.g. 'cruise_speed=1.5,2.8;texture_contrast=1.0' "
+                        "(ranges as lo,hi; default: the KITTI-like defaults)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_render)
+
+
+def _cmd_samples(args: argparse.Namespace) -> int:
+    import json
+
+    from ..data import samples
+
+    root = samples.SAMPLES_ROOT
+    if args.write_manifest:
+        print(f"udf samples: wrote {samples.write_manifest(root)}")
+        return 0
+    samples.ensure_samples(samples.PARTS, root, progress=not args.no_progress)
+    if args.verify:
+        manifest = json.loads((root / samples.MANIFEST).read_text())
+        for part in samples.PARTS:
+            samples.verify_part(root / part, manifest[part], part)
+            print(f"udf samples: data_samples/{part} verified ({len(manifest[part])} files)")
+    print(f"udf samples: {root} holds {', '.join(samples.PARTS)}")
+    return 0
+
+
+def _add_samples(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("samples", help="render the parts of data_samples/ not in the repository",
+                       description="data_samples/ ships the evaluation set; the training drives "
+                                   "(raw/) and the odometry sequence are rendered on first use "
+                                   "(by this command, udf demo, udf train and the notebooks), "
+                                   "verified against data_samples/manifest.json.")
+    p.add_argument("--verify", action="store_true",
+                   help="also check every file of every part against the manifest")
+    p.add_argument("--write-manifest", action="store_true",
+                   help="maintainers: write the manifest from the parts present")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_samples)

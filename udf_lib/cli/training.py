@@ -1,0 +1,217 @@
+"""``udf info``, ``udf demo`` and ``udf train``."""
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import sys
+
+from .. import __version__
+from .args import MAX_SEED, _device, _int_range, _minutes
+
+
+def _cmd_info(args: argparse.Namespace) -> int:
+    import cv2
+    import numpy
+    import torch
+
+    cuda = torch.cuda.is_available()
+    device = f"cuda ({torch.cuda.get_device_name(0)})" if cuda else "cpu"
+    rows = [
+        ("udf_lib", __version__),
+        ("python", platform.python_version()),
+        ("torch", torch.__version__),
+        ("numpy", numpy.__version__),
+        ("opencv", cv2.__version__),
+        ("device", device),
+        ("torch threads", str(torch.get_num_threads())),
+        ("interop threads", str(torch.get_num_interop_threads())),
+    ]
+    from ..machine import cpu_description
+
+    cpu = cpu_description()
+    yes = {True: "yes", False: "no"}
+    rows += [("cpu", str(cpu["model"])),
+             ("cpu vectors", f"torch dispatches {cpu['torch_capability']}; avx2 "
+                             f"{yes[cpu['avx2']]}, avx512 {yes[cpu['avx512']]}"),
+             ("cpu bf16 units", f"{yes[cpu['native_bf16']]} (avx512_bf16 "
+                                f"{yes[cpu['avx512_bf16']]}, amx {yes[cpu['amx']]}): "
+                                + ("bf16_stages run in bf16" if cpu["native_bf16"] else
+                                   "bf16_stages stay in float32 (emulated bf16 is slower)"))]
+    width = max(len(k) for k, _ in rows)
+    for key, value in rows:
+        print(f"{key:<{width}}  {value}")
+    return 0
+
+
+def _add_info(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("info", help="print versions, device, threads and the CPU's vector and "
+                                    "bf16 features")
+    p.set_defaults(func=_cmd_info)
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    """The main job of the README's `make demo`: train the three stages briefly, evaluate, and
+    write OUT/report.md (udf_lib.demo)."""
+    from ..demo import run_demo
+    from ..folders import check_output_folder
+
+    check_output_folder(args.out, "--out")
+    run_demo(args.out, fast=True if args.fast else None,
+             train_seconds=None if args.minutes is None else 60.0 * args.minutes,
+             progress=not args.no_progress)
+    return 0
+
+
+def _add_demo(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("demo", help="the main job (make demo): train briefly, evaluate, report",
+                       description="Train the three stages with the tutorial recipe on a quick "
+                                   "schedule (data_samples/), evaluate and write "
+                                   "OUT/report.md; UDF_FAST=1 or --fast: a seconds-long smoke "
+                                   "version.")
+    p.add_argument("--out", default="runs/demo", help="output folder (default runs/demo)")
+    p.add_argument("--fast", action="store_true", help="the smoke version (as UDF_FAST=1)")
+    p.add_argument("--minutes", type=_minutes, default=None,
+                   help="training budget in minutes (default 13)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.set_defaults(func=_cmd_demo)
+
+
+def _cmd_train(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
+    from .. import train
+    from ..demo import DATA_SAMPLES
+    from ..train_config import load_config
+
+    config = load_config(args.config)
+    if args.seed is not None:
+        config = replace(config, seed=args.seed)
+    if args.bf16:
+        config = replace(config, bf16=True)
+    if args.split is not None:
+        config = replace(config, split=args.split)
+    data = args.data or DATA_SAMPLES / "raw"
+    val = None if args.no_val else (args.val or DATA_SAMPLES / "kitti2015")
+    stages = train.STAGES if args.all else (args.stage,)
+    seconds = None if args.minutes is None else 60.0 * args.minutes
+    plan = not args.no_plan
+    if seconds is None and plan and config.stage_minutes and not args.all:
+        seconds = 60.0 * config.stage_minutes[args.stage - 1]
+    _prepare_run_folder(args, config, data, val, stages)
+    if args.data is None or (args.val is None and not args.no_val):
+        from ..data.samples import ensure_samples
+        ensure_samples(("raw", "kitti2015"), DATA_SAMPLES)   # the drives: rendered on first use
+    try:
+        if args.init is not None and not args.all:
+            train.run_stage(args.stage, config, data, val, args.out, init=args.init,
+                            resume=args.resume, device=args.device, max_steps=args.max_steps,
+                            seconds=seconds, progress=not args.no_progress,
+                            plan=plan and seconds is not None)
+        else:
+            train.run_all(config, data, val, args.out, stages, resume=args.resume,
+                          device=args.device, max_steps=args.max_steps, seconds=seconds,
+                          progress=not args.no_progress, plan=plan)
+    except train.NonFiniteLossError as e:
+        print(f"udf train: error: {e}", file=sys.stderr)
+        return 1
+    finally:
+        train.shutdown_distributed()
+    return 0
+
+
+def _as_planned(out, config, stages):
+    """``config`` as the run in ``out`` planned it: the stage whose ``config.json``
+    :func:`~udf_lib.folders.check_resume` compares (the first of ``stages`` that has one) was
+    scaled by the factor of its ``plan.json``; the same recipe given again is the same run."""
+    import json as _json
+
+    from ..folders import FolderError
+
+    have = [s for s in stages if (out / f"stage{s}" / "config.json").is_file()] or \
+        [s for s in (1, 2, 3) if (out / f"stage{s}" / "config.json").is_file()]
+    if not have or not (out / f"stage{have[0]}" / "plan.json").is_file():
+        return config
+    path = out / f"stage{have[0]}" / "plan.json"
+    try:
+        factor = float(_json.loads(path.read_text(encoding="utf-8"))["factor"])
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        raise FolderError(f"{path}: not a readable plan ({e}); resume cannot check the run's "
+                          f"settings") from None
+    if not 0 < factor < 1:
+        return config
+    factors = [1.0, 1.0, 1.0]
+    factors[have[0] - 1] = factor
+    return config.scaled_schedule(tuple(factors))
+
+
+def _prepare_run_folder(args: argparse.Namespace, config, data, val, stages) -> None:
+    """The run folder before training: writable; its stale temporary files removed; a stage
+    folder that holds a run refused unless --resume (then with the run's own settings,
+    udf_lib.folders.check_resume) or --overwrite (then deleted); the data recorded in run.json.
+    Under torchrun rank 0 alone does this (the others would see its files)."""
+    from ..folders import RUN_RECORD, check_output_folder, check_resume, claim
+    from ..folders import remove_stale_temps, write_run_record
+    from ..train_config import config_to_dict
+
+    out = check_output_folder(args.out, "--out")
+    if os.environ.get("RANK", "0") != "0":
+        return
+    remove_stale_temps(out)
+    if args.resume:
+        check_resume(out, config_to_dict(_as_planned(out, config, stages)), data, val, stages)
+    else:
+        claim([out / f"stage{s}" for s in stages], args.overwrite, "udf train")
+    if not (args.resume and (out / RUN_RECORD).is_file()):
+        write_run_record(out, data, val)
+
+
+def _add_train(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("train", help="train stage 1, 2, 3 or all (paper, Training Details)",
+                       description="Unsupervised training: stage 1 PWC-Flow; stage 2 PWC-Disp "
+                                   "and MotionNet with the flow frozen; stage 3 everything. "
+                                   "Writes OUT/stageN/{last,best}.pt, log.csv, val.csv and "
+                                   "validation pictures. Runs under torchrun for DDP.")
+    which = p.add_mutually_exclusive_group(required=True)
+    which.add_argument("--stage", type=int, choices=(1, 2, 3), help="train one stage")
+    which.add_argument("--all", action="store_true", help="train stages 1, 2, 3 in sequence")
+    p.add_argument("--config", default="tutorial",
+                   help="training preset tutorial | paper, or a JSON config file such as a "
+                        "run's stage1/config.json (default tutorial)")
+    p.add_argument("--data", default=None,
+                   help="KITTI-raw-layout training folder (default data_samples/raw); with "
+                        "--split odometry an odometry root (sequences/00 ... 08)")
+    p.add_argument("--split", choices=["all", "paper", "odometry"], default=None,
+                   help="training frames: all drives of --data; paper: without the raw drives "
+                        "of the KITTI 2015 training frames (the paper preset's default); "
+                        "odometry: sequences 00-08 (default: the preset's)")
+    p.add_argument("--val", default=None,
+                   help="KITTI-2015-layout validation folder (default data_samples/kitti2015)")
+    p.add_argument("--no-val", action="store_true", help="no validation (no best.pt)")
+    p.add_argument("--out", default="runs/train", help="run folder (default runs/train)")
+    p.add_argument("--init", default=None,
+                   help="checkpoint to start from (stage 2/3 default: OUT/stage{N-1}/best.pt; "
+                        "stage 1: none, or a checkpoint whose flow network to train further)")
+    again = p.add_mutually_exclusive_group()
+    again.add_argument("--resume", action="store_true",
+                       help="continue from OUT/stageN/last.pt where it exists (with the run's "
+                            "own settings: others are refused)")
+    again.add_argument("--overwrite", action="store_true",
+                       help="replace the stages of a used OUT (without it, and without "
+                            "--resume, a used stage folder is refused)")
+    p.add_argument("--device", type=_device, default=None,
+                   help="cpu, cuda, cuda:1 ... (default: cuda if available)")
+    p.add_argument("--bf16", action="store_true", help="bfloat16 autocast for the networks")
+    p.add_argument("--max-steps", type=_int_range(1), default=None,
+                   help="stop each stage at this step (and save)")
+    p.add_argument("--minutes", type=_minutes, default=None,
+                   help="training budget in minutes (--all: shared by the stages in proportion "
+                        "to the config's stage_minutes, else to their steps); the schedule is "
+                        "planned to fit it from this machine's measured step times (default: "
+                        "the config's stage_minutes, tutorial 10 per stage; paper: none)")
+    p.add_argument("--no-plan", action="store_true",
+                   help="keep the schedule's step counts; --minutes only stops the run")
+    p.add_argument("--seed", type=_int_range(0, MAX_SEED), default=None,
+                   help="seed (default: the preset's, 0)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_train)
