@@ -51,6 +51,14 @@ KITTI_ROWS = {
     "stage3_fp32": ("Full (stage 3), float32 training checkpoint",
                     ["--checkpoint", EXPORTS["stage3"]]),
 }
+_LONGER = json.loads((ROOT / "experiments" / "pwc_longer.json").read_text())["stage1"]["steps"]
+#: ablation runs of experiments/ablations.sh -> their label in the tables
+ABLATIONS = {
+    "pwc_longer": f"PWC-only + {_LONGER} steps of stage-1 loss (ablation, claim 3)",
+    "ungated": "Ego-motion, the paper's ungated stage 2 (ablation, claim 4)",
+    "moving": "Full + moving-region photometric term (lever, claim 6)",
+}
+ABLATION_STAGE = {"pwc_longer": 1, "ungated": 2, "moving": 3}
 ODO_ROWS = {
     "stage2": ("Ego-motion (stage 2)", ["--checkpoint", f"{CKPT}/stage2.pt"]),
     "stage3": ("Full (stage 3)", ["--checkpoint", f"{CKPT}/stage3.pt"]),
@@ -75,9 +83,11 @@ def main() -> None:
     (ROOT / OUT).mkdir(parents=True, exist_ok=True)
     commands: dict[str, str] = {}
     for name, src in EXPORTS.items():
-        dst = CKPT / f"{name}.pt"
-        if not (ROOT / dst).exists():
-            run([UDF, "export", src, str(dst)])
+        # always (seconds each): a checkpoint shipped before this run must never be evaluated
+        # in its place
+        if not (ROOT / src).is_file():
+            raise SystemExit(f"{src}: missing; run bash experiments/full_cpu.sh first")
+        run([UDF, "export", src, str(CKPT / f"{name}.pt")])
     results: dict[str, dict] = {}
     for name, (label, args) in KITTI_ROWS.items():
         js = OUT / f"kitti_{name}.json"
@@ -104,9 +114,13 @@ def main() -> None:
     split = {name: evaluate.rows_from_results(res, "r") for name, res in results.items()}
     by_name = dict(zip((label for label, _ in KITTI_ROWS.values()), KITTI_ROWS))
     split = {by_name[label]: rows for label, rows in split.items()}
-    extra = ROOT / OUT / "kitti_pwc_longer.json"
-    if extra.exists():   # experiments/ablations.sh
-        split["pwc_longer"] = evaluate.rows_from_results(json.loads(extra.read_text()), "r")
+    for name in ABLATIONS:   # experiments/ablations.sh, where it has run
+        extra = ROOT / OUT / f"kitti_{name}.json"
+        if extra.exists():
+            split[name] = evaluate.rows_from_results(json.loads(extra.read_text()), "r")
+            commands[ABLATIONS[name]] = (f"bash experiments/ablations.sh (udf evaluate --data "
+                                         f"{TEST} --checkpoint runs/{name}/stage"
+                                         f"{ABLATION_STAGE[name]}/best.pt)")
 
     def pick(spec):
         return {label: split[run][{"": "r", "ego": "r (Ego-motion)",
@@ -115,17 +129,21 @@ def main() -> None:
 
     t1 = pick([("Zero prediction", "zero", ""), ("OpenCV DIS medium", "opencv", ""),
                ("PWC-only", "stage1", ""),
-               ("PWC-only + 1200 steps of stage-1 loss (ablation)", "pwc_longer", ""),
+               (ABLATIONS["pwc_longer"], "pwc_longer", ""),
                ("Ego-motion (rigid flow, stage 2)", "stage2", "ego"),
                ("Ego+align (rigid flow, stage 2)", "stage2", "align"),
                ("Full (optical flow, stage 3)", "stage3", ""),
                ("Full's rigid flow, Ego-motion", "stage3", "ego"),
-               ("Full's rigid flow, Ego+align", "stage3", "align")])
+               ("Full's rigid flow, Ego+align", "stage3", "align"),
+               ("Ego-motion, ungated stage 2 (ablation, claim 4)", "ungated", "ego"),
+               (ABLATIONS["moving"], "moving", "")])
     t2 = pick([("Zero prediction", "zero", ""), ("OpenCV SGBM", "opencv", ""),
                ("Stereo-only", "stereo_only", ""), ("Ego-motion (stage 2)", "stage2", ""),
                ("Full (stage 3)", "stage3", ""),
-               ("Full (stage 3), float32 weights", "stage3_fp32", "")])
-    t5 = pick([("Ego+align (stage 2 + alignment)", "stage2", ""), ("Full (stage 3)", "stage3", "")])
+               ("Full (stage 3), float32 weights", "stage3_fp32", ""),
+               (ABLATIONS["ungated"], "ungated", ""), (ABLATIONS["moving"], "moving", "")])
+    t5 = pick([("Ego+align (stage 2 + alignment)", "stage2", ""), ("Full (stage 3)", "stage3", ""),
+               (ABLATIONS["moving"], "moving", "")])
     odo_rows = {}
     for label, (name, row) in {"Ego-motion (stage 2, MotionNet)": ("stage2", "ego"),
                                "Ego+align (stage 2, aligned)": ("stage2", "align"),
