@@ -45,3 +45,60 @@ def test_levers_change_one_thing():
                                         loss=replace(full.loss, lambda_move=1.0))
     assert CONFIGS["stereo_only"].loss.lambda_rig == 0 and full.loss.lambda_rig > 0
     assert CONFIGS["pwc_longer"].stage1 == full.stage3
+
+
+def _claims_module():
+    spec = importlib.util.spec_from_file_location("claims", ROOT / "experiments" / "claims.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _kitti(epe=5.0, fl=0.3, d1=0.3, abs_rel=0.3, iou=0.5, rigid_static=4.0, rigid_occ=20.0,
+           ego_static=4.5):
+    return {"flow.epe_all": epe, "flow.fl_all": fl, "flow.epe_static": 4.0, "flow.epe_occ": 20.0,
+            "disp.d1_all": d1, "depth.abs_rel": abs_rel, "mask.mean_iou": iou,
+            "rigid_align.flow.epe_static": rigid_static, "rigid_align.flow.epe_occ": rigid_occ,
+            "rigid_ego.flow.epe_static": ego_static}
+
+
+def _write(folder, name, data):
+    (folder / f"{name}.json").write_text(json.dumps(data))
+
+
+def test_claims_hold_and_fail_with_their_numbers(tmp_path):
+    claims = _claims_module()
+    _write(tmp_path, "kitti_zero", _kitti(iou=0.47))
+    _write(tmp_path, "kitti_stage1", _kitti(epe=5.0, fl=0.30))
+    _write(tmp_path, "kitti_stereo_only", _kitti(d1=0.20, abs_rel=0.25))
+    _write(tmp_path, "kitti_stage2", _kitti(d1=0.18, abs_rel=0.22, rigid_static=3.0,
+                                             rigid_occ=10.0, iou=0.49))
+    _write(tmp_path, "kitti_stage3", _kitti(epe=4.0, fl=0.25, d1=0.19, abs_rel=0.20,
+                                             rigid_static=2.0, rigid_occ=30.0, iou=0.53))
+    odo = {f"{row}.odometry.{k}": v for row, scale in (("rigid_ego", 2.0), ("rigid_align", 1.0))
+           for k, v in (("ate_mean", 0.02 * scale), ("t_err", 5.0 * scale),
+                        ("r_err", 2.0 * scale))}
+    for seq in ("09", "10"):
+        for model in ("stage2", "stage3"):
+            _write(tmp_path, f"odometry_{seq}_{model}", odo)
+    _write(tmp_path, "region_r_stage3", {"predicted flow": 0.02, "ground-truth flow": 0.01,
+                                         "moving share of the image": 0.08})
+    got = {(c["claim"], c["text"]): c["holds"] for c in claims.check(tmp_path)}
+    by_claim = {}
+    for (n, text), holds in got.items():
+        by_claim.setdefault(n, []).append(holds)
+    assert by_claim[1] == [True, False]      # the Full model's occluded EPE 30 > PWC's 20
+    assert by_claim[2] == [True, True]
+    assert by_claim[3] == [True]
+    assert by_claim[4] == [False]            # D1-all rises from stage 2 (18 %) to Full (19 %)
+    assert by_claim[5] == [True]             # 2.0 % <= 2.8 %
+    assert by_claim[6] == [True]             # 0.53 >= 0.52 and >= 0.47 + 0.05
+    _write(tmp_path, "kitti_pwc_longer", _kitti(epe=3.5, fl=0.20))
+    _write(tmp_path, "region_r_stage3", {"predicted flow": 0.05, "ground-truth flow": 0.01,
+                                         "moving share of the image": 0.08})
+    text = claims.to_markdown(claims.check(tmp_path))
+    assert "Claim 3: the Full model's optical flow beats PWC-only: does not hold" in text
+    assert "Claim 5: few moving pixels fall into region R (paper: 1.4 %): does not hold" in text
+    (tmp_path / "kitti_stage1.json").unlink()
+    with pytest.raises(SystemExit, match="kitti_stage1.json: missing"):
+        claims.check(tmp_path)

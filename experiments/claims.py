@@ -1,0 +1,191 @@
+"""The paper's six claims, checked one by one against the numbers of ``runs/results/``.
+
+    python experiments/claims.py            # after experiments/results.py (and ablations.sh)
+    python experiments/claims.py --json runs/results/claims.json
+
+Each claim is a comparison of rows that ``experiments/results.py`` (and, where it has run,
+``experiments/ablations.sh``) wrote: the script prints the numbers it compares, the criterion,
+and whether the claim holds here. Nothing is typed in by hand: RESULTS.md quotes this output.
+
+The criteria, in the paper's words and as tested here (per-image means over the test pairs):
+
+1. "the rigid flow ... is significantly better than PWC-only in occluded and static regions":
+   the Ego+align rigid flow's EPE on static and on occluded pixels below PWC-only's, for the
+   stage-2 model and for the Full model (reported separately).
+2. the rigid alignment improves the rigid flow on static pixels and the odometry: Ego+align below
+   Ego-motion in static EPE, and in the 5-frame ATE and t_err / r_err of both sequences.
+3. "the Full model's optical flow is better than PWC-only": EPE-all and Fl-all below PWC-only's;
+   where the ablation ran, also below PWC-only trained as many more steps with its own loss.
+4. depth improves from Stereo-only to Ego-motion to Full: D1-all and Abs Rel fall at each step.
+5. "only 1.4 % of the moving object pixels fall into R": at most twice that (2.8 %), with the
+   Full model's depth, pose and flow (``experiments/region_r.py``).
+6. the motion mask segments moving objects (paper: mean IoU 0.56, EPC 0.52): the Full model's
+   mean IoU at least EPC's 0.52 and at least 0.05 above a mask that calls everything static
+   (the zero prediction's mask).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any, Callable
+
+RESULTS = Path("runs/results")
+#: the paper's region-R figure and the tolerance of claim 5
+PAPER_REGION_R = 0.014
+#: claim 6: EPC's mean IoU in the paper's Table 5, and the margin over the all-static mask
+EPC_MEAN_IOU = 0.52
+IOU_MARGIN = 0.05
+
+
+def _load(folder: Path, name: str) -> dict[str, Any] | None:
+    path = folder / f"{name}.json"
+    if not path.exists():
+        return None
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError as e:
+        raise SystemExit(f"{path}: not valid JSON ({e})") from None
+
+
+def _need(folder: Path, name: str) -> dict[str, Any]:
+    data = _load(folder, name)
+    if data is None:
+        raise SystemExit(f"{folder / (name + '.json')}: missing; run python experiments/results.py")
+    return data
+
+
+def _below(a: float, b: float) -> bool:
+    return a < b
+
+
+def check(folder: Path = RESULTS) -> list[dict[str, Any]]:
+    """One dict per claim: ``claim``, ``rows`` (label -> value strings), ``criterion``,
+    ``holds`` (True, False, or None where a needed run is missing)."""
+    k = {n: _need(folder, f"kitti_{n}") for n in ("zero", "stage1", "stereo_only", "stage2",
+                                                  "stage3")}
+    odo = {(s, n): _load(folder, f"odometry_{s}_{n}") for s in ("09", "10")
+           for n in ("stage2", "stage3")}
+    out: list[dict[str, Any]] = []
+
+    def claim(number: int, text: str, rows: dict[str, str], criterion: str,
+              tests: list[bool] | None) -> None:
+        out.append({"claim": number, "text": text, "rows": rows, "criterion": criterion,
+                    "holds": None if tests is None else all(tests)})
+
+    pwc = k["stage1"]
+    for model in ("stage2", "stage3"):
+        r = k[model]
+        name = {"stage2": "stage-2 model", "stage3": "Full model"}[model]
+        claim(1, f"rigid flow beats PWC-only on static and occluded pixels ({name})",
+              {"PWC-only static / occluded EPE": f"{pwc['flow.epe_static']:.2f} / "
+                                                 f"{pwc['flow.epe_occ']:.2f}",
+               f"{name} Ego+align rigid flow": f"{r['rigid_align.flow.epe_static']:.2f} / "
+                                               f"{r['rigid_align.flow.epe_occ']:.2f}"},
+              "both below PWC-only's",
+              [_below(r["rigid_align.flow.epe_static"], pwc["flow.epe_static"]),
+               _below(r["rigid_align.flow.epe_occ"], pwc["flow.epe_occ"])])
+    for model in ("stage2", "stage3"):
+        r = k[model]
+        rows = {"static EPE Ego-motion / Ego+align": f"{r['rigid_ego.flow.epe_static']:.2f} / "
+                                                    f"{r['rigid_align.flow.epe_static']:.2f}"}
+        tests = [_below(r["rigid_align.flow.epe_static"], r["rigid_ego.flow.epe_static"])]
+        for seq in ("09", "10"):
+            o = odo[(seq, model)]
+            if o is None:
+                tests = None
+                break
+            for key, unit in (("ate_mean", "m"), ("t_err", "%"), ("r_err", "deg/100 m")):
+                rows[f"seq {seq} {key} ({unit}) Ego-motion / Ego+align"] = (
+                    f"{o[f'rigid_ego.odometry.{key}']:.3f} / "
+                    f"{o[f'rigid_align.odometry.{key}']:.3f}")
+                tests.append(_below(o[f"rigid_align.odometry.{key}"],
+                                    o[f"rigid_ego.odometry.{key}"]))
+        claim(2, f"the rigid alignment improves the static rigid flow and the odometry "
+                 f"({'stage-2' if model == 'stage2' else 'Full'} model)", rows,
+              "Ego+align below Ego-motion in every figure", tests)
+    full = k["stage3"]
+    rows = {"EPE-all / Fl-all, PWC-only": f"{pwc['flow.epe_all']:.2f} / "
+                                          f"{100 * pwc['flow.fl_all']:.1f} %",
+            "EPE-all / Fl-all, Full": f"{full['flow.epe_all']:.2f} / "
+                                      f"{100 * full['flow.fl_all']:.1f} %"}
+    tests = [_below(full["flow.epe_all"], pwc["flow.epe_all"]),
+             _below(full["flow.fl_all"], pwc["flow.fl_all"])]
+    longer = _load(folder, "kitti_pwc_longer")
+    if longer is not None:
+        rows["EPE-all / Fl-all, PWC-only trained as long (ablation)"] = (
+            f"{longer['flow.epe_all']:.2f} / {100 * longer['flow.fl_all']:.1f} %")
+        tests += [_below(full["flow.epe_all"], longer["flow.epe_all"]),
+                  _below(full["flow.fl_all"], longer["flow.fl_all"])]
+    claim(3, "the Full model's optical flow beats PWC-only", rows,
+          "EPE-all and Fl-all below PWC-only's" + (" and the ablation's" if longer else
+                                                    " (the ablation has not run)"), tests)
+    steps = [("Stereo-only", k["stereo_only"]), ("Ego-motion", k["stage2"]), ("Full", full)]
+    rows = {f"{n} D1-all / Abs Rel": f"{100 * r['disp.d1_all']:.1f} % / "
+                                     f"{r['depth.abs_rel']:.3f}" for n, r in steps}
+    ungated = _load(folder, "kitti_ungated")
+    if ungated is not None:
+        rows["Ego-motion, ungated stage 2 (the paper's, ablation)"] = (
+            f"{100 * ungated['disp.d1_all']:.1f} % / {ungated['depth.abs_rel']:.3f}")
+    tests = [_below(b[1][key], a[1][key]) for a, b in zip(steps, steps[1:])
+             for key in ("disp.d1_all", "depth.abs_rel")]
+    claim(4, "depth improves from Stereo-only to Ego-motion to Full", rows,
+          "D1-all and Abs Rel fall at each step", tests)
+    region = _load(folder, "region_r_stage3")
+    relative = _load(folder, "region_r_stage3_relative")
+    if region is None:
+        claim(5, "few moving pixels fall into region R", {}, "needs experiments/ablations.sh",
+              None)
+    else:
+        rows = {"moving share of the image": f"{100 * region['moving share of the image']:.1f} %",
+                "moving pixels in R, paper's rule": f"{100 * region['predicted flow']:.2f} %"
+                                                    f" (true flow: "
+                                                    f"{100 * region['ground-truth flow']:.2f} %)"}
+        tests = [region["predicted flow"] <= 2 * PAPER_REGION_R]
+        if relative is not None:
+            rows["moving pixels in R, ranked by distance / depth (lever)"] = (
+                f"{100 * relative['predicted flow']:.2f} % (true flow: "
+                f"{100 * relative['ground-truth flow']:.2f} %)")
+        claim(5, "few moving pixels fall into region R (paper: 1.4 %)", rows,
+              f"at most {100 * 2 * PAPER_REGION_R:.1f} % with the paper's rule", tests)
+    trivial = k["zero"]["mask.mean_iou"]
+    rows = {"mean IoU, all-static mask": f"{trivial:.3f}",
+            "mean IoU, Ego+align (stage 2)": f"{k['stage2']['mask.mean_iou']:.3f}",
+            "mean IoU, Full": f"{full['mask.mean_iou']:.3f}"}
+    moving = _load(folder, "kitti_moving")
+    if moving is not None:
+        rows["mean IoU, Full + moving-region term (lever)"] = f"{moving['mask.mean_iou']:.3f}"
+    claim(6, "the motion mask segments the moving objects (paper: 0.56, EPC 0.52)", rows,
+          f"Full's mean IoU >= {EPC_MEAN_IOU} and >= the all-static mask's + {IOU_MARGIN}",
+          [full["mask.mean_iou"] >= EPC_MEAN_IOU,
+           full["mask.mean_iou"] >= trivial + IOU_MARGIN])
+    return out
+
+
+def to_markdown(claims: list[dict[str, Any]]) -> str:
+    verdict: Callable[[Any], str] = lambda h: {True: "holds", False: "does not hold",
+                                               None: "not measured"}[h]
+    lines = []
+    for c in claims:
+        lines += [f"**Claim {c['claim']}: {c['text']}: {verdict(c['holds'])}** "
+                  f"(criterion: {c['criterion']})", ""]
+        lines += [f"- {label}: {value}" for label, value in c["rows"].items()]
+        lines.append("")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--results", type=Path, default=RESULTS, help="folder of results.py's JSON")
+    p.add_argument("--json", type=Path, default=None, help="also write the claims here")
+    args = p.parse_args(argv)
+    claims = check(args.results)
+    print(to_markdown(claims))
+    if args.json:
+        args.json.write_text(json.dumps(claims, indent=1) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
