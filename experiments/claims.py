@@ -134,9 +134,12 @@ def check(folder: Path = RESULTS) -> list[dict[str, Any]]:
           "D1-all and Abs Rel fall at each step", tests)
     region = _load(folder, "region_r_stage3")
     relative = _load(folder, "region_r_stage3_relative")
-    if region is None:
-        claim(5, "few moving pixels fall into region R", {}, "needs experiments/ablations.sh",
-              None)
+    if region is None:   # udf evaluate's own figure (experiments/region_r.py adds the true flow)
+        share = full["rigid_align.region.moving_fraction"]
+        claim(5, "few moving pixels fall into region R (paper: 1.4 %)",
+              {"moving pixels in R, paper's rule (udf evaluate)": f"{100 * share:.2f} %"},
+              f"at most {100 * 2 * PAPER_REGION_R:.1f} % with the paper's rule",
+              [share <= 2 * PAPER_REGION_R])
     else:
         rows = {"moving share of the image": f"{100 * region['moving share of the image']:.1f} %",
                 "moving pixels in R, paper's rule": f"{100 * region['predicted flow']:.2f} %"

@@ -59,7 +59,7 @@ def _kitti(epe=5.0, fl=0.3, d1=0.3, abs_rel=0.3, iou=0.5, rigid_static=4.0, rigi
     return {"flow.epe_all": epe, "flow.fl_all": fl, "flow.epe_static": 4.0, "flow.epe_occ": 20.0,
             "disp.d1_all": d1, "depth.abs_rel": abs_rel, "mask.mean_iou": iou,
             "rigid_align.flow.epe_static": rigid_static, "rigid_align.flow.epe_occ": rigid_occ,
-            "rigid_ego.flow.epe_static": ego_static}
+            "rigid_ego.flow.epe_static": ego_static, "rigid_align.region.moving_fraction": 0.1}
 
 
 def _write(folder, name, data):
