@@ -29,7 +29,7 @@ import argparse
 import json
 import sys
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 RESULTS = Path("runs/results")
 #: the paper's region-R figure and the tolerance of claim 5
@@ -56,10 +56,6 @@ def _need(folder: Path, name: str) -> dict[str, Any]:
     return data
 
 
-def _below(a: float, b: float) -> bool:
-    return a < b
-
-
 def check(folder: Path = RESULTS) -> list[dict[str, Any]]:
     """One dict per claim: ``claim``, ``rows`` (label -> value strings), ``criterion``,
     ``holds`` (True, False, or None where a needed run is missing)."""
@@ -84,13 +80,13 @@ def check(folder: Path = RESULTS) -> list[dict[str, Any]]:
                f"{name} Ego+align rigid flow": f"{r['rigid_align.flow.epe_static']:.2f} / "
                                                f"{r['rigid_align.flow.epe_occ']:.2f}"},
               "both below PWC-only's",
-              [_below(r["rigid_align.flow.epe_static"], pwc["flow.epe_static"]),
-               _below(r["rigid_align.flow.epe_occ"], pwc["flow.epe_occ"])])
+              [r["rigid_align.flow.epe_static"] < pwc["flow.epe_static"],
+               r["rigid_align.flow.epe_occ"] < pwc["flow.epe_occ"]])
     for model in ("stage2", "stage3"):
         r = k[model]
         rows = {"static EPE Ego-motion / Ego+align": f"{r['rigid_ego.flow.epe_static']:.2f} / "
                                                     f"{r['rigid_align.flow.epe_static']:.2f}"}
-        tests = [_below(r["rigid_align.flow.epe_static"], r["rigid_ego.flow.epe_static"])]
+        tests = [r["rigid_align.flow.epe_static"] < r["rigid_ego.flow.epe_static"]]
         for seq in ("09", "10"):
             o = odo[(seq, model)]
             if o is None:
@@ -100,8 +96,7 @@ def check(folder: Path = RESULTS) -> list[dict[str, Any]]:
                 rows[f"seq {seq} {key} ({unit}) Ego-motion / Ego+align"] = (
                     f"{o[f'rigid_ego.odometry.{key}']:.3f} / "
                     f"{o[f'rigid_align.odometry.{key}']:.3f}")
-                tests.append(_below(o[f"rigid_align.odometry.{key}"],
-                                    o[f"rigid_ego.odometry.{key}"]))
+                tests.append(o[f"rigid_align.odometry.{key}"] < o[f"rigid_ego.odometry.{key}"])
         claim(2, f"the rigid alignment improves the static rigid flow and the odometry "
                  f"({'stage-2' if model == 'stage2' else 'Full'} model)", rows,
               "Ego+align below Ego-motion in every figure", tests)
@@ -110,14 +105,14 @@ def check(folder: Path = RESULTS) -> list[dict[str, Any]]:
                                           f"{100 * pwc['flow.fl_all']:.1f} %",
             "EPE-all / Fl-all, Full": f"{full['flow.epe_all']:.2f} / "
                                       f"{100 * full['flow.fl_all']:.1f} %"}
-    tests = [_below(full["flow.epe_all"], pwc["flow.epe_all"]),
-             _below(full["flow.fl_all"], pwc["flow.fl_all"])]
+    tests = [full["flow.epe_all"] < pwc["flow.epe_all"],
+             full["flow.fl_all"] < pwc["flow.fl_all"]]
     longer = _load(folder, "kitti_pwc_longer")
     if longer is not None:
         rows["EPE-all / Fl-all, PWC-only trained as long (ablation)"] = (
             f"{longer['flow.epe_all']:.2f} / {100 * longer['flow.fl_all']:.1f} %")
-        tests += [_below(full["flow.epe_all"], longer["flow.epe_all"]),
-                  _below(full["flow.fl_all"], longer["flow.fl_all"])]
+        tests += [full["flow.epe_all"] < longer["flow.epe_all"],
+                  full["flow.fl_all"] < longer["flow.fl_all"]]
     claim(3, "the Full model's optical flow beats PWC-only", rows,
           "EPE-all and Fl-all below PWC-only's" + (" and the ablation's" if longer else
                                                     " (the ablation has not run)"), tests)
@@ -128,7 +123,7 @@ def check(folder: Path = RESULTS) -> list[dict[str, Any]]:
     if ungated is not None:
         rows["Ego-motion, ungated stage 2 (the paper's, ablation)"] = (
             f"{100 * ungated['disp.d1_all']:.1f} % / {ungated['depth.abs_rel']:.3f}")
-    tests = [_below(b[1][key], a[1][key]) for a, b in zip(steps, steps[1:])
+    tests = [b[1][key] < a[1][key] for a, b in zip(steps, steps[1:])
              for key in ("disp.d1_all", "depth.abs_rel")]
     claim(4, "depth improves from Stereo-only to Ego-motion to Full", rows,
           "D1-all and Abs Rel fall at each step", tests)
@@ -167,11 +162,10 @@ def check(folder: Path = RESULTS) -> list[dict[str, Any]]:
 
 
 def to_markdown(claims: list[dict[str, Any]]) -> str:
-    verdict: Callable[[Any], str] = lambda h: {True: "holds", False: "does not hold",
-                                               None: "not measured"}[h]
+    verdict = {True: "holds", False: "does not hold", None: "not measured"}
     lines = []
     for c in claims:
-        lines += [f"**Claim {c['claim']}: {c['text']}: {verdict(c['holds'])}** "
+        lines += [f"**Claim {c['claim']}: {c['text']}: {verdict[c['holds']]}** "
                   f"(criterion: {c['criterion']})", ""]
         lines += [f"- {label}: {value}" for label, value in c["rows"].items()]
         lines.append("")

@@ -1,20 +1,9 @@
 """The three training stages of the paper ("Training Details"), checkpoints, resume and DDP.
 
-One training step reads as the paper's Figure 2
-(:func:`~udf_lib.train.objective.compute_stage_loss`):
-
-* **stage 1** (PWC-Flow): ``F12, F21 = PWC-Flow(L1, L2)`` in one bidirectional pass; ``O1`` from
-  ``F21`` (no gradient); loss ``l_opt-ph + lambda_sm l_opt-sm``
-  (:func:`~udf_lib.losses.stage1_loss`).
-* **stage 2** (PWC-Disp, MotionNet; flow frozen): ``O1`` from the frozen flow network's ``F21``;
-  disparities of ``(L1, R1)`` -> depth ``D1 = B fx / d``; pose ``T12``; loss ``lambda_st l_st +
-  lambda_rig l_rig^1`` with ``M1 = 0`` (:func:`~udf_lib.losses.stage2_loss`).
-* **stage 3** (everything): flows, both frames' depths, ``T12``; the rigid alignment module
-  refines the pose at scale 0 (:func:`~udf_lib.alignment.refine_pose`, no gradient); loss
-  :func:`~udf_lib.losses.stage3_loss` (motion mask, rigid, consistency terms inside).
-
-Then Adam (``beta = (0.9, 0.999)``) takes a step on the stage's trainable networks
-(:func:`train_step`). :func:`run_stage` runs one stage from a run folder ``RUN/stageN/``:
+One training step reads as the paper's Figure 2, stage by stage, in
+:mod:`~udf_lib.train.objective` (:func:`compute_stage_loss`). Then Adam (``beta = (0.9,
+0.999)``) takes a step on the stage's trainable networks (:func:`train_step`). :func:`run_stage`
+runs one stage from a run folder ``RUN/stageN/``:
 
 * ``last.pt`` (every ``checkpoint_every`` steps and at every stop) and ``best.pt`` (the best
   validation score so far; the next stage starts from it, as the paper chooses "the model with
@@ -29,13 +18,9 @@ Then Adam (``beta = (0.9, 0.999)``) takes a step on the stage's trainable networ
   (flow, disparity and motion mask of a fixed validation pair), TensorBoard events when
   ``tensorboard`` is installed.
 
-Data order: step ``k`` of a stage takes the next ``batch_size`` items of an endless stream whose
-epoch ``e`` is a permutation of the dataset seeded by ``(seed, stage, e)``
-(:func:`stream_items`); the position in the stream is saved, so a resumed run sees exactly the
-batches the uninterrupted run would have seen. Under ``torchrun`` each of the ``N`` processes
-takes every ``N``-th item of the global batch (the sharding of ``DistributedSampler``, which
-cannot resume mid-epoch) and DistributedDataParallel averages the gradients; rank 0 alone
-validates, logs and writes checkpoints.
+Data order (:mod:`~udf_lib.train.step`): a saved position in a seeded endless stream, so a
+resumed run sees exactly the batches the uninterrupted run would have seen. Under ``torchrun``
+(:mod:`~udf_lib.train.distributed`) rank 0 alone validates, logs and writes checkpoints.
 
 A non-finite loss skips the step (no update, in every process), is counted and logged; after
 ``max_nonfinite`` consecutive ones the stage stops with :class:`NonFiniteLossError`.
