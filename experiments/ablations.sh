@@ -20,17 +20,44 @@ UDF=${UDF:-.venv/bin/udf}
 PY=${PY:-.venv/bin/python}
 TEST=runs/world/test_kitti2015
 mkdir -p runs/results
-# the analyses first (evaluation only, minutes), then the trainings (claim 4, 6, 3)
+# the analyses first (evaluation only, minutes), then the trainings (claim 4, 6, 3); each step
+# is skipped when its result exists, so a second run resumes where the first stopped
 for s in 2 3; do
-    "$PY" experiments/rigid_flow_decomposition.py --checkpoint data_samples/checkpoints/stage$s.pt \
+    [ -e runs/results/decomposition_stage$s.json ] || "$PY" experiments/rigid_flow_decomposition.py \
+        --checkpoint data_samples/checkpoints/stage$s.pt --pwc data_samples/checkpoints/stage1.pt \
+        --data "$TEST" --json runs/results/decomposition_stage$s.json \
+        | tee runs/results/decomposition_stage$s.md
+done
+# 3. claim 5: moving pixels inside region R, with the model's optical flow and with the true flow
+for sel in paper relative; do
+    name=region_r_stage3$([ $sel = paper ] || echo _$sel)
+    [ -e runs/results/$name.json ] || "$PY" experiments/region_r.py \
+        --checkpoint data_samples/checkpoints/stage3.pt --data "$TEST" --selection $sel \
+        --json runs/results/$name.json | tee runs/results/$name.md
+done
+# 4. claim 4: stage 2 with the paper's ungated rigid term from the same stage-1 checkpoint (the
+#    recipe gates its depth gradient: rigid_depth_gate="pose_rivals_flow");
+# 5. claim 6: stage 3 from the recipe's stage-2 checkpoint with the moving region's own
+#    photometric term (experiments/moving.json, LossConfig.lambda_move = 1).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+export GOMP_SPINCOUNT=${GOMP_SPINCOUNT:-10000}
+UDF=${UDF:-.venv/bin/udf}
+PY=${PY:-.venv/bin/python}
+TEST=runs/world/test_kitti2015
+mkdir -p runs/results
+# the analyses first (evaluation only, minutes), then the trainings (claim 4, 6, 3); each step
+# is skipped when its result exists, so a second run resumes where the first stopped
+for s in 2 3; do
+    [ -e runs/results/decomposition_stage$s.json ] || "$PY" experiments/rigid_flow_decomposition.py --checkpoint data_samples/checkpoints/stage$s.pt \
         --pwc data_samples/checkpoints/stage1.pt --data "$TEST" \
         --json runs/results/decomposition_stage$s.json | tee runs/results/decomposition_stage$s.md
 done
 # 3. claim 5: moving pixels inside region R, with the model's optical flow and with the true flow
-"$PY" experiments/region_r.py --checkpoint data_samples/checkpoints/stage3.pt --data "$TEST" \
-    --json runs/results/region_r_stage3.json | tee runs/results/region_r_stage3.md
-"$PY" experiments/region_r.py --checkpoint data_samples/checkpoints/stage3.pt --data "$TEST" \
-    --selection relative --json runs/results/region_r_stage3_relative.json \
+[ -e runs/results/region_r_stage3.json ] || "$PY" experiments/region_r.py \
+    --checkpoint data_samples/checkpoints/stage3.pt --data "$TEST" --json runs/results/region_r_stage3.json | tee runs/results/region_r_stage3.md
+[ -e runs/results/region_r_stage3_relative.json ] || "$PY" experiments/region_r.py \
+    --checkpoint data_samples/checkpoints/stage3.pt --data "$TEST" --selection relative --json runs/results/region_r_stage3_relative.json \
     | tee runs/results/region_r_stage3_relative.md
 # 4. claim 4: the paper's ungated rigid term in stage 2
 "$UDF" train --stage 2 --config experiments/ungated.json --data runs/world/raw \
