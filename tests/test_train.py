@@ -114,6 +114,44 @@ def test_stage3_moving_term_reaches_the_training_loss():
     assert torch.allclose(total, total0 + 3.0 * terms["opt_ph_move"])
 
 
+@pytest.mark.parametrize("stage", [2, 3])
+def test_stereo_census_reaches_the_stage_loss_and_trains_the_disparity_only(stage):
+    """``stereo_census_weight`` adds its weighted term to stages 2 and 3 (logged as
+    ``st_census``); without it there is no such term. Its gradient reaches PWC-Disp alone."""
+    config = tiny_config(rigid_depth_gate="none")
+    batch = fixed_batch()
+    nets = train.build_networks(config, seed=3)
+    with torch.no_grad():
+        total0, terms0 = train.compute_stage_loss(nets, batch, stage, config)
+    census = replace(config, stereo_census_weight=2.0)
+    train.set_trainable(nets, stage)
+    total, terms = train.compute_stage_loss(nets, batch, stage, census)
+    assert "st_census" not in terms0 and float(terms["st_census"]) > 0
+    assert torch.allclose(total.detach(), total0 + 2.0 * terms["st_census"].detach())
+    terms["st_census"].backward()
+    grads = {n: any(p.grad is not None and p.grad.abs().sum() > 0
+                    for p in getattr(nets, n).parameters()) for n in ("flow", "disp", "pose")}
+    assert grads == {"flow": False, "disp": True, "pose": False}
+
+
+def test_stereo_census_is_zero_for_the_true_disparity_of_a_shifted_pair():
+    """The right image is the left one shifted 3 px to the left (a fronto-parallel plane at
+    disparity 3): with ``d_L = d_R = 3`` both reconstructions are exact where they are visible,
+    so the term is near 0 (only the census windows that reach into the 3 occluded border
+    columns differ); one pixel off, or 3, it is a hundred times larger."""
+    from udf_lib.train.objective import _stereo_census_term
+    torch.manual_seed(0)
+    wide = torch.nn.functional.avg_pool2d(torch.rand(1, 3, 40, 90), 3, 1, 1)
+    left, right = wide[..., 6:86], wide[..., 9:89]      # right(x) = left(x + 3)
+
+    def term(d: float) -> float:
+        disp = torch.full((1, 2, 40, 80), d)
+        return float(_stereo_census_term([left], [right], [disp]))
+
+    assert term(3.0) < 0.01
+    assert min(term(0.0), term(2.0), term(4.0), term(6.0)) > 0.5
+
+
 @pytest.mark.parametrize("gate, open_share", [("pose_beats_identity", 0.0),
                                                ("pose_rivals_flow", 1.0)])
 @pytest.mark.parametrize("stage", [2, 3])

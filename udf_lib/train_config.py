@@ -164,6 +164,10 @@ class TrainConfig:
         census_weight: weight of a census-transform photometric term on the flow (UnFlow; not in
             the paper: 0). Added to stages 1 (both directions where enabled) and 3 (``F12``) as
             ``census`` (:func:`udf_lib.losses.census_loss`, summed over scales).
+        stereo_census_weight: weight of the same census term on the stereo reconstructions of
+            ``l_st`` (not in the paper: 0): per scale, the left image against the right one warped
+            by ``(-d_L, 0)`` and the mirrored pair, each masked by its occlusion mask as in
+            :func:`udf_lib.losses.stereo_loss`. Added to stages 2 and 3 as ``st_census``.
         bf16: run the networks under bfloat16 autocast (CPU and CUDA) in every stage; losses
             stay float32.
         bf16_stages: stages that run under bfloat16 autocast where the device has native bf16
@@ -231,6 +235,7 @@ class TrainConfig:
     network_width: float | None = None
     flow_both_directions: bool = False
     census_weight: float = 0.0
+    stereo_census_weight: float = 0.0
     bf16: bool = False
     bf16_stages: tuple[int, ...] = ()
     channels_last: bool = False
@@ -258,8 +263,10 @@ class TrainConfig:
         if self.networks not in ("paper", "tutorial"):
             raise ValueError(f"TrainConfig.networks must be 'paper' or 'tutorial', got "
                              f"{self.networks!r}")
-        if self.census_weight < 0 or self.max_nonfinite < 1 or self.seed < 0:
-            raise ValueError("TrainConfig: census_weight >= 0, max_nonfinite >= 1, seed >= 0")
+        if (self.census_weight < 0 or self.stereo_census_weight < 0 or self.max_nonfinite < 1
+                or self.seed < 0):
+            raise ValueError("TrainConfig: census_weight >= 0, stereo_census_weight >= 0, "
+                             "max_nonfinite >= 1, seed >= 0")
         if self.stage_minutes is not None:
             minutes = tuple(float(m) for m in self.stage_minutes)
             if len(minutes) != 3 or not all(m > 0 for m in minutes):

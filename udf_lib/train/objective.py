@@ -24,6 +24,7 @@ from .. import losses
 from ..alignment import refine_pose
 from ..checkpoints import TRAINED, Networks
 from ..geometry import disparity_to_depth, pose_vec_to_mat
+from ..models.pwc_disp import disparity_flows
 from ..train_config import STAGES, TrainConfig
 from ..warp import backward_warp, occlusion_mask
 
@@ -63,6 +64,34 @@ def _census_term(img1: Sequence[Tensor], img2: Sequence[Tensor], flows: Sequence
     for a, b, f, v in zip(img1, img2, flows, visible):
         if min(a.shape[-2:]) > 2 * losses.CENSUS_RADIUS:
             total = total + losses.census_loss(a, backward_warp(b, f)[0], v)
+    return total
+
+
+def _stereo_census_term(left: Sequence[Tensor], right: Sequence[Tensor],
+                        disparities: Sequence[Tensor]) -> Tensor:
+    """Sum over the scales of :func:`~udf_lib.losses.census_loss` of the two stereo
+    reconstructions of :func:`~udf_lib.losses.stereo_loss`: ``L`` against ``warp(R, (-d_L, 0))``
+    masked by ``O_L`` (from ``(d_R, 0)``), and ``R`` against ``warp(L, (d_R, 0))`` masked by
+    ``O_R``; ``disparities`` per scale ``(B, 2, h, w)`` in pixels, left then right."""
+    total = torch.zeros((), device=left[0].device)
+    for img_l, img_r, disp in zip(left, right, disparities):
+        if min(img_l.shape[-2:]) > 2 * losses.CENSUS_RADIUS:
+            flow_lr, flow_rl = disparity_flows(disp)
+            total = total + losses.census_loss(img_l, backward_warp(img_r, flow_lr)[0],
+                                               occlusion_mask(flow_rl))
+            total = total + losses.census_loss(img_r, backward_warp(img_l, flow_rl)[0],
+                                               occlusion_mask(flow_lr))
+    return total
+
+
+def _add_stereo_census(total: Tensor, terms: dict[str, Tensor], config: TrainConfig,
+                       left: Sequence[Tensor], right: Sequence[Tensor],
+                       disparities: Sequence[Tensor]) -> Tensor:
+    if not config.stereo_census_weight:
+        return total
+    terms["st_census"] = _stereo_census_term(left, right, disparities)
+    total = total + config.stereo_census_weight * terms["st_census"]
+    terms["total"] = total
     return total
 
 
@@ -113,9 +142,9 @@ def compute_stage_loss(nets: Networks, batch: Mapping[str, Tensor], stage: int,
 
     Returns:
         ``(total, terms)``: the scalar loss and every unweighted term of
-        :func:`~udf_lib.losses.stage1_loss` etc. (plus ``census``, ``opt_ph_bw``, ``opt_sm_bw``
-        where enabled; ``census`` is :func:`~udf_lib.losses.census_loss` of the flow's
-        reconstructions, summed over scales).
+        :func:`~udf_lib.losses.stage1_loss` etc. (plus ``census``, ``st_census``, ``opt_ph_bw``,
+        ``opt_sm_bw`` where enabled; ``census`` is :func:`~udf_lib.losses.census_loss` of the
+        flow's reconstructions, ``st_census`` of the stereo ones, summed over scales).
     """
     if stage not in STAGES:
         raise ValueError(f"stage must be 1, 2 or 3, got {stage!r}")
@@ -161,11 +190,14 @@ def compute_stage_loss(nets: Networks, batch: Mapping[str, Tensor], stage: int,
     pr1 = losses.image_pyramid(R1)
     if stage == 2:
         if config.rigid_depth_gate == "none":
-            return losses.stage2_loss(p1, pr1, p2, disp1, depth1, K, T12, visible, cfg)
-        gate = _depth_gate(config, p1[0], p2[0], depth1[0], T12, K[0], f12, visible[0])
-        total, terms = losses.stage2_loss(p1, pr1, p2, disp1, losses.gate_gradient(depth1, gate),
-                                          K, T12, visible, cfg)
-        terms["depth_gate"] = gate.float().mean()
+            total, terms = losses.stage2_loss(p1, pr1, p2, disp1, depth1, K, T12, visible, cfg)
+        else:
+            gate = _depth_gate(config, p1[0], p2[0], depth1[0], T12, K[0], f12, visible[0])
+            total, terms = losses.stage2_loss(p1, pr1, p2, disp1,
+                                              losses.gate_gradient(depth1, gate),
+                                              K, T12, visible, cfg)
+            terms["depth_gate"] = gate.float().mean()
+        total = _add_stereo_census(total, terms, config, p1, pr1, disp1)
         return total, terms
     f12 = _as_float(f12)
     with torch.no_grad(), _autocast(device, bf16):
@@ -185,6 +217,7 @@ def compute_stage_loss(nets: Networks, batch: Mapping[str, Tensor], stage: int,
         terms["census"] = _census_term(p1, p2, f12, visible)
         total = total + config.census_weight * terms["census"]
         terms["total"] = total
+    total = _add_stereo_census(total, terms, config, p1, pr1, disp1)
     return total, terms
 
 
