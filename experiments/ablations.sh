@@ -12,7 +12,8 @@
 # 4. claim 4: stage 2 with the paper's ungated rigid term from the same stage-1 checkpoint (the
 #    recipe gates its depth gradient: rigid_depth_gate="pose_rivals_flow");
 # 5. claim 6: stage 3 from the recipe's stage-2 checkpoint with the moving region's own
-#    photometric term (experiments/moving.json, LossConfig.lambda_move = 1).
+#    photometric term (experiments/moving.json, LossConfig.lambda_move = 1);
+# and, for Table 2, experiments/disparity_gap.py on the Full checkpoint.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export GOMP_SPINCOUNT=${GOMP_SPINCOUNT:-10000}
@@ -38,7 +39,8 @@ done
 # 4. claim 4: stage 2 with the paper's ungated rigid term from the same stage-1 checkpoint (the
 #    recipe gates its depth gradient: rigid_depth_gate="pose_rivals_flow");
 # 5. claim 6: stage 3 from the recipe's stage-2 checkpoint with the moving region's own
-#    photometric term (experiments/moving.json, LossConfig.lambda_move = 1).
+#    photometric term (experiments/moving.json, LossConfig.lambda_move = 1);
+# and, for Table 2, experiments/disparity_gap.py on the Full checkpoint.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export GOMP_SPINCOUNT=${GOMP_SPINCOUNT:-10000}
@@ -59,6 +61,11 @@ done
 [ -e runs/results/region_r_stage3_relative.json ] || "$PY" experiments/region_r.py \
     --checkpoint data_samples/checkpoints/stage3.pt --data "$TEST" --selection relative --json runs/results/region_r_stage3_relative.json \
     | tee runs/results/region_r_stage3_relative.md
+# Table 2: where the Full disparity loses to SGBM (D1 by true disparity), and whether l_st prefers
+# the truth to the model's disparity
+[ -e runs/results/disparity_gap_stage3.json ] || "$PY" experiments/disparity_gap.py \
+    --checkpoint data_samples/checkpoints/stage3.pt --data "$TEST" \
+    --json runs/results/disparity_gap_stage3.json | tee runs/results/disparity_gap_stage3.md
 # 4. claim 4: the paper's ungated rigid term in stage 2
 "$UDF" train --stage 2 --config experiments/ungated.json --data runs/world/raw \
     --val data_samples/kitti2015 --init runs/full/stage1/best.pt --out runs/ungated \

@@ -102,3 +102,45 @@ def test_claims_hold_and_fail_with_their_numbers(tmp_path):
     (tmp_path / "kitti_stage1.json").unlink()
     with pytest.raises(SystemExit, match="kitti_stage1.json: missing"):
         claims.check(tmp_path)
+
+
+def _disparity_gap():
+    spec = importlib.util.spec_from_file_location("disparity_gap",
+                                                  ROOT / "experiments" / "disparity_gap.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_disparity_gap_counts_the_outliers_of_the_d1_metric():
+    """The per-pixel outliers of ``experiments/disparity_gap.py`` are those of the table's D1
+    (``udf_lib.metrics.disparity_errors``), ties at 3 px and 5 % included."""
+    import numpy as np
+
+    from udf_lib.metrics import disparity_errors
+    rng = np.random.default_rng(0)
+    gt = rng.uniform(1, 80, (30, 40))
+    pred = gt + rng.choice([-6.0, -3.0, -1.0, 0.0, 2.9, 3.0, 5.0], gt.shape)
+    pred[0, :3] = gt[0, :3] * 1.05 + 3.0          # both thresholds reached exactly
+    pred[1, 0] = np.nan
+    bad = _disparity_gap().d1_outliers(pred, gt)
+    assert bad[1, 0] and bad.mean() == pytest.approx(disparity_errors(pred, gt)["d1_all"])
+
+
+def test_disparity_gap_loss_prefers_the_true_disparity_of_a_shifted_pair():
+    """On a right image that is the left one shifted by 3 px, the left image term at the true
+    disparity is far below the term at disparities 1 px and 3 px off, and a constant disparity
+    has no smoothness cost."""
+    import torch
+
+    from udf_lib.losses import LossConfig
+    gap = _disparity_gap()
+    torch.manual_seed(0)
+    wide = torch.nn.functional.avg_pool2d(torch.rand(1, 3, 40, 90), 3, 1, 1)
+    left, right = wide[..., 6:86], wide[..., 9:89]     # right(x) = left(x + 3)
+    mask = torch.zeros(1, 1, 40, 80)
+    mask[..., 4:] = 1                                    # the 3 left columns are out of view
+    terms = {d: gap.left_loss(left, right, torch.full((1, 1, 40, 80), d), mask,
+                              LossConfig.original()) for d in (0.0, 2.0, 3.0, 4.0, 6.0)}
+    assert terms[3.0][0] < 0.1 * min(terms[d][0] for d in (0.0, 2.0, 4.0, 6.0))
+    assert all(smooth < 1e-9 for _, smooth in terms.values())
