@@ -195,7 +195,7 @@ def test_malformed_inputs_give_one_line_and_write_nothing(frames, tmp_path, caps
 
 
 def test_an_error_midway_leaves_no_output(frames, tmp_path, monkeypatch):
-    import udf_lib.predict as predict_module
+    import udf_lib.predict.output as predict_module
 
     left, _ = _images(frames)
     left2, _ = _images(frames, "000001")
