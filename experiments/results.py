@@ -136,6 +136,7 @@ def main() -> None:
                ("Full's rigid flow, Ego-motion", "stage3", "ego"),
                ("Full's rigid flow, Ego+align", "stage3", "align"),
                ("Ego-motion, ungated stage 2 (ablation, claim 4)", "ungated", "ego"),
+               ("Ego+align, ungated stage 2 (ablation, claim 4)", "ungated", "align"),
                (ABLATIONS["moving"], "moving", "")])
     t2 = pick([("Zero prediction", "zero", ""), ("OpenCV SGBM", "opencv", ""),
                ("Stereo-only", "stereo_only", ""), ("Ego-motion (stage 2)", "stage2", ""),
