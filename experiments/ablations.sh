@@ -72,6 +72,11 @@ done
     --resume --no-progress
 [ -e runs/results/kitti_ungated.json ] || "$UDF" evaluate --data "$TEST" \
     --checkpoint runs/ungated/stage2/best.pt --no-progress --json runs/results/kitti_ungated.json
+for seq in 09 10; do
+    [ -e runs/results/odometry_${seq}_ungated.json ] || "$UDF" evaluate --layout odometry \
+        --data runs/world/test_odometry --sequence $seq --checkpoint runs/ungated/stage2/best.pt \
+        --no-progress --json runs/results/odometry_${seq}_ungated.json
+done
 # 5. claim 6: the moving region's own photometric term in stage 3
 "$UDF" train --stage 3 --config experiments/moving.json --data runs/world/raw \
     --val data_samples/kitti2015 --init runs/full/stage2/best.pt --out runs/moving \

@@ -11,7 +11,8 @@ The criteria, in the paper's words and as tested here (per-image means over the 
 
 1. "the rigid flow ... is significantly better than PWC-only in occluded and static regions":
    the Ego+align rigid flow's EPE on static and on occluded pixels below PWC-only's, for the
-   stage-2 model and for the Full model (reported separately).
+   stage-2 model and for the Full model (reported separately; also for the paper's ungated
+   stage 2 where its ablation has run).
 2. the rigid alignment improves the rigid flow on static pixels and the odometry: Ego+align below
    Ego-motion in static EPE, and in the 5-frame ATE and t_err / r_err of both sequences.
 3. "the Full model's optical flow is better than PWC-only": EPE-all and Fl-all below PWC-only's;
@@ -61,8 +62,15 @@ def check(folder: Path = RESULTS) -> list[dict[str, Any]]:
     ``holds`` (True, False, or None where a needed run is missing)."""
     k = {n: _need(folder, f"kitti_{n}") for n in ("zero", "stage1", "stereo_only", "stage2",
                                                   "stage3")}
-    odo = {(s, n): _load(folder, f"odometry_{s}_{n}") for s in ("09", "10")
-           for n in ("stage2", "stage3")}
+    # the paper's ungated stage 2 (experiments/ablations.sh), where it has run: claims 1 and 2
+    # are checked for it too
+    ungated = _load(folder, "kitti_ungated")
+    models = ("stage2", "stage3") + (("ungated",) if ungated is not None else ())
+    if ungated is not None:
+        k["ungated"] = ungated
+    odo = {(s, n): _load(folder, f"odometry_{s}_{n}") for s in ("09", "10") for n in models}
+    names = {"stage2": "stage-2 model", "stage3": "Full model",
+             "ungated": "the paper's ungated stage-2 model, ablation"}
     out: list[dict[str, Any]] = []
 
     def claim(number: int, text: str, rows: dict[str, str], criterion: str,
@@ -71,9 +79,9 @@ def check(folder: Path = RESULTS) -> list[dict[str, Any]]:
                     "holds": None if tests is None else all(tests)})
 
     pwc = k["stage1"]
-    for model in ("stage2", "stage3"):
+    for model in models:
         r = k[model]
-        name = {"stage2": "stage-2 model", "stage3": "Full model"}[model]
+        name = names[model]
         claim(1, f"rigid flow beats PWC-only on static and occluded pixels ({name})",
               {"PWC-only static / occluded EPE": f"{pwc['flow.epe_static']:.2f} / "
                                                  f"{pwc['flow.epe_occ']:.2f}",
@@ -82,7 +90,7 @@ def check(folder: Path = RESULTS) -> list[dict[str, Any]]:
               "both below PWC-only's",
               [r["rigid_align.flow.epe_static"] < pwc["flow.epe_static"],
                r["rigid_align.flow.epe_occ"] < pwc["flow.epe_occ"]])
-    for model in ("stage2", "stage3"):
+    for model in models:
         r = k[model]
         rows = {"static EPE Ego-motion / Ego+align": f"{r['rigid_ego.flow.epe_static']:.2f} / "
                                                     f"{r['rigid_align.flow.epe_static']:.2f}"}
@@ -98,7 +106,7 @@ def check(folder: Path = RESULTS) -> list[dict[str, Any]]:
                     f"{o[f'rigid_align.odometry.{key}']:.3f}")
                 tests.append(o[f"rigid_align.odometry.{key}"] < o[f"rigid_ego.odometry.{key}"])
         claim(2, f"the rigid alignment improves the static rigid flow and the odometry "
-                 f"({'stage-2' if model == 'stage2' else 'Full'} model)", rows,
+                 f"({names[model]})", rows,
               "Ego+align below Ego-motion in every figure", tests)
     full = k["stage3"]
     rows = {"EPE-all / Fl-all, PWC-only": f"{pwc['flow.epe_all']:.2f} / "
@@ -119,7 +127,6 @@ def check(folder: Path = RESULTS) -> list[dict[str, Any]]:
     steps = [("Stereo-only", k["stereo_only"]), ("Ego-motion", k["stage2"]), ("Full", full)]
     rows = {f"{n} D1-all / Abs Rel": f"{100 * r['disp.d1_all']:.1f} % / "
                                      f"{r['depth.abs_rel']:.3f}" for n, r in steps}
-    ungated = _load(folder, "kitti_ungated")
     if ungated is not None:
         rows["Ego-motion, ungated stage 2 (the paper's, ablation)"] = (
             f"{100 * ungated['disp.d1_all']:.1f} % / {ungated['depth.abs_rel']:.3f}")

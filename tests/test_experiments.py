@@ -93,6 +93,12 @@ def test_claims_hold_and_fail_with_their_numbers(tmp_path):
     assert by_claim[4] == [False]            # D1-all rises from stage 2 (18 %) to Full (19 %)
     assert by_claim[5] == [True]             # 2.0 % <= 2.8 %
     assert by_claim[6] == [True]             # 0.53 >= 0.52 and >= 0.47 + 0.05
+    _write(tmp_path, "kitti_ungated", _kitti(rigid_static=6.0, rigid_occ=10.0))
+    for seq in ("09", "10"):
+        _write(tmp_path, f"odometry_{seq}_ungated", odo)
+    verdicts = {(c["claim"], c["text"]): c["holds"] for c in claims.check(tmp_path)}
+    ungated = {n: h for (n, text), h in verdicts.items() if "ungated stage-2" in text}
+    assert ungated == {1: False, 2: False}   # static 6.0 > PWC's 4.0 and > Ego-motion's 4.5
     _write(tmp_path, "kitti_pwc_longer", _kitti(epe=3.5, fl=0.20))
     _write(tmp_path, "region_r_stage3", {"predicted flow": 0.05, "ground-truth flow": 0.01,
                                          "moving share of the image": 0.08})
