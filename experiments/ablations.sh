@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Measured analyses behind RESULTS.md's claim-by-claim section (after full_cpu.sh and results.py).
 #
-#   bash experiments/ablations.sh          # ~1 h 35 min on 2 CPU cores; resumable
+#   bash experiments/ablations.sh          # about 2 h on 2 idle CPU cores; resumable
 #
 # 1. claim 3: PWC-only trained further on stage 3's exact schedule with the stage-1 loss alone
 #    (is the Full model's better flow due to stage 3's losses or to 1200 more steps?);
@@ -13,6 +13,7 @@
 #    recipe gates its depth gradient: rigid_depth_gate="pose_rivals_flow");
 # 5. claim 6: stage 3 from the recipe's stage-2 checkpoint with the moving region's own
 #    photometric term (experiments/moving.json, LossConfig.lambda_move = 1);
+# 6. stage 3 from that ungated stage 2, ungated too (the paper's stages 2 and 3);
 # and, for Table 2, experiments/disparity_gap.py on the Full checkpoint.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -21,7 +22,7 @@ UDF=${UDF:-.venv/bin/udf}
 PY=${PY:-.venv/bin/python}
 TEST=runs/world/test_kitti2015
 mkdir -p runs/results
-# the analyses first (evaluation only, minutes), then the trainings (claim 4, 6, 3); each step
+# the analyses first (evaluation only, minutes), then the trainings (4, 5, 6, 1 above); each step
 # is skipped when its result exists, so a second run resumes where the first stopped
 for s in 2 3; do
     [ -e runs/results/decomposition_stage$s.json ] || "$PY" experiments/rigid_flow_decomposition.py \
@@ -36,31 +37,6 @@ for sel in paper relative; do
         --checkpoint data_samples/checkpoints/stage3.pt --data "$TEST" --selection $sel \
         --json runs/results/$name.json | tee runs/results/$name.md
 done
-# 4. claim 4: stage 2 with the paper's ungated rigid term from the same stage-1 checkpoint (the
-#    recipe gates its depth gradient: rigid_depth_gate="pose_rivals_flow");
-# 5. claim 6: stage 3 from the recipe's stage-2 checkpoint with the moving region's own
-#    photometric term (experiments/moving.json, LossConfig.lambda_move = 1);
-# and, for Table 2, experiments/disparity_gap.py on the Full checkpoint.
-set -euo pipefail
-cd "$(dirname "$0")/.."
-export GOMP_SPINCOUNT=${GOMP_SPINCOUNT:-10000}
-UDF=${UDF:-.venv/bin/udf}
-PY=${PY:-.venv/bin/python}
-TEST=runs/world/test_kitti2015
-mkdir -p runs/results
-# the analyses first (evaluation only, minutes), then the trainings (claim 4, 6, 3); each step
-# is skipped when its result exists, so a second run resumes where the first stopped
-for s in 2 3; do
-    [ -e runs/results/decomposition_stage$s.json ] || "$PY" experiments/rigid_flow_decomposition.py --checkpoint data_samples/checkpoints/stage$s.pt \
-        --pwc data_samples/checkpoints/stage1.pt --data "$TEST" \
-        --json runs/results/decomposition_stage$s.json | tee runs/results/decomposition_stage$s.md
-done
-# 3. claim 5: moving pixels inside region R, with the model's optical flow and with the true flow
-[ -e runs/results/region_r_stage3.json ] || "$PY" experiments/region_r.py \
-    --checkpoint data_samples/checkpoints/stage3.pt --data "$TEST" --json runs/results/region_r_stage3.json | tee runs/results/region_r_stage3.md
-[ -e runs/results/region_r_stage3_relative.json ] || "$PY" experiments/region_r.py \
-    --checkpoint data_samples/checkpoints/stage3.pt --data "$TEST" --selection relative --json runs/results/region_r_stage3_relative.json \
-    | tee runs/results/region_r_stage3_relative.md
 # Table 2: where the Full disparity loses to SGBM (D1 by true disparity), and whether l_st prefers
 # the truth to the model's disparity
 [ -e runs/results/disparity_gap_stage3.json ] || "$PY" experiments/disparity_gap.py \
@@ -83,6 +59,12 @@ done
     --resume --no-progress
 [ -e runs/results/kitti_moving.json ] || "$UDF" evaluate --data "$TEST" \
     --checkpoint runs/moving/stage3/best.pt --no-progress --json runs/results/kitti_moving.json
+# 6. claims 1, 2 and 4 without the gate in any stage: stage 3 from the ungated stage 2 (the
+#    paper's stages 2 and 3 from the recipe's stage-1 flow)
+"$UDF" train --stage 3 --config experiments/ungated.json --data runs/world/raw \
+    --val data_samples/kitti2015 --out runs/ungated --resume --no-progress
+[ -e runs/results/kitti_ungated_full.json ] || "$UDF" evaluate --data "$TEST" \
+    --checkpoint runs/ungated/stage3/best.pt --no-progress --json runs/results/kitti_ungated_full.json
 # 1. claim 3: PWC-only trained further with the stage-1 loss alone
 "$UDF" train --stage 1 --config experiments/pwc_longer.json --data runs/world/raw \
     --val data_samples/kitti2015 --init runs/full/stage1/best.pt --out runs/pwc_longer \

@@ -57,8 +57,13 @@ ABLATIONS = {
     "pwc_longer": f"PWC-only + {_LONGER} steps of stage-1 loss (ablation, claim 3)",
     "ungated": "Ego-motion, the paper's ungated stage 2 (ablation, claim 4)",
     "moving": "Full + moving-region photometric term (lever, claim 6)",
+    "ungated_full": "Full from the ungated stage 2, ungated (ablation, claims 1, 2, 4)",
 }
-ABLATION_STAGE = {"pwc_longer": 1, "ungated": 2, "moving": 3}
+#: ablation -> the checkpoint ablations.sh evaluates
+ABLATION_CHECKPOINT = {"pwc_longer": "runs/pwc_longer/stage1/best.pt",
+                       "ungated": "runs/ungated/stage2/best.pt",
+                       "moving": "runs/moving/stage3/best.pt",
+                       "ungated_full": "runs/ungated/stage3/best.pt"}
 #: ablation runs whose odometry experiments/ablations.sh evaluates -> their label
 ODO_ABLATIONS = {"ungated": "Ego-motion, ungated stage 2 (ablation, claim 4)"}
 ODO_ROWS = {
@@ -119,7 +124,7 @@ def main() -> None:
         for seq, f in files.items():
             commands[f"{label}, sequence {seq}"] = (
                 f"bash experiments/ablations.sh (udf evaluate --layout odometry --data {ODO} "
-                f"--sequence {seq} --checkpoint runs/{name}/stage{ABLATION_STAGE[name]}/best.pt)")
+                f"--sequence {seq} --checkpoint {ABLATION_CHECKPOINT[name]})")
             for row, values in evaluate.rows_from_results(json.loads(f.read_text()),
                                                           label).items():
                 odo.setdefault(row, {})[seq] = values
@@ -132,8 +137,7 @@ def main() -> None:
         if extra.exists():
             split[name] = evaluate.rows_from_results(json.loads(extra.read_text()), "r")
             commands[ABLATIONS[name]] = (f"bash experiments/ablations.sh (udf evaluate --data "
-                                         f"{TEST} --checkpoint runs/{name}/stage"
-                                         f"{ABLATION_STAGE[name]}/best.pt)")
+                                         f"{TEST} --checkpoint {ABLATION_CHECKPOINT[name]})")
 
     def pick(spec):
         return {label: split[run][{"": "r", "ego": "r (Ego-motion)",
@@ -150,14 +154,17 @@ def main() -> None:
                ("Full's rigid flow, Ego+align", "stage3", "align"),
                ("Ego-motion, ungated stage 2 (ablation, claim 4)", "ungated", "ego"),
                ("Ego+align, ungated stage 2 (ablation, claim 4)", "ungated", "align"),
+               (ABLATIONS["ungated_full"], "ungated_full", ""),
+               ("Full ungated: rigid flow, Ego+align (ablation)", "ungated_full", "align"),
                (ABLATIONS["moving"], "moving", "")])
     t2 = pick([("Zero prediction", "zero", ""), ("OpenCV SGBM", "opencv", ""),
                ("Stereo-only", "stereo_only", ""), ("Ego-motion (stage 2)", "stage2", ""),
                ("Full (stage 3)", "stage3", ""),
                ("Full (stage 3), float32 weights", "stage3_fp32", ""),
-               (ABLATIONS["ungated"], "ungated", ""), (ABLATIONS["moving"], "moving", "")])
-    t5 = pick([("Ego+align (stage 2 + alignment)", "stage2", ""), ("Full (stage 3)", "stage3", ""),
+               (ABLATIONS["ungated"], "ungated", ""), (ABLATIONS["ungated_full"], "ungated_full", ""),
                (ABLATIONS["moving"], "moving", "")])
+    t5 = pick([("Ego+align (stage 2 + alignment)", "stage2", ""), ("Full (stage 3)", "stage3", ""),
+               (ABLATIONS["ungated_full"], "ungated_full", ""), (ABLATIONS["moving"], "moving", "")])
     odo_rows = {}
     for label, (name, row) in {"Ego-motion (stage 2, MotionNet)": ("stage2", "ego"),
                                "Ego+align (stage 2, aligned)": ("stage2", "align"),
