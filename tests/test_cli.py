@@ -278,6 +278,10 @@ def test_train_never_mixes_two_runs_in_one_folder(tmp_path, capsys):
     assert (run / "stage1" / "last.pt").read_bytes() == last    # refused before any step
     stale = run / "stage1" / ".last.pt.abcd1234.tmp"
     stale.write_bytes(b"PK\x03\x04 half a checkpoint")
+    saved = run / "stage1" / "config.json"      # as a run written before the field existed
+    older = json.loads(saved.read_text())
+    assert older.pop("stereo_census_weight") == 0.0
+    saved.write_text(json.dumps(older))
     assert main(train + ["--data", str(raw), "--resume"]) == 0
     assert not stale.exists()                                   # cleaned at the start
     assert torch.load(run / "stage1" / "last.pt", weights_only=True)["step"] == 2

@@ -79,3 +79,22 @@ def test_check_resume_compares_config_and_data(tmp_path: Path) -> None:
     with pytest.raises(FolderError, match=r"seed: 1 -> 2; data: .*raw' -> .*other'"):
         folders.check_resume(run, {"size": (64, 32), "seed": 2}, tmp_path / "other", None, (3,))
     folders.check_resume(tmp_path / "fresh", {"seed": 5}, tmp_path, None)   # nothing to compare
+
+
+def test_check_resume_completes_a_run_written_before_a_field_existed(tmp_path: Path) -> None:
+    """A saved config without a field that was added later ran with that field's default:
+    resuming it with the default is allowed once ``complete`` fills the field in; another value
+    is refused, and without ``complete`` the missing field is a difference."""
+    run = tmp_path / "run"
+    (run / "stage1").mkdir(parents=True)
+    (run / "stage1" / "config.json").write_text(json.dumps({"seed": 1}))
+
+    def complete(d):
+        return {"new_weight": 0.0, **d}
+
+    folders.check_resume(run, {"seed": 1, "new_weight": 0.0}, tmp_path, None, complete=complete)
+    with pytest.raises(FolderError, match=r"new_weight: 0.0 -> 2.0"):
+        folders.check_resume(run, {"seed": 1, "new_weight": 2.0}, tmp_path, None,
+                             complete=complete)
+    with pytest.raises(FolderError, match=r"new_weight: '\(none\)' -> 0.0"):
+        folders.check_resume(run, {"seed": 1, "new_weight": 0.0}, tmp_path, None)

@@ -22,7 +22,7 @@ import os
 import re
 import shutil
 from pathlib import Path
-from typing import Any, Mapping, Sequence, Union
+from typing import Any, Callable, Mapping, Sequence, Union
 
 from .fileio import atomic_write_text
 
@@ -160,13 +160,19 @@ def write_run_record(out: PathLike, data: PathLike, val: PathLike | None) -> Non
 
 
 def check_resume(out: PathLike, config: Mapping[str, Any], data: PathLike,
-                 val: PathLike | None, stages: Sequence[int] = (1, 2, 3)) -> None:
+                 val: PathLike | None, stages: Sequence[int] = (1, 2, 3),
+                 complete: Callable[[Mapping[str, Any]], Mapping[str, Any]] | None = None
+                 ) -> None:
     """Refuse to resume the run in ``out`` with other settings than its own.
 
     Compared: ``config`` (a :func:`~udf_lib.train_config.config_to_dict`: the recipe, seed,
     bf16, split, ...) with the ``OUT/stageN/config.json`` of the first of ``stages`` that has
     one (else of any stage), and ``data`` / ``val`` with ``OUT/run.json`` where the run has
     one. A run without either file is not checked.
+
+    ``complete`` fills the saved config's missing fields before the comparison: a run written
+    before a field existed ran with that field's default, so resuming it with the default is
+    resuming it with its own settings (the CLI passes ``config_to_dict(config_from_dict(d))``).
 
     Raises:
         FolderError: listing every difference as ``key: run -> given``.
@@ -182,6 +188,12 @@ def check_resume(out: PathLike, config: Mapping[str, Any], data: PathLike,
         except (OSError, ValueError) as e:
             raise FolderError(f"{saved[0]}: not a readable run config ({e}); resume cannot "
                               f"check the run's settings") from None
+        if complete is not None:
+            try:
+                run_config = json.loads(json.dumps(complete(run_config)))
+            except (TypeError, ValueError) as e:
+                raise FolderError(f"{saved[0]}: not a valid run config ({e}); resume cannot "
+                                  f"check the run's settings") from None
         differences += settings_difference(run_config, config)
     record = out / RUN_RECORD
     if record.is_file():

@@ -152,14 +152,15 @@ def _prepare_run_folder(args: argparse.Namespace, config, data, val, stages) -> 
     Under torchrun rank 0 alone does this (the others would see its files)."""
     from ..folders import RUN_RECORD, check_output_folder, check_resume, claim
     from ..folders import remove_stale_temps, write_run_record
-    from ..train_config import config_to_dict
+    from ..train_config import config_from_dict, config_to_dict
 
     out = check_output_folder(args.out, "--out")
     if os.environ.get("RANK", "0") != "0":
         return
     remove_stale_temps(out)
     if args.resume:
-        check_resume(out, config_to_dict(_as_planned(out, config, stages)), data, val, stages)
+        check_resume(out, config_to_dict(_as_planned(out, config, stages)), data, val, stages,
+                     complete=lambda d: config_to_dict(config_from_dict(d)))
     else:
         claim([out / f"stage{s}" for s in stages], args.overwrite, "udf train")
     if not (args.resume and (out / RUN_RECORD).is_file()):
