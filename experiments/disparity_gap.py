@@ -2,7 +2,7 @@
 
 Two measurements on a rendered test set (kitti2015 layout, at the network's size):
 
-1. **D1 by true disparity.** The D1 outlier rate (``|d - d*| >= 3 px and >= 5 %``) of
+1. **D1 by true disparity.** The D1 outlier rate (:func:`udf_lib.metrics.disparity_outliers`) of
    the model and of OpenCV SGBM on the pixels with ground truth, split into moving and static
    pixels (``obj_map``) and binned by the true disparity. Near objects have large disparities:
    a network that has learnt the scene's layout and not the matching (a "ramp") fails on them
@@ -29,20 +29,13 @@ from udf_lib.data.datasets import Kitti2015Eval
 from udf_lib.evaluate import load_predictor
 from udf_lib.evaluate.files import write_json
 from udf_lib.evaluate.predictors import make_predictor
+from udf_lib.evaluate.reconstruction import disparity_flow
 from udf_lib.losses import photometric_loss, smoothness_loss
-from udf_lib.models.pwc_disp import disparity_flows
+from udf_lib.metrics import disparity_outliers
 from udf_lib.warp import backward_warp
 
 #: Bin edges of the true disparity (pixels at the network's width).
 EDGES = (0, 5, 10, 20, 40, 1000)
-
-
-def d1_outliers(pred: np.ndarray, gt: np.ndarray) -> np.ndarray:
-    """The D1 outliers of :func:`udf_lib.metrics.disparity_errors` per pixel (boolean, same
-    shape): ``|pred - gt| >= 3 px and >= 5 % of gt`` (UDF's convention); a non-finite
-    prediction is an outlier."""
-    err = np.abs(pred - gt)
-    return ~((err < 3.0) | (err < 0.05 * gt))
 
 
 def left_loss(left: torch.Tensor, right: torch.Tensor, disp: torch.Tensor, mask: torch.Tensor,
@@ -50,8 +43,7 @@ def left_loss(left: torch.Tensor, right: torch.Tensor, disp: torch.Tensor, mask:
     """``Psi(L, warp(R, (-d, 0)), mask)`` and the disparity smoothness of ``d / w`` at one
     scale, as :func:`udf_lib.losses.stereo_loss` weighs them for the left image (x term 1,
     y term as ``config.stereo_scale_weights``). ``disp`` ``(1, 1, H, W)`` pixels."""
-    flow_lr, _ = disparity_flows(torch.cat([disp, disp], 1))
-    recon = backward_warp(right, flow_lr)[0]
+    recon = backward_warp(right, disparity_flow(disp))[0]
     psi = photometric_loss(left, recon, mask, config.alpha, config.photometric)
     y_weight = 1.0 if config.stereo_scale_weights == "paper" else 0.5 ** 4
     smooth = smoothness_loss(disp / disp.shape[-1], left, None, config.beta, (1.0, y_weight))
@@ -89,7 +81,7 @@ def main() -> None:
         preds = {"model": disp[0, 0].numpy(),
                  "sgbm": sgbm.predict(b)[""].disp[0, 0].numpy()}
         for name, pred in preds.items():
-            bad = d1_outliers(pred, gt)
+            bad = disparity_outliers(pred, gt)
             for region, m in (("moving", valid & moving), ("static", valid & ~moving)):
                 for k in range(bins):
                     sel = m & (gt >= EDGES[k]) & (gt < EDGES[k + 1])

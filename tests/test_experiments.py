@@ -118,21 +118,6 @@ def _disparity_gap():
     return module
 
 
-def test_disparity_gap_counts_the_outliers_of_the_d1_metric():
-    """The per-pixel outliers of ``experiments/disparity_gap.py`` are those of the table's D1
-    (``udf_lib.metrics.disparity_errors``), ties at 3 px and 5 % included."""
-    import numpy as np
-
-    from udf_lib.metrics import disparity_errors
-    rng = np.random.default_rng(0)
-    gt = rng.uniform(1, 80, (30, 40))
-    pred = gt + rng.choice([-6.0, -3.0, -1.0, 0.0, 2.9, 3.0, 5.0], gt.shape)
-    pred[0, :3] = gt[0, :3] * 1.05 + 3.0          # both thresholds reached exactly
-    pred[1, 0] = np.nan
-    bad = _disparity_gap().d1_outliers(pred, gt)
-    assert bad[1, 0] and bad.mean() == pytest.approx(disparity_errors(pred, gt)["d1_all"])
-
-
 def test_disparity_gap_loss_prefers_the_true_disparity_of_a_shifted_pair():
     """On a right image that is the left one shifted by 3 px, the left image term at the true
     disparity is far below the term at disparities 1 px and 3 px off, and a constant disparity
@@ -150,3 +135,24 @@ def test_disparity_gap_loss_prefers_the_true_disparity_of_a_shifted_pair():
                               LossConfig.original()) for d in (0.0, 2.0, 3.0, 4.0, 6.0)}
     assert terms[3.0][0] < 0.1 * min(terms[d][0] for d in (0.0, 2.0, 4.0, 6.0))
     assert all(smooth < 1e-9 for _, smooth in terms.values())
+
+
+def test_log_summary_reads_step_times_and_the_gate(tmp_path):
+    """Median, mean and sum of ``step_s`` and the gate's mean, from a log.csv as udf train
+    writes it; a folder without a log is refused with its name."""
+    spec = importlib.util.spec_from_file_location("log_summary",
+                                                  ROOT / "experiments" / "log_summary.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    stage = tmp_path / "run" / "stage2"
+    stage.mkdir(parents=True)
+    (stage / "log.csv").write_text("step,step_s,elapsed_s,depth_gate\n1,1.0,1.0,0.0\n"
+                                   "2,3.0,4.0,0.5\n3,1.2,5.2,0.25\n4,600.0,605.2,0.25\n")
+    s = module.summary(stage)
+    assert s["steps"] == 4 and s["median_step_s"] == pytest.approx(2.1)
+    assert s["mean_step_s"] == pytest.approx(151.3) and s["steps_min"] == pytest.approx(605.2 / 60)
+    assert s["depth_gate"] == pytest.approx(0.25)
+    (stage / "log.csv").write_text("step,step_s\n1,1.0\n")
+    assert module.summary(stage)["depth_gate"] is None
+    with pytest.raises(SystemExit, match="stage3/log.csv: missing"):
+        module.summary(tmp_path / "run" / "stage3")

@@ -19,6 +19,7 @@ from udf_lib.metrics import (
     depth_errors,
     disparity_error_ratios,
     disparity_errors,
+    disparity_outliers,
     disparity_to_depth_for_eval,
     flow_error_ratios,
     flow_errors,
@@ -210,6 +211,16 @@ def test_d1_greater_equal_versus_strict_at_exactly_3px_and_5_percent():
     assert udf["d1_all"] == pytest.approx(3 / 4)
     assert devkit["d1_all"] == pytest.approx(1 / 4)
     assert udf["epe"] == pytest.approx(13.5 / 4)
+
+
+def test_disparity_outliers_per_pixel_hand_computed():
+    """The per-pixel D1 outliers (as ``experiments/disparity_gap.py`` bins them): the four
+    cases above pixel by pixel, and a NaN prediction is an outlier."""
+    gt = np.array([[40.0, 80.0, 75.0, 40.0, 40.0]])
+    pred = gt + np.array([[3.0, 4.0, 3.0, 3.5, np.nan]])
+    assert disparity_outliers(pred, gt).tolist() == [[True, True, False, True, True]]
+    assert disparity_outliers(pred, gt, strict=True).tolist() == [[False, False, False, True,
+                                                                    True]]
 
 
 def test_disparity_masks_hand_computed():

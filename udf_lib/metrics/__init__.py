@@ -5,7 +5,8 @@ evaluation code, "UDF", which produced the paper's numbers; where the KITTI devk
 devkit's choice is an option):
 
 * Table 1, optical flow (§2): :func:`flow_errors`, :func:`flow_error_ratios`;
-* Table 2, disparity (§3): :func:`disparity_errors`, :func:`disparity_error_ratios`;
+* Table 2, disparity (§3): :func:`disparity_errors`, :func:`disparity_error_ratios`
+  (:func:`disparity_outliers` per pixel);
 * Table 2, depth (§4): :func:`depth_errors` under a :class:`DepthProtocol`, with
   :func:`disparity_to_depth_for_eval`;
 * Table 3, odometry ATE on 5-frame snippets (§5.1): :func:`snippet_ate`,
@@ -43,8 +44,8 @@ from .conventions import (METRIC_KEYS, FL_PIXELS, FL_RELATIVE, UDF_BASELINE, KIT
                           ODOMETRY_LENGTHS)
 from .aggregation import Ratio, aggregate_images, prefix_keys
 from .flow import flow_error_ratios, flow_errors
-from .depth import (disparity_error_ratios, disparity_errors, DepthProtocol, UDF_DEPTH,
-                    MD1_KITTI_DEPTH, EIGEN_DEPTH, kitti_focal_from_width,
+from .depth import (disparity_error_ratios, disparity_errors, disparity_outliers, DepthProtocol,
+                    UDF_DEPTH, MD1_KITTI_DEPTH, EIGEN_DEPTH, kitti_focal_from_width,
                     disparity_to_depth_for_eval, crop_mask, depth_errors)
 from .odometry import (relative_poses, chain_relative_poses, trajectory_snippets, snippet_ate,
                        ate_over_snippets, kitti_odometry_errors)
@@ -65,6 +66,7 @@ __all__ = [
     "flow_errors",
     "disparity_error_ratios",
     "disparity_errors",
+    "disparity_outliers",
     "DepthProtocol",
     "UDF_DEPTH",
     "MD1_KITTI_DEPTH",

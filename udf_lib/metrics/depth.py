@@ -13,6 +13,22 @@ from .conventions import (ArrayLike, FL_PIXELS, FL_RELATIVE, KITTI_FOCAL_BY_WIDT
                           _image, _mask)
 
 
+def disparity_outliers(pred: ArrayLike, gt: ArrayLike, strict: bool = False) -> np.ndarray:
+    """The D1 outliers of one image, per pixel: ``(H, W)`` bool, True where
+    ``|pred - gt| >= 3`` px **and** ``>= 5 %`` of ``gt`` (``strict=True``: ``>`` and ``>``, see
+    :func:`disparity_errors`). A NaN or infinite prediction is an outlier. Pixels without
+    ground truth (``gt <= 0``) get the 3 px test alone; :func:`disparity_errors` leaves them
+    out."""
+    gt_a = _image(gt, "gt")
+    pred_a = _image(pred, "pred", gt_a.shape)
+    err = np.abs(pred_a - gt_a)
+    rel = err / np.where(gt_a > 0, gt_a, 1.0)
+    # written so that a non-finite prediction is bad (a NaN fails every comparison)
+    if strict:
+        return ~((err <= FL_PIXELS) | (rel <= FL_RELATIVE))
+    return ~((err < FL_PIXELS) | (rel < FL_RELATIVE))
+
+
 def disparity_error_ratios(pred: ArrayLike, gt: ArrayLike, valid_noc: ArrayLike | None = None,
                            moving: ArrayLike | None = None, strict: bool = False
                            ) -> dict[str, Ratio]:
@@ -22,12 +38,7 @@ def disparity_error_ratios(pred: ArrayLike, gt: ArrayLike, valid_noc: ArrayLike 
     pred_a = _image(pred, "pred", shape)
     valid = gt_a > 0
     err = np.abs(pred_a - gt_a)
-    rel = err / np.where(valid, gt_a, 1.0)
-    # written so that a non-finite prediction is bad (a NaN fails every comparison)
-    if strict:
-        bad = ~((err <= FL_PIXELS) | (rel <= FL_RELATIVE))
-    else:
-        bad = ~((err < FL_PIXELS) | (rel < FL_RELATIVE))
+    bad = disparity_outliers(pred_a, gt_a, strict)
 
     def rate(m: np.ndarray) -> Ratio:
         return Ratio(float(bad[m].sum()), float(m.sum()), empty=0.0)
