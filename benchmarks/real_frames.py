@@ -20,7 +20,9 @@ method runs on those same images. For each pair and method it prints
   left-right consistency ``|d_L(x) - d_R(x - d_L(x))|`` (mean, px, and the share above 1 px;
   SGBM's right disparity from the mirrored pair); and the share of the left disparity's
   variance that a ground-plane ramp explains (a model that learned only its world's layout
-  predicts a ramp: near 1).
+  predicts a ramp: near 1); and the right-image use: how much the left disparity changes when
+  the left image is given as the right one (every true disparity is then 0), over its mean
+  (about 1 for a method that matches, about 0 for one that paints its world's layout).
 
 "zero" (no motion, no disparity) is the reference a method has to beat. SGBM's pixels without a
 match are filled as the evaluation fills them (:func:`~udf_lib.evaluate.fill_invalid_disparity`),
@@ -120,6 +122,22 @@ def _disparities(nets_by_name: dict, left: np.ndarray, right: np.ndarray
     return out, unmatched
 
 
+def _right_use(nets_by_name: dict, left: np.ndarray, disps: dict) -> dict[str, float]:
+    """``disp.right_use`` of each method on one pair (``udf_lib.evaluate.diagnostics``): the mean
+    change of the left disparity when the left image is given as the right one (every true
+    disparity then 0), over its mean; about 1 for a matcher, about 0 for a layout painter."""
+    nd = search_range(left.shape[1])
+    same = {"OpenCV SGBM": torch.from_numpy(fill_invalid_disparity(
+        opencv_disparity(left, left, "sgbm", num_disparities=nd)))[None, None].float()}
+    tl = _tensor(left)
+    with torch.no_grad():
+        for name, nets in nets_by_name.items():
+            same[name] = nets.disp(tl, tl)[0][:, :1].float()
+    return {name: float((disps[name][0] - d).abs().mean()) / max(float(disps[name][0].mean()),
+                                                                 1e-6)
+            for name, d in same.items()}
+
+
 def measure(folder: Path, checkpoints: list[Path]) -> dict:
     """Every figure of the module docstring, as a JSON-ready dict."""
     nets_by_name, size = {}, None
@@ -145,6 +163,7 @@ def measure(folder: Path, checkpoints: list[Path]) -> dict:
     for a, b in stereo_pairs:
         left, right = (_read(p, size) for p in (a, b))
         disps, unmatched = _disparities(nets_by_name, left, right)
+        use = _right_use(nets_by_name, left, disps)
         tl, tr = _tensor(left), _tensor(right)
         flows = {name: disparity_flow(dl) for name, (dl, _) in disps.items()}
         flows["zero"] = torch.zeros_like(next(iter(flows.values())))
@@ -155,7 +174,7 @@ def measure(folder: Path, checkpoints: list[Path]) -> dict:
             if name in disps:
                 dl, dr = disps[name]
                 row.update(left_right_consistency(dl, dr), ramp_share=ramp_share(dl),
-                           mean_disp_px=float(dl.mean()))
+                           mean_disp_px=float(dl.mean()), right_use=use[name])
             rows[name] = row
         results["stereo"].append({"pair": f"{a.name} / {b.name}", "methods": rows,
                                   "sgbm_unmatched": unmatched})
@@ -185,11 +204,12 @@ def format_tables(results: dict) -> str:
         unmatched = np.mean([e["sgbm_unmatched"] for e in results["stereo"]])
         lines += [f"Stereo, {len(results['stereo'])} pairs (means; SGBM had no match on "
                   f"{unmatched:.1%} of the pixels, filled):", "",
-                  "| method | census | DSSIM | LR error (px) | LR > 1 px | ramp share | mean d (px) |",
-                  "|---|---|---|---|---|---|---|"]
+                  "| method | census | DSSIM | LR error (px) | LR > 1 px | ramp share | mean d (px) "
+                  "| right-image use |", "|---|---|---|---|---|---|---|---|"]
         for name, r in _mean_rows(results["stereo"]).items():
             extra = (f"{r['lr_error']:.2f} | {r['lr_outliers']:.3f} | {r['ramp_share']:.3f} | "
-                     f"{r['mean_disp_px']:.2f}" if "lr_error" in r else "– | – | – | 0")
+                     f"{r['mean_disp_px']:.2f} | {r['right_use']:.3f}" if "lr_error" in r
+                     else "– | – | – | 0 | –")
             lines.append(f"| {name} | {r['census']:.4f} | {r['dssim']:.4f} | {extra} |")
     return "\n".join(lines)
 

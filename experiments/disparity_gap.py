@@ -12,6 +12,9 @@ Two measurements on a rendered test set (kitti2015 layout, at the network's size
    the left image, once with the model's left disparity and once with the true one (the model's
    where there is no ground truth), masked by the non-occluded ground truth. If the truth
    scores lower, the loss is not what keeps the network from it: its optimisation is.
+3. **Does the network look at the right image?** ``disp.right_use``
+   (:func:`udf_lib.evaluate.diagnostics.disparity_diagnostics`): about 1 for a network that
+   matches, about 0 for one that predicts the layout from the left image alone.
 
     python experiments/disparity_gap.py --checkpoint data_samples/checkpoints/stage3.pt \\
         --data runs/world/test_kitti2015 [--every 5] [--json runs/results/disparity_gap.json]
@@ -27,8 +30,9 @@ import torch
 from udf_lib.checkpoints import check_checkpoint, load_checkpoint
 from udf_lib.data.datasets import Kitti2015Eval
 from udf_lib.evaluate import load_predictor
+from udf_lib.evaluate.diagnostics import disparity_diagnostics
 from udf_lib.evaluate.files import write_json
-from udf_lib.evaluate.predictors import make_predictor
+from udf_lib.evaluate.predictors import ModelPredictor, make_predictor
 from udf_lib.evaluate.reconstruction import disparity_flow
 from udf_lib.losses import photometric_loss, smoothness_loss
 from udf_lib.metrics import disparity_outliers
@@ -116,6 +120,10 @@ def main() -> None:
         out[f"loss.{name}.psi"], out[f"loss.{name}.smooth"] = float(psi), float(smooth)
         print(f"left stereo loss at scale 0 with the {name}'s disparity: Psi {psi:.4f}, "
               f"smoothness {smooth:.6f} (x {loss_config.stereo_smooth_weight:g} in l_st)")
+    disp_only = ModelPredictor(disp_net=model.disp_net, size=model.size, name="disparity")
+    out.update(disparity_diagnostics(disp_only, args.data, model.size))
+    print(f"the disparity's use of the right image (disp.right_use): {out['disp.right_use']:.3f} "
+          "(1: matches, 0: layout from the left image only)")
     if args.json:
         write_json(Path(args.json), out)
 

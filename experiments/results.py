@@ -51,6 +51,8 @@ KITTI_ROWS = {
     "stage3_fp32": ("Full (stage 3), float32 training checkpoint",
                     ["--checkpoint", EXPORTS["stage3"]]),
 }
+#: how the session-9 rows are labelled
+_S9 = "session 9"
 _LONGER = json.loads((ROOT / "experiments" / "pwc_longer.json").read_text())["stage1"]["steps"]
 #: ablation runs of experiments/ablations.sh -> their label in the tables
 ABLATIONS = {
@@ -58,19 +60,44 @@ ABLATIONS = {
     "ungated": "Ego-motion, the paper's ungated stage 2 (ablation, claim 4)",
     "moving": "Full + moving-region photometric term (lever, claim 6)",
     "ungated_full": "Full from the ungated stage 2, ungated (ablation, claims 1, 2, 4)",
+    # the session-9 recipe: PWC-Disp started at random (TrainConfig.disp_pyramid_init="random",
+    # the paper's start), which learnt the layout and ignored the right image; its runs, kept in
+    # runs/s9/ (full_cpu.sh and ablations.sh of commit 2f993b8), are the lever's rows
+    "s9_stereo_only": f"Stereo-only, PWC-Disp started at random ({_S9})",
+    "s9_stage2": f"Ego-motion, PWC-Disp started at random ({_S9})",
+    "s9_stage3": f"Full, PWC-Disp started at random ({_S9})",
+    "s9_ungated": f"Ego-motion, ungated stage 2, PWC-Disp started at random ({_S9})",
+    "s9_ungated_full": f"Full from the ungated stage 2, PWC-Disp started at random ({_S9})",
+    "s9_moving": f"Full + moving-region term, PWC-Disp started at random ({_S9})",
 }
-#: ablation -> the checkpoint ablations.sh evaluates
+#: ablation -> the checkpoint ablations.sh evaluates (the s9 rows: evaluated in session 10 from
+#: the runs of session 9, moved to runs/s9/)
 ABLATION_CHECKPOINT = {"pwc_longer": "runs/pwc_longer/stage1/best.pt",
                        "ungated": "runs/ungated/stage2/best.pt",
                        "moving": "runs/moving/stage3/best.pt",
-                       "ungated_full": "runs/ungated/stage3/best.pt"}
+                       "ungated_full": "runs/ungated/stage3/best.pt",
+                       "s9_stereo_only": "runs/s9/stereo_only/stage2/best.pt",
+                       "s9_stage2": "runs/s9/full/stage2/best.pt",
+                       "s9_stage3": "runs/s9/full/stage3/best.pt",
+                       "s9_ungated": "runs/s9/ungated/stage2/best.pt",
+                       "s9_ungated_full": "runs/s9/ungated/stage3/best.pt",
+                       "s9_moving": "runs/s9/moving/stage3/best.pt"}
 #: ablation runs whose odometry experiments/ablations.sh evaluates -> their label, and the labels
 #: of their MotionNet and aligned rows in Tables 3 and 4
-ODO_ABLATIONS = {"ungated": ("Ego-motion, ungated stage 2 (ablation, claim 4)",
-                             {"Ego-motion": "Ego-motion, ungated stage 2, MotionNet (ablation, "
-                                            "claim 4)",
-                              "Ego+align": "Ego-motion, ungated stage 2, aligned (ablation, "
-                                           "claim 4)"})}
+ODO_ABLATIONS = {
+    "ungated": ("Ego-motion, ungated stage 2 (ablation, claim 4)",
+                {"Ego-motion": "Ego-motion, ungated stage 2, MotionNet (ablation, claim 4)",
+                 "Ego+align": "Ego-motion, ungated stage 2, aligned (ablation, claim 4)"}),
+    "s9_stage2": (ABLATIONS["s9_stage2"],
+                  {"Ego-motion": f"Ego-motion, MotionNet, PWC-Disp started at random ({_S9})",
+                   "Ego+align": f"Ego+align, PWC-Disp started at random ({_S9})"}),
+    "s9_stage3": (ABLATIONS["s9_stage3"],
+                  {"Ego-motion": f"Full, MotionNet, PWC-Disp started at random ({_S9})",
+                   "Ego+align": f"Full, aligned, PWC-Disp started at random ({_S9})"}),
+    "s9_ungated": (ABLATIONS["s9_ungated"],
+                   {"Ego-motion": f"Ego-motion ungated, MotionNet, PWC-Disp at random ({_S9})",
+                    "Ego+align": f"Ego-motion ungated, aligned, PWC-Disp at random ({_S9})"}),
+}
 ODO_ROWS = {
     "stage2": ("Ego-motion (stage 2)", ["--checkpoint", f"{CKPT}/stage2.pt"]),
     "stage3": ("Full (stage 3)", ["--checkpoint", f"{CKPT}/stage3.pt"]),
@@ -84,6 +111,16 @@ def run(cmd: list[str]) -> str:
     subprocess.run(cmd, check=True, cwd=ROOT)
     print(f"  ({time.monotonic() - start:.0f} s)", flush=True)
     return text
+
+
+def _ablation_command(name: str, data: str) -> str:
+    """How an ablation row's numbers were made (RESULTS.md's command column)."""
+    if name.startswith("s9_"):
+        return (f"udf evaluate {data} --checkpoint {ABLATION_CHECKPOINT[name]} (runs of "
+                "experiments/full_cpu.sh and ablations.sh at commit 2f993b8, PWC-Disp started "
+                "at random)")
+    return (f"bash experiments/ablations.sh (udf evaluate {data} --checkpoint "
+            f"{ABLATION_CHECKPOINT[name]})")
 
 
 def shown(cmd: str) -> str:
@@ -127,9 +164,8 @@ def main() -> None:
         if not all(f.exists() for f in files.values()):
             continue
         for seq, f in files.items():
-            commands[f"{label}, sequence {seq}"] = (
-                f"bash experiments/ablations.sh (udf evaluate --layout odometry --data {ODO} "
-                f"--sequence {seq} --checkpoint {ABLATION_CHECKPOINT[name]})")
+            commands[f"{label}, sequence {seq}"] = _ablation_command(
+                name, f"--layout odometry --data {ODO} --sequence {seq}")
             for row, values in evaluate.rows_from_results(json.loads(f.read_text()),
                                                           label).items():
                 odo.setdefault(row, {})[seq] = values
@@ -141,8 +177,7 @@ def main() -> None:
         extra = ROOT / OUT / f"kitti_{name}.json"
         if extra.exists():
             split[name] = evaluate.rows_from_results(json.loads(extra.read_text()), "r")
-            commands[ABLATIONS[name]] = (f"bash experiments/ablations.sh (udf evaluate --data "
-                                         f"{TEST} --checkpoint {ABLATION_CHECKPOINT[name]})")
+            commands[ABLATIONS[name]] = _ablation_command(name, f"--data {TEST}")
 
     def pick(spec):
         return {label: split[run][{"": "r", "ego": "r (Ego-motion)",
@@ -157,19 +192,30 @@ def main() -> None:
                ("Full (optical flow, stage 3)", "stage3", ""),
                ("Full's rigid flow, Ego-motion", "stage3", "ego"),
                ("Full's rigid flow, Ego+align", "stage3", "align"),
+               (f"Ego+align (rigid flow), PWC-Disp started at random ({_S9})", "s9_stage2",
+                "align"),
+               (ABLATIONS["s9_stage3"], "s9_stage3", ""),
+               (f"Full's rigid flow, Ego+align, PWC-Disp started at random ({_S9})",
+                "s9_stage3", "align"),
                ("Ego-motion, ungated stage 2 (ablation, claim 4)", "ungated", "ego"),
                ("Ego+align, ungated stage 2 (ablation, claim 4)", "ungated", "align"),
                (ABLATIONS["ungated_full"], "ungated_full", ""),
                ("Full ungated: rigid flow, Ego+align (ablation)", "ungated_full", "align"),
-               (ABLATIONS["moving"], "moving", "")])
+               (ABLATIONS["moving"], "moving", ""),
+               (f"Ego+align, ungated stage 2, PWC-Disp started at random ({_S9})", "s9_ungated",
+                "align"),
+               (ABLATIONS["s9_moving"], "s9_moving", "")])
     t2 = pick([("Zero prediction", "zero", ""), ("OpenCV SGBM", "opencv", ""),
                ("Stereo-only", "stereo_only", ""), ("Ego-motion (stage 2)", "stage2", ""),
                ("Full (stage 3)", "stage3", ""),
                ("Full (stage 3), float32 weights", "stage3_fp32", ""),
                (ABLATIONS["ungated"], "ungated", ""), (ABLATIONS["ungated_full"], "ungated_full", ""),
-               (ABLATIONS["moving"], "moving", "")])
+               (ABLATIONS["moving"], "moving", ""),
+               *((ABLATIONS[n], n, "") for n in ("s9_stereo_only", "s9_stage2", "s9_stage3",
+                                                 "s9_ungated", "s9_ungated_full", "s9_moving"))])
     t5 = pick([("Ego+align (stage 2 + alignment)", "stage2", ""), ("Full (stage 3)", "stage3", ""),
-               (ABLATIONS["ungated_full"], "ungated_full", ""), (ABLATIONS["moving"], "moving", "")])
+               (ABLATIONS["ungated_full"], "ungated_full", ""), (ABLATIONS["moving"], "moving", ""),
+               (ABLATIONS["s9_stage3"], "s9_stage3", ""), (ABLATIONS["s9_moving"], "s9_moving", "")])
     odo_rows = {}
     for label, (name, row) in {"Ego-motion (stage 2, MotionNet)": ("stage2", "ego"),
                                "Ego+align (stage 2, aligned)": ("stage2", "align"),

@@ -12,8 +12,9 @@ import torch
 from udf_lib import budget, train
 from udf_lib.demo import DATA_SAMPLES
 from udf_lib.evaluate import GroundTruthPredictor, ZeroPredictor, evaluate_kitti2015
-from udf_lib.evaluate.diagnostics import (GRAD_THRESHOLD, epe_vs_zero, flow_diagnostics,
-                                          image_gradient)
+from udf_lib.evaluate.diagnostics import (GRAD_THRESHOLD, disparity_diagnostics, epe_vs_zero,
+                                          flow_diagnostics, image_gradient)
+from udf_lib.evaluate.predictors import make_predictor
 from udf_lib.train_config import Phase, StageConfig, TrainConfig
 
 RAW = DATA_SAMPLES / "raw"
@@ -159,3 +160,25 @@ def test_validation_logs_the_diagnostics(tmp_path, small_val):
     assert 0 <= float(row["flow.grad_fraction"]) <= 1
     line = train.diagnosis_line({k: float(v) for k, v in row.items()})
     assert "of zero flow's" in line and "px vs true" in line
+
+
+def test_right_image_use_tells_a_matcher_from_a_layout_predictor(small_val):
+    """The ground truth does not depend on the right image (a pure layout predictor: 0); OpenCV
+    SGBM matches, so with the left image as the right one it finds (almost) zero disparity (1)."""
+    truth = disparity_diagnostics(GroundTruthPredictor(), small_val, (128, 32))
+    assert truth["disp.right_use"] == 0.0
+    sgbm = disparity_diagnostics(make_predictor("sgbm"), small_val, (416, 128))
+    assert sgbm["disp.right_use"] > 0.8
+
+
+def test_stage2_validation_logs_the_right_image_use(tmp_path, small_val):
+    config = small_config(steps=2)
+    for stage in (1, 2):
+        train.run_stage(stage, config, RAW, small_val, tmp_path / "run", progress=False,
+                        log=lambda m: None)
+    import csv
+    with open(tmp_path / "run" / "stage2" / "val.csv", newline="") as f:
+        row = list(csv.DictReader(f))[-1]
+    assert 0 <= float(row["disp.right_use"]) < 10
+    line = train.diagnosis_line({k: float(v) for k, v in row.items()})
+    assert "use of the right image" in line

@@ -310,3 +310,57 @@ def test_motion_net_sees_an_input_off_the_multiple_at_its_fitted_size():
               for x in (img1, img2)]
     with torch.no_grad():
         torch.testing.assert_close(net(img1, img2), net(*fitted))
+
+
+def _horizontal_flow_net(seed: int = 0) -> PWCFlow:
+    """A random tutorial PWC-Flow whose vertical flow is identically zero and that ignores the
+    cost volume's dy != 0 rows: a horizontal flow network, the case where PWC-Disp started by
+    :func:`init_from_flow` must compute exactly the same flow."""
+    torch.manual_seed(seed)
+    net = PWCFlow("tutorial", prediction_gain=1.0)
+    r = net.config.search_radius
+    middle = list(range(r * (2 * r + 1), (r + 1) * (2 * r + 1)))
+    cv = (2 * r + 1) ** 2
+    off_rows = [c for c in range(cv) if c not in middle]
+    with torch.no_grad():
+        for dec in net.flow.decoders.values():
+            w = dec.c1[0].weight
+            w[:, off_rows] = 0
+            if w.shape[1] > cv:          # the up-sampled flow's vertical channel is the last
+                w[:, -1] = 0
+            dec.out.weight[1] = 0
+            dec.out.bias[1] = 0
+        ctx = [m for m in net.flow.context.modules() if isinstance(m, torch.nn.Conv2d)]
+        ctx[0].weight[:, 1] = 0
+        ctx[-1].weight[1] = 0
+        ctx[-1].bias[1] = 0
+    return net.eval()
+
+
+def test_disp_from_flow_computes_the_flows_horizontal_matching():
+    from udf_lib.models.pwc_disp import init_from_flow
+    flow = _horizontal_flow_net()
+    disp = PWCDisp("tutorial")
+    init_from_flow(disp, flow)
+    disp.eval()
+    torch.manual_seed(1)
+    left, right = torch.rand(2, 1, 3, 64, 128).unbind(0)
+    with torch.no_grad():
+        f_lr = flow(left, right)
+        f_rl = flow(right, left)
+        assert float(f_lr[0][:, 1].abs().max()) == 0.0
+        for c2f in (disp.left, disp.right):     # without the sign clamps: the same network
+            c2f.sign = None
+        d_lr, d_rl = disp.flows(left, right)
+    for a, b in zip(f_lr, d_lr):
+        torch.testing.assert_close(b, a, atol=1e-5, rtol=1e-4)
+    for a, b in zip(f_rl, d_rl):
+        torch.testing.assert_close(b, a, atol=1e-5, rtol=1e-4)
+    # and the flow is not trivially zero: the test compares networks that do something
+    assert float(f_lr[0][:, 0].abs().mean()) > 0.1
+
+
+def test_disp_from_flow_rejects_other_sizes():
+    from udf_lib.models.pwc_disp import init_from_flow
+    with pytest.raises(ValueError, match="differ in width"):
+        init_from_flow(PWCDisp("tutorial"), PWCFlow("tutorial", width=0.5))

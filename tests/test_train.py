@@ -264,6 +264,7 @@ def test_config_round_trip_and_presets():
     assert (paper.rigid_depth_gate, paper.align_selection, paper.disp_pyramid_init) == (
         "none", "paper", "random")
     assert TrainConfig.preset("tutorial").rigid_depth_gate == "pose_rivals_flow"
+    assert TrainConfig.preset("tutorial").disp_pyramid_init == "flow_net"
     assert TrainConfig.preset("tutorial").stage_minutes == (10.0, 10.0, 10.0)
     with pytest.raises(ValueError, match="unknown keys"):
         config_from_dict({**config_to_dict(paper), "nonsense": 1})
@@ -595,7 +596,7 @@ def test_stage1_from_an_init_continues_that_flow_network(tmp_path):
     assert 0 < moved_from_init <= 1.5e-3 < moved_from_fresh
 
 
-@pytest.mark.parametrize("init", ["random", "flow"])
+@pytest.mark.parametrize("init", ["random", "flow", "flow_net"])
 def test_stage2_disp_pyramid_starts_from_the_flow_pyramid_only_when_asked(tmp_path, init):
     config = tiny_config(steps=1, disp_pyramid_init=init)
     train.run_stage(1, config, RAW, None, tmp_path, progress=False, log=lambda m: None)
@@ -607,11 +608,18 @@ def test_stage2_disp_pyramid_starts_from_the_flow_pyramid_only_when_asked(tmp_pa
     flow_pyramid = {k[len("pyramid."):]: v for k, v in flow1.items() if k.startswith("pyramid.")}
     assert pyramid.keys() == flow_pyramid.keys() and pyramid
     gap = max(float((pyramid[k] - v).abs().max()) for k, v in flow_pyramid.items())
-    if init == "flow":   # one Adam step (lr 1e-3) from the copy, and the flow itself untouched
+    if init in ("flow", "flow_net"):   # one Adam step (lr 1e-3) from the copy; flow untouched
         assert 0 < gap <= 1.5e-3
     else:                # independent random initialisations
         assert gap > 0.05
     assert all(torch.equal(models["flow"][k], v) for k, v in flow1.items())
+    # "flow_net" also starts the decoders from the flow's: its coarsest decoder's first conv is
+    # the flow's on the cost volume's middle row, one Adam step away; otherwise unrelated
+    w = models["disp"]["left.decoders.5.c1.0.weight"]
+    r = 4                                      # the cost volume's search radius
+    middle = flow1["flow.decoders.5.c1.0.weight"][:, r * (2 * r + 1):(r + 1) * (2 * r + 1)]
+    step = float((w - middle).abs().max())
+    assert (step <= 1.5e-3) if init == "flow_net" else step > 0.05, step
 
 
 def test_disp_pyramid_init_rejects_unknown_values():

@@ -49,7 +49,7 @@ TRAIN_PRESETS = ("paper", "tutorial")
 #: The choices of :attr:`TrainConfig.rigid_depth_gate`.
 RIGID_DEPTH_GATES = ("none", "pose_beats_identity", "pose_rivals_flow")
 #: The choices of :attr:`TrainConfig.disp_pyramid_init`.
-DISP_PYRAMID_INITS = ("random", "flow")
+DISP_PYRAMID_INITS = ("random", "flow", "flow_net")
 #: The stages: 1 flow, 2 disparity + pose (flow frozen), 3 everything.
 STAGES = (1, 2, 3)
 #: Validation score of each stage (lower is better), chosen as the paper's tables rank methods:
@@ -217,8 +217,12 @@ class TrainConfig:
             a copy of the stage-1 PWC-Flow's pyramid (the two pyramids have the same layers;
             features trained to match frames are a start for matching a stereo pair). Only the
             pyramid is copied: the decoders see a 9-channel horizontal cost volume instead of
-            the flow's 2-D one, and stay random. Stage 2 trains the copy; the flow network
-            keeps its own.
+            the flow's 2-D one, and stay random; or ``"flow_net"``: the whole stage-1 PWC-Flow
+            restricted to horizontal matching (:func:`udf_lib.models.pwc_disp.init_from_flow`:
+            pyramid, decoders and context network, keeping the cost volume's ``dy = 0`` row and
+            the horizontal flow channel), so that PWC-Disp matches from its first step. Started
+            at random, PWC-Disp learns the scene's layout from the left image and ignores the
+            right one. Stage 2 trains the copy; the flow network keeps its own.
         split: the training frames of the data folder (:func:`udf_lib.data.datasets.training_pairs`):
             ``"all"`` drives of a raw-layout folder; ``"paper"`` (the paper preset): without
             the raw drives that hold a KITTI 2015 training frame; ``"odometry"``: sequences
@@ -360,6 +364,12 @@ class TrainConfig:
             # gate against the flow": at 480 steps D1-all 20.4 % gated against 27.7 % ungated;
             # planned to 10 minutes, best D1-all 20.3 % at the full size against 21.9 % with a
             # 208 x 64 phase first (0.28 against 0.52 after ~140 steps).
+            # PWC-Disp starts as the stage-1 PWC-Flow restricted to horizontal matching
+            # (disp_pyramid_init="flow_net"): started at random, it learnt the layout from the
+            # left image and ignored the right one (its output moved by 0.04 px on average when
+            # the right image was replaced by the left); started as a matcher, Stereo-only reached
+            # validation D1-all 11.3 % at step 150 against 30.0 % (benchmarks/README.md,
+            # "PWC-Disp ignores the right image").
             stage2 = _single(1500, 416, 128, 4, lr=2e-4, warmup_steps=50, val_every=300,
                              checkpoint_every=100, cooldown_steps=500)
             # Stage 3 warms up over its first 30 %: its fresh Adam at 1e-4, after stage 2 cooled
@@ -372,7 +382,7 @@ class TrainConfig:
                        stage2=stage2, stage3=stage3, loss=LossConfig.original(),
                        flow_both_directions=True, bf16=False, bf16_stages=(1,),
                        channels_last=True, time_swap_stages=(1,), stage_minutes=(10.0, 10.0, 10.0),
-                       rigid_depth_gate="pose_rivals_flow")
+                       rigid_depth_gate="pose_rivals_flow", disp_pyramid_init="flow_net")
         raise ValueError(f"unknown training preset {name!r}; expected one of {TRAIN_PRESETS}")
 
 

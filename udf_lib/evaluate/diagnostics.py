@@ -18,6 +18,16 @@ time"), computed on a scene-flow folder with ground truth (the validation set of
 
 All three are per-image means over the folder. :func:`flow_diagnostics` needs only a
 :class:`~udf_lib.evaluate.predictors.Predictor` with a flow output.
+
+And one for the disparity (:func:`disparity_diagnostics`):
+
+* ``disp.right_use``: does the stereo network look at the right image? The per-image mean of
+  ``|d(L, R) - d(L, L)|`` divided by the mean of ``d(L, R)`` (left disparities at the input
+  size). With the left image in place of the right one every true disparity is 0: a network
+  that matches predicts about 0 there and scores about 1; one that predicts the scene's layout
+  from the left image alone (a ramp from the road to the horizon) predicts the same map with or
+  without the right image and scores about 0. Its D1-all can still look fair, since the layout
+  explains most of a road scene; the objects that stand up from the road are what it misses.
 """
 from __future__ import annotations
 
@@ -33,7 +43,8 @@ from .predictors import PathLike, Predictor, Size
 from .resize import flow_to_original
 from .scoring import _batches, kitti_dataset
 
-__all__ = ["GRAD_THRESHOLD", "image_gradient", "flow_diagnostics", "epe_vs_zero"]
+__all__ = ["GRAD_THRESHOLD", "image_gradient", "flow_diagnostics", "disparity_diagnostics",
+           "epe_vs_zero"]
 
 #: One grey level (of 255) per pixel: a one-pixel change of the flow changes the reconstruction
 #: by at least this much where the image gradient reaches it.
@@ -95,6 +106,22 @@ def flow_diagnostics(predictor: Predictor, root: PathLike, size: Size | None,
     return {"flow.mag_pred": float(np.mean(pred_mag)) if pred_mag else float("nan"),
             "flow.mag_true": float(np.mean(true_mag)) if true_mag else float("nan"),
             "flow.grad_fraction": float(np.mean(grad)) if grad else float("nan")}
+
+
+def disparity_diagnostics(predictor: Predictor, root: PathLike, size: Size | None,
+                          layout: str = "kitti2015", row: str = "") -> dict[str, float]:
+    """``{"disp.right_use"}`` of the module docstring for ``predictor``'s disparity (row
+    ``row``, ``(B, 1, h, w)`` at the input size) on the folder ``root`` in ``layout``."""
+    dataset = kitti_dataset(root, layout, size)
+    use = []
+    for batch in _batches(dataset, 1, type(dataset).collate, False, layout):
+        disp = predictor.predict(batch)[row].disp
+        if disp is None:
+            raise ValueError(f"{predictor.name}: row {row!r} has no disparity to diagnose")
+        same = predictor.predict({**batch, "R1": batch["L1"]})[row].disp
+        d, d_same = disp.float().cpu(), same.float().cpu()
+        use.append(float((d - d_same).abs().mean()) / max(float(d.abs().mean()), 1e-6))
+    return {"disp.right_use": float(np.mean(use)) if use else float("nan")}
 
 
 def epe_vs_zero(metrics: Mapping[str, float], zero: Mapping[str, float]) -> float:

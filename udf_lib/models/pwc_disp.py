@@ -95,3 +95,61 @@ class PWCDisp(nn.Module):
     def forward(self, left: Tensor, right: Tensor) -> list[Tensor]:
         flow_lr, flow_rl = self.flows(left, right)
         return [torch.cat([-lr[:, :1], rl[:, :1]], 1) for lr, rl in zip(flow_lr, flow_rl)]
+
+
+def _copy_decoder(dst: nn.Module, src: nn.Module, cv_rows: slice, feat: int, first: bool) -> None:
+    """One decoder of a 2-D flow ``src`` into a 1-D disparity ``dst``: conv ``c1`` keeps the
+    cost-volume channels ``cv_rows`` (offsets ``dy = 0``), the features and the horizontal
+    channel of the up-sampled flow; the prediction keeps its horizontal output."""
+    dst_state = {k: v.clone() for k, v in src.state_dict().items()}
+    w = src.c1[0].weight if isinstance(src.c1, nn.Sequential) else src.c1.weight
+    cv = cv_rows.stop - cv_rows.start
+    n_cv = w.shape[1] - (0 if first else feat + 2)
+    keep = list(range(cv_rows.start, cv_rows.stop))
+    if not first:
+        keep += list(range(n_cv, n_cv + feat + 1))      # features, then flow_x (not flow_y)
+    key = next(k for k in dst_state if k.startswith("c1") and k.endswith("weight"))
+    dst_state[key] = w[:, keep].clone()
+    dst_state["out.weight"] = src.out.weight[:1].clone()
+    dst_state["out.bias"] = src.out.bias[:1].clone()
+    if dst_state[key].shape[1] != cv + (0 if first else feat + 1):
+        raise ValueError("decoder layouts differ")
+    dst.load_state_dict(dst_state)
+
+
+def init_from_flow(disp_net: "PWCDisp", flow_net: nn.Module) -> None:
+    """Start ``disp_net`` as the stereo restriction of a trained PWC-Flow ``flow_net`` of the
+    same preset (udf's ``TrainConfig.disp_init = "flow_net"``, not in the paper or the original
+    code): the feature pyramid is copied; every decoder and the context network of both
+    directions are copied too, keeping only the weights that PWC-Disp's inputs and outputs
+    have: the cost volume's middle row (the ``dy = 0`` offsets of the flow's ``(2r+1)^2``), the
+    features, and the horizontal flow channel. The result is a horizontal flow network that
+    already matches: left -> right flow clamped ``<= 0`` and right -> left ``>= 0`` as PWC-Disp
+    clamps them. A network trained from scratch by the stereo loss alone learns the scene's
+    layout from the left image and ignores the right one (benchmarks/README.md, "PWC-Disp
+    ignores the right image"); one started as a matcher stays one.
+
+    Raises ``ValueError`` if the two networks' sizes differ."""
+    fc, dc = flow_net.config, disp_net.config
+    same = ("pyramid_channels", "num_levels", "finest_level", "decoder_channels",
+            "context_channels", "context_dilations", "width", "search_radius")
+    diff = [n for n in same if getattr(fc, n) != getattr(dc, n)]
+    if diff:
+        raise ValueError(f"init_from_flow: PWC-Flow and PWC-Disp differ in {', '.join(diff)}")
+    r = dc.search_radius
+    rows = slice(r * (2 * r + 1), (r + 1) * (2 * r + 1))
+    disp_net.pyramid.load_state_dict(flow_net.pyramid.state_dict())
+    feats = dc.channels(dc.pyramid_channels)
+    src = flow_net.flow
+    for c2f in (disp_net.left, disp_net.right):
+        for name, dec in c2f.decoders.items():
+            level = int(name)
+            _copy_decoder(dec, src.decoders[name], rows, feats[level - 1],
+                          first=level == dc.num_levels)
+        ctx = {k: v.clone() for k, v in src.context.state_dict().items()}
+        first_w = next(k for k in ctx if k.endswith("weight"))
+        ctx[first_w] = torch.cat([ctx[first_w][:, :1], ctx[first_w][:, 2:]], 1)
+        last_w = [k for k in ctx if k.endswith("weight")][-1]
+        last_b = last_w[:-len("weight")] + "bias"
+        ctx[last_w], ctx[last_b] = ctx[last_w][:1], ctx[last_b][:1]
+        c2f.context.load_state_dict(ctx)

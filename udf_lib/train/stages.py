@@ -18,6 +18,7 @@ from ..checkpoints import (CheckpointError, Networks, build_networks, load_check
                            networks_from_checkpoint, save_checkpoint)
 from ..data.datasets import Kitti2015Eval, RawPairs, training_pairs
 from ..fileio import atomic_write_bytes
+from ..models.pwc_disp import init_from_flow
 from ..folders import remove_stale_temps
 from ..train_config import STAGES, VAL_METRICS, StageConfig, TrainConfig, config_to_dict
 from .distributed import Distributed, _barrier, _broadcast_flag, init_distributed
@@ -107,6 +108,8 @@ def _stage_state(stage: int, config: TrainConfig, out: Path, init: PathLike | No
                                       f"{config.name!r} ({str(e).splitlines()[0]})") from None
         if stage == 2 and config.disp_pyramid_init == "flow":
             nets.disp.pyramid.load_state_dict(nets.flow.pyramid.state_dict())
+        elif stage == 2 and config.disp_pyramid_init == "flow_net":
+            init_from_flow(nets.disp, nets.flow)
         return nets, None, config, names
     return nets, None, config, ()
 

@@ -14,12 +14,12 @@ import torch
 
 from ..checkpoints import Networks
 from ..evaluate import ModelPredictor, ZeroPredictor, evaluate_kitti2015
-from ..evaluate.diagnostics import epe_vs_zero, flow_diagnostics
+from ..evaluate.diagnostics import disparity_diagnostics, epe_vs_zero, flow_diagnostics
 from ..fileio import atomic_write_bytes
 from ..train_config import VAL_METRICS, TrainConfig
 from ..viz import disparity_to_color, flow_to_color, mask_overlay, to_numpy_image
 
-__all__ = ["validation_score", "DIAGNOSED_STAGES", "zero_flow_metrics", "validate",
+__all__ = ["validation_score", "DIAGNOSED_STAGES", "DISP_DIAGNOSED_STAGES", "zero_flow_metrics", "validate",
            "diagnosis_line", "validation_picture"]
 
 PathLike = Union[str, os.PathLike]
@@ -44,6 +44,8 @@ def _predictor(nets: Networks, stage: int, config: TrainConfig,
 
 #: Stages whose validation adds the learning diagnostics (the stages that train the flow).
 DIAGNOSED_STAGES = (1, 3)
+#: Stages whose validation adds ``disp.right_use`` (the stages that train the disparity).
+DISP_DIAGNOSED_STAGES = (2, 3)
 
 
 def zero_flow_metrics(val_root: PathLike, config: TrainConfig) -> dict[str, float]:
@@ -69,6 +71,10 @@ def validate(nets: Networks, stage: int, config: TrainConfig, val_root: PathLike
         metrics.update(flow_diagnostics(predictor, val_root, config.size))
         if zero is not None:
             metrics["flow.epe_noc_vs_zero"] = epe_vs_zero(metrics, zero)
+    if stage in DISP_DIAGNOSED_STAGES and nets.disp is not None:
+        disp_only = ModelPredictor(disp_net=nets.disp, size=config.size, device=device,
+                                   name=f"stage {stage} disparity")
+        metrics.update(disparity_diagnostics(disp_only, val_root, config.size))
     nets.train()
     metrics["score"] = validation_score(stage, metrics)
     return metrics
@@ -85,6 +91,9 @@ def diagnosis_line(metrics: Mapping[str, float]) -> str:
     if "flow.grad_fraction" in metrics:
         parts.append(f"photometric gradient on {100 * metrics['flow.grad_fraction']:.0f}% of "
                      f"pixels")
+    if "disp.right_use" in metrics:
+        parts.append(f"disparity's use of the right image {metrics['disp.right_use']:.2f} "
+                     f"(1: matches, 0: layout only)")
     return "; ".join(parts)
 
 
