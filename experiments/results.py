@@ -215,7 +215,8 @@ def main() -> None:
                                                  "s9_ungated", "s9_ungated_full", "s9_moving"))])
     t5 = pick([("Ego+align (stage 2 + alignment)", "stage2", ""), ("Full (stage 3)", "stage3", ""),
                (ABLATIONS["ungated_full"], "ungated_full", ""), (ABLATIONS["moving"], "moving", ""),
-               (ABLATIONS["s9_stage3"], "s9_stage3", ""), (ABLATIONS["s9_moving"], "s9_moving", "")])
+               (ABLATIONS["s9_stage3"], "s9_stage3", ""),
+               (ABLATIONS["s9_moving"], "s9_moving", "")])
     odo_rows = {}
     for label, (name, row) in {"Ego-motion (stage 2, MotionNet)": ("stage2", "ego"),
                                "Ego+align (stage 2, aligned)": ("stage2", "align"),

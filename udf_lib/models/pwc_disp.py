@@ -98,32 +98,31 @@ class PWCDisp(nn.Module):
 
 
 def _copy_decoder(dst: nn.Module, src: nn.Module, cv_rows: slice, feat: int, first: bool) -> None:
-    """One decoder of a 2-D flow ``src`` into a 1-D disparity ``dst``: conv ``c1`` keeps the
-    cost-volume channels ``cv_rows`` (offsets ``dy = 0``), the features and the horizontal
-    channel of the up-sampled flow; the prediction keeps its horizontal output."""
-    dst_state = {k: v.clone() for k, v in src.state_dict().items()}
-    w = src.c1[0].weight if isinstance(src.c1, nn.Sequential) else src.c1.weight
-    cv = cv_rows.stop - cv_rows.start
+    """One :class:`~.pwc.Decoder` of a 2-D flow (``src``) into one of a 1-D disparity (``dst``).
+
+    ``c1``'s input is ``[cost volume, f1 (feat channels), up-sampled flow]`` (the coarsest level:
+    the cost volume only); its weights on the cost-volume channels ``cv_rows`` (``dy = 0``), on
+    the features and on the flow's horizontal channel are kept. The prediction keeps its
+    horizontal output; every other layer is copied as it is."""
+    state = {k: v.clone() for k, v in src.state_dict().items()}
+    w = state["c1.0.weight"]                       # (out, in, 3, 3)
     n_cv = w.shape[1] - (0 if first else feat + 2)
     keep = list(range(cv_rows.start, cv_rows.stop))
     if not first:
-        keep += list(range(n_cv, n_cv + feat + 1))      # features, then flow_x (not flow_y)
-    key = next(k for k in dst_state if k.startswith("c1") and k.endswith("weight"))
-    dst_state[key] = w[:, keep].clone()
-    dst_state["out.weight"] = src.out.weight[:1].clone()
-    dst_state["out.bias"] = src.out.bias[:1].clone()
-    if dst_state[key].shape[1] != cv + (0 if first else feat + 1):
-        raise ValueError("decoder layouts differ")
-    dst.load_state_dict(dst_state)
+        keep += list(range(n_cv, n_cv + feat + 1))     # the features, then flow_x (not flow_y)
+    state["c1.0.weight"] = w[:, keep]
+    state["out.weight"], state["out.bias"] = state["out.weight"][:1], state["out.bias"][:1]
+    dst.load_state_dict(state)
 
 
 def init_from_flow(disp_net: "PWCDisp", flow_net: nn.Module) -> None:
     """Start ``disp_net`` as the stereo restriction of a trained PWC-Flow ``flow_net`` of the
-    same preset (udf's ``TrainConfig.disp_init = "flow_net"``, not in the paper or the original
-    code): the feature pyramid is copied; every decoder and the context network of both
-    directions are copied too, keeping only the weights that PWC-Disp's inputs and outputs
+    same preset (udf's ``TrainConfig.disp_pyramid_init = "flow_net"``; not in the paper or the
+    original code): the feature pyramid is copied; every decoder and the context network of
+    both directions are copied too, keeping only the weights that PWC-Disp's inputs and outputs
     have: the cost volume's middle row (the ``dy = 0`` offsets of the flow's ``(2r+1)^2``), the
-    features, and the horizontal flow channel. The result is a horizontal flow network that
+    features, and the horizontal flow channel (the context network's input is ``[flow,
+    hidden]``: its ``flow_y`` weights are dropped). The result is a horizontal flow network that
     already matches: left -> right flow clamped ``<= 0`` and right -> left ``>= 0`` as PWC-Disp
     clamps them. A network trained from scratch by the stereo loss alone learns the scene's
     layout from the left image and ignores the right one (benchmarks/README.md, "PWC-Disp

@@ -19,8 +19,8 @@ from ..fileio import atomic_write_bytes
 from ..train_config import VAL_METRICS, TrainConfig
 from ..viz import disparity_to_color, flow_to_color, mask_overlay, to_numpy_image
 
-__all__ = ["validation_score", "DIAGNOSED_STAGES", "DISP_DIAGNOSED_STAGES", "zero_flow_metrics", "validate",
-           "diagnosis_line", "validation_picture"]
+__all__ = ["validation_score", "DIAGNOSED_STAGES", "DISP_DIAGNOSED_STAGES", "zero_flow_metrics",
+           "validate", "diagnosis_line", "validation_picture"]
 
 PathLike = Union[str, os.PathLike]
 
