@@ -30,14 +30,16 @@ The pieces, in the order one evaluation runs through them:
 
 One module per step, each importing only from the ones above it: :mod:`.predictors` (1),
 :mod:`.resize` (2), :mod:`.scoring` (3), :mod:`.diagnostics` (whether a training run learns:
-:func:`flow_diagnostics`), :mod:`.reconstruction` (what can be measured on frames without ground
-truth: :func:`reconstruction_error`, :func:`left_right_consistency`, :func:`ramp_share`),
+:func:`flow_diagnostics`, :func:`disparity_diagnostics`), :mod:`.reconstruction` (what can be
+measured on frames without ground truth: :func:`reconstruction_error`,
+:func:`left_right_consistency`, :func:`ramp_share`),
 :mod:`.files` (4), :mod:`.tables` (5). Every public name is
 importable from ``udf_lib.evaluate``.
 """
 from __future__ import annotations
 
-from .diagnostics import GRAD_THRESHOLD, epe_vs_zero, flow_diagnostics, image_gradient
+from .diagnostics import (GRAD_THRESHOLD, disparity_diagnostics, epe_vs_zero, flow_diagnostics,
+                          image_gradient)
 from .files import (
     FilePredictor,
     evaluate_odometry_file,
@@ -98,6 +100,7 @@ __all__ = [
     "GRAD_THRESHOLD",
     "epe_vs_zero",
     "flow_diagnostics",
+    "disparity_diagnostics",
     "image_gradient",
     "disparity_flow",
     "inside_all",
