@@ -46,7 +46,7 @@ from udf_lib.baselines import (opencv_disparity, opencv_flow,  # noqa: E402
                                opencv_right_disparity, search_range)
 from udf_lib.checkpoints import load_checkpoint, networks_from_checkpoint  # noqa: E402
 from udf_lib.data.datasets.common import resize_image  # noqa: E402
-from udf_lib.evaluate import (disparity_flow, fill_invalid_disparity,  # noqa: E402
+from udf_lib.evaluate import (disparity_flow, fill_invalid_disparity, right_image_use,  # noqa: E402
                               inside_all, left_right_consistency, ramp_share,
                               reconstruction_error)
 from udf_lib.machine import cpu_description  # noqa: E402
@@ -133,9 +133,7 @@ def _right_use(nets_by_name: dict, left: np.ndarray, disps: dict) -> dict[str, f
     with torch.no_grad():
         for name, nets in nets_by_name.items():
             same[name] = nets.disp(tl, tl)[0][:, :1].float()
-    return {name: float((disps[name][0] - d).abs().mean()) / max(float(disps[name][0].mean()),
-                                                                 1e-6)
-            for name, d in same.items()}
+    return {name: right_image_use(disps[name][0], d) for name, d in same.items()}
 
 
 def measure(folder: Path, checkpoints: list[Path]) -> dict:

@@ -39,7 +39,7 @@ importable from ``udf_lib.evaluate``.
 from __future__ import annotations
 
 from .diagnostics import (GRAD_THRESHOLD, disparity_diagnostics, epe_vs_zero, flow_diagnostics,
-                          image_gradient)
+                          image_gradient, right_image_use)
 from .files import (
     FilePredictor,
     evaluate_odometry_file,
@@ -101,6 +101,7 @@ __all__ = [
     "epe_vs_zero",
     "flow_diagnostics",
     "disparity_diagnostics",
+    "right_image_use",
     "image_gradient",
     "disparity_flow",
     "inside_all",

@@ -43,8 +43,8 @@ from .predictors import PathLike, Predictor, Size
 from .resize import flow_to_original
 from .scoring import _batches, kitti_dataset
 
-__all__ = ["GRAD_THRESHOLD", "image_gradient", "flow_diagnostics", "disparity_diagnostics",
-           "epe_vs_zero"]
+__all__ = ["GRAD_THRESHOLD", "image_gradient", "flow_diagnostics", "right_image_use",
+           "disparity_diagnostics", "epe_vs_zero"]
 
 #: One grey level (of 255) per pixel: a one-pixel change of the flow changes the reconstruction
 #: by at least this much where the image gradient reaches it.
@@ -108,10 +108,19 @@ def flow_diagnostics(predictor: Predictor, root: PathLike, size: Size | None,
             "flow.grad_fraction": float(np.mean(grad)) if grad else float("nan")}
 
 
+def right_image_use(disp: Tensor, disp_same: Tensor) -> float:
+    """``mean |d(L, R) - d(L, L)| / mean d(L, R)`` for one pair: ``disp`` the left disparity of
+    the stereo pair, ``disp_same`` that of the left image given as the right one (any equal
+    shapes, pixels >= 0). About 1 for a matcher, about 0 for a layout painter."""
+    d, d_same = disp.float().cpu(), disp_same.float().cpu()
+    return float((d - d_same).abs().mean()) / max(float(d.abs().mean()), 1e-6)
+
+
 def disparity_diagnostics(predictor: Predictor, root: PathLike, size: Size | None,
                           layout: str = "kitti2015", row: str = "") -> dict[str, float]:
     """``{"disp.right_use"}`` of the module docstring for ``predictor``'s disparity (row
-    ``row``, ``(B, 1, h, w)`` at the input size) on the folder ``root`` in ``layout``."""
+    ``row``, ``(B, 1, h, w)`` at the input size) on the folder ``root`` in ``layout``: the
+    per-image mean of :func:`right_image_use`."""
     dataset = kitti_dataset(root, layout, size)
     use = []
     for batch in _batches(dataset, 1, type(dataset).collate, False, layout):
@@ -119,8 +128,7 @@ def disparity_diagnostics(predictor: Predictor, root: PathLike, size: Size | Non
         if disp is None:
             raise ValueError(f"{predictor.name}: row {row!r} has no disparity to diagnose")
         same = predictor.predict({**batch, "R1": batch["L1"]})[row].disp
-        d, d_same = disp.float().cpu(), same.float().cpu()
-        use.append(float((d - d_same).abs().mean()) / max(float(d.abs().mean()), 1e-6))
+        use.append(right_image_use(disp, same))
     return {"disp.right_use": float(np.mean(use)) if use else float("nan")}
 
 
