@@ -14,6 +14,9 @@
 # 5. claim 6: stage 3 from the recipe's stage-2 checkpoint with the moving region's own
 #    photometric term (experiments/moving.json, LossConfig.lambda_move = 1);
 # 6. stage 3 from that ungated stage 2, ungated too (the paper's stages 2 and 3);
+# 7. claims 2, 4 and 5: the rigid alignment choosing its region 3 times (align_iterations = 3),
+#    on the recipe's stage-2 checkpoint (evaluation only) and in a stage 3 trained with it
+#    (experiments/align_iter.json), with experiments/depth_bias.py's signed errors;
 # and, for Table 2, experiments/disparity_gap.py on the Full checkpoint.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -71,3 +74,27 @@ done
     --resume --no-progress
 [ -e runs/results/kitti_pwc_longer.json ] || "$UDF" evaluate --data "$TEST" \
     --checkpoint runs/pwc_longer/stage1/best.pt --no-progress --json runs/results/kitti_pwc_longer.json
+# 7. claims 2, 4 and 5: the region chosen 3 times, on the stage-2 checkpoint and in stage 3
+[ -e runs/results/kitti_stage2_iter.json ] || "$UDF" evaluate --data "$TEST" \
+    --checkpoint runs/full/stage2/best.pt --align-iterations 3 --no-progress \
+    --json runs/results/kitti_stage2_iter.json
+"$UDF" train --stage 3 --config experiments/align_iter.json --data runs/world/raw \
+    --val data_samples/kitti2015 --init runs/full/stage2/best.pt --out runs/align_iter \
+    --resume --no-progress
+[ -e runs/results/kitti_align_iter.json ] || "$UDF" evaluate --data "$TEST" \
+    --checkpoint runs/align_iter/stage3/best.pt --no-progress --json runs/results/kitti_align_iter.json
+for seq in 09 10; do
+    [ -e runs/results/odometry_${seq}_stage2_iter.json ] || "$UDF" evaluate --layout odometry \
+        --data runs/world/test_odometry --sequence $seq --checkpoint runs/full/stage2/best.pt \
+        --align-iterations 3 --no-progress --json runs/results/odometry_${seq}_stage2_iter.json
+    [ -e runs/results/odometry_${seq}_align_iter.json ] || "$UDF" evaluate --layout odometry \
+        --data runs/world/test_odometry --sequence $seq --checkpoint runs/align_iter/stage3/best.pt \
+        --no-progress --json runs/results/odometry_${seq}_align_iter.json
+done
+[ -e runs/results/region_r_align_iter.json ] || "$PY" experiments/region_r.py \
+    --checkpoint runs/align_iter/stage3/best.pt --data "$TEST" \
+    --json runs/results/region_r_align_iter.json | tee runs/results/region_r_align_iter.md
+[ -e runs/results/depth_bias.json ] || "$PY" experiments/depth_bias.py \
+    --checkpoint runs/stereo_only/stage2/best.pt --checkpoint runs/full/stage2/best.pt \
+    --checkpoint runs/full/stage3/best.pt --checkpoint runs/align_iter/stage3/best.pt \
+    --data "$TEST" --json runs/results/depth_bias.json | tee runs/results/depth_bias.md

@@ -15,6 +15,11 @@
 * ``moving.json`` (lever for claim 6): stage 3 from the recipe's stage-2 checkpoint with the
   moving region's own photometric term (``LossConfig.lambda_move = 1``): does more weight on the
   moving objects' flow give a better motion mask?
+* ``align_iter.json`` (lever for claims 2, 4 and 5): stage 3 from the recipe's stage-2 checkpoint
+  with the rigid alignment choosing its region three times (``align_iterations = 3``, ICP-like):
+  the first region, ranked with the MotionNet pose, inherits the stage-1 flow's shortfall on near
+  pixels (measured: the aligned rigid flow 10 % short at 5-10 m) and the stage-3 rigid terms then
+  push the depth too far.
 
 Run from the repository root: ``python experiments/make_configs.py`` (the shell recipe does).
 """
@@ -30,7 +35,7 @@ HERE = Path(__file__).resolve().parent
 
 
 def configs() -> dict[str, TrainConfig]:
-    """The five configs by file stem."""
+    """The six configs by file stem."""
     base = replace(TrainConfig.preset("tutorial"), stage_minutes=None, bf16_stages=())
     full = replace(base.scaled_schedule((1.5, 1.0, 1.0)), name="full_cpu")
     stereo = replace(full.scaled_schedule((1.0, 0.5, 1.0)), name="stereo_only",
@@ -38,8 +43,9 @@ def configs() -> dict[str, TrainConfig]:
     longer = replace(full, name="pwc_longer", stage1=full.stage3)
     ungated = replace(full, name="ungated", rigid_depth_gate="none")
     moving = replace(full, name="moving", loss=replace(full.loss, lambda_move=1.0))
+    align_iter = replace(full, name="align_iter", align_iterations=3)
     return {"full_cpu": full, "stereo_only": stereo, "pwc_longer": longer, "ungated": ungated,
-            "moving": moving}
+            "moving": moving, "align_iter": align_iter}
 
 
 def main() -> None:

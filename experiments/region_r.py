@@ -36,10 +36,14 @@ def main() -> None:
     p.add_argument("--selection", choices=SELECTIONS, default=None,
                    help="the region rule (default: the checkpoint's align_selection); "
                         "'relative' ranks by distance over depth (the claim-5 lever)")
+    p.add_argument("--iterations", type=int, default=None,
+                   help="how many times the alignment chooses R (default: the checkpoint's "
+                        "align_iterations; 1 is the paper)")
     args = p.parse_args()
     torch.set_grad_enabled(False)
     model = load_predictor(args.checkpoint, align=True)
     selection = args.selection or model.selection
+    iterations = args.iterations or model.iterations
     data = Kitti2015Eval(args.data, model.size)
     counts = {"predicted flow": np.zeros(2), "ground-truth flow": np.zeros(2)}
     moving_share = []
@@ -60,11 +64,13 @@ def main() -> None:
             visible = occlusion_mask(model.flow_net(b["L2"], b["L1"])[0])
             if name == "ground-truth flow":   # only pixels with a flow ground truth
                 visible = visible * valid_gt.float()
-            _, region = refine_pose(d1, d2, T, K, F12, visible, selection=selection)
+            _, region = refine_pose(d1, d2, T, K, F12, visible, selection=selection,
+                                    iterations=iterations)
             counts[name] += (float((region.bool() & moving).sum()), float(moving.sum()))
     out = {name: c[0] / max(c[1], 1) for name, c in counts.items()}
     out["moving share of the image"] = float(np.mean(moving_share))
-    print(f"# {args.checkpoint} on {args.data} ({len(data)} pairs), region rule {selection!r}")
+    print(f"# {args.checkpoint} on {args.data} ({len(data)} pairs), region rule {selection!r}, "
+          f"{iterations} iteration(s)")
     print(f"moving pixels: {100 * out['moving share of the image']:.1f}% of the image "
           f"(R is 25% of the valid pixels: a random R would hold ~25% of them)")
     for name in counts:

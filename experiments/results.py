@@ -60,6 +60,8 @@ ABLATIONS = {
     "ungated": "Ego-motion, the paper's ungated stage 2 (ablation, claim 4)",
     "moving": "Full + moving-region photometric term (lever, claim 6)",
     "ungated_full": "Full from the ungated stage 2, ungated (ablation, claims 1, 2, 4)",
+    "stage2_iter": "Ego+align, region chosen 3 times (lever, claims 2 and 5)",
+    "align_iter": "Full, stage 3 with the region chosen 3 times (lever, claims 2, 4, 5)",
     # the session-9 recipe: PWC-Disp started at random (TrainConfig.disp_pyramid_init="random",
     # the paper's start), which learnt the layout and ignored the right image; its runs, kept in
     # runs/s9/ (full_cpu.sh and ablations.sh of commit 2f993b8), are the lever's rows
@@ -76,18 +78,27 @@ ABLATION_CHECKPOINT = {"pwc_longer": "runs/pwc_longer/stage1/best.pt",
                        "ungated": "runs/ungated/stage2/best.pt",
                        "moving": "runs/moving/stage3/best.pt",
                        "ungated_full": "runs/ungated/stage3/best.pt",
+                       "stage2_iter": "runs/full/stage2/best.pt",
+                       "align_iter": "runs/align_iter/stage3/best.pt",
                        "s9_stereo_only": "runs/s9/stereo_only/stage2/best.pt",
                        "s9_stage2": "runs/s9/full/stage2/best.pt",
                        "s9_stage3": "runs/s9/full/stage3/best.pt",
                        "s9_ungated": "runs/s9/ungated/stage2/best.pt",
                        "s9_ungated_full": "runs/s9/ungated/stage3/best.pt",
                        "s9_moving": "runs/s9/moving/stage3/best.pt"}
+#: ablation -> the extra udf evaluate arguments of its row
+ABLATION_ARGS = {"stage2_iter": "--align-iterations 3"}
 #: ablation runs whose odometry experiments/ablations.sh evaluates -> their label, and the labels
 #: of their MotionNet and aligned rows in Tables 3 and 4
 ODO_ABLATIONS = {
     "ungated": ("Ego-motion, ungated stage 2 (ablation, claim 4)",
                 {"Ego-motion": "Ego-motion, ungated stage 2, MotionNet (ablation, claim 4)",
                  "Ego+align": "Ego-motion, ungated stage 2, aligned (ablation, claim 4)"}),
+    "stage2_iter": (ABLATIONS["stage2_iter"],
+                    {"Ego+align": "Ego+align, region chosen 3 times (lever, claims 2 and 5)"}),
+    "align_iter": (ABLATIONS["align_iter"],
+                   {"Ego-motion": "Full, region chosen 3 times in stage 3, MotionNet (lever)",
+                    "Ego+align": "Full, region chosen 3 times in stage 3, aligned (lever)"}),
     "s9_stage2": (ABLATIONS["s9_stage2"],
                   {"Ego-motion": f"Ego-motion, MotionNet, PWC-Disp started at random ({_S9})",
                    "Ego+align": f"Ego+align, PWC-Disp started at random ({_S9})"}),
@@ -119,8 +130,9 @@ def _ablation_command(name: str, data: str) -> str:
         return (f"udf evaluate {data} --checkpoint {ABLATION_CHECKPOINT[name]} (runs of "
                 "experiments/full_cpu.sh and ablations.sh at commit 2f993b8, PWC-Disp started "
                 "at random)")
+    extra = f" {ABLATION_ARGS[name]}" if name in ABLATION_ARGS else ""
     return (f"bash experiments/ablations.sh (udf evaluate {data} --checkpoint "
-            f"{ABLATION_CHECKPOINT[name]})")
+            f"{ABLATION_CHECKPOINT[name]}{extra})")
 
 
 def shown(cmd: str) -> str:
@@ -202,6 +214,10 @@ def main() -> None:
                (ABLATIONS["ungated_full"], "ungated_full", ""),
                ("Full ungated: rigid flow, Ego+align (ablation)", "ungated_full", "align"),
                (ABLATIONS["moving"], "moving", ""),
+               (ABLATIONS["stage2_iter"], "stage2_iter", "align"),
+               (ABLATIONS["align_iter"], "align_iter", ""),
+               ("Full, region chosen 3 times in stage 3: rigid flow, Ego+align (lever)",
+                "align_iter", "align"),
                (f"Ego+align, ungated stage 2, PWC-Disp started at random ({_S9})", "s9_ungated",
                 "align"),
                (ABLATIONS["s9_moving"], "s9_moving", "")])
@@ -210,11 +226,13 @@ def main() -> None:
                ("Full (stage 3)", "stage3", ""),
                ("Full (stage 3), float32 weights", "stage3_fp32", ""),
                (ABLATIONS["ungated"], "ungated", ""), (ABLATIONS["ungated_full"], "ungated_full", ""),
-               (ABLATIONS["moving"], "moving", ""),
+               (ABLATIONS["moving"], "moving", ""), (ABLATIONS["align_iter"], "align_iter", ""),
                *((ABLATIONS[n], n, "") for n in ("s9_stereo_only", "s9_stage2", "s9_stage3",
                                                  "s9_ungated", "s9_ungated_full", "s9_moving"))])
     t5 = pick([("Ego+align (stage 2 + alignment)", "stage2", ""), ("Full (stage 3)", "stage3", ""),
                (ABLATIONS["ungated_full"], "ungated_full", ""), (ABLATIONS["moving"], "moving", ""),
+               (ABLATIONS["stage2_iter"], "stage2_iter", ""),
+               (ABLATIONS["align_iter"], "align_iter", ""),
                (ABLATIONS["s9_stage3"], "s9_stage3", ""),
                (ABLATIONS["s9_moving"], "s9_moving", "")])
     odo_rows = {}
@@ -241,6 +259,12 @@ def main() -> None:
     parts += ["", "## Region R", ""]
     for label, res in results.items():
         v = res.get("rigid_align.region.moving_fraction")
+        if v is not None:
+            parts.append(f"- {label}: {100 * v:.2f}% of the moving pixels fall into R")
+    for name, label in ABLATIONS.items():
+        extra = ROOT / OUT / f"kitti_{name}.json"
+        v = json.loads(extra.read_text()).get("rigid_align.region.moving_fraction") \
+            if extra.exists() else None
         if v is not None:
             parts.append(f"- {label}: {100 * v:.2f}% of the moving pixels fall into R")
     parts += ["", "## Commands", ""] + [f"- {k}: `{v}`" for k, v in commands.items()]

@@ -231,6 +231,51 @@ def test_no_gradient_flows():
     assert not T_ref.requires_grad and not region.requires_grad
 
 
+def test_iterations_recover_the_pose_after_a_wrong_first_region():
+    """MotionNet's pose off by 1.7 degrees of yaw and 10 cm: far static points move by up to a
+    metre, so the paper's single region (ranked with that pose) takes in near cars moving 0.5 m
+    and the solution is off by 5 cm. Ranked again with the refined pose (ICP-like), the region
+    holds static points only and the transform is exact."""
+    b, h, w = 1, 30, 40
+    q = _cloud(b, h, w, torch.float64, seed=5)
+    T_true = pose_vec_to_mat(torch.tensor([[0.0, 0.0, -1.0, 0.0, 0.01, 0.0]], dtype=torch.float64))
+    T0 = pose_vec_to_mat(torch.tensor([[0.0, 0.0, -0.9, 0.0, 0.04, 0.0]], dtype=torch.float64))
+    q_hat, q_tilde = _moved(q, T0), _moved(q, T_true)
+    moving = (torch.rand(b, 1, h, w, generator=torch.Generator().manual_seed(6)) < 0.15) \
+        & (q[:, 2:3] < 15)
+    car = pose_vec_to_mat(torch.tensor([[0.0, 0.0, 0.5, 0.0, 0.0, 0.0]], dtype=torch.float64))
+    q_tilde = torch.where(moving, _moved(q_tilde, car), q_tilde)
+    ones = torch.ones(b, 1, h, w, dtype=torch.float64)
+    want = T_true @ invert_pose(T0)
+    once, region1 = rigid_align(q_hat, q_tilde, ones)
+    t_once, _ = _pose_error(once, want)
+    assert (region1.bool() & moving).sum() >= 10 and (t_once > 0.02).all(), t_once
+    for k in (2, 3):
+        dT, region = rigid_align(q_hat, q_tilde, ones, iterations=k)
+        t_err, r_err = _pose_error(dT, want)
+        assert (t_err < 1e-9).all() and (r_err < 1e-6).all(), (k, t_err, r_err)
+        assert not (region.bool() & moving).any()
+        assert region.sum().item() == math.ceil(0.25 * h * w)
+
+
+def test_refine_pose_iterations_compose_single_steps():
+    """``iterations=2`` is the paper's module applied twice, the second time to its own output."""
+    b, h, w = 2, 12, 16
+    g = torch.Generator().manual_seed(8)
+    K = torch.tensor([[[20.0, 0, 8], [0, 20.0, 6], [0, 0, 1]]]).expand(b, 3, 3)
+    d1 = 5 + 20 * torch.rand(b, 1, h, w, generator=g)
+    d2 = 5 + 20 * torch.rand(b, 1, h, w, generator=g)
+    flow = torch.randn(b, 2, h, w, generator=g)
+    vis = torch.ones(b, 1, h, w)
+    T = pose_vec_to_mat(torch.tensor([[0.1, 0.0, -1.0, 0.01, 0.02, 0.0]] * b))
+    once, _ = refine_pose(d1, d2, T, K, flow, vis)
+    twice_by_hand, region_by_hand = refine_pose(d1, d2, once, K, flow, vis)
+    twice, region = refine_pose(d1, d2, T, K, flow, vis, iterations=2)
+    assert torch.allclose(twice, twice_by_hand, atol=1e-4)
+    assert not torch.allclose(twice, once, atol=1e-4)
+    assert torch.equal(region, region_by_hand)
+
+
 def test_bad_input_raises():
     q = torch.zeros(1, 3, 4, 4)
     with pytest.raises(ValueError, match="q_hat"):
@@ -241,6 +286,9 @@ def test_bad_input_raises():
         rigid_align(q, q, torch.ones(1, 1, 4, 4), fraction=0.0)
     with pytest.raises(ValueError, match="selection"):
         rigid_align(q, q, torch.ones(1, 1, 4, 4), selection="icp")
+    for bad in (0, 1.5, True):
+        with pytest.raises(ValueError, match="iterations"):
+            rigid_align(q, q, torch.ones(1, 1, 4, 4), iterations=bad)
     d, K = torch.ones(1, 1, 4, 4), torch.eye(3).unsqueeze(0)
     with pytest.raises(ValueError, match="visible"):
         refine_pose(d, d, torch.eye(4).unsqueeze(0), K, torch.zeros(1, 2, 4, 4),

@@ -239,3 +239,15 @@ def test_a_whole_file_the_reader_fails_on_is_not_called_truncated(tmp_path, monk
     with pytest.raises(ck.CheckpointError, match=r"s.pt: cannot be read \(Permission denied\); "
                                                  "check its permissions"):
         ck.load_checkpoint(good)
+
+
+def test_load_predictor_takes_the_alignment_iterations():
+    """``udf evaluate --align-iterations K`` reaches the rigid alignment; MotionNet's row stays."""
+    once = load_predictor(SHIPPED / "stage3.pt")
+    thrice = load_predictor(SHIPPED / "stage3.pt", iterations=3)
+    assert (once.iterations, thrice.iterations) == (1, 3)     # the shipped config: the paper's
+    data = Kitti2015Eval(SHIPPED.parent / "kitti2015", once.size)
+    batch = Kitti2015Eval.collate([data[0]])
+    a, b = once.predict(batch), thrice.predict(batch)
+    assert torch.equal(a["rigid_ego"].T12, b["rigid_ego"].T12)
+    assert not torch.allclose(a["rigid_align"].T12, b["rigid_align"].T12, atol=1e-5)

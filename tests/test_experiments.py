@@ -45,6 +45,8 @@ def test_levers_change_one_thing():
                                         loss=replace(full.loss, lambda_move=1.0))
     assert CONFIGS["stereo_only"].loss.lambda_rig == 0 and full.loss.lambda_rig > 0
     assert CONFIGS["pwc_longer"].stage1 == full.stage3
+    assert full.align_iterations == 1
+    assert CONFIGS["align_iter"] == replace(full, name="align_iter", align_iterations=3)
 
 
 def _claims_module():
@@ -135,6 +137,44 @@ def test_disparity_gap_loss_prefers_the_true_disparity_of_a_shifted_pair():
                               LossConfig.original()) for d in (0.0, 2.0, 3.0, 4.0, 6.0)}
     assert terms[3.0][0] < 0.1 * min(terms[d][0] for d in (0.0, 2.0, 4.0, 6.0))
     assert all(smooth < 1e-9 for _, smooth in terms.values())
+
+
+def _experiment(name):
+    spec = importlib.util.spec_from_file_location(name, ROOT / "experiments" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_depth_bias_measures_signed_length_along_the_truth():
+    import numpy as np
+
+    bias = _experiment("depth_bias")
+    truth = np.array([[3.0, 4.0], [0.0, -10.0]])
+    assert np.allclose(bias._along(0.9 * truth, truth), -0.1)
+    assert np.allclose(bias._along(1.2 * truth, truth), 0.2)
+    sideways = truth + np.array([[4.0, -3.0], [5.0, 0.0]])   # perpendicular: no change
+    assert np.allclose(bias._along(sideways, truth), 0.0)
+
+
+def test_depth_bias_on_the_shipped_models(tmp_path):
+    """Two pairs: the script's bins hold pixels, Stereo-only has no rigid row, and the stage-2
+    depth's error is the one the tables report (signed, so at most the Abs Rel in size)."""
+    import shutil
+
+    bias = _experiment("depth_bias")
+    samples = ROOT / "data_samples" / "kitti2015"
+    for folder in samples.iterdir():
+        (tmp_path / folder.name).mkdir()
+        for f in folder.glob("00000[01]*"):
+            shutil.copy(f, tmp_path / folder.name / f.name)
+    ckpt = ROOT / "data_samples" / "checkpoints"
+    stereo = bias.signed_biases(str(ckpt / "stereo_only.pt"), str(tmp_path))
+    posed = bias.signed_biases(str(ckpt / "stage2.pt"), str(tmp_path), iterations=2)
+    assert stereo["rigid_flow"] == [None] * (len(bias.EDGES) - 1) and stereo["pairs"] == 2
+    assert posed["iterations"] == 2 and all(v is not None for v in posed["rigid_flow"])
+    assert sum(posed["pixels"]) > 1000
+    assert all(abs(v) < 0.5 for v in posed["depth"] + posed["flow"])
 
 
 def test_log_summary_reads_step_times_and_the_gate(tmp_path):

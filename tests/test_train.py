@@ -261,8 +261,11 @@ def test_config_round_trip_and_presets():
     assert paper.loss == LossConfig() and not paper.flow_both_directions
     assert paper.stage_minutes is None                  # the paper counts steps, not minutes
     # the levers of the claims are options; the paper preset keeps the paper's behaviour
-    assert (paper.rigid_depth_gate, paper.align_selection, paper.disp_pyramid_init) == (
-        "none", "paper", "random")
+    assert (paper.rigid_depth_gate, paper.align_selection, paper.disp_pyramid_init,
+            paper.align_iterations) == ("none", "paper", "random", 1)
+    for bad in (0, 2.0, True):
+        with pytest.raises(ValueError, match="align_iterations"):
+            replace(paper, align_iterations=bad)
     assert TrainConfig.preset("tutorial").rigid_depth_gate == "pose_rivals_flow"
     assert TrainConfig.preset("tutorial").disp_pyramid_init == "flow_net"
     assert TrainConfig.preset("tutorial").stage_minutes == (10.0, 10.0, 10.0)

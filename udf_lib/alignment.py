@@ -131,7 +131,7 @@ def _kabsch(x: Tensor, y: Tensor, w: Tensor, proper_rotation: bool) -> Tensor:
 def rigid_align(q_hat: Tensor, q_tilde: Tensor, valid: Tensor, fraction: float = ALIGN_FRACTION,
                 proper_rotation: bool = True, *,
                 visible_threshold: float = ALIGN_VISIBLE_THRESHOLD,
-                selection: Selection = "paper") -> tuple[Tensor, Tensor]:
+                selection: Selection = "paper", iterations: int = 1) -> tuple[Tensor, Tensor]:
     """Refinement pose ``dT = argmin_dT sum_R ||dT Q^1 - Q~1||^2``, paper Eq. 3, per image.
 
     The region ``R`` is the ``fraction`` of the valid pixels with the smallest ``||Q^1 - Q~1||``
@@ -150,11 +150,18 @@ def rigid_align(q_hat: Tensor, q_tilde: Tensor, valid: Tensor, fraction: float =
         selection: ``"paper"``, ``"original"`` (percentile over all pixels, occluded ones
             pushed up by a factor of 10000) or ``"relative"`` (the paper's rule on
             ``||Q^1 - Q~1|| / Z^1``, the depth of ``Q^1``).
+        iterations: how many times ``R`` and ``dT`` are chosen. 1 is the paper: ``R`` ranked
+            with the MotionNet pose. With ``k > 1`` (not in the paper or the code; the lever for
+            claims 2, 4 and 5 of issue "Results on the KITTI-like world") ``R`` is chosen again
+            on the points moved by the transform found so far, ``Q^1 <- dT Q^1``, and the
+            result is the product ``dT_k ... dT_1``, as in ICP: a wrong MotionNet rotation moves
+            far static points by metres and pushes them out of ``R``, a refined pose lets them
+            back in.
 
     Returns:
         ``delta_T``: ``(B, 4, 4)`` in the dtype of ``q_hat``, mapping ``Q^1`` onto ``Q~1``; the
         identity for an image whose region has fewer than 3 points or only collinear points.
-        ``region``: ``(B, 1, H, W)`` float, 1 on ``R``.
+        ``region``: ``(B, 1, H, W)`` float, 1 on ``R`` (the last iteration's).
     """
     _check_points(q_hat, "q_hat")
     _check_points(q_tilde, "q_tilde")
@@ -167,17 +174,22 @@ def rigid_align(q_hat: Tensor, q_tilde: Tensor, valid: Tensor, fraction: float =
         raise ValueError(f"fraction must be in (0, 1], got {fraction}")
     if selection not in SELECTIONS:
         raise ValueError(f"selection must be one of {SELECTIONS}, got {selection!r}")
+    if isinstance(iterations, bool) or not isinstance(iterations, int) or iterations < 1:
+        raise ValueError(f"iterations must be an integer >= 1, got {iterations!r}")
     x = q_hat.detach().reshape(b, 3, -1).to(torch.float64)
     y = q_tilde.detach().reshape(b, 3, -1).to(torch.float64)
     finite = torch.isfinite(x).all(dim=1) & torch.isfinite(y).all(dim=1)
     x = torch.where(finite.unsqueeze(1), x, torch.zeros_like(x))
     y = torch.where(finite.unsqueeze(1), y, torch.zeros_like(y))
     is_valid = (valid.detach().reshape(b, -1) >= visible_threshold) & finite
-    dist = (x - y).norm(dim=1)
-    if selection == "relative":
-        dist = dist / x[:, 2].abs().clamp(min=1e-6)
-    region = _select_region(dist, is_valid, fraction, selection) & finite
-    delta_T = _kabsch(x, y, region.to(torch.float64), proper_rotation)
+    delta_T = torch.eye(4, dtype=torch.float64, device=x.device).expand(b, 4, 4)
+    for _ in range(iterations):
+        moved = delta_T[:, :3, :3] @ x + delta_T[:, :3, 3:]
+        dist = (moved - y).norm(dim=1)
+        if selection == "relative":
+            dist = dist / moved[:, 2].abs().clamp(min=1e-6)
+        region = _select_region(dist, is_valid, fraction, selection) & finite
+        delta_T = _kabsch(moved, y, region.to(torch.float64), proper_rotation) @ delta_T
     return delta_T.to(q_hat.dtype), region.reshape(b, 1, h, w).to(q_hat.dtype)
 
 
@@ -185,7 +197,7 @@ def rigid_align(q_hat: Tensor, q_tilde: Tensor, valid: Tensor, fraction: float =
 def refine_pose(depth1: Tensor, depth2: Tensor, T12: Tensor, K: Tensor, flow12: Tensor,
                 visible: Tensor, fraction: float = ALIGN_FRACTION, proper_rotation: bool = True,
                 *, visible_threshold: float = ALIGN_VISIBLE_THRESHOLD,
-                selection: Selection = "paper") -> tuple[Tensor, Tensor]:
+                selection: Selection = "paper", iterations: int = 1) -> tuple[Tensor, Tensor]:
     """The rigid alignment module: ``T'12 = dT T12``, paper Eq. 1-4.
 
     ``Q1 = D1 K^-1 P`` (Eq. 1), ``Q^1 = T12 Q1``, ``Q~1 = warp(Q2, F12)`` (Eq. 2, border
@@ -201,6 +213,8 @@ def refine_pose(depth1: Tensor, depth2: Tensor, T12: Tensor, K: Tensor, flow12: 
         flow12: ``(B, 2, H, W)`` optical flow frame 1 -> 2, pixels.
         visible: ``(B, 1, H, W)`` visibility ``O1`` of frame-1 pixels in frame 2 (soft or binary).
         fraction, proper_rotation, visible_threshold, selection: as in :func:`rigid_align`.
+        iterations: how many times ``R`` and ``dT`` are chosen (:func:`rigid_align`; 1 is the
+            paper).
 
     Returns:
         ``T12_refined``: ``(B, 4, 4)`` without gradient; ``region``: ``(B, 1, H, W)`` float ``R``.
@@ -215,5 +229,5 @@ def refine_pose(depth1: Tensor, depth2: Tensor, T12: Tensor, K: Tensor, flow12: 
     q_tilde, in_bounds = backward_warp(backproject(depth2.detach(), K), flow12.detach())
     delta_T, region = rigid_align(q_hat, q_tilde, visible.detach() * in_bounds, fraction,
                                   proper_rotation, visible_threshold=visible_threshold,
-                                  selection=selection)
+                                  selection=selection, iterations=iterations)
     return delta_T @ T12, region

@@ -196,6 +196,9 @@ class TrainConfig:
         align_selection: the rigid alignment's region rule in stage 3 and in evaluation
             (:data:`udf_lib.alignment.SELECTIONS`: ``"paper"``, ``"original"``, or
             ``"relative"``, ranked by the distance relative to the point's depth).
+        align_iterations: how many times the rigid alignment chooses its region and transform
+            (:func:`udf_lib.alignment.refine_pose`): 1 is the paper; ``k > 1`` chooses ``R``
+            again with the pose refined so far (the claims-2 and 5 lever).
         max_nonfinite: stop after this many consecutive non-finite losses (each is skipped).
         stage_minutes: the class-time budget of each stage (1, 2, 3), or None (the paper:
             steps only). ``udf train`` and :func:`udf_lib.train.run_all` plan each stage to its
@@ -248,6 +251,7 @@ class TrainConfig:
     photometric_augment: bool = False
     time_swap_stages: tuple[int, ...] = (1, 2, 3)
     align_selection: str = "paper"
+    align_iterations: int = 1
     max_nonfinite: int = 20
     split: str = "all"
     stage_minutes: tuple[float, float, float] | None = None
@@ -286,6 +290,10 @@ class TrainConfig:
         if self.split not in TRAIN_SPLITS:
             raise ValueError(f"TrainConfig.split must be one of {TRAIN_SPLITS}, got "
                              f"{self.split!r}")
+        if (isinstance(self.align_iterations, bool) or not isinstance(self.align_iterations, int)
+                or self.align_iterations < 1):
+            raise ValueError(f"TrainConfig.align_iterations must be an integer >= 1, got "
+                             f"{self.align_iterations!r}")
         if self.align_selection not in SELECTIONS:
             raise ValueError(f"TrainConfig.align_selection must be one of {SELECTIONS}, got "
                              f"{self.align_selection!r}")

@@ -104,7 +104,8 @@ def _predictor_from_args(args: argparse.Namespace, rigid: bool = True):
     from .. import evaluate
 
     if args.checkpoint is not None:
-        return evaluate.load_predictor(args.checkpoint, align=not args.no_align, rigid=rigid)
+        return evaluate.load_predictor(args.checkpoint, align=not args.no_align, rigid=rigid,
+                                       iterations=getattr(args, "align_iterations", None))
     return evaluate.make_predictor(args.method or "opencv")
 
 
@@ -123,6 +124,9 @@ def _add_method_args(p: argparse.ArgumentParser, data_required: bool = True) -> 
                                                       "--method)")
     p.add_argument("--no-align", action="store_true",
                    help="with --checkpoint: skip the rigid alignment (no Ego+align row)")
+    p.add_argument("--align-iterations", type=_int_range(1, 100), default=None, metavar="K",
+                   help="with --checkpoint: how many times the rigid alignment chooses its "
+                        "region (default: the checkpoint's align_iterations; 1 is the paper)")
     p.add_argument("--size", type=_parse_size, default=None,
                    help="network input WxH (default: the method's, 832x256 for checkpoints, "
                         "the original resolution for the others)")

@@ -129,6 +129,8 @@ class ModelPredictor(Predictor):
         align: run the rigid alignment (needs all three networks).
         delta: motion-mask threshold in pixels (paper 3; the original code's default 4).
         selection: the alignment's region rule (:data:`~udf_lib.alignment.SELECTIONS`).
+        iterations: how many times the alignment chooses its region and transform (1: the
+            paper; see :func:`~udf_lib.alignment.refine_pose`).
         size: input size ``(W, H)`` (paper: 832 x 256).
         device: where the networks run (default: their parameters' device).
         name: the label in tables.
@@ -144,7 +146,7 @@ class ModelPredictor(Predictor):
                  pose_net: nn.Module | None = None, align: bool = False,
                  delta: float = PAPER_DELTA, selection: Selection = "paper",
                  size: Size | None = PAPER_SIZE, device: torch.device | str | None = None,
-                 name: str = "udf", rigid: bool = True) -> None:
+                 name: str = "udf", rigid: bool = True, iterations: int = 1) -> None:
         if flow_net is None and disp_net is None and pose_net is None:
             raise ValueError("ModelPredictor needs at least one of flow_net, disp_net, pose_net")
         if align and (flow_net is None or disp_net is None or pose_net is None or not rigid):
@@ -154,6 +156,7 @@ class ModelPredictor(Predictor):
         self.flow_net, self.disp_net, self.pose_net = (_as_eval(flow_net), _as_eval(disp_net),
                                                        _as_eval(pose_net))
         self.align, self.delta, self.selection = align, float(delta), selection
+        self.iterations = iterations
         self.size, self.name, self.rigid = size, name, rigid
         if device is None:
             params = [p for n in (flow_net, disp_net, pose_net) if n is not None
@@ -206,7 +209,8 @@ class ModelPredictor(Predictor):
             depth2 = disparity_to_depth(self._left_disparity(L2, batch["R2"].to(self.device)),
                                         fx, baseline)
             T_ref, region = refine_pose(depth1, depth2, T_ego, K, main.flow, visible,
-                                        selection=self.selection)
+                                        selection=self.selection,
+                                        iterations=self.iterations)
             flow_rig = rigid_flow(depth1, T_ref, K)
             rows["rigid_align"] = Prediction(flow=flow_rig, T12=T_ref, region=region)
             main.T12 = T_ref
@@ -365,8 +369,8 @@ class ZeroPredictor(Predictor):
 
 
 def load_predictor(checkpoint: PathLike, align: bool = True,
-                   device: torch.device | str | None = None, rigid: bool = True
-                   ) -> ModelPredictor:
+                   device: torch.device | str | None = None, rigid: bool = True,
+                   iterations: int | None = None) -> ModelPredictor:
     """A :class:`ModelPredictor` from a training checkpoint (a run folder or a file).
 
     The networks are built from the checkpoint's config and loaded with
@@ -394,7 +398,9 @@ def load_predictor(checkpoint: PathLike, align: bool = True,
                               name=name)
     return ModelPredictor(nets.flow, nets.disp, nets.pose, align=align and rigid,
                           delta=config.loss.delta, selection=config.align_selection,
-                          size=config.size, name=name, rigid=rigid)
+                          size=config.size, name=name, rigid=rigid,
+                          iterations=config.align_iterations if iterations is None
+                          else iterations)
 
 
 def make_predictor(method: str) -> Predictor:
