@@ -17,6 +17,7 @@
 # 7. claims 2, 4 and 5: the rigid alignment choosing its region 3 times (align_iterations = 3),
 #    on the recipe's stage-2 checkpoint (evaluation only) and in a stage 3 trained with it
 #    (experiments/align_iter.json), with experiments/depth_bias.py's signed errors;
+# 8. claim 2: the aligned stage-2 pose against MotionNet's, parts swapped (experiments/ate_decomposition.py);
 # and, for Table 2, experiments/disparity_gap.py on the Full checkpoint.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -98,3 +99,15 @@ done
     --checkpoint runs/stereo_only/stage2/best.pt --checkpoint runs/full/stage2/best.pt \
     --checkpoint runs/full/stage3/best.pt --checkpoint runs/align_iter/stage3/best.pt \
     --data "$TEST" --json runs/results/depth_bias.json | tee runs/results/depth_bias.md
+# 8. claim 2: which part of the aligned stage-2 pose raises the 5-frame ATE (parts swapped)
+for seq in 09 10; do
+    [ -e runs/results/ate_decomposition_stage2_$seq.json ] || {
+        "$UDF" predict --layout odometry --data runs/world/test_odometry --sequence $seq \
+            --checkpoint runs/full/stage2/best.pt --no-progress --out runs/odo_pred/stage2_$seq
+        "$PY" experiments/ate_decomposition.py --data runs/world/test_odometry --sequence $seq \
+            --ego runs/odo_pred/stage2_$seq/rigid_ego/$seq.txt \
+            --align runs/odo_pred/stage2_$seq/rigid_align/$seq.txt \
+            --json runs/results/ate_decomposition_stage2_$seq.json \
+            | tee runs/results/ate_decomposition_stage2_$seq.md
+    }
+done

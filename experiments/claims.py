@@ -65,12 +65,17 @@ def check(folder: Path = RESULTS) -> list[dict[str, Any]]:
     # the paper's ungated stage 2 (experiments/ablations.sh), where it has run: claims 1 and 2
     # are checked for it too
     ungated = _load(folder, "kitti_ungated")
-    models = ("stage2", "stage3") + (("ungated",) if ungated is not None else ())
-    if ungated is not None:
-        k["ungated"] = ungated
-    odo = {(s, n): _load(folder, f"odometry_{s}_{n}") for s in ("09", "10") for n in models}
     names = {"stage2": "stage-2 model", "stage3": "Full model",
-             "ungated": "the paper's ungated stage-2 model, ablation"}
+             "ungated": "the paper's ungated stage-2 model, ablation",
+             "stage2_iter": "stage-2 model, region chosen 3 times (lever)",
+             "align_iter": "Full model trained with the region chosen 3 times (lever)"}
+    models: tuple[str, ...] = ("stage2", "stage3")
+    for extra in ("ungated", "stage2_iter", "align_iter"):   # where ablations.sh has run them
+        data = _load(folder, f"kitti_{extra}")
+        if data is not None:
+            k[extra] = data
+            models += (extra,)
+    odo = {(s, n): _load(folder, f"odometry_{s}_{n}") for s in ("09", "10") for n in models}
     out: list[dict[str, Any]] = []
 
     def claim(number: int, text: str, rows: dict[str, str], criterion: str,
@@ -134,6 +139,14 @@ def check(folder: Path = RESULTS) -> list[dict[str, Any]]:
              for key in ("disp.d1_all", "depth.abs_rel")]
     claim(4, "depth improves from Stereo-only to Ego-motion to Full", rows,
           "D1-all and Abs Rel fall at each step", tests)
+    if "align_iter" in k:   # the lever: stage 3 trained with the region chosen 3 times
+        lever = steps[:2] + [("Full, region chosen 3 times (lever)", k["align_iter"])]
+        rows = {f"{n} D1-all / Abs Rel": f"{100 * r['disp.d1_all']:.1f} % / "
+                                         f"{r['depth.abs_rel']:.3f}" for n, r in lever}
+        claim(4, "depth improves from Stereo-only to Ego-motion to Full (lever in stage 3)",
+              rows, "D1-all and Abs Rel fall at each step",
+              [b[1][key] < a[1][key] for a, b in zip(lever, lever[1:])
+               for key in ("disp.d1_all", "depth.abs_rel")])
     region = _load(folder, "region_r_stage3")
     relative = _load(folder, "region_r_stage3_relative")
     if region is None:   # udf evaluate's own figure (experiments/region_r.py adds the true flow)
@@ -152,6 +165,11 @@ def check(folder: Path = RESULTS) -> list[dict[str, Any]]:
             rows["moving pixels in R, ranked by distance / depth (lever)"] = (
                 f"{100 * relative['predicted flow']:.2f} % (true flow: "
                 f"{100 * relative['ground-truth flow']:.2f} %)")
+        lever = _load(folder, "region_r_align_iter")
+        if lever is not None:
+            rows["moving pixels in R, stage 3 trained and evaluated with the region chosen 3 "
+                 "times (lever)"] = (f"{100 * lever['predicted flow']:.2f} % (true flow: "
+                                     f"{100 * lever['ground-truth flow']:.2f} %)")
         claim(5, "few moving pixels fall into region R (paper: 1.4 %)", rows,
               f"at most {100 * 2 * PAPER_REGION_R:.1f} % with the paper's rule", tests)
     trivial = k["zero"]["mask.mean_iou"]

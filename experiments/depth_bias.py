@@ -5,7 +5,7 @@ true depth (bins :data:`EDGES`, metres) on the static pixels (``obj_map == 0``):
 
 1. **depth**: the mean signed relative error ``(Z - Z*) / Z*`` of the left depth
    ``Z = B fx / d`` (capped to [1e-3, 80] m as the evaluation caps it), on the pixels with a
-   true depth; positive: too far. A scale error of a few percent on near pixels costs Abs Rel
+   true depth; positive: too far; and its unsigned mean, the bin's Abs Rel (pooled pixels). A scale error of a few percent on near pixels costs Abs Rel
    and no D1 (at 5-20 m a 4 % error is 1-2 px, under D1's 3 px);
 2. **optical flow**: the mean of ``(F . F* / |F*| - |F*|) / |F*|``, the predicted flow's signed
    length along the true flow relative to the true length, on pixels with a true flow longer
@@ -52,13 +52,14 @@ def _along(flow: np.ndarray, truth: np.ndarray) -> np.ndarray:
 def signed_biases(checkpoint: str, data: str, iterations: int | None = None
                   ) -> dict[str, list[float]]:
     """Per bin of :data:`EDGES`: ``depth``, ``flow`` and ``rigid_flow`` signed relative errors
-    (means over the static pixels of all pairs, pooled) and ``pixels`` (per pair)."""
+    and ``abs_rel`` (means over the static pixels of all pairs, pooled) and ``pixels`` (per
+    pair)."""
     config = networks_from_checkpoint(load_checkpoint(find_checkpoint(checkpoint)))[1]
     posed = config.loss.lambda_rig > 0   # Stereo-only (lambda_rig = 0) has no trained MotionNet
     model = load_predictor(checkpoint, align=posed, iterations=iterations)
     pairs = Kitti2015Eval(data, model.size)
     n_bins = len(EDGES) - 1
-    sums = {k: np.zeros(n_bins) for k in ("depth", "flow", "rigid_flow")}
+    sums = {k: np.zeros(n_bins) for k in ("depth", "abs_rel", "flow", "rigid_flow")}
     counts = {k: np.zeros(n_bins) for k in ("depth", "flow")}
     for item in pairs:
         batch = Kitti2015Eval.collate([item])
@@ -81,6 +82,7 @@ def signed_biases(checkpoint: str, data: str, iterations: int | None = None
             in_bin = (truth >= lo) & (truth < hi)
             sel = has_depth & in_bin
             sums["depth"][i] += ((depth[sel] - truth[sel]) / truth[sel]).sum()
+            sums["abs_rel"][i] += (np.abs(depth[sel] - truth[sel]) / truth[sel]).sum()
             counts["depth"][i] += sel.sum()
             sel = has_flow & in_bin
             for k, f in flows.items():
@@ -89,7 +91,7 @@ def signed_biases(checkpoint: str, data: str, iterations: int | None = None
     def mean(key: str, count: str) -> list[float]:
         return [float(v) for v in sums[key] / np.maximum(counts[count], 1)]
 
-    return {"depth": mean("depth", "depth"), "flow": mean("flow", "flow"),
+    return {"depth": mean("depth", "depth"), "abs_rel": mean("abs_rel", "depth"), "flow": mean("flow", "flow"),
             "rigid_flow": mean("rigid_flow", "flow") if posed else [None] * n_bins,
             "pixels": [float(v) for v in counts["depth"] / len(pairs)],
             "iterations": model.iterations, "pairs": len(pairs)}
@@ -114,9 +116,11 @@ def main() -> None:
     for ck in args.checkpoint:
         r = signed_biases(ck, args.data, args.iterations)
         results[ck] = r
-        for k, label in (("depth", "depth Z"), ("flow", "optical flow"),
+        for k, label in (("depth", "depth Z"), ("abs_rel", "Abs Rel (unsigned)"),
+                         ("flow", "optical flow"),
                          ("rigid_flow", f"aligned rigid flow ({r['iterations']} it.)")):
-            cells = " | ".join("–" if v is None else f"{100 * v:+.1f} %" for v in r[k])
+            sign = "" if k == "abs_rel" else "+"
+            cells = " | ".join("–" if v is None else f"{100 * v:{sign}.1f} %" for v in r[k])
             print(f"| {ck} | {label} | {cells} |")
     if args.json:
         write_json(Path(args.json), results)

@@ -101,6 +101,14 @@ def test_claims_hold_and_fail_with_their_numbers(tmp_path):
     verdicts = {(c["claim"], c["text"]): c["holds"] for c in claims.check(tmp_path)}
     ungated = {n: h for (n, text), h in verdicts.items() if "ungated stage-2" in text}
     assert ungated == {1: False, 2: False}   # static 6.0 > PWC's 4.0 and > Ego-motion's 4.5
+    # the alignment lever: a Full model whose D1 falls below stage 2's gives a claim 4 that holds
+    _write(tmp_path, "kitti_align_iter", _kitti(epe=4.0, fl=0.25, d1=0.17, abs_rel=0.20,
+                                                 rigid_static=2.0, rigid_occ=10.0))
+    for seq in ("09", "10"):
+        _write(tmp_path, f"odometry_{seq}_align_iter", odo)
+    verdicts = [(c["claim"], c["text"], c["holds"]) for c in claims.check(tmp_path)]
+    assert [(n, h) for n, text, h in verdicts if "lever" in text] == [
+        (1, True), (2, True), (4, True)]
     _write(tmp_path, "kitti_pwc_longer", _kitti(epe=3.5, fl=0.20))
     _write(tmp_path, "region_r_stage3", {"predicted flow": 0.05, "ground-truth flow": 0.01,
                                          "moving share of the image": 0.08})
@@ -175,6 +183,38 @@ def test_depth_bias_on_the_shipped_models(tmp_path):
     assert posed["iterations"] == 2 and all(v is not None for v in posed["rigid_flow"])
     assert sum(posed["pixels"]) > 1000
     assert all(abs(v) < 0.5 for v in posed["depth"] + posed["flow"])
+    assert all(a >= abs(d) for a, d in zip(posed["abs_rel"], posed["depth"]))
+
+
+def test_ate_decomposition_tells_a_constant_scale_from_a_jitter():
+    """MotionNet 20 % short in every pair: no 5-frame ATE, large drift. The aligned pose right
+    on average but with a 10 % jitter of its length: an ATE. Swapping in MotionNet's lengths
+    gives the aligned directions (here exact) no ATE, so the script blames the length."""
+    import numpy as np
+    import torch
+
+    from udf_lib.geometry import pose_vec_to_mat
+    from udf_lib.metrics.odometry import chain_relative_poses
+
+    decomposition = _experiment("ate_decomposition")
+    rng = np.random.default_rng(0)
+    n = 400
+    vec = np.zeros((n, 6))
+    vec[:, 2] = -1.5 + 0.3 * np.sin(np.arange(n) / 20)       # forward, changing speed
+    vec[:, 4] = 0.01 * np.sin(np.arange(n) / 30)             # gentle yaw
+    true_rel = pose_vec_to_mat(torch.tensor(vec)).numpy()
+    ego_rel, align_rel = true_rel.copy(), true_rel.copy()
+    ego_rel[:, :3, 3] *= 0.8
+    align_rel[:, :3, 3] *= (1 + 0.1 * rng.standard_normal(n))[:, None]
+    gt, ego, align = (chain_relative_poses(r) for r in (true_rel, ego_rel, align_rel))
+    res = decomposition.decompose(gt, ego, align)
+    assert res["Ego-motion"]["ate_mean"] < 1e-6 < res["Ego+align"]["ate_mean"]
+    assert res["Ego-motion"]["t_err"] > 10 > res["Ego+align"]["t_err"]
+    assert res["aligned pose, MotionNet translation length"]["ate_mean"] < 1e-6
+    assert res["aligned pose, true translation length"]["t_err"] < 1e-6
+    assert abs(res["Ego-motion"]["length_ratio"] - 0.8) < 1e-9
+    assert res["Ego+align"]["length_ratio_cv"] == pytest.approx(0.1, abs=0.02)
+    assert res["Ego+align"]["direction_error_deg"] < 1e-4
 
 
 def test_log_summary_reads_step_times_and_the_gate(tmp_path):
