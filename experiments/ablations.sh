@@ -26,6 +26,31 @@ UDF=${UDF:-.venv/bin/udf}
 PY=${PY:-.venv/bin/python}
 TEST=runs/world/test_kitti2015
 mkdir -p runs/results
+
+# train STAGE CONFIG OUT [ARGS]: a stage of experiments/CONFIG.json on the training world
+train() {
+    local stage=$1 config=$2 out=$3
+    shift 3
+    "$UDF" train --stage "$stage" --config "experiments/$config.json" --data runs/world/raw \
+        --val data_samples/kitti2015 --out "$out" --resume --no-progress "$@"
+}
+# kitti NAME CHECKPOINT [ARGS]: runs/results/kitti_NAME.json on the test set, unless it exists
+kitti() {
+    local name=$1 ckpt=$2
+    shift 2
+    [ -e "runs/results/kitti_$name.json" ] || "$UDF" evaluate --data "$TEST" \
+        --checkpoint "$ckpt" "$@" --no-progress --json "runs/results/kitti_$name.json"
+}
+# odometry NAME CHECKPOINT [ARGS]: runs/results/odometry_SS_NAME.json of sequences 09 and 10
+odometry() {
+    local name=$1 ckpt=$2 seq
+    shift 2
+    for seq in 09 10; do
+        [ -e "runs/results/odometry_${seq}_$name.json" ] || "$UDF" evaluate --layout odometry \
+            --data runs/world/test_odometry --sequence "$seq" --checkpoint "$ckpt" "$@" \
+            --no-progress --json "runs/results/odometry_${seq}_$name.json"
+    done
+}
 # the analyses first (evaluation only, minutes), then the trainings (4, 5, 6, 1 above); each step
 # is skipped when its result exists, so a second run resumes where the first stopped
 for s in 2 3; do
@@ -47,51 +72,25 @@ done
     --checkpoint data_samples/checkpoints/stage3.pt --data "$TEST" \
     --json runs/results/disparity_gap_stage3.json | tee runs/results/disparity_gap_stage3.md
 # 4. claim 4: the paper's ungated rigid term in stage 2
-"$UDF" train --stage 2 --config experiments/ungated.json --data runs/world/raw \
-    --val data_samples/kitti2015 --init runs/full/stage1/best.pt --out runs/ungated \
-    --resume --no-progress
-[ -e runs/results/kitti_ungated.json ] || "$UDF" evaluate --data "$TEST" \
-    --checkpoint runs/ungated/stage2/best.pt --no-progress --json runs/results/kitti_ungated.json
-for seq in 09 10; do
-    [ -e runs/results/odometry_${seq}_ungated.json ] || "$UDF" evaluate --layout odometry \
-        --data runs/world/test_odometry --sequence $seq --checkpoint runs/ungated/stage2/best.pt \
-        --no-progress --json runs/results/odometry_${seq}_ungated.json
-done
+train 2 ungated runs/ungated --init runs/full/stage1/best.pt
+kitti ungated runs/ungated/stage2/best.pt
+odometry ungated runs/ungated/stage2/best.pt
 # 5. claim 6: the moving region's own photometric term in stage 3
-"$UDF" train --stage 3 --config experiments/moving.json --data runs/world/raw \
-    --val data_samples/kitti2015 --init runs/full/stage2/best.pt --out runs/moving \
-    --resume --no-progress
-[ -e runs/results/kitti_moving.json ] || "$UDF" evaluate --data "$TEST" \
-    --checkpoint runs/moving/stage3/best.pt --no-progress --json runs/results/kitti_moving.json
+train 3 moving runs/moving --init runs/full/stage2/best.pt
+kitti moving runs/moving/stage3/best.pt
 # 6. claims 1, 2 and 4 without the gate in any stage: stage 3 from the ungated stage 2 (the
 #    paper's stages 2 and 3 from the recipe's stage-1 flow)
-"$UDF" train --stage 3 --config experiments/ungated.json --data runs/world/raw \
-    --val data_samples/kitti2015 --out runs/ungated --resume --no-progress
-[ -e runs/results/kitti_ungated_full.json ] || "$UDF" evaluate --data "$TEST" \
-    --checkpoint runs/ungated/stage3/best.pt --no-progress --json runs/results/kitti_ungated_full.json
+train 3 ungated runs/ungated
+kitti ungated_full runs/ungated/stage3/best.pt
 # 1. claim 3: PWC-only trained further with the stage-1 loss alone
-"$UDF" train --stage 1 --config experiments/pwc_longer.json --data runs/world/raw \
-    --val data_samples/kitti2015 --init runs/full/stage1/best.pt --out runs/pwc_longer \
-    --resume --no-progress
-[ -e runs/results/kitti_pwc_longer.json ] || "$UDF" evaluate --data "$TEST" \
-    --checkpoint runs/pwc_longer/stage1/best.pt --no-progress --json runs/results/kitti_pwc_longer.json
+train 1 pwc_longer runs/pwc_longer --init runs/full/stage1/best.pt
+kitti pwc_longer runs/pwc_longer/stage1/best.pt
 # 7. claims 2, 4 and 5: the region chosen 3 times, on the stage-2 checkpoint and in stage 3
-[ -e runs/results/kitti_stage2_iter.json ] || "$UDF" evaluate --data "$TEST" \
-    --checkpoint runs/full/stage2/best.pt --align-iterations 3 --no-progress \
-    --json runs/results/kitti_stage2_iter.json
-"$UDF" train --stage 3 --config experiments/align_iter.json --data runs/world/raw \
-    --val data_samples/kitti2015 --init runs/full/stage2/best.pt --out runs/align_iter \
-    --resume --no-progress
-[ -e runs/results/kitti_align_iter.json ] || "$UDF" evaluate --data "$TEST" \
-    --checkpoint runs/align_iter/stage3/best.pt --no-progress --json runs/results/kitti_align_iter.json
-for seq in 09 10; do
-    [ -e runs/results/odometry_${seq}_stage2_iter.json ] || "$UDF" evaluate --layout odometry \
-        --data runs/world/test_odometry --sequence $seq --checkpoint runs/full/stage2/best.pt \
-        --align-iterations 3 --no-progress --json runs/results/odometry_${seq}_stage2_iter.json
-    [ -e runs/results/odometry_${seq}_align_iter.json ] || "$UDF" evaluate --layout odometry \
-        --data runs/world/test_odometry --sequence $seq --checkpoint runs/align_iter/stage3/best.pt \
-        --no-progress --json runs/results/odometry_${seq}_align_iter.json
-done
+kitti stage2_iter runs/full/stage2/best.pt --align-iterations 3
+odometry stage2_iter runs/full/stage2/best.pt --align-iterations 3
+train 3 align_iter runs/align_iter --init runs/full/stage2/best.pt
+kitti align_iter runs/align_iter/stage3/best.pt
+odometry align_iter runs/align_iter/stage3/best.pt
 [ -e runs/results/region_r_align_iter.json ] || "$PY" experiments/region_r.py \
     --checkpoint runs/align_iter/stage3/best.pt --data "$TEST" \
     --json runs/results/region_r_align_iter.json | tee runs/results/region_r_align_iter.md
