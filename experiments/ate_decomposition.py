@@ -1,4 +1,4 @@
-"""Why the rigid alignment can raise the 5-frame ATE while it halves the drift (RESULTS.md, claim 2).
+"""Why the rigid alignment can raise the 5-frame ATE while it halves the drift (RESULTS.md claim 2).
 
 Table 3's ATE (:func:`udf_lib.metrics.odometry.ate_over_snippets`) fits one scale per 5-frame
 snippet, so a pose whose translation is short by the same factor in every frame pair loses

@@ -5,8 +5,9 @@ true depth (bins :data:`EDGES`, metres) on the static pixels (``obj_map == 0``):
 
 1. **depth**: the mean signed relative error ``(Z - Z*) / Z*`` of the left depth
    ``Z = B fx / d`` (capped to [1e-3, 80] m as the evaluation caps it), on the pixels with a
-   true depth; positive: too far; and its unsigned mean, the bin's Abs Rel (pooled pixels). A scale error of a few percent on near pixels costs Abs Rel
-   and no D1 (at 5-20 m a 4 % error is 1-2 px, under D1's 3 px);
+   true depth; positive: too far; and its unsigned mean, the bin's Abs Rel (pooled pixels).
+   A scale error of a few percent on near pixels costs Abs Rel and no D1 (at 5-20 m a 4 %
+   error is 1-2 px, under D1's 3 px);
 2. **optical flow**: the mean of ``(F . F* / |F*| - |F*|) / |F*|``, the predicted flow's signed
    length along the true flow relative to the true length, on pixels with a true flow longer
    than 1 px; negative: too short;
@@ -88,10 +89,12 @@ def signed_biases(checkpoint: str, data: str, iterations: int | None = None
             for k, f in flows.items():
                 sums[k][i] += _along(f[sel], gt_flow[sel]).sum()
             counts["flow"][i] += sel.sum()
+
     def mean(key: str, count: str) -> list[float]:
         return [float(v) for v in sums[key] / np.maximum(counts[count], 1)]
 
-    return {"depth": mean("depth", "depth"), "abs_rel": mean("abs_rel", "depth"), "flow": mean("flow", "flow"),
+    return {"depth": mean("depth", "depth"), "abs_rel": mean("abs_rel", "depth"),
+            "flow": mean("flow", "flow"),
             "rigid_flow": mean("rigid_flow", "flow") if posed else [None] * n_bins,
             "pixels": [float(v) for v in counts["depth"] / len(pairs)],
             "iterations": model.iterations, "pairs": len(pairs)}
