@@ -136,17 +136,36 @@ def _right_use(nets_by_name: dict, left: np.ndarray, disps: dict) -> dict[str, f
     return {name: right_image_use(disps[name][0], d) for name, d in same.items()}
 
 
+def checkpoint_labels(checkpoints: list[Path]) -> list[str]:
+    """``"udf STEM"`` per checkpoint; where stems repeat (``runs/a/stage3/best.pt``,
+    ``runs/b/stage3/best.pt``), as many trailing folders as make every label unique
+    (``"udf a/stage3/best"``), so that no row silently replaces another.
+
+    Raises:
+        SystemExit: the same checkpoint path given twice.
+    """
+    paths = [Path(p) for p in checkpoints]
+    if len({p.resolve() for p in paths}) != len(paths):
+        raise SystemExit(f"the same checkpoint is given twice: {', '.join(map(str, paths))}")
+    longest = max((len(p.parts) for p in paths), default=1)
+    for depth in range(1, longest + 1):
+        labels = ["udf " + "/".join(p.with_suffix("").parts[-depth:]) for p in paths]
+        if len(set(labels)) == len(labels):
+            return labels
+    return ["udf " + str(p) for p in paths]
+
+
 def measure(folder: Path, checkpoints: list[Path]) -> dict:
     """Every figure of the module docstring, as a JSON-ready dict."""
     nets_by_name, size = {}, None
-    for path in checkpoints:
+    for path, label in zip(checkpoints, checkpoint_labels(checkpoints)):
         ckpt = load_checkpoint(path)
         nets, config = networks_from_checkpoint(ckpt)
         nets.flow.eval(), nets.disp.eval()
         if size is not None and tuple(config.size) != size:
             raise SystemExit(f"{path}: input size {config.size}, the others' {size}")
         size = tuple(config.size)
-        nets_by_name[f"udf {path.stem}"] = nets
+        nets_by_name[label] = nets
     flow_pairs, stereo_pairs = find_pairs(folder)
     results = {"folder": str(folder), "size": list(size), "cpu": cpu_description(),
                "flow": [], "stereo": []}

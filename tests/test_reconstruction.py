@@ -3,6 +3,8 @@ the renderer's exact ground truth, analytic shifts and slanted planes, and a bru
 least-squares fit of the ramp."""
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
@@ -131,6 +133,17 @@ def _real_frames_script():
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
+
+
+def test_the_real_frames_benchmark_keeps_one_row_per_checkpoint():
+    """Two run folders' best.pt used to share the label "udf best": one row replaced the other."""
+    labels = _real_frames_script().checkpoint_labels
+    assert labels([Path("data_samples/checkpoints/stage3.pt"),
+                   Path("runs/s9/full/stage3/best.pt")]) == ["udf stage3", "udf best"]
+    assert labels([Path("runs/align_iter/stage3/best.pt"), Path("runs/moving/stage3/best.pt")]
+                  ) == ["udf align_iter/stage3/best", "udf moving/stage3/best"]
+    with pytest.raises(SystemExit, match="twice"):
+        labels([Path("runs/a/best.pt"), Path("runs/a/best.pt")])
 
 
 def test_the_real_frames_benchmark_finds_its_pairs_and_measures_every_method(tmp_path):
