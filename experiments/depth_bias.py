@@ -32,7 +32,7 @@ import torch
 
 from udf_lib.checkpoints import find_checkpoint, load_checkpoint, networks_from_checkpoint
 from udf_lib.data.datasets import Kitti2015Eval
-from udf_lib.evaluate import load_predictor
+from udf_lib.evaluate import MAIN_ROW, load_predictor
 from udf_lib.evaluate.files import write_json
 from udf_lib.geometry import disparity_to_depth
 from udf_lib.metrics.depth import DepthProtocol
@@ -67,7 +67,7 @@ def signed_biases(checkpoint: str, data: str, iterations: int | None = None
         if batch["L1"].shape[-2:] != item["depth"].shape:
             raise SystemExit(f"{data}: render the test set at the network size {model.size}")
         rows = model.predict(batch)
-        main = next(iter(rows.values()))
+        main = rows[MAIN_ROW]
         depth = disparity_to_depth(main.disp, batch["K"][:, 0, 0], batch["baseline"])
         depth = depth[0, 0].numpy().clip(MIN_DEPTH, MAX_DEPTH)
         truth = item["depth"]

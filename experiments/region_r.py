@@ -28,6 +28,10 @@ from udf_lib.geometry import disparity_to_depth
 from udf_lib.warp import occlusion_mask
 
 
+#: The distance at which the depth resolution is printed (metres).
+AT_DEPTH = 20.0
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--checkpoint", required=True, help="a stage-2 or stage-3 checkpoint")
@@ -41,12 +45,11 @@ def main() -> None:
                         "align_iterations; 1 is the paper)")
     args = p.parse_args()
     torch.set_grad_enabled(False)
-    model = load_predictor(args.checkpoint, align=True)
-    selection = args.selection or model.selection
-    iterations = args.iterations or model.iterations
+    model = load_predictor(args.checkpoint, align=True, iterations=args.iterations)
+    selection, iterations = args.selection or model.selection, model.iterations
     data = Kitti2015Eval(args.data, model.size)
     counts = {"predicted flow": np.zeros(2), "ground-truth flow": np.zeros(2)}
-    moving_share = []
+    moving_share, metres_per_px = [], []
     for item in data:
         b = Kitti2015Eval.collate([item])
         moving = torch.from_numpy(item["obj_map"] > 0)[None, None]
@@ -54,14 +57,16 @@ def main() -> None:
             raise SystemExit("render the test set at the network size")
         moving_share.append(float(moving.float().mean()))
         K, fx, B = b["K"], b["K"][:, 0, 0], b["baseline"]
+        metres_per_px.append(float(AT_DEPTH ** 2 / (fx * B)))   # dZ = Z^2 / (fx B) per pixel
         d1 = disparity_to_depth(model._left_disparity(b["L1"], b["R1"]), fx, B)
         d2 = disparity_to_depth(model._left_disparity(b["L2"], b["R2"]), fx, B)
         T = model.pose_net.T12(b["L1"], b["L2"])
         flow = model.flow_net(b["L1"], b["L2"])[0]
         gt_flow = torch.from_numpy(item["flow_occ"]).permute(2, 0, 1)[None].float()
         valid_gt = torch.from_numpy(item["flow_occ_valid"])[None, None]
+        occlusion = occlusion_mask(model.flow_net(b["L2"], b["L1"])[0])
         for name, F12 in (("predicted flow", flow), ("ground-truth flow", gt_flow)):
-            visible = occlusion_mask(model.flow_net(b["L2"], b["L1"])[0])
+            visible = occlusion
             if name == "ground-truth flow":   # only pixels with a flow ground truth
                 visible = visible * valid_gt.float()
             _, region = refine_pose(d1, d2, T, K, F12, visible, selection=selection,
@@ -69,12 +74,16 @@ def main() -> None:
             counts[name] += (float((region.bool() & moving).sum()), float(moving.sum()))
     out = {name: c[0] / max(c[1], 1) for name, c in counts.items()}
     out["moving share of the image"] = float(np.mean(moving_share))
+    out[f"depth per disparity pixel at {AT_DEPTH:g} m"] = float(np.mean(metres_per_px))
     print(f"# {args.checkpoint} on {args.data} ({len(data)} pairs), region rule {selection!r}, "
           f"{iterations} iteration(s)")
     print(f"moving pixels: {100 * out['moving share of the image']:.1f}% of the image "
           f"(R is 25% of the valid pixels: a random R would hold ~25% of them)")
     for name in counts:
         print(f"moving pixels in R, model depth and pose + {name}: {100 * out[name]:.2f}%")
+    print(f"depth resolution: one pixel of disparity is "
+          f"{out[f'depth per disparity pixel at {AT_DEPTH:g} m']:.2f} m of depth at "
+          f"{AT_DEPTH:g} m")
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=1))
 

@@ -251,3 +251,5 @@ def test_load_predictor_takes_the_alignment_iterations():
     a, b = once.predict(batch), thrice.predict(batch)
     assert torch.equal(a["rigid_ego"].T12, b["rigid_ego"].T12)
     assert not torch.allclose(a["rigid_align"].T12, b["rigid_align"].T12, atol=1e-5)
+    with pytest.raises(ValueError, match="iterations must be an integer >= 1, got 0"):
+        load_predictor(SHIPPED / "stage3.pt", iterations=0)     # refused at load, not at use

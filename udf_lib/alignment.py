@@ -48,6 +48,7 @@ __all__ = [
     "ALIGN_VISIBLE_THRESHOLD",
     "ORIGINAL_OCCLUDED_FACTOR",
     "SELECTIONS",
+    "check_iterations",
     "rigid_align",
     "refine_pose",
 ]
@@ -67,6 +68,13 @@ _RANK_TOL = 1e-9
 Selection = Literal["paper", "original", "relative"]
 #: The region rules of :func:`rigid_align`.
 SELECTIONS = ("paper", "original", "relative")
+
+
+def check_iterations(iterations: object, name: str = "iterations") -> None:
+    """Raise ``ValueError`` unless ``iterations`` (named ``name`` in the message) is an integer
+    >= 1 (``bool`` is refused)."""
+    if isinstance(iterations, bool) or not isinstance(iterations, int) or iterations < 1:
+        raise ValueError(f"{name} must be an integer >= 1, got {iterations!r}")
 
 
 def _check_points(x: Tensor, name: str) -> None:
@@ -174,8 +182,7 @@ def rigid_align(q_hat: Tensor, q_tilde: Tensor, valid: Tensor, fraction: float =
         raise ValueError(f"fraction must be in (0, 1], got {fraction}")
     if selection not in SELECTIONS:
         raise ValueError(f"selection must be one of {SELECTIONS}, got {selection!r}")
-    if isinstance(iterations, bool) or not isinstance(iterations, int) or iterations < 1:
-        raise ValueError(f"iterations must be an integer >= 1, got {iterations!r}")
+    check_iterations(iterations)
     x = q_hat.detach().reshape(b, 3, -1).to(torch.float64)
     y = q_tilde.detach().reshape(b, 3, -1).to(torch.float64)
     finite = torch.isfinite(x).all(dim=1) & torch.isfinite(y).all(dim=1)

@@ -37,7 +37,7 @@ from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any, Mapping
 
-from .alignment import SELECTIONS
+from .alignment import SELECTIONS, check_iterations
 from .data.splits import TRAIN_SPLITS
 from .losses import LossConfig
 
@@ -290,10 +290,7 @@ class TrainConfig:
         if self.split not in TRAIN_SPLITS:
             raise ValueError(f"TrainConfig.split must be one of {TRAIN_SPLITS}, got "
                              f"{self.split!r}")
-        if (isinstance(self.align_iterations, bool) or not isinstance(self.align_iterations, int)
-                or self.align_iterations < 1):
-            raise ValueError(f"TrainConfig.align_iterations must be an integer >= 1, got "
-                             f"{self.align_iterations!r}")
+        check_iterations(self.align_iterations, "TrainConfig.align_iterations")
         if self.align_selection not in SELECTIONS:
             raise ValueError(f"TrainConfig.align_selection must be one of {SELECTIONS}, got "
                              f"{self.align_selection!r}")

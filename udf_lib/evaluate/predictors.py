@@ -22,7 +22,7 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
-from ..alignment import Selection, refine_pose
+from ..alignment import Selection, check_iterations, refine_pose
 from ..baselines import (FLOW_METHODS, STEREO_METHODS, opencv_disparity, opencv_flow,
                          search_range)
 from ..checkpoints import find_checkpoint, load_checkpoint, networks_from_checkpoint
@@ -156,6 +156,7 @@ class ModelPredictor(Predictor):
         self.flow_net, self.disp_net, self.pose_net = (_as_eval(flow_net), _as_eval(disp_net),
                                                        _as_eval(pose_net))
         self.align, self.delta, self.selection = align, float(delta), selection
+        check_iterations(iterations)
         self.iterations = iterations
         self.size, self.name, self.rigid = size, name, rigid
         if device is None:
