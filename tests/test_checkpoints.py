@@ -253,3 +253,24 @@ def test_load_predictor_takes_the_alignment_iterations():
     assert not torch.allclose(a["rigid_align"].T12, b["rigid_align"].T12, atol=1e-5)
     with pytest.raises(ValueError, match="iterations must be an integer >= 1, got 0"):
         load_predictor(SHIPPED / "stage3.pt", iterations=0)     # refused at load, not at use
+
+
+def test_load_predictor_takes_the_region_rule():
+    """``udf evaluate --align-selection RULE`` reaches the rigid alignment: another region, the
+    same MotionNet row; the CLI offers exactly the rules the alignment has."""
+    from udf_lib.alignment import SELECTIONS
+    from udf_lib.cli import build_parser
+
+    paper = load_predictor(SHIPPED / "stage3.pt")
+    projected = load_predictor(SHIPPED / "stage3.pt", selection="projected")
+    assert (paper.selection, projected.selection) == ("paper", "projected")
+    data = Kitti2015Eval(SHIPPED.parent / "kitti2015", paper.size)
+    batch = Kitti2015Eval.collate([data[0]])
+    a, b = paper.predict(batch), projected.predict(batch)
+    assert torch.equal(a["rigid_ego"].T12, b["rigid_ego"].T12)
+    assert not torch.equal(a["rigid_align"].region, b["rigid_align"].region)
+    with pytest.raises(ValueError, match="selection must be one of"):
+        load_predictor(SHIPPED / "stage3.pt", selection="nearest")
+    action = next(a for a in build_parser()._subparsers._group_actions[0].choices["evaluate"]
+                  ._actions if a.dest == "align_selection")
+    assert tuple(action.choices) == SELECTIONS

@@ -275,3 +275,14 @@ def test_image_options_are_refused_with_data(frames, tmp_path, capsys):
     assert main(["predict", "--out", str(tmp_path / "out")]) == 2
     assert "give two images" in capsys.readouterr().err
     assert not (tmp_path / "out").exists()
+
+
+def test_restricting_the_predictor_keeps_its_alignment_rule():
+    """Restricted to what the inputs allow, the predictor keeps the checkpoint's region rule and
+    the number of alignment passes it was loaded with (the passes were once dropped to 1)."""
+    from udf_lib.predict.camera import restrict_predictor
+    model = load_predictor(CHECKPOINT, align=True, iterations=3)
+    full = restrict_predictor(model, stereo=True, camera=True)
+    assert full.align and full.iterations == 3 and full.selection == model.selection
+    no_camera = restrict_predictor(model, stereo=True, camera=False)
+    assert not no_camera.align and no_camera.iterations == 3

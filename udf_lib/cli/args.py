@@ -105,7 +105,8 @@ def _predictor_from_args(args: argparse.Namespace, rigid: bool = True):
 
     if args.checkpoint is not None:
         return evaluate.load_predictor(args.checkpoint, align=not args.no_align, rigid=rigid,
-                                       iterations=getattr(args, "align_iterations", None))
+                                       iterations=getattr(args, "align_iterations", None),
+                                       selection=getattr(args, "align_selection", None))
     return evaluate.make_predictor(args.method or "opencv")
 
 
@@ -127,6 +128,10 @@ def _add_method_args(p: argparse.ArgumentParser, data_required: bool = True) -> 
     p.add_argument("--align-iterations", type=_int_range(1, 100), default=None, metavar="K",
                    help="with --checkpoint: how many times the rigid alignment chooses its "
                         "region (default: the checkpoint's align_iterations; 1 is the paper)")
+    p.add_argument("--align-selection", choices=["paper", "original", "relative", "projected"],
+                   default=None,
+                   help="with --checkpoint: the rigid alignment's region rule (default: the "
+                        "checkpoint's align_selection; 'paper' is the paper's)")
     p.add_argument("--size", type=_parse_size, default=None,
                    help="network input WxH (default: the method's, 832x256 for checkpoints, "
                         "the original resolution for the others)")

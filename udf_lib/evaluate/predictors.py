@@ -22,7 +22,7 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
-from ..alignment import Selection, check_iterations, refine_pose
+from ..alignment import SELECTIONS, Selection, check_iterations, refine_pose
 from ..baselines import (FLOW_METHODS, STEREO_METHODS, opencv_disparity, opencv_flow,
                          search_range)
 from ..checkpoints import find_checkpoint, load_checkpoint, networks_from_checkpoint
@@ -155,6 +155,8 @@ class ModelPredictor(Predictor):
                              "rigid=True")
         self.flow_net, self.disp_net, self.pose_net = (_as_eval(flow_net), _as_eval(disp_net),
                                                        _as_eval(pose_net))
+        if selection not in SELECTIONS:
+            raise ValueError(f"selection must be one of {SELECTIONS}, got {selection!r}")
         self.align, self.delta, self.selection = align, float(delta), selection
         check_iterations(iterations)
         self.iterations = iterations
@@ -211,7 +213,7 @@ class ModelPredictor(Predictor):
                                         fx, baseline)
             T_ref, region = refine_pose(depth1, depth2, T_ego, K, main.flow, visible,
                                         selection=self.selection,
-                                        iterations=self.iterations)
+                                        iterations=self.iterations, baseline=baseline)
             flow_rig = rigid_flow(depth1, T_ref, K)
             rows["rigid_align"] = Prediction(flow=flow_rig, T12=T_ref, region=region)
             main.T12 = T_ref
@@ -371,7 +373,8 @@ class ZeroPredictor(Predictor):
 
 def load_predictor(checkpoint: PathLike, align: bool = True,
                    device: torch.device | str | None = None, rigid: bool = True,
-                   iterations: int | None = None) -> ModelPredictor:
+                   iterations: int | None = None,
+                   selection: Selection | None = None) -> ModelPredictor:
     """A :class:`ModelPredictor` from a training checkpoint (a run folder or a file).
 
     The networks are built from the checkpoint's config and loaded with
@@ -380,10 +383,13 @@ def load_predictor(checkpoint: PathLike, align: bool = True,
     stage-1 checkpoint predicts flow only (its disparity and pose networks are untrained); later
     stages give all three networks, with the rigid alignment when ``align`` (and ``rigid``: see
     :class:`ModelPredictor`; ``rigid=False`` for images without calibration). The input size is
-    the config's ``size``.
+    the config's ``size``. ``iterations`` and ``selection`` replace the checkpoint's
+    ``align_iterations`` and ``align_selection`` for this evaluation (``None``: the
+    checkpoint's).
 
     Raises:
         FileNotFoundError: no checkpoint at ``checkpoint``.
+        ValueError: an unknown ``selection`` or ``iterations`` below 1.
         udf_lib.checkpoints.CheckpointError: a truncated, foreign or unsafe checkpoint file.
     """
     path = Path(checkpoint)
@@ -398,7 +404,8 @@ def load_predictor(checkpoint: PathLike, align: bool = True,
         return ModelPredictor(flow_net=nets.flow, size=config.size, delta=config.loss.delta,
                               name=name)
     return ModelPredictor(nets.flow, nets.disp, nets.pose, align=align and rigid,
-                          delta=config.loss.delta, selection=config.align_selection,
+                          delta=config.loss.delta,
+                          selection=config.align_selection if selection is None else selection,
                           size=config.size, name=name, rigid=rigid,
                           iterations=config.align_iterations if iterations is None
                           else iterations)
