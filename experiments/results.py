@@ -62,6 +62,8 @@ ABLATIONS = {
     "ungated_full": "Full from the ungated stage 2, ungated (ablation, claims 1, 2, 4)",
     "stage2_iter": "Ego+align, region chosen 3 times (lever, claims 2 and 5)",
     "align_iter": "Full, stage 3 with the region chosen 3 times (lever, claims 2, 4, 5)",
+    "stage2_projected": "Ego+align, R ranked by image position and disparity (lever, claims 2, 5)",
+    "stage3_projected": "Full, R ranked by image position and disparity (lever, claims 2, 5)",
     # the session-9 recipe: PWC-Disp started at random (TrainConfig.disp_pyramid_init="random",
     # the paper's start), which learnt the layout and ignored the right image; its runs, kept in
     # runs/s9/ (full_cpu.sh and ablations.sh of commit 2f993b8), are the lever's rows
@@ -80,6 +82,8 @@ ABLATION_CHECKPOINT = {"pwc_longer": "runs/pwc_longer/stage1/best.pt",
                        "ungated_full": "runs/ungated/stage3/best.pt",
                        "stage2_iter": "runs/full/stage2/best.pt",
                        "align_iter": "runs/align_iter/stage3/best.pt",
+                       "stage2_projected": f"{CKPT}/stage2.pt",
+                       "stage3_projected": f"{CKPT}/stage3.pt",
                        "s9_stereo_only": "runs/s9/stereo_only/stage2/best.pt",
                        "s9_stage2": "runs/s9/full/stage2/best.pt",
                        "s9_stage3": "runs/s9/full/stage3/best.pt",
@@ -87,7 +91,9 @@ ABLATION_CHECKPOINT = {"pwc_longer": "runs/pwc_longer/stage1/best.pt",
                        "s9_ungated_full": "runs/s9/ungated/stage3/best.pt",
                        "s9_moving": "runs/s9/moving/stage3/best.pt"}
 #: ablation -> the extra udf evaluate arguments of its row
-ABLATION_ARGS = {"stage2_iter": "--align-iterations 3"}
+ABLATION_ARGS = {"stage2_iter": "--align-iterations 3",
+                 "stage2_projected": "--align-selection projected",
+                 "stage3_projected": "--align-selection projected"}
 #: ablation runs whose odometry experiments/ablations.sh evaluates -> their label, and the labels
 #: of their MotionNet and aligned rows in Tables 3 and 4
 ODO_ABLATIONS = {
@@ -99,6 +105,12 @@ ODO_ABLATIONS = {
     "align_iter": (ABLATIONS["align_iter"],
                    {"Ego-motion": "Full, region chosen 3 times in stage 3, MotionNet (lever)",
                     "Ego+align": "Full, region chosen 3 times in stage 3, aligned (lever)"}),
+    "stage2_projected": (ABLATIONS["stage2_projected"],
+                         {"Ego+align": "Ego+align, R ranked by image position and disparity "
+                                       "(lever)"}),
+    "stage3_projected": (ABLATIONS["stage3_projected"],
+                         {"Ego+align": "Full, aligned, R ranked by image position and "
+                                       "disparity (lever)"}),
     "s9_stage2": (ABLATIONS["s9_stage2"],
                   {"Ego-motion": f"Ego-motion, MotionNet, PWC-Disp started at random ({_S9})",
                    "Ego+align": f"Ego+align, PWC-Disp started at random ({_S9})"}),
@@ -218,6 +230,9 @@ def main() -> None:
                (ABLATIONS["align_iter"], "align_iter", ""),
                ("Full, region chosen 3 times in stage 3: rigid flow, Ego+align (lever)",
                 "align_iter", "align"),
+               (ABLATIONS["stage2_projected"], "stage2_projected", "align"),
+               ("Full's rigid flow, Ego+align, R ranked by image position and disparity "
+                "(lever)", "stage3_projected", "align"),
                (f"Ego+align, ungated stage 2, PWC-Disp started at random ({_S9})", "s9_ungated",
                 "align"),
                (ABLATIONS["s9_moving"], "s9_moving", "")])
@@ -233,6 +248,8 @@ def main() -> None:
                (ABLATIONS["ungated_full"], "ungated_full", ""), (ABLATIONS["moving"], "moving", ""),
                (ABLATIONS["stage2_iter"], "stage2_iter", ""),
                (ABLATIONS["align_iter"], "align_iter", ""),
+               (ABLATIONS["stage2_projected"], "stage2_projected", ""),
+               (ABLATIONS["stage3_projected"], "stage3_projected", ""),
                (ABLATIONS["s9_stage3"], "s9_stage3", ""),
                (ABLATIONS["s9_moving"], "s9_moving", "")])
     odo_rows = {}
