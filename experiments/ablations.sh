@@ -18,8 +18,8 @@
 #    on the recipe's stage-2 checkpoint (evaluation only) and in a stage 3 trained with it
 #    (experiments/align_iter.json), with experiments/depth_bias.py's signed errors;
 # 8. claim 2: the aligned stage-2 pose against MotionNet's, parts swapped (experiments/ate_decomposition.py);
-# 9. claims 2 and 5: region R ranked by image position and disparity (align_selection
-#    "projected"), on the shipped stage-2 and Full checkpoints (evaluation only);
+# 9. claims 2 and 5: region R ranked by distance / depth (align_selection "relative") on the
+#    shipped stage-2 and Full checkpoints: what the claim-5 lever does to the pose;
 # and, for Table 2, experiments/disparity_gap.py on the Full checkpoint.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -112,12 +112,9 @@ for seq in 09 10; do
             | tee runs/results/ate_decomposition_stage2_$seq.md
     }
 done
-# 9. claims 2 and 5: region R ranked by image position and disparity, evaluation only
+# 9. claims 2 and 5: region R ranked by distance / depth, evaluation only (its region share is
+#    item 3's)
 for s in 2 3; do
-    kitti stage${s}_projected data_samples/checkpoints/stage$s.pt --align-selection projected
-    odometry stage${s}_projected data_samples/checkpoints/stage$s.pt --align-selection projected
-    [ -e runs/results/region_r_stage${s}_projected.json ] || "$PY" experiments/region_r.py \
-        --checkpoint data_samples/checkpoints/stage$s.pt --data "$TEST" --selection projected \
-        --json runs/results/region_r_stage${s}_projected.json \
-        | tee runs/results/region_r_stage${s}_projected.md
+    kitti stage${s}_relative data_samples/checkpoints/stage$s.pt --align-selection relative
+    odometry stage${s}_relative data_samples/checkpoints/stage$s.pt --align-selection relative
 done

@@ -69,13 +69,11 @@ def check(folder: Path = RESULTS) -> list[dict[str, Any]]:
              "ungated": "the paper's ungated stage-2 model, ablation",
              "stage2_iter": "stage-2 model, region chosen 3 times (lever)",
              "align_iter": "Full model trained with the region chosen 3 times (lever)",
-             "stage2_projected": "stage-2 model, R ranked by image position and disparity "
-                                 "(lever)",
-             "stage3_projected": "Full model, R ranked by image position and disparity "
-                                 "(lever)"}
+             "stage2_relative": "stage-2 model, R ranked by distance / depth (lever)",
+             "stage3_relative": "Full model, R ranked by distance / depth (lever)"}
     models: tuple[str, ...] = ("stage2", "stage3")
-    for extra in ("ungated", "stage2_iter", "align_iter", "stage2_projected",
-                  "stage3_projected"):   # where ablations.sh has run them
+    for extra in ("ungated", "stage2_iter", "align_iter", "stage2_relative",
+                  "stage3_relative"):   # where ablations.sh has run them
         data = _load(folder, f"kitti_{extra}")
         if data is not None:
             k[extra] = data
@@ -170,11 +168,6 @@ def check(folder: Path = RESULTS) -> list[dict[str, Any]]:
             rows["moving pixels in R, ranked by distance / depth (lever)"] = (
                 f"{100 * relative['predicted flow']:.2f} % (true flow: "
                 f"{100 * relative['ground-truth flow']:.2f} %)")
-        projected = _load(folder, "region_r_stage3_projected")
-        if projected is not None:
-            rows["moving pixels in R, ranked by image position and disparity (lever)"] = (
-                f"{100 * projected['predicted flow']:.2f} % (true flow: "
-                f"{100 * projected['ground-truth flow']:.2f} %)")
         lever = _load(folder, "region_r_align_iter")
         if lever is not None:
             rows["moving pixels in R, stage 3 trained and evaluated with the region chosen 3 "
@@ -182,13 +175,13 @@ def check(folder: Path = RESULTS) -> list[dict[str, Any]]:
                                      f"{100 * lever['ground-truth flow']:.2f} %)")
         claim(5, "few moving pixels fall into region R (paper: 1.4 %)", rows,
               f"at most {100 * 2 * PAPER_REGION_R:.1f} % with the paper's rule", tests)
-        for lever, rule in ((relative, "ranked by distance / depth"),
-                            (projected, "ranked by image position and disparity")):
-            if lever is not None:
-                claim(5, f"few moving pixels fall into region R (lever: R {rule})",
-                      {f"moving pixels in R, {rule}": f"{100 * lever['predicted flow']:.2f} %"},
-                      f"at most {100 * 2 * PAPER_REGION_R:.1f} %",
-                      [lever["predicted flow"] <= 2 * PAPER_REGION_R])
+        if relative is not None:
+            claim(5, "few moving pixels fall into region R (lever: R ranked by distance / "
+                     "depth)",
+                  {"moving pixels in R, ranked by distance / depth":
+                   f"{100 * relative['predicted flow']:.2f} %"},
+                  f"at most {100 * 2 * PAPER_REGION_R:.1f} %",
+                  [relative["predicted flow"] <= 2 * PAPER_REGION_R])
     trivial = k["zero"]["mask.mean_iou"]
     rows = {"mean IoU, all-static mask": f"{trivial:.3f}",
             "mean IoU, Ego+align (stage 2)": f"{k['stage2']['mask.mean_iou']:.3f}",

@@ -70,7 +70,7 @@ def main() -> None:
             if name == "ground-truth flow":   # only pixels with a flow ground truth
                 visible = visible * valid_gt.float()
             _, region = refine_pose(d1, d2, T, K, F12, visible, selection=selection,
-                                    iterations=iterations, baseline=B)
+                                    iterations=iterations)
             counts[name] += (float((region.bool() & moving).sum()), float(moving.sum()))
     out = {name: c[0] / max(c[1], 1) for name, c in counts.items()}
     out["moving share of the image"] = float(np.mean(moving_share))

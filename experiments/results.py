@@ -62,8 +62,8 @@ ABLATIONS = {
     "ungated_full": "Full from the ungated stage 2, ungated (ablation, claims 1, 2, 4)",
     "stage2_iter": "Ego+align, region chosen 3 times (lever, claims 2 and 5)",
     "align_iter": "Full, stage 3 with the region chosen 3 times (lever, claims 2, 4, 5)",
-    "stage2_projected": "Ego+align, R ranked by image position and disparity (lever, claims 2, 5)",
-    "stage3_projected": "Full, R ranked by image position and disparity (lever, claims 2, 5)",
+    "stage2_relative": "Ego+align, R ranked by distance / depth (lever, claims 2 and 5)",
+    "stage3_relative": "Full, R ranked by distance / depth (lever, claims 2 and 5)",
     # the session-9 recipe: PWC-Disp started at random (TrainConfig.disp_pyramid_init="random",
     # the paper's start), which learnt the layout and ignored the right image; its runs, kept in
     # runs/s9/ (full_cpu.sh and ablations.sh of commit 2f993b8), are the lever's rows
@@ -82,8 +82,8 @@ ABLATION_CHECKPOINT = {"pwc_longer": "runs/pwc_longer/stage1/best.pt",
                        "ungated_full": "runs/ungated/stage3/best.pt",
                        "stage2_iter": "runs/full/stage2/best.pt",
                        "align_iter": "runs/align_iter/stage3/best.pt",
-                       "stage2_projected": f"{CKPT}/stage2.pt",
-                       "stage3_projected": f"{CKPT}/stage3.pt",
+                       "stage2_relative": f"{CKPT}/stage2.pt",
+                       "stage3_relative": f"{CKPT}/stage3.pt",
                        "s9_stereo_only": "runs/s9/stereo_only/stage2/best.pt",
                        "s9_stage2": "runs/s9/full/stage2/best.pt",
                        "s9_stage3": "runs/s9/full/stage3/best.pt",
@@ -92,8 +92,8 @@ ABLATION_CHECKPOINT = {"pwc_longer": "runs/pwc_longer/stage1/best.pt",
                        "s9_moving": "runs/s9/moving/stage3/best.pt"}
 #: ablation -> the extra udf evaluate arguments of its row
 ABLATION_ARGS = {"stage2_iter": "--align-iterations 3",
-                 "stage2_projected": "--align-selection projected",
-                 "stage3_projected": "--align-selection projected"}
+                 "stage2_relative": "--align-selection relative",
+                 "stage3_relative": "--align-selection relative"}
 #: ablation runs whose odometry experiments/ablations.sh evaluates -> their label, and the labels
 #: of their MotionNet and aligned rows in Tables 3 and 4
 ODO_ABLATIONS = {
@@ -105,12 +105,10 @@ ODO_ABLATIONS = {
     "align_iter": (ABLATIONS["align_iter"],
                    {"Ego-motion": "Full, region chosen 3 times in stage 3, MotionNet (lever)",
                     "Ego+align": "Full, region chosen 3 times in stage 3, aligned (lever)"}),
-    "stage2_projected": (ABLATIONS["stage2_projected"],
-                         {"Ego+align": "Ego+align, R ranked by image position and disparity "
-                                       "(lever)"}),
-    "stage3_projected": (ABLATIONS["stage3_projected"],
-                         {"Ego+align": "Full, aligned, R ranked by image position and "
-                                       "disparity (lever)"}),
+    "stage2_relative": (ABLATIONS["stage2_relative"],
+                        {"Ego+align": "Ego+align, R ranked by distance / depth (lever)"}),
+    "stage3_relative": (ABLATIONS["stage3_relative"],
+                        {"Ego+align": "Full, aligned, R ranked by distance / depth (lever)"}),
     "s9_stage2": (ABLATIONS["s9_stage2"],
                   {"Ego-motion": f"Ego-motion, MotionNet, PWC-Disp started at random ({_S9})",
                    "Ego+align": f"Ego+align, PWC-Disp started at random ({_S9})"}),
@@ -230,9 +228,9 @@ def main() -> None:
                (ABLATIONS["align_iter"], "align_iter", ""),
                ("Full, region chosen 3 times in stage 3: rigid flow, Ego+align (lever)",
                 "align_iter", "align"),
-               (ABLATIONS["stage2_projected"], "stage2_projected", "align"),
-               ("Full's rigid flow, Ego+align, R ranked by image position and disparity "
-                "(lever)", "stage3_projected", "align"),
+               (ABLATIONS["stage2_relative"], "stage2_relative", "align"),
+               ("Full's rigid flow, Ego+align, R ranked by distance / depth (lever)",
+                "stage3_relative", "align"),
                (f"Ego+align, ungated stage 2, PWC-Disp started at random ({_S9})", "s9_ungated",
                 "align"),
                (ABLATIONS["s9_moving"], "s9_moving", "")])
@@ -248,8 +246,8 @@ def main() -> None:
                (ABLATIONS["ungated_full"], "ungated_full", ""), (ABLATIONS["moving"], "moving", ""),
                (ABLATIONS["stage2_iter"], "stage2_iter", ""),
                (ABLATIONS["align_iter"], "align_iter", ""),
-               (ABLATIONS["stage2_projected"], "stage2_projected", ""),
-               (ABLATIONS["stage3_projected"], "stage3_projected", ""),
+               (ABLATIONS["stage2_relative"], "stage2_relative", ""),
+               (ABLATIONS["stage3_relative"], "stage3_relative", ""),
                (ABLATIONS["s9_stage3"], "s9_stage3", ""),
                (ABLATIONS["s9_moving"], "s9_moving", "")])
     odo_rows = {}

@@ -77,8 +77,7 @@ def main() -> None:
         T_ego = model.pose_net.T12(L1, L2)
         visible = occlusion_mask(model.flow_net(L2, L1)[0])
         T_ref, _ = refine_pose(depth_pred, depth2, T_ego, K, flow, visible,
-                               selection=model.selection, iterations=model.iterations,
-                               baseline=baseline)
+                               selection=model.selection, iterations=model.iterations)
         T_gt = torch.from_numpy(item["T12"]).float()[None]
         add("PWC flow (this model)", flow, gt, masks)
         if pwc is not None:

@@ -148,60 +148,6 @@ def test_relative_selection_ranks_by_distance_over_range():
         rigid_align(q_hat, q_tilde, ones, selection="nearest")
 
 
-def test_projected_selection_ranks_by_image_and_disparity_distance():
-    """A static scene 10-80 m deep whose two clouds differ by up to 0.5 px of disparity along
-    the viewing rays (metres of depth far away, centimetres near), and a car at 8 m that moved
-    0.3 m further than the rigid motion says (0.59 px of disparity). The paper's rule ranks by
-    metres, so the car's 0.3 m beat most far static points and the whole car enters R; the
-    projected rule ranks by (X/Z, Y/Z, B/Z), in which every static point is within 0.5 px, so
-    no car pixel does."""
-    h, w, fx, B = 24, 40, 241.0, 0.54
-    g = torch.Generator().manual_seed(5)
-    K = torch.tensor([[fx, 0, w / 2], [0, fx, h / 2], [0, 0, 1]], dtype=torch.float64)[None]
-    z = 10 + 70 * torch.rand(1, 1, h, w, generator=g, dtype=torch.float64)
-    car = torch.zeros(1, 1, h, w, dtype=torch.bool)
-    car[..., 8:16, 16:26] = True                               # 80 of 960 pixels
-    z = torch.where(car, torch.full_like(z, 8.0), z)
-    q_hat = backproject(z, K)
-    noise = (torch.rand(1, 1, h, w, generator=g, dtype=torch.float64) - 0.5)   # +-0.5 px
-    z_tilde = fx * B / (fx * B / z + noise)
-    q_tilde = backproject(z_tilde, K)
-    q_tilde = torch.where(car, q_hat + torch.tensor([0, 0, 0.3], dtype=torch.float64)
-                          .view(1, 3, 1, 1), q_tilde)
-    ones = torch.ones(1, 1, h, w, dtype=torch.float64)
-    _, paper = rigid_align(q_hat, q_tilde, ones)
-    _, projected = rigid_align(q_hat, q_tilde, ones, selection="projected", baseline=B)
-    _, per_image = rigid_align(q_hat, q_tilde, ones, selection="projected",
-                               baseline=torch.tensor([B]))
-    in_r = lambda r: int((r.bool() & car).sum())   # noqa: E731
-    assert in_r(paper) == int(car.sum())
-    assert in_r(projected) == 0 and int(projected.sum()) == math.ceil(0.25 * h * w)
-    assert torch.equal(projected, per_image)
-    # the ranking is the disparity-pixel distance: the static points kept are those nearest
-    stereo = lambda q: torch.cat([q[:, :2] / q[:, 2:], B / q[:, 2:]], dim=1)   # noqa: E731
-    dist = (stereo(q_hat) - stereo(q_tilde)).norm(dim=1).flatten()
-    keep = np.zeros(h * w, bool)
-    keep[np.argsort(dist.numpy())[:math.ceil(0.25 * h * w)]] = True
-    assert np.array_equal(projected.flatten().numpy() > 0, keep)
-    with pytest.raises(ValueError, match="baseline"):
-        rigid_align(q_hat, q_tilde, ones, selection="projected")
-    for bad in (0.0, -0.5, float("nan"), torch.tensor([B, B])):
-        with pytest.raises(ValueError, match="baseline"):
-            rigid_align(q_hat, q_tilde, ones, selection="projected", baseline=bad)
-
-
-def test_projected_selection_ignores_points_behind_the_camera():
-    """A point with Z <= 0 in either cloud has no image position: it is never in R."""
-    q_hat = _cloud(1, 8, 8, torch.float64, seed=3)
-    q_tilde = q_hat.clone()
-    q_tilde[0, 2, 0, 0] = -1.0                   # behind the camera in the second cloud
-    q_hat[0, 2, 0, 1] = 0.0                      # on the camera plane in the first
-    _, region = rigid_align(q_hat, q_tilde, torch.ones(1, 1, 8, 8, dtype=torch.float64),
-                            selection="projected", baseline=0.54, fraction=1.0)
-    assert region[0, 0, 0, 0] == 0 and region[0, 0, 0, 1] == 0
-    assert int(region.sum()) == 62
-
-
 def test_reflection_guard_mirrored_cloud():
     """Target = mirror image of the source: the unconstrained optimum is a reflection."""
     b, h, w = 2, 10, 10

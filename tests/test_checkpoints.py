@@ -262,11 +262,11 @@ def test_load_predictor_takes_the_region_rule():
     from udf_lib.cli import build_parser
 
     paper = load_predictor(SHIPPED / "stage3.pt")
-    projected = load_predictor(SHIPPED / "stage3.pt", selection="projected")
-    assert (paper.selection, projected.selection) == ("paper", "projected")
+    relative = load_predictor(SHIPPED / "stage3.pt", selection="relative")
+    assert (paper.selection, relative.selection) == ("paper", "relative")
     data = Kitti2015Eval(SHIPPED.parent / "kitti2015", paper.size)
     batch = Kitti2015Eval.collate([data[0]])
-    a, b = paper.predict(batch), projected.predict(batch)
+    a, b = paper.predict(batch), relative.predict(batch)
     assert torch.equal(a["rigid_ego"].T12, b["rigid_ego"].T12)
     assert not torch.equal(a["rigid_align"].region, b["rigid_align"].region)
     with pytest.raises(ValueError, match="selection must be one of"):

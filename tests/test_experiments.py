@@ -112,14 +112,14 @@ def test_claims_hold_and_fail_with_their_numbers(tmp_path):
     _write(tmp_path, "kitti_pwc_longer", _kitti(epe=3.5, fl=0.20))
     _write(tmp_path, "region_r_stage3", {"predicted flow": 0.05, "ground-truth flow": 0.01,
                                          "moving share of the image": 0.08})
-    _write(tmp_path, "region_r_stage3_projected", {"predicted flow": 0.02,
-                                                   "ground-truth flow": 0.01})
+    _write(tmp_path, "region_r_stage3_relative", {"predicted flow": 0.02,
+                                                  "ground-truth flow": 0.01})
+    verdicts = [(c["claim"], c["text"], c["holds"]) for c in claims.check(tmp_path)]
+    assert [h for n, text, h in verdicts if n == 5] == [False, True]   # 5 % > 2.8 % >= 2 %
     _write(tmp_path, "region_r_stage3_relative", {"predicted flow": 0.03,
                                                   "ground-truth flow": 0.01})
     verdicts = [(c["claim"], c["text"], c["holds"]) for c in claims.check(tmp_path)]
-    assert [(text.split("lever: R ")[1], h) for n, text, h in verdicts if n == 5 and "lever" in
-            text] == [("ranked by distance / depth)", False),
-                      ("ranked by image position and disparity)", True)]
+    assert [h for n, text, h in verdicts if n == 5] == [False, False]
     text = claims.to_markdown(claims.check(tmp_path))
     assert "Claim 3: the Full model's optical flow beats PWC-only: does not hold" in text
     assert "Claim 5: few moving pixels fall into region R (paper: 1.4 %): does not hold" in text

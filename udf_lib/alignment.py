@@ -28,13 +28,6 @@ Where the original code differs (``shared/reference/original_code_notes.md`` sec
   B)`` metres), so an absolute ranking fills ``R`` with near points, among them nearby cars
   that move a metre per frame, while far static points are pushed out by their depth error;
   ranked relatively, far static points compete on equal terms.
-* ``selection="projected"`` (not in the paper or the code; a second claim-5 lever): the paper's
-  rule on the distance between the two points as a stereo camera sees them, their image
-  position and disparity in camera 2, ``||(X/Z, Y/Z, B/Z)^ - (X/Z, Y/Z, B/Z)~||`` (times ``fx``
-  it is in pixels; ``B`` the stereo baseline). A pixel of disparity error is one unit at every
-  depth, so the depth noise of far points (``Z^2 / (fx B)`` metres per pixel) no longer pushes
-  them out, and a car whose image motion differs from the rigid flow by a few pixels (what the
-  motion mask tests) ranks behind a static point matched to a pixel.
 * rotation: the code takes ``dR = V U^T`` with no reflection check; by default the sign of the
   last singular direction is fixed so that ``det(dR) = +1`` (``proper_rotation=False`` reproduces
   the code).
@@ -72,11 +65,9 @@ _MIN_POINTS = 3
 #: Relative size of the second singular value below which the points are collinear (degenerate).
 _RANK_TOL = 1e-9
 
-Selection = Literal["paper", "original", "relative", "projected"]
+Selection = Literal["paper", "original", "relative"]
 #: The region rules of :func:`rigid_align`.
-SELECTIONS = ("paper", "original", "relative", "projected")
-#: Depth below which a point counts as behind the camera for ``selection="projected"`` (m).
-_MIN_DEPTH = 1e-3
+SELECTIONS = ("paper", "original", "relative")
 
 
 def check_iterations(iterations: object, name: str = "iterations") -> None:
@@ -94,7 +85,7 @@ def _check_points(x: Tensor, name: str) -> None:
 def _select_region(dist: Tensor, valid: Tensor, fraction: float, selection: Selection) -> Tensor:
     """Boolean ``(B, N)`` region ``R`` from distances ``(B, N)`` and boolean validity ``(B, N)``."""
     b, n = dist.shape
-    if selection in ("paper", "relative", "projected"):
+    if selection in ("paper", "relative"):
         n_valid = valid.sum(dim=1)
         k = torch.ceil(fraction * n_valid.to(torch.float64)).long()
         order = torch.where(valid, dist, torch.full_like(dist, math.inf)).argsort(dim=1)
@@ -105,16 +96,6 @@ def _select_region(dist: Tensor, valid: Tensor, fraction: float, selection: Sele
     index = (n - 1) - round((n - 1) * (1.0 - fraction))
     threshold = penalised.sort(dim=1).values[:, index:index + 1]
     return penalised < threshold
-
-
-def _stereo_coordinates(points: Tensor, baseline: Tensor) -> Tensor:
-    """``(B, 3, N)`` points -> ``(B, 3, N)`` ``(X/Z, Y/Z, B/Z)``: image position and disparity
-    over ``fx``; ``inf`` where ``Z < _MIN_DEPTH`` (behind the camera)."""
-    z = points[:, 2:3]
-    front = z >= _MIN_DEPTH
-    zc = z.clamp(min=_MIN_DEPTH)
-    out = torch.cat([points[:, :2] / zc, baseline.view(-1, 1, 1) / zc], dim=1)
-    return torch.where(front, out, torch.full_like(out, math.inf))
 
 
 def _kabsch(x: Tensor, y: Tensor, w: Tensor, proper_rotation: bool) -> Tensor:
@@ -158,8 +139,7 @@ def _kabsch(x: Tensor, y: Tensor, w: Tensor, proper_rotation: bool) -> Tensor:
 def rigid_align(q_hat: Tensor, q_tilde: Tensor, valid: Tensor, fraction: float = ALIGN_FRACTION,
                 proper_rotation: bool = True, *,
                 visible_threshold: float = ALIGN_VISIBLE_THRESHOLD,
-                selection: Selection = "paper", iterations: int = 1,
-                baseline: Tensor | float | None = None) -> tuple[Tensor, Tensor]:
+                selection: Selection = "paper", iterations: int = 1) -> tuple[Tensor, Tensor]:
     """Refinement pose ``dT = argmin_dT sum_R ||dT Q^1 - Q~1||^2``, paper Eq. 3, per image.
 
     The region ``R`` is the ``fraction`` of the valid pixels with the smallest ``||Q^1 - Q~1||``
@@ -177,9 +157,7 @@ def rigid_align(q_hat: Tensor, q_tilde: Tensor, valid: Tensor, fraction: float =
         visible_threshold: threshold on ``valid`` (original code: 0.75).
         selection: ``"paper"``, ``"original"`` (percentile over all pixels, occluded ones
             pushed up by a factor of 10000) or ``"relative"`` (the paper's rule on
-            ``||Q^1 - Q~1|| / Z^1``, the depth of ``Q^1``) or ``"projected"`` (the paper's rule
-            on the distance of the points' image positions and disparities, module docstring;
-            it needs ``baseline``).
+            ``||Q^1 - Q~1|| / Z^1``, the depth of ``Q^1``).
         iterations: how many times ``R`` and ``dT`` are chosen. 1 is the paper: ``R`` ranked
             with the MotionNet pose. With ``k > 1`` (not in the paper or the code; the lever for
             claims 2, 4 and 5 of issue "Results on the KITTI-like world") ``R`` is chosen again
@@ -187,8 +165,6 @@ def rigid_align(q_hat: Tensor, q_tilde: Tensor, valid: Tensor, fraction: float =
             result is the product ``dT_k ... dT_1``, as in ICP: a wrong MotionNet rotation moves
             far static points by metres and pushes them out of ``R``, a refined pose lets them
             back in.
-        baseline: ``(B,)`` or a scalar, the stereo baseline in metres; only
-            ``selection="projected"`` uses it, and needs it.
 
     Returns:
         ``delta_T``: ``(B, 4, 4)`` in the dtype of ``q_hat``, mapping ``Q^1`` onto ``Q~1``; the
@@ -207,14 +183,6 @@ def rigid_align(q_hat: Tensor, q_tilde: Tensor, valid: Tensor, fraction: float =
     if selection not in SELECTIONS:
         raise ValueError(f"selection must be one of {SELECTIONS}, got {selection!r}")
     check_iterations(iterations)
-    if selection == "projected":
-        if baseline is None:
-            raise ValueError("selection='projected' needs the stereo baseline (baseline=...)")
-        baseline = torch.as_tensor(baseline, dtype=torch.float64, device=q_hat.device)
-        baseline = baseline.reshape(-1).expand(b) if baseline.numel() == 1 else baseline
-        if baseline.shape != (b,) or not bool((torch.isfinite(baseline) & (baseline > 0)).all()):
-            raise ValueError(f"baseline must be a positive finite scalar or ({b},) tensor, got "
-                             f"{tuple(baseline.shape)} values")
     x = q_hat.detach().reshape(b, 3, -1).to(torch.float64)
     y = q_tilde.detach().reshape(b, 3, -1).to(torch.float64)
     finite = torch.isfinite(x).all(dim=1) & torch.isfinite(y).all(dim=1)
@@ -227,12 +195,7 @@ def rigid_align(q_hat: Tensor, q_tilde: Tensor, valid: Tensor, fraction: float =
         dist = (moved - y).norm(dim=1)
         if selection == "relative":
             dist = dist / moved[:, 2].abs().clamp(min=1e-6)
-        elif selection == "projected":
-            dist = (_stereo_coordinates(moved, baseline) - _stereo_coordinates(y, baseline))
-            dist = dist.norm(dim=1)
-            dist = torch.where(dist.isnan(), torch.full_like(dist, math.inf), dist)
-        usable = is_valid & torch.isfinite(dist)      # "projected": none behind the camera
-        region = _select_region(dist, usable, fraction, selection) & finite
+        region = _select_region(dist, is_valid, fraction, selection) & finite
         delta_T = _kabsch(moved, y, region.to(torch.float64), proper_rotation) @ delta_T
     return delta_T.to(q_hat.dtype), region.reshape(b, 1, h, w).to(q_hat.dtype)
 
@@ -241,8 +204,7 @@ def rigid_align(q_hat: Tensor, q_tilde: Tensor, valid: Tensor, fraction: float =
 def refine_pose(depth1: Tensor, depth2: Tensor, T12: Tensor, K: Tensor, flow12: Tensor,
                 visible: Tensor, fraction: float = ALIGN_FRACTION, proper_rotation: bool = True,
                 *, visible_threshold: float = ALIGN_VISIBLE_THRESHOLD,
-                selection: Selection = "paper", iterations: int = 1,
-                baseline: Tensor | float | None = None) -> tuple[Tensor, Tensor]:
+                selection: Selection = "paper", iterations: int = 1) -> tuple[Tensor, Tensor]:
     """The rigid alignment module: ``T'12 = dT T12``, paper Eq. 1-4.
 
     ``Q1 = D1 K^-1 P`` (Eq. 1), ``Q^1 = T12 Q1``, ``Q~1 = warp(Q2, F12)`` (Eq. 2, border
@@ -260,7 +222,6 @@ def refine_pose(depth1: Tensor, depth2: Tensor, T12: Tensor, K: Tensor, flow12: 
         fraction, proper_rotation, visible_threshold, selection: as in :func:`rigid_align`.
         iterations: how many times ``R`` and ``dT`` are chosen (:func:`rigid_align`; 1 is the
             paper).
-        baseline: stereo baseline ``(B,)`` or scalar, metres (only ``selection="projected"``).
 
     Returns:
         ``T12_refined``: ``(B, 4, 4)`` without gradient; ``region``: ``(B, 1, H, W)`` float ``R``.
@@ -275,6 +236,5 @@ def refine_pose(depth1: Tensor, depth2: Tensor, T12: Tensor, K: Tensor, flow12: 
     q_tilde, in_bounds = backward_warp(backproject(depth2.detach(), K), flow12.detach())
     delta_T, region = rigid_align(q_hat, q_tilde, visible.detach() * in_bounds, fraction,
                                   proper_rotation, visible_threshold=visible_threshold,
-                                  selection=selection, iterations=iterations,
-                                  baseline=baseline)
+                                  selection=selection, iterations=iterations)
     return delta_T @ T12, region

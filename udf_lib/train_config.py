@@ -194,9 +194,8 @@ class TrainConfig:
             ``t_z = 0.001 m`` (truth -1.0 m per frame) for every pair and ``l_rig^1`` had not
             fallen (``RESULTS.md``, "What we changed" and claim 4).
         align_selection: the rigid alignment's region rule in stage 3 and in evaluation
-            (:data:`udf_lib.alignment.SELECTIONS`: ``"paper"``, ``"original"``,
-            ``"relative"``, ranked by the distance relative to the point's depth, or
-            ``"projected"``, ranked by the distance of image position and disparity).
+            (:data:`udf_lib.alignment.SELECTIONS`: ``"paper"``, ``"original"``, or
+            ``"relative"``, ranked by the distance relative to the point's depth).
         align_iterations: how many times the rigid alignment chooses its region and transform
             (:func:`udf_lib.alignment.refine_pose`): 1 is the paper; ``k > 1`` chooses ``R``
             again with the pose refined so far (the claims-2 and 5 lever).

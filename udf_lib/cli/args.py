@@ -128,7 +128,7 @@ def _add_method_args(p: argparse.ArgumentParser, data_required: bool = True) -> 
     p.add_argument("--align-iterations", type=_int_range(1, 100), default=None, metavar="K",
                    help="with --checkpoint: how many times the rigid alignment chooses its "
                         "region (default: the checkpoint's align_iterations; 1 is the paper)")
-    p.add_argument("--align-selection", choices=["paper", "original", "relative", "projected"],
+    p.add_argument("--align-selection", choices=["paper", "original", "relative"],
                    default=None,
                    help="with --checkpoint: the rigid alignment's region rule (default: the "
                         "checkpoint's align_selection; 'paper' is the paper's)")

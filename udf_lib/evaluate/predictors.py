@@ -213,7 +213,7 @@ class ModelPredictor(Predictor):
                                         fx, baseline)
             T_ref, region = refine_pose(depth1, depth2, T_ego, K, main.flow, visible,
                                         selection=self.selection,
-                                        iterations=self.iterations, baseline=baseline)
+                                        iterations=self.iterations)
             flow_rig = rigid_flow(depth1, T_ref, K)
             rows["rigid_align"] = Prediction(flow=flow_rig, T12=T_ref, region=region)
             main.T12 = T_ref

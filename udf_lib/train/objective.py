@@ -205,7 +205,7 @@ def compute_stage_loss(nets: Networks, batch: Mapping[str, Tensor], stage: int,
     depth2 = disparity_to_depth(disp2, K[0][:, 0, 0], baseline)
     T_refined, _ = refine_pose(depth1[0], depth2, T12, K[0], f12[0], visible[0],
                                selection=config.align_selection,
-                               iterations=config.align_iterations, baseline=baseline)
+                               iterations=config.align_iterations)
     gate = None
     if config.rigid_depth_gate != "none":
         gate = _depth_gate(config, p1[0], p2[0], depth1[0], T_refined, K[0], f12, visible[0])
