@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import torch
 
+from udf_lib import alignment
 from udf_lib.alignment import refine_pose, rigid_align
 from udf_lib.geometry import (backproject, invert_pose, pixel_grid, pose_vec_to_mat, project,
                               rigid_flow, transform_points)
@@ -146,6 +147,51 @@ def test_relative_selection_ranks_by_distance_over_range():
     assert not np.array_equal(by_e, by_abs)
     with pytest.raises(ValueError, match="selection must be one of"):
         rigid_align(q_hat, q_tilde, ones, selection="nearest")
+
+
+def test_relative_selection_recovers_the_pose_beside_a_clamped_sky():
+    """A street 5-60 m deep with 0.3 % depth noise and a sky where both depth maps sit at the
+    clamp of a near-zero disparity (20 km): the clamped sky stays 20 km ahead as the camera
+    drives 1 m on. The first cloud carries a pose error of 0.5 degrees and 20 cm. By relative
+    distance the sky would be near (1 m of 20 km), fill R and pull the translation to zero; the
+    relative rule ranks only points within RELATIVE_MAX_DEPTH, and solves Eq. 3 on the distance
+    it ranked by (weights 1 / Z^2), so the pose is recovered to the street's noise."""
+    h, w = 30, 60
+    g = torch.Generator().manual_seed(8)
+    K = torch.tensor([[241.0, 0, w / 2], [0, 241.0, h / 2], [0, 0, 1]], dtype=torch.float64)[None]
+    z = 5 + 55 * torch.rand(1, 1, h, w, generator=g, dtype=torch.float64)
+    sky = torch.zeros(1, 1, h, w, dtype=torch.bool)
+    sky[..., :10, :] = True
+    z = torch.where(sky, torch.full_like(z, 2e4), z)
+    noise = 0.003 * torch.randn(1, 1, h, w, generator=g, dtype=torch.float64)
+    q_tilde = backproject(z * (1 + noise), K)                  # frame-2 points
+    q_tilde = torch.where(sky, backproject(z, K) + torch.tensor([0, 0, 1.0], dtype=torch.float64)
+                          .view(1, 3, 1, 1), q_tilde)
+    error = pose_vec_to_mat(torch.tensor([[0.12, -0.05, 0.15, 0.004, 0.007, -0.002]],
+                                         dtype=torch.float64))
+    q_hat = _moved(backproject(z, K), error)                    # MotionNet's error on top
+    ones = torch.ones(1, 1, h, w, dtype=torch.float64)
+    eye = torch.eye(4, dtype=torch.float64)[None]
+    dT, region = rigid_align(q_hat, q_tilde, ones, selection="relative")
+    street, street_region = rigid_align(q_hat, q_tilde, (~sky).double(), selection="relative")
+    assert int((region.bool() & sky).sum()) == 0
+    assert torch.equal(region, street_region) and torch.allclose(dT, street, atol=1e-12)
+    t_err, r_err = _pose_error(dT @ error, eye)
+    assert float(t_err) < 0.1 and float(r_err) < 0.05           # from 20 cm and 0.5 degrees
+    # ranked without the depth limit, the sky takes most of R and the translation goes with it
+    dist = (q_hat - q_tilde).norm(dim=1) / q_hat[:, 2]
+    k = math.ceil(0.25 * h * w)
+    unlimited = torch.zeros(h * w, dtype=torch.float64)
+    unlimited[dist.flatten().argsort()[:k]] = 1.0
+    assert int((unlimited.bool() & sky.flatten()).sum()) > k // 2
+    x, y = q_hat.reshape(1, 3, -1), q_tilde.reshape(1, 3, -1)
+    for weight in (unlimited, unlimited / x[0, 2] ** 2):
+        T = alignment._kabsch(x, y, weight[None], True)
+        assert float(_pose_error(T @ error, eye)[0]) > 0.5
+    # Eq. 3 on the ranked distance: the region's points weighted by 1 / Z^2
+    weights = region.reshape(1, -1)
+    assert torch.allclose(alignment._kabsch(x, y, weights / x[:, 2] ** 2, True), dT, atol=1e-12)
+    assert not torch.allclose(alignment._kabsch(x, y, weights, True), dT, atol=1e-4)
 
 
 def test_reflection_guard_mirrored_cloud():

@@ -27,7 +27,15 @@ Where the original code differs (``shared/reference/original_code_notes.md`` sec
   camera 2). Stereo depth errors grow with the distance (one pixel of disparity is ``Z^2 / (fx
   B)`` metres), so an absolute ranking fills ``R`` with near points, among them nearby cars
   that move a metre per frame, while far static points are pushed out by their depth error;
-  ranked relatively, far static points compete on equal terms.
+  ranked relatively, far static points compete on equal terms. Two guards come with it:
+
+  - only points nearer than :data:`RELATIVE_MAX_DEPTH` in both clouds are ranked. Where both
+    depths sit at the clamp of a near-zero disparity (the horizon, the sky: kilometres), the
+    clamped sky stays ahead as the camera drives on, so its relative distance is tiny. It then
+    filled ``R``, and its kilometres decided Eq. 3: on the test set the aligned rigid flow was
+    off by 10^7 px (session 12);
+  - the SVD minimises the distance ``R`` was ranked by, ``sum_R ||dT Q^1 - Q~1||^2 / Z^2``
+    (each point weighted by ``1 / Z^2``, ``Z`` of ``Q^1``).
 * rotation: the code takes ``dR = V U^T`` with no reflection check; by default the sign of the
   last singular direction is fixed so that ``det(dR) = +1`` (``proper_rotation=False`` reproduces
   the code).
@@ -47,6 +55,7 @@ __all__ = [
     "ALIGN_FRACTION",
     "ALIGN_VISIBLE_THRESHOLD",
     "ORIGINAL_OCCLUDED_FACTOR",
+    "RELATIVE_MAX_DEPTH",
     "SELECTIONS",
     "check_iterations",
     "rigid_align",
@@ -58,6 +67,9 @@ ALIGN_FRACTION = 0.25
 #: A pixel counts as non-occluded when its soft visibility ``O1 >= 0.75`` (the original code's
 #: threshold for the alignment; the motion mask uses 0.5).
 ALIGN_VISIBLE_THRESHOLD = 0.75
+#: ``selection="relative"`` ranks only points nearer than this in both clouds (m): the depth
+#: metrics' cap, a disparity of 1.6 px at 416 x 128 and 3.2 px at 832 x 256 on KITTI.
+RELATIVE_MAX_DEPTH = 80.0
 #: The original code's penalty factor on the distance of occluded pixels.
 ORIGINAL_OCCLUDED_FACTOR = 1e4
 #: Smallest number of points for which the rigid transform is determined.
@@ -103,14 +115,16 @@ def _kabsch(x: Tensor, y: Tensor, w: Tensor, proper_rotation: bool) -> Tensor:
 
     Args:
         x, y: ``(B, 3, N)`` corresponding points (float64).
-        w: ``(B, N)`` weights in ``{0, 1}``.
+        w: ``(B, N)`` non-negative weights (``{0, 1}``: the plain region); the points with
+            ``w > 0`` are the ones counted.
         proper_rotation: fix the sign of the last singular direction so that ``det(R) = +1``.
 
     Returns:
         ``(B, 4, 4)``; identity for images with fewer than 3 points or collinear points.
     """
-    n = w.sum(dim=1)
-    wn = (w / n.clamp(min=1.0).unsqueeze(1)).unsqueeze(1)
+    n = (w > 0).sum(dim=1)
+    total = w.sum(dim=1)
+    wn = (w / torch.where(total > 0, total, torch.ones_like(total)).unsqueeze(1)).unsqueeze(1)
     cx = (x * wn).sum(dim=2, keepdim=True)
     cy = (y * wn).sum(dim=2, keepdim=True)
     cov = ((x - cx) * w.unsqueeze(1)) @ (y - cy).transpose(1, 2)
@@ -157,7 +171,8 @@ def rigid_align(q_hat: Tensor, q_tilde: Tensor, valid: Tensor, fraction: float =
         visible_threshold: threshold on ``valid`` (original code: 0.75).
         selection: ``"paper"``, ``"original"`` (percentile over all pixels, occluded ones
             pushed up by a factor of 10000) or ``"relative"`` (the paper's rule on
-            ``||Q^1 - Q~1|| / Z^1``, the depth of ``Q^1``).
+            ``||Q^1 - Q~1|| / Z^1``, the depth of ``Q^1``, among the points nearer than
+            :data:`RELATIVE_MAX_DEPTH`, and Eq. 3 weighted by ``1 / Z^2``).
         iterations: how many times ``R`` and ``dT`` are chosen. 1 is the paper: ``R`` ranked
             with the MotionNet pose. With ``k > 1`` (not in the paper or the code; the lever for
             claims 2, 4 and 5 of issue "Results on the KITTI-like world") ``R`` is chosen again
@@ -189,6 +204,8 @@ def rigid_align(q_hat: Tensor, q_tilde: Tensor, valid: Tensor, fraction: float =
     x = torch.where(finite.unsqueeze(1), x, torch.zeros_like(x))
     y = torch.where(finite.unsqueeze(1), y, torch.zeros_like(y))
     is_valid = (valid.detach().reshape(b, -1) >= visible_threshold) & finite
+    if selection == "relative":
+        is_valid &= (x[:, 2] < RELATIVE_MAX_DEPTH) & (y[:, 2] < RELATIVE_MAX_DEPTH)
     delta_T = torch.eye(4, dtype=torch.float64, device=x.device).expand(b, 4, 4)
     for _ in range(iterations):
         moved = delta_T[:, :3, :3] @ x + delta_T[:, :3, 3:]
@@ -196,7 +213,10 @@ def rigid_align(q_hat: Tensor, q_tilde: Tensor, valid: Tensor, fraction: float =
         if selection == "relative":
             dist = dist / moved[:, 2].abs().clamp(min=1e-6)
         region = _select_region(dist, is_valid, fraction, selection) & finite
-        delta_T = _kabsch(moved, y, region.to(torch.float64), proper_rotation) @ delta_T
+        weight = region.to(torch.float64)
+        if selection == "relative":      # Eq. 3 on the distance R was ranked by
+            weight = weight / moved[:, 2].abs().clamp(min=1e-6) ** 2
+        delta_T = _kabsch(moved, y, weight, proper_rotation) @ delta_T
     return delta_T.to(q_hat.dtype), region.reshape(b, 1, h, w).to(q_hat.dtype)
 
 
