@@ -178,6 +178,10 @@ def test_relative_selection_recovers_the_pose_beside_a_clamped_sky():
     assert torch.equal(region, street_region) and torch.allclose(dT, street, atol=1e-12)
     t_err, r_err = _pose_error(dT @ error, eye)
     assert float(t_err) < 0.1 and float(r_err) < 0.05           # from 20 cm and 0.5 degrees
+    # what the rule costs: it prefers far points, which pin the translation least (RESULTS.md)
+    paper, paper_region = rigid_align(q_hat, q_tilde, ones)
+    assert int((paper_region.bool() & sky).sum()) == 0
+    assert float(_pose_error(paper @ error, eye)[0]) < 0.02 < float(t_err)
     # ranked without the depth limit, the sky takes most of R and the translation goes with it
     dist = (q_hat - q_tilde).norm(dim=1) / q_hat[:, 2]
     k = math.ceil(0.25 * h * w)

@@ -36,6 +36,8 @@ Where the original code differs (``shared/reference/original_code_notes.md`` sec
     off by 10^7 px (session 12);
   - the SVD minimises the distance ``R`` was ranked by, ``sum_R ||dT Q^1 - Q~1||^2 / Z^2``
     (each point weighted by ``1 / Z^2``, ``Z`` of ``Q^1``).
+
+  It costs the pose: far points pin the translation least (RESULTS.md, claim 5).
 * rotation: the code takes ``dR = V U^T`` with no reflection check; by default the sign of the
   last singular direction is fixed so that ``det(dR) = +1`` (``proper_rotation=False`` reproduces
   the code).
