@@ -69,10 +69,11 @@ def check(folder: Path = RESULTS) -> list[dict[str, Any]]:
              "ungated": "the paper's ungated stage-2 model, ablation",
              "stage2_iter": "stage-2 model, region chosen 3 times (lever)",
              "align_iter": "Full model trained with the region chosen 3 times (lever)",
+             "ungated_full": "the paper's ungated stages 2 and 3, ablation",
              "stage2_relative": "stage-2 model, R ranked by distance / depth (lever)",
              "stage3_relative": "Full model, R ranked by distance / depth (lever)"}
     models: tuple[str, ...] = ("stage2", "stage3")
-    for extra in ("ungated", "stage2_iter", "align_iter", "stage2_relative",
+    for extra in ("ungated", "ungated_full", "stage2_iter", "align_iter", "stage2_relative",
                   "stage3_relative"):   # where ablations.sh has run them
         data = _load(folder, f"kitti_{extra}")
         if data is not None:
@@ -142,6 +143,16 @@ def check(folder: Path = RESULTS) -> list[dict[str, Any]]:
              for key in ("disp.d1_all", "depth.abs_rel")]
     claim(4, "depth improves from Stereo-only to Ego-motion to Full", rows,
           "D1-all and Abs Rel fall at each step", tests)
+    if "ungated" in k and "ungated_full" in k:   # the paper's schedule: no gate in any stage
+        paper = [steps[0], ("Ego-motion, ungated", k["ungated"]),
+                 ("Full from the ungated stage 2", k["ungated_full"])]
+        claim(4, "depth improves from Stereo-only to Ego-motion to Full (the paper's ungated "
+                 "stages 2 and 3, ablation)",
+              {f"{n} D1-all / Abs Rel": f"{100 * r['disp.d1_all']:.1f} % / "
+                                        f"{r['depth.abs_rel']:.3f}" for n, r in paper},
+              "D1-all and Abs Rel fall at each step",
+              [b[1][key] < a[1][key] for a, b in zip(paper, paper[1:])
+               for key in ("disp.d1_all", "depth.abs_rel")])
     if "align_iter" in k:   # the lever: stage 3 trained with the region chosen 3 times
         lever = steps[:2] + [("Full, region chosen 3 times (lever)", k["align_iter"])]
         rows = {f"{n} D1-all / Abs Rel": f"{100 * r['disp.d1_all']:.1f} % / "

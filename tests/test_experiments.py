@@ -101,6 +101,18 @@ def test_claims_hold_and_fail_with_their_numbers(tmp_path):
     verdicts = {(c["claim"], c["text"]): c["holds"] for c in claims.check(tmp_path)}
     ungated = {n: h for (n, text), h in verdicts.items() if "ungated stage-2" in text}
     assert ungated == {1: False, 2: False}   # static 6.0 > PWC's 4.0 and > Ego-motion's 4.5
+    # the paper's schedule to the end: claim 4 along Stereo-only -> ungated -> ungated Full
+    _write(tmp_path, "kitti_ungated_full", _kitti(d1=0.15, abs_rel=0.15, rigid_static=2.0,
+                                                   rigid_occ=10.0))
+    checked = [c for c in claims.check(tmp_path) if "ungated stages 2 and 3" in c["text"]]
+    assert [(c["claim"], c["holds"]) for c in checked] == [(1, True), (2, None), (4, False)]
+    assert checked[2]["rows"]["Ego-motion, ungated D1-all / Abs Rel"] == "30.0 % / 0.300"
+    _write(tmp_path, "kitti_ungated", _kitti(d1=0.18, abs_rel=0.2, rigid_static=6.0,
+                                              rigid_occ=10.0))
+    assert [c["holds"] for c in claims.check(tmp_path)
+            if c["claim"] == 4 and "ungated stages" in c["text"]] == [True]
+    (tmp_path / "kitti_ungated_full.json").unlink()
+    _write(tmp_path, "kitti_ungated", _kitti(rigid_static=6.0, rigid_occ=10.0))
     # the alignment lever: a Full model whose D1 falls below stage 2's gives a claim 4 that holds
     _write(tmp_path, "kitti_align_iter", _kitti(epe=4.0, fl=0.25, d1=0.17, abs_rel=0.20,
                                                  rigid_static=2.0, rigid_occ=10.0))
