@@ -84,6 +84,7 @@ kitti moving runs/moving/stage3/best.pt
 #    paper's stages 2 and 3 from the recipe's stage-1 flow)
 train 3 ungated runs/ungated
 kitti ungated_full runs/ungated/stage3/best.pt
+odometry ungated_full runs/ungated/stage3/best.pt
 # 1. claim 3: PWC-only trained further with the stage-1 loss alone
 train 1 pwc_longer runs/pwc_longer --init runs/full/stage1/best.pt
 kitti pwc_longer runs/pwc_longer/stage1/best.pt
