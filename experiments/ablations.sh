@@ -83,8 +83,9 @@ kitti moving runs/moving/stage3/best.pt
 # 6. claims 1, 2 and 4 without the gate in any stage: stage 3 from the ungated stage 2 (the
 #    paper's stages 2 and 3 from the recipe's stage-1 flow)
 train 3 ungated runs/ungated
-kitti ungated_full runs/ungated/stage3/best.pt
-odometry ungated_full runs/ungated/stage3/best.pt
+# its last step: it never beat its start on validation, so its best.pt is the ungated stage 2
+kitti ungated_full runs/ungated/stage3/last.pt
+odometry ungated_full runs/ungated/stage3/last.pt
 # 1. claim 3: PWC-only trained further with the stage-1 loss alone
 train 1 pwc_longer runs/pwc_longer --init runs/full/stage1/best.pt
 kitti pwc_longer runs/pwc_longer/stage1/best.pt

@@ -145,7 +145,7 @@ def check(folder: Path = RESULTS) -> list[dict[str, Any]]:
           "D1-all and Abs Rel fall at each step", tests)
     if "ungated" in k and "ungated_full" in k:   # the paper's schedule: no gate in any stage
         paper = [steps[0], ("Ego-motion, ungated", k["ungated"]),
-                 ("Full from the ungated stage 2", k["ungated_full"])]
+                 ("Full from the ungated stage 2, last step", k["ungated_full"])]
         claim(4, "depth improves from Stereo-only to Ego-motion to Full (the paper's ungated "
                  "stages 2 and 3, ablation)",
               {f"{n} D1-all / Abs Rel": f"{100 * r['disp.d1_all']:.1f} % / "

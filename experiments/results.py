@@ -59,7 +59,9 @@ ABLATIONS = {
     "pwc_longer": f"PWC-only + {_LONGER} steps of stage-1 loss (ablation, claim 3)",
     "ungated": "Ego-motion, the paper's ungated stage 2 (ablation, claim 4)",
     "moving": "Full + moving-region photometric term (lever, claim 6)",
-    "ungated_full": "Full from the ungated stage 2, ungated (ablation, claims 1, 2, 4)",
+    # its last step: stage 3 never beat its start on the validation score (D1-all 13.7 -> 15.8 %
+    # while Fl-all fell), so its best.pt holds the ungated stage 2's networks (session 12)
+    "ungated_full": "Full from the ungated stage 2, ungated, last step (ablation, claims 1, 2, 4)",
     "stage2_iter": "Ego+align, region chosen 3 times (lever, claims 2 and 5)",
     "align_iter": "Full, stage 3 with the region chosen 3 times (lever, claims 2, 4, 5)",
     "stage2_relative": "Ego+align, R ranked by distance / depth (lever, claims 2 and 5)",
@@ -79,7 +81,7 @@ ABLATIONS = {
 ABLATION_CHECKPOINT = {"pwc_longer": "runs/pwc_longer/stage1/best.pt",
                        "ungated": "runs/ungated/stage2/best.pt",
                        "moving": "runs/moving/stage3/best.pt",
-                       "ungated_full": "runs/ungated/stage3/best.pt",
+                       "ungated_full": "runs/ungated/stage3/last.pt",
                        "stage2_iter": "runs/full/stage2/best.pt",
                        "align_iter": "runs/align_iter/stage3/best.pt",
                        "stage2_relative": f"{CKPT}/stage2.pt",
