@@ -133,34 +133,27 @@ def check(folder: Path = RESULTS) -> list[dict[str, Any]]:
     claim(3, "the Full model's optical flow beats PWC-only", rows,
           "EPE-all and Fl-all below PWC-only's" + (" and the ablation's" if longer else
                                                     " (the ablation has not run)"), tests)
-    steps = [("Stereo-only", k["stereo_only"]), ("Ego-motion", k["stage2"]), ("Full", full)]
-    rows = {f"{n} D1-all / Abs Rel": f"{100 * r['disp.d1_all']:.1f} % / "
-                                     f"{r['depth.abs_rel']:.3f}" for n, r in steps}
-    if ungated is not None:
-        rows["Ego-motion, ungated stage 2 (the paper's, ablation)"] = (
-            f"{100 * ungated['disp.d1_all']:.1f} % / {ungated['depth.abs_rel']:.3f}")
-    tests = [b[1][key] < a[1][key] for a, b in zip(steps, steps[1:])
-             for key in ("disp.d1_all", "depth.abs_rel")]
-    claim(4, "depth improves from Stereo-only to Ego-motion to Full", rows,
-          "D1-all and Abs Rel fall at each step", tests)
-    if "ungated" in k and "ungated_full" in k:   # the paper's schedule: no gate in any stage
-        paper = [steps[0], ("Ego-motion, ungated", k["ungated"]),
-                 ("Full from the ungated stage 2, last step", k["ungated_full"])]
-        claim(4, "depth improves from Stereo-only to Ego-motion to Full (the paper's ungated "
-                 "stages 2 and 3, ablation)",
-              {f"{n} D1-all / Abs Rel": f"{100 * r['disp.d1_all']:.1f} % / "
-                                        f"{r['depth.abs_rel']:.3f}" for n, r in paper},
-              "D1-all and Abs Rel fall at each step",
-              [b[1][key] < a[1][key] for a, b in zip(paper, paper[1:])
-               for key in ("disp.d1_all", "depth.abs_rel")])
-    if "align_iter" in k:   # the lever: stage 3 trained with the region chosen 3 times
-        lever = steps[:2] + [("Full, region chosen 3 times (lever)", k["align_iter"])]
+    def depth_chain(variant: str, chain: list[tuple[str, dict[str, float]]],
+                    extra: dict[str, str] | None = None) -> None:
+        """Claim 4 along ``chain`` (Stereo-only -> Ego-motion -> Full): both figures fall."""
         rows = {f"{n} D1-all / Abs Rel": f"{100 * r['disp.d1_all']:.1f} % / "
-                                         f"{r['depth.abs_rel']:.3f}" for n, r in lever}
-        claim(4, "depth improves from Stereo-only to Ego-motion to Full (lever in stage 3)",
-              rows, "D1-all and Abs Rel fall at each step",
-              [b[1][key] < a[1][key] for a, b in zip(lever, lever[1:])
+                                         f"{r['depth.abs_rel']:.3f}" for n, r in chain}
+        claim(4, "depth improves from Stereo-only to Ego-motion to Full" + variant,
+              {**rows, **(extra or {})}, "D1-all and Abs Rel fall at each step",
+              [b[1][key] < a[1][key] for a, b in zip(chain, chain[1:])
                for key in ("disp.d1_all", "depth.abs_rel")])
+
+    steps = [("Stereo-only", k["stereo_only"]), ("Ego-motion", k["stage2"]), ("Full", full)]
+    depth_chain("", steps, None if ungated is None else {
+        "Ego-motion, ungated stage 2 (the paper's, ablation)":
+            f"{100 * ungated['disp.d1_all']:.1f} % / {ungated['depth.abs_rel']:.3f}"})
+    if "ungated" in k and "ungated_full" in k:   # the paper's schedule: no gate in any stage
+        depth_chain(" (the paper's ungated stages 2 and 3, ablation)",
+                    [steps[0], ("Ego-motion, ungated", k["ungated"]),
+                     ("Full from the ungated stage 2, last step", k["ungated_full"])])
+    if "align_iter" in k:   # the lever: stage 3 trained with the region chosen 3 times
+        depth_chain(" (lever in stage 3)",
+                    steps[:2] + [("Full, region chosen 3 times (lever)", k["align_iter"])])
     region = _load(folder, "region_r_stage3")
     relative = _load(folder, "region_r_stage3_relative")
     if region is None:   # udf evaluate's own figure (experiments/region_r.py adds the true flow)

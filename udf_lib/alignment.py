@@ -212,12 +212,10 @@ def rigid_align(q_hat: Tensor, q_tilde: Tensor, valid: Tensor, fraction: float =
     for _ in range(iterations):
         moved = delta_T[:, :3, :3] @ x + delta_T[:, :3, 3:]
         dist = (moved - y).norm(dim=1)
-        if selection == "relative":
-            dist = dist / moved[:, 2].abs().clamp(min=1e-6)
-        region = _select_region(dist, is_valid, fraction, selection) & finite
-        weight = region.to(torch.float64)
-        if selection == "relative":      # Eq. 3 on the distance R was ranked by
-            weight = weight / moved[:, 2].abs().clamp(min=1e-6) ** 2
+        # "relative": R ranked, and Eq. 3 solved, on the distance over the depth of Q^1
+        scale = moved[:, 2].abs().clamp(min=1e-6) if selection == "relative" else 1.0
+        region = _select_region(dist / scale, is_valid, fraction, selection) & finite
+        weight = region.to(torch.float64) / scale ** 2
         delta_T = _kabsch(moved, y, weight, proper_rotation) @ delta_T
     return delta_T.to(q_hat.dtype), region.reshape(b, 1, h, w).to(q_hat.dtype)
 
