@@ -256,3 +256,57 @@ def test_log_summary_reads_step_times_and_the_gate(tmp_path):
     assert module.summary(stage)["depth_gate"] is None
     with pytest.raises(SystemExit, match="stage3/log.csv: missing"):
         module.summary(tmp_path / "run" / "stage3")
+
+
+def test_flow_gap_loss_prefers_the_true_flow_of_a_shifted_pair():
+    """L2 is L1 shifted by (3, 1) px: the photometric term at the true flow is far below the
+    term at flows 1 px and more off, and a constant flow has no smoothness cost."""
+    import torch
+
+    from udf_lib.losses import LossConfig
+    gap = _experiment("flow_gap")
+    torch.manual_seed(0)
+    wide = torch.nn.functional.avg_pool2d(torch.rand(1, 3, 50, 100), 3, 1, 1)
+    left1, left2 = wide[..., 5:45, 8:88], wide[..., 4:44, 5:85]   # L2(x + 3, y + 1) = L1(x, y)
+    mask = torch.zeros(1, 1, 40, 80)
+    mask[..., 2:-2, 2:-5] = 1                                       # where L1 + (3, 1) is in L2
+
+    def flow(u, v):
+        return torch.tensor([u, v]).view(1, 2, 1, 1).expand(1, 2, 40, 80).float()
+
+    terms = {uv: gap.flow_loss(left1, left2, flow(*uv), mask, LossConfig.original())
+             for uv in ((3.0, 1.0), (2.0, 1.0), (3.0, 0.0), (0.0, 0.0), (5.0, 2.0))}
+    right = terms.pop((3.0, 1.0))
+    assert right[0] < 0.1 * min(psi for psi, _ in terms.values())
+    assert right[1] < 1e-9 and all(smooth < 1e-9 for _, smooth in terms.values())
+
+
+def test_flow_gap_on_the_shipped_model_agrees_with_the_evaluation(tmp_path):
+    """Two pairs: the script's per-pair EPE-noc is the one `udf evaluate` reports for the model
+    and for DIS, the bins' shares sum to 1 and their contributions to the pooled EPE."""
+    import shutil
+
+    import numpy as np
+
+    from udf_lib.evaluate import evaluate_kitti2015, load_predictor, make_predictor
+    gap = _experiment("flow_gap")
+    for folder in (ROOT / "data_samples" / "kitti2015").iterdir():
+        (tmp_path / folder.name).mkdir()
+        for f in folder.glob("00000[01]*"):
+            shutil.copy(f, tmp_path / folder.name / f.name)
+    ckpt = str(ROOT / "data_samples" / "checkpoints" / "stage1.pt")
+    out = gap.flow_gap(ckpt, str(tmp_path))
+    model = load_predictor(ckpt, align=False)
+    ours = evaluate_kitti2015(model, tmp_path, progress=False)["flow.epe_noc"]
+    dis = evaluate_kitti2015(make_predictor("dis_medium"), tmp_path, size=model.size,
+                             progress=False)["flow.epe_noc"]
+    assert out["pairs"] == 2
+    assert np.isclose(out["model.epe_noc"], ours, rtol=1e-3)
+    assert np.isclose(out["dis.epe_noc"], dis, rtol=1e-3)
+    bins = [f"model.{e}" for e in gap.EDGES[:-1]]
+    assert np.isclose(sum(out[b + ".share"] for b in bins), 1.0)
+    pooled = sum(out[b + ".contribution"] for b in bins)
+    assert 0 < pooled and all(out[b + ".epe"] >= 0 for b in bins)
+    assert out["loss.truth.psi"] < out["loss.model.psi"]
+    with pytest.raises(ValueError, match="every"):
+        gap.flow_gap(ckpt, str(tmp_path), every=0)
