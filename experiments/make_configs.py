@@ -29,7 +29,7 @@ import json
 from dataclasses import replace
 from pathlib import Path
 
-from udf_lib.train_config import TrainConfig, config_to_dict
+from udf_lib.train_config import Phase, TrainConfig, config_to_dict
 
 HERE = Path(__file__).resolve().parent
 
@@ -37,6 +37,10 @@ HERE = Path(__file__).resolve().parent
 def configs() -> dict[str, TrainConfig]:
     """The six configs by file stem."""
     base = replace(TrainConfig.preset("tutorial"), stage_minutes=None, bf16_stages=())
+    # The shipped checkpoints were trained with stage 1's 416 x 128 phase from three quarters of
+    # its steps on (the preset until session 13, which moved it to half): the recipe keeps the
+    # schedule its checkpoints were trained with until it is trained again.
+    base = base.with_stage(1, phases=(Phase(0, 208, 64, 8), Phase(1200, 416, 128, 4)))
     full = replace(base.scaled_schedule((1.5, 1.0, 1.0)), name="full_cpu")
     stereo = replace(full.scaled_schedule((1.0, 0.5, 1.0)), name="stereo_only",
                      loss=replace(full.loss, lambda_rig=0.0))

@@ -310,3 +310,38 @@ def test_flow_gap_on_the_shipped_model_agrees_with_the_evaluation(tmp_path):
     assert out["loss.truth.psi"] < out["loss.model.psi"]
     with pytest.raises(ValueError, match="every"):
         gap.flow_gap(ckpt, str(tmp_path), every=0)
+
+
+def test_stage1_levers_change_one_thing_at_the_baselines_cost():
+    """benchmarks/stage1_levers.py: each lever differs from the baseline in one field, the
+    baseline is session 12's preset (416 x 128 from three quarters), and a lever that moves the
+    switch costs within 6 % of the baseline for a 416 x 128 step at 1.72-1.9 208 x 64 steps."""
+    from dataclasses import fields
+
+    spec = importlib.util.spec_from_file_location(
+        "stage1_levers", ROOT / "benchmarks" / "stage1_levers.py")
+    levers = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(levers)
+    configs = levers.levers()
+    assert tuple(configs) == levers.ORDER
+    base = configs["preset"]
+    assert base.stage1.steps == levers.STEPS
+    assert [p.start_step for p in base.stage1.phases] == [0, round(0.75 * levers.STEPS)]
+    changed = {name: {f.name for f in fields(c) if getattr(c, f.name) != getattr(base, f.name)}
+               for name, c in configs.items()}
+    assert changed["preset"] == changed["finest"] == set()
+    assert changed["census"] == {"census_weight"}
+    for name in ("smooth4", "smooth16"):
+        assert changed[name] == {"loss"}
+    for name in ("switch50", "switch25", "full_only", "cooldown_all"):
+        assert changed[name] == {"stage1"}
+    assert changed["switch50_smooth4"] == {"stage1", "loss"}
+
+    def cost(c, ratio):
+        s = c.stage1
+        switch = s.phases[-1].start_step if s.phases[-1].width == 416 else s.steps
+        return switch + (s.steps - switch) * ratio
+
+    for name in ("switch50", "switch25", "full_only"):
+        ratio = 1.72 if name == "switch50" else 1.9
+        assert abs(cost(configs[name], ratio) / cost(base, ratio) - 1) < 0.06, name

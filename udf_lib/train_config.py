@@ -347,13 +347,16 @@ class TrainConfig:
         if name == "tutorial":
             # Stage 1, sized for the KITTI-like world on a CPU without bf16 units (AVX2, float32):
             # 208 x 64 in batches of 8 (motions halved, steps ~2x cheaper), then the tutorial
-            # size for the last quarter; lr 1e-3 with a 20-step warm-up and a linear cool-down;
+            # size for the second half (benchmarks/README.md, "Stage-1 levers by steps": at equal
+            # compute, switching at half the steps beat switching at three quarters on two seeds,
+            # EPE-noc 3.62 / 4.22 against 3.75 / 4.72; at a quarter 3.96, never 5.27); lr 1e-3
+            # with a 20-step warm-up and a linear cool-down;
             # the loss on both flow directions (benchmarks/README.md, "Stage 1 on the KITTI-like
             # world": EPE-noc 8.31 / 7.63 at steps 125 / 250 with it, 9.76 / 8.58 without;
             # census instead of SSIM was worse, 8.52 / 7.70 at 250 / 500 and 40 % slower steps).
             # udf train plans it to 10 minutes (stage_minutes) on the machine at hand.
             stage1 = StageConfig(
-                1600, (Phase(0, 208, 64, 8), Phase(1200, 416, 128, 4)), lr=1e-3,
+                1600, (Phase(0, 208, 64, 8), Phase(800, 416, 128, 4)), lr=1e-3,
                 warmup_steps=20, val_every=320, checkpoint_every=100, cooldown_steps=600)
             # Stages 2 and 3 validate less often than before (300 / 500 steps): a stage-3
             # validation (alignment and mask included) takes ~10 s on an AVX2 laptop, and a plan
