@@ -76,11 +76,12 @@ def _binned(error: np.ndarray, signed: np.ndarray, length: np.ndarray, valid: np
     return rows
 
 
+@torch.no_grad()
 def flow_gap(checkpoint: str, data: str, every: int = 1) -> dict:
-    """The two measurements of the module docstring, as a dict of plain numbers."""
+    """The two measurements of the module docstring, as a dict of plain numbers (gradients off
+    inside it only)."""
     if every < 1:
         raise ValueError("every must be >= 1")
-    torch.set_grad_enabled(False)
     model = load_predictor(checkpoint, align=False)
     dis = make_predictor("dis_medium")
     loss_config = check_checkpoint(load_checkpoint(checkpoint), checkpoint).loss

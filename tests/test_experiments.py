@@ -287,6 +287,7 @@ def test_flow_gap_on_the_shipped_model_agrees_with_the_evaluation(tmp_path):
     import shutil
 
     import numpy as np
+    import torch
 
     from udf_lib.evaluate import evaluate_kitti2015, load_predictor, make_predictor
     gap = _experiment("flow_gap")
@@ -308,6 +309,9 @@ def test_flow_gap_on_the_shipped_model_agrees_with_the_evaluation(tmp_path):
     pooled = sum(out[b + ".contribution"] for b in bins)
     assert 0 < pooled and all(out[b + ".epe"] >= 0 for b in bins)
     assert out["loss.truth.psi"] < out["loss.model.psi"]
+    # gradients off inside flow_gap only: it once switched them off for the whole process, and
+    # every later test that needed one failed
+    assert torch.is_grad_enabled()
     with pytest.raises(ValueError, match="every"):
         gap.flow_gap(ckpt, str(tmp_path), every=0)
 
@@ -345,3 +349,4 @@ def test_stage1_levers_change_one_thing_at_the_baselines_cost():
     for name in ("switch50", "switch25", "full_only"):
         ratio = 1.72 if name == "switch50" else 1.9
         assert abs(cost(configs[name], ratio) / cost(base, ratio) - 1) < 0.06, name
+
