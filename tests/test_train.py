@@ -294,7 +294,8 @@ def test_cooldown_falls_linearly_to_the_final_fraction_at_the_last_step():
     assert half.scaled_schedule(0.5).stage1.cooldown_steps == 20
     per_stage = TrainConfig.preset("tutorial").scaled_schedule((0.5, 0.2, 0.15))
     assert [per_stage.stage(s).steps for s in (1, 2, 3)] == [800, 300, 150]     # 1600, 1500, 1000
-    assert per_stage.stage1.phases[1].start_step == 600 and per_stage.stage1.cooldown_steps == 300
+    # phase starts scale too: the preset switches to 416 x 128 at step 800 of 1600
+    assert per_stage.stage1.phases[1].start_step == 400 and per_stage.stage1.cooldown_steps == 300
     with pytest.raises(ValueError, match="three"):
         half.scaled_schedule((0.5, 0.2))
     with pytest.raises(ValueError, match="cooldown"):
