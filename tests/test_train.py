@@ -126,7 +126,7 @@ def test_stereo_census_reaches_the_stage_loss_and_trains_the_disparity_only(stag
     census = replace(config, stereo_census_weight=2.0)
     train.set_trainable(nets, stage)
     total, terms = train.compute_stage_loss(nets, batch, stage, census)
-    assert "st_census" not in terms0 and float(terms["st_census"]) > 0
+    assert "st_census" not in terms0 and float(terms["st_census"].detach()) > 0
     assert torch.allclose(total.detach(), total0 + 2.0 * terms["st_census"].detach())
     terms["st_census"].backward()
     grads = {n: any(p.grad is not None and p.grad.abs().sum() > 0
