@@ -35,6 +35,7 @@ from udf_lib.data.datasets import Kitti2015Eval
 from udf_lib.evaluate import MAIN_ROW, load_predictor
 from udf_lib.evaluate.files import write_json
 from udf_lib.geometry import disparity_to_depth
+from udf_lib.metrics import signed_length_error
 from udf_lib.metrics.depth import DepthProtocol
 
 MIN_DEPTH, MAX_DEPTH = DepthProtocol().min_depth, DepthProtocol().max_depth
@@ -42,12 +43,6 @@ MIN_DEPTH, MAX_DEPTH = DepthProtocol().min_depth, DepthProtocol().max_depth
 EDGES = (0.0, 10.0, 20.0, 40.0, MAX_DEPTH)
 #: Shortest true flow (pixels) whose relative length error is counted.
 MIN_FLOW = 1.0
-
-
-def _along(flow: np.ndarray, truth: np.ndarray) -> np.ndarray:
-    """``(F . F* / |F*| - |F*|) / |F*|`` for ``(N, 2)`` flows, ``|F*| > 0``."""
-    length = np.linalg.norm(truth, axis=-1)
-    return ((flow * truth).sum(-1) / length - length) / length
 
 
 def signed_biases(checkpoint: str, data: str, iterations: int | None = None
@@ -87,7 +82,7 @@ def signed_biases(checkpoint: str, data: str, iterations: int | None = None
             counts["depth"][i] += sel.sum()
             sel = has_flow & in_bin
             for k, f in flows.items():
-                sums[k][i] += _along(f[sel], gt_flow[sel]).sum()
+                sums[k][i] += signed_length_error(f[sel], gt_flow[sel]).sum()
             counts["flow"][i] += sel.sum()
 
     def mean(key: str, count: str) -> list[float]:

@@ -36,6 +36,7 @@ from udf_lib.evaluate import MAIN_ROW, load_predictor
 from udf_lib.evaluate.files import write_json
 from udf_lib.evaluate.predictors import make_predictor
 from udf_lib.losses import LossConfig, photometric_loss, smoothness_loss
+from udf_lib.metrics import signed_length_error
 from udf_lib.warp import backward_warp
 
 #: Bin edges of the true flow length (pixels at the network's size).
@@ -44,12 +45,6 @@ EDGES = (0, 5, 10, 20, 40, 1000)
 MIN_FLOW = 1.0
 #: How far (pixels) the smoothness region is shrunk inside the ground truth.
 SHRINK = 2
-
-
-def along(flow: np.ndarray, truth: np.ndarray) -> np.ndarray:
-    """``(F . F* / |F*| - |F*|) / |F*|`` for ``(..., 2)`` flows with ``|F*| > 0``."""
-    length = np.linalg.norm(truth, axis=-1)
-    return ((flow * truth).sum(-1) / length - length) / length
 
 
 def flow_loss(left1: torch.Tensor, left2: torch.Tensor, flow: torch.Tensor, mask: torch.Tensor,
@@ -106,7 +101,7 @@ def flow_gap(checkpoint: str, data: str, every: int = 1) -> dict:
             f = flow[0].permute(1, 2, 0).double().numpy()
             error = np.linalg.norm(f - truth, axis=-1)
             signed = np.zeros_like(length)
-            signed[long] = along(f[long], truth[long])
+            signed[long] = signed_length_error(f[long], truth[long])
             sums[name] += error[valid].mean()
             binned[name] = binned[name] + _binned(error, signed, length, valid)
         mask = torch.from_numpy(valid.astype(np.float32))[None, None]

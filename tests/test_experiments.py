@@ -174,15 +174,16 @@ def _experiment(name):
     return module
 
 
-def test_depth_bias_measures_signed_length_along_the_truth():
+def test_signed_length_along_the_truth():
+    """udf_lib.metrics.signed_length_error, which depth_bias and flow_gap bin."""
     import numpy as np
 
-    bias = _experiment("depth_bias")
+    from udf_lib.metrics import signed_length_error
     truth = np.array([[3.0, 4.0], [0.0, -10.0]])
-    assert np.allclose(bias._along(0.9 * truth, truth), -0.1)
-    assert np.allclose(bias._along(1.2 * truth, truth), 0.2)
+    assert np.allclose(signed_length_error(0.9 * truth, truth), -0.1)
+    assert np.allclose(signed_length_error(1.2 * truth, truth), 0.2)
     sideways = truth + np.array([[4.0, -3.0], [5.0, 0.0]])   # perpendicular: no change
-    assert np.allclose(bias._along(sideways, truth), 0.0)
+    assert np.allclose(signed_length_error(sideways, truth), 0.0)
 
 
 def test_depth_bias_on_the_shipped_models(tmp_path):

@@ -43,7 +43,7 @@ from __future__ import annotations
 from .conventions import (METRIC_KEYS, FL_PIXELS, FL_RELATIVE, UDF_BASELINE, KITTI_FOCAL_BY_WIDTH,
                           ODOMETRY_LENGTHS)
 from .aggregation import Ratio, aggregate_images, prefix_keys
-from .flow import flow_error_ratios, flow_errors
+from .flow import flow_error_ratios, flow_errors, signed_length_error
 from .depth import (disparity_error_ratios, disparity_errors, disparity_outliers, DepthProtocol,
                     UDF_DEPTH, MD1_KITTI_DEPTH, EIGEN_DEPTH, kitti_focal_from_width,
                     disparity_to_depth_for_eval, crop_mask, depth_errors)
@@ -64,6 +64,7 @@ __all__ = [
     "prefix_keys",
     "flow_error_ratios",
     "flow_errors",
+    "signed_length_error",
     "disparity_error_ratios",
     "disparity_errors",
     "disparity_outliers",

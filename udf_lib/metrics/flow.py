@@ -69,3 +69,17 @@ def flow_errors(pred: ArrayLike, gt: ArrayLike, valid_occ: ArrayLike, valid_noc:
         ``{"epe_move", "epe_static", "fl_move", "fl_static"}``, as floats.
     """
     return _values(flow_error_ratios(pred, gt, valid_occ, valid_noc, moving))
+
+
+def signed_length_error(flow: np.ndarray, truth: np.ndarray) -> np.ndarray:
+    """The predicted flow's signed length along the truth, relative to the true length:
+    ``(F . F* / |F*| - |F*|) / |F*|`` (negative: too short; a sideways error adds nothing).
+
+    Args:
+        flow, truth: ``(..., 2)`` flows in pixels, ``|F*| > 0`` everywhere.
+
+    Returns:
+        ``(...)`` relative errors.
+    """
+    length = np.linalg.norm(truth, axis=-1)
+    return ((flow * truth).sum(-1) / length - length) / length
