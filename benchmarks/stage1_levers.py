@@ -8,9 +8,13 @@ the steps that cost what the baseline's cost (:data:`SWITCH_STEPS`). Each runs a
     udf train --stage 1 --config OUT/NAME.json --no-plan --seed S --data WORLD/raw --val WORLD/kitti2015
 
 two side by side, one thread each: by steps, not by time, so the pairing does not bias the
-comparison (the logged ``step_s`` is comparable only within a pair). ``finest`` (the stage-1
-loss on the finest scale alone, UFlow's choice) is no config field: its run goes through this
-script's ``--finest`` entry, which patches :func:`udf_lib.losses.stage1_loss` for that process.
+comparison (the logged ``step_s`` is comparable only within a pair). Two levers are no config
+field (:data:`PATCHED`): ``finest`` (the stage-1 loss on the finest scale alone, UFlow's choice)
+and ``featnorm`` (UFlow's feature normalisation before the cost volume). Their runs go through
+this script's ``--patch NAME`` entry, which patches the library for that process only.
+
+Session 14 adds ``lr2x``, ``lr_half`` and ``featnorm``, each one change from ``switch50``, the
+preset since session 13 (``--out runs/s14``).
 
     python benchmarks/stage1_levers.py --world runs/worlds/kitti_like            # all pairs
     python benchmarks/stage1_levers.py --world W --levers preset,switch50 --seed 1
@@ -42,7 +46,10 @@ STEPS = 1064
 SWITCH_STEPS = {0.5: 919, 0.25: 781, 0.0: 689}
 #: The levers in the order they run, two at a time.
 ORDER = ("preset", "smooth4", "switch50", "census", "smooth16", "cooldown_all", "finest",
-         "switch50_smooth4", "switch25", "full_only")
+         "switch50_smooth4", "switch25", "full_only", "lr2x", "featnorm", "lr_half")
+#: Levers with no config field: their runs go through this script's ``--patch NAME`` entry, which
+#: changes the library for that process only (:func:`_patch_main`).
+PATCHED = ("finest", "featnorm")
 
 
 def _session12() -> TrainConfig:
@@ -80,19 +87,48 @@ def levers() -> dict[str, TrainConfig]:
         "switch50_smooth4": smoothed(switch50, 4),
         "switch25": _switch(base, 0.25),
         "full_only": _switch(base, 0.0),
+        # session 14: one change each from switch50, the preset since session 13
+        "lr2x": switch50.with_stage(1, lr=2 * switch50.stage1.lr),
+        "featnorm": switch50,
+        "lr_half": switch50.with_stage(1, lr=switch50.stage1.lr / 2),
     }
 
 
-def _finest_main(argv: list[str]) -> int:
-    """``udf`` with the stage-1 loss on the finest scale alone (this process only)."""
+def _normalized_cost(self, f1, f2):
+    """UFlow's feature normalisation before the cost volume: each map centred per channel (as
+    ``centre_features``), then both divided by one standard deviation per sample over channels,
+    rows and columns of the two maps together, so the volume is a correlation of unit-scale
+    features whatever the features' magnitude."""
+    import torch
+
+    from udf_lib.models.cost_volume import cost_volume
+
+    f1 = f1 - f1.mean(dim=(2, 3), keepdim=True)
+    f2 = f2 - f2.mean(dim=(2, 3), keepdim=True)
+    var = 0.5 * (f1.pow(2).mean(dim=(1, 2, 3), keepdim=True)
+                 + f2.pow(2).mean(dim=(1, 2, 3), keepdim=True))
+    std = torch.sqrt(var + 1e-16)
+    return cost_volume(f1 / std, f2 / std, self.radius_x, self.radius_y)
+
+
+def _patch_main(name: str, argv: list[str]) -> int:
+    """``udf`` with lever ``name`` patched into the library (this process only): ``finest``, the
+    stage-1 loss on the finest scale alone; ``featnorm``, :func:`_normalized_cost` in PWC-Flow
+    and PWC-Disp."""
     import udf_lib.losses as losses
     from udf_lib.cli import main
     from udf_lib.losses import stages
+    from udf_lib.models import pwc
 
-    def finest(left1, left2, flow12, visible1, config):
-        return stages.stage1_loss(left1[:1], left2[:1], flow12[:1], visible1[:1], config)
+    if name == "finest":
+        def finest(left1, left2, flow12, visible1, config):
+            return stages.stage1_loss(left1[:1], left2[:1], flow12[:1], visible1[:1], config)
 
-    losses.stage1_loss = finest
+        losses.stage1_loss = finest
+    elif name == "featnorm":
+        pwc.CoarseToFine._cost = _normalized_cost
+    else:
+        raise SystemExit(f"--patch: unknown lever {name!r}; choose from {PATCHED}")
     sys.argv = ["udf", *argv]
     return main()
 
@@ -101,8 +137,8 @@ def _command(name: str, config: Path, world: Path, out: Path, seed: int) -> list
     args = ["train", "--stage", "1", "--config", str(config), "--no-plan", "--seed", str(seed),
             "--data", str(world / "raw"), "--val", str(world / "kitti2015"),
             "--out", str(out), "--overwrite", "--no-progress"]
-    if name == "finest":
-        return [sys.executable, __file__, "--finest", *args]
+    if name in PATCHED:
+        return [sys.executable, __file__, "--patch", name, *args]
     return [sys.executable, "-m", "udf_lib.cli", *args]
 
 
@@ -154,8 +190,8 @@ def table(names: list[str], out: Path, seed: int) -> str:
 
 
 def main() -> None:
-    if len(sys.argv) > 1 and sys.argv[1] == "--finest":
-        sys.exit(_finest_main(sys.argv[2:]))
+    if len(sys.argv) > 2 and sys.argv[1] == "--patch":
+        sys.exit(_patch_main(sys.argv[2], sys.argv[3:]))
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--world", type=Path, required=True,
                    help="a world of benchmarks/worlds.py (WORLD/raw, WORLD/kitti2015)")

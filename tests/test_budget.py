@@ -109,6 +109,80 @@ def test_a_planned_stage_shrinks_its_schedule_to_the_budget_and_says_so(tmp_path
     sched = ckpt["config"]["stage1"]
     assert sched["steps"] == plan["planned_steps"] and len(sched["phases"]) in (1, 2)
     assert result.step == plan["planned_steps"] and result.finished
+    # the stated times are pessimistic: the run was never slower than planned
+    assert not (tmp_path / "run" / "stage1" / "replans.json").exists()
+
+
+def test_squeezing_the_rest_of_a_schedule_keeps_its_shape():
+    """The steps done stay; the rest is mapped by s -> step + f (s - step): the later phase
+    starts, the end and the cool-down; the rate at the current step is unchanged and the last
+    step still reaches lr * cooldown_factor."""
+    sched = replace(TWO_PHASES, lr=1e-3, warmup_steps=20, cooldown_steps=300)
+    for step, f in ((100, 0.5), (500, 0.5), (850, 0.2), (999, 0.5)):
+        new = sched.squeezed(step, f)
+        assert new.steps == step + max(1, round(f * (1000 - step)))
+        assert new.cooldown_steps == round(f * 300)
+        switch = 400 if step >= 400 else step + round(f * (400 - step))
+        assert [p.start_step for p in new.phases] == [0, switch]
+        assert [sched.lr_at(s) for s in range(step)] == [new.lr_at(s) for s in range(step)] \
+            or step >= 700   # inside the cool-down the past rates are not recomputed
+        one_step = 1e-3 * (1 - sched.cooldown_factor) / new.cooldown_steps   # of the new one
+        assert new.lr_at(step) == pytest.approx(sched.lr_at(step), abs=1.01 * one_step)
+        assert new.lr_at(new.steps - 1) == pytest.approx(1e-4)
+        assert (new.val_every, new.warmup_steps) == (250, 20)
+    assert sched.squeezed(100, 1.0) == sched
+    for bad in ((100, 0.0), (100, 1.5), (1000, 0.5), (-1, 0.5)):
+        with pytest.raises(ValueError, match="squeezed"):
+            sched.squeezed(*bad)
+
+
+def test_replan_factor_solves_the_budget_equation_for_the_rest():
+    # at step 500: 100 steps ahead... 500 steps of 1.0 s and 2 validations of 10 s ahead
+    train_s, val_s = budget.remaining_seconds(TWO_PHASES, 500, TIMES, 10.0)
+    assert (train_s, val_s) == (500.0, 20.0)
+    assert budget.remaining_seconds(TWO_PHASES, 0, TIMES, 10.0) == (800.0, 40.0)
+    # twice as slow as planned, 420 s left: 2 (f 500 + 20) = 420 -> f = 0.38
+    assert budget.replan_factor(TWO_PHASES, 500, TIMES, 10.0, 2.0, 420.0, margin=1.0) == \
+        pytest.approx(0.38)
+    assert budget.replan_factor(TWO_PHASES, 500, TIMES, 10.0, 1.0, 1e6) == 1.0   # never longer
+    assert budget.replan_factor(TWO_PHASES, 500, TIMES, 10.0, 5.0, 1.0) == 1 / 500
+    with pytest.raises(ValueError, match="slowdown"):
+        budget.replan_factor(TWO_PHASES, 500, TIMES, 10.0, 0.0, 100.0)
+
+
+def test_a_run_slower_than_its_plan_shortens_the_rest_and_still_cools_down(tmp_path, small_val,
+                                                                           monkeypatch):
+    """The plan is told steps take 0.01 s; each takes at least 0.05 s (a host that slowed
+    down after the plan measured it). The run notices within its first steps, shortens the
+    rest of the schedule (replans.json, a log line), and finishes it, cool-down included,
+    before its clock runs out; without the re-plan the clock would stop it mid-schedule."""
+    import time as _time
+
+    times = {"64x32x2": 0.01, "128x32x2": 0.01}
+    monkeypatch.setattr(train.planning, "measure_stage", lambda *a, **k: (times, 0.05))
+    real_step = train.stages.train_step
+
+    def slow_step(*args, **kwargs):
+        out = real_step(*args, **kwargs)
+        _time.sleep(0.05)
+        return out
+
+    monkeypatch.setattr(train.stages, "train_step", slow_step)
+    config = small_config(steps=400)
+    result = train.run_stage(1, config, RAW, small_val, tmp_path / "run", seconds=12.0,
+                             plan=True, progress=False, log=lambda m: None)
+    folder = tmp_path / "run" / "stage1"
+    assert json.loads((folder / "plan.json").read_text())["planned_steps"] == 400
+    replans = json.loads((folder / "replans.json").read_text())
+    assert replans and replans[0]["slowdown"] > 3 and replans[0]["step"] % 25 == 0
+    assert all(r["steps_after"] < r["steps_before"] for r in replans)
+    assert result.finished and result.step == replans[-1]["steps_after"] < 400
+    sched = train.load_checkpoint(folder / "last.pt")["config"]["stage1"]
+    assert sched["steps"] == result.step
+    import csv
+    with open(folder / "log.csv", newline="") as f:
+        last = list(csv.DictReader(f))[-1]
+    assert float(last["lr"]) == pytest.approx(1e-3 * config.stage1.cooldown_factor)
 
 
 def test_without_a_plan_the_clock_only_stops_the_run(tmp_path):
@@ -182,3 +256,20 @@ def test_stage2_validation_logs_the_right_image_use(tmp_path, small_val):
     assert 0 <= float(row["disp.right_use"]) < 10
     line = train.diagnosis_line({k: float(v) for k, v in row.items()})
     assert "use of the right image" in line
+
+
+def test_the_demo_report_states_each_replan(tmp_path):
+    from udf_lib.demo import _plan_lines
+
+    folder = tmp_path / "stage1"
+    folder.mkdir()
+    plan = budget.StagePlan(stage=1, budget_s=600.0, factor=0.5, scheduled_steps=1600,
+                            planned_steps=800, step_seconds={"208x64x8": 0.45}, validation_s=8.0,
+                            validations=5, predicted_s=550.0, measure_s=12.0)
+    (folder / "plan.json").write_text(json.dumps(plan.to_dict()))
+    replan = budget.Replan(step=500, slowdown=1.35, seconds_left=220.0, factor=0.71,
+                           steps_before=800, steps_after=713)
+    (folder / "replans.json").write_text(json.dumps([replan.to_dict()]))
+    lines = _plan_lines([train.StageResult(1, folder, 713, True, {})])
+    assert any("plan 800 of 1600" in line for line in lines)
+    assert any("step 500" in line and "1.35x" in line and "800 -> 713" in line for line in lines)

@@ -19,6 +19,13 @@ never trains longer than the recipe.
 :func:`plan_factor` is that formula; ``udf_lib.train`` measures ``t_p`` and ``t_val``
 (:func:`udf_lib.train.measure_stage`) and applies the plan (``run_stage(..., plan=True)``,
 ``udf train --minutes M``, ``udf demo``).
+
+A plan is measured once, in a few steps, and a shared machine may slow down later. So a planned
+run also compares its recent steps with the planned times as it goes; where the rest of the
+schedule would overrun what is left of the budget, it shortens the rest by the factor of
+:func:`replan_factor` (:meth:`~udf_lib.train_config.StageConfig.squeezed`: the steps done stay,
+the later phase starts, the cool-down and the end move closer), records it (:class:`Replan`,
+``replans.json``) and goes on. A run never lengthens its plan.
 """
 from __future__ import annotations
 
@@ -27,12 +34,16 @@ from typing import Any, Mapping
 
 from .train_config import Phase, StageConfig
 
-__all__ = ["MARGIN", "phase_key", "phase_steps", "validations", "predicted_seconds",
-           "plan_factor", "StagePlan"]
+__all__ = ["MARGIN", "REPLAN_BELOW", "phase_key", "phase_steps", "validations",
+           "predicted_seconds", "remaining_seconds", "plan_factor", "replan_factor", "StagePlan",
+           "Replan"]
 
 #: Share of the budget a plan fills: the rest absorbs the noise of step times on a shared CPU
 #: and the checkpoint writes.
 MARGIN = 0.92
+#: A run re-plans (:func:`replan_factor`) only when the rest of its schedule must shrink below
+#: this share: smaller corrections are left to the margin.
+REPLAN_BELOW = 0.97
 
 
 def phase_key(phase: Phase) -> str:
@@ -62,6 +73,51 @@ def predicted_seconds(sched: StageConfig, step_seconds: Mapping[str, float],
     validations (the module docstring's ``predicted(1)`` for this schedule)."""
     train = sum(n * step_seconds[phase_key(p)] for p, n in phase_steps(sched))
     return train + validations(sched, at_start) * validation_seconds
+
+
+def remaining_seconds(sched: StageConfig, step: int, step_seconds: Mapping[str, float],
+                      validation_seconds: float) -> tuple[float, float]:
+    """``(training, validation)`` seconds that the steps ``step .. steps - 1`` of ``sched`` and
+    the validations after ``step`` take at the planned times."""
+    train = 0.0
+    for p, n in phase_steps(sched):
+        start = p.start_step
+        train += max(0, min(n, start + n - step)) * step_seconds[phase_key(p)]
+    if sched.val_every:
+        count = sched.steps // sched.val_every - step // sched.val_every \
+            + int(sched.steps % sched.val_every != 0)
+    else:
+        count = 1
+    return train, max(count, 1) * validation_seconds
+
+
+def replan_factor(sched: StageConfig, step: int, step_seconds: Mapping[str, float],
+                  validation_seconds: float, slowdown: float, seconds_left: float,
+                  margin: float = MARGIN) -> float:
+    """The factor by which a run that is ``slowdown`` times slower than its plan measured
+    (observed over its recent steps) shortens the rest of its schedule
+    (:meth:`StageConfig.squeezed`), so that the rest fits ``margin * seconds_left``:
+
+        slowdown * (f * T_rest + V_rest * t_val) <= margin * seconds_left
+
+    with ``T_rest`` the planned seconds of the steps ahead and ``V_rest`` the validations ahead
+    (counted as if the schedule were not shortened: fewer remain, so this errs on the safe
+    side). A plan is made once, from a few steps; a shared machine can slow down later (a
+    10-minute stage 1 of ``udf demo`` measured 0.543 s per 416x128 step and then took 0.731 s,
+    so the clock stopped it at 722 of 860 steps, in the middle of its cool-down). Returns ``f``
+    in ``(0, 1]``, at least one step's worth; 1 when the rest fits (a run never lengthens).
+    """
+    if slowdown <= 0 or not 0 < margin <= 1:
+        raise ValueError(f"replan_factor: slowdown must be > 0 and margin in (0, 1], got "
+                         f"{slowdown}, {margin}")
+    ahead = sched.steps - step
+    if ahead <= 1:
+        return 1.0
+    train, val = remaining_seconds(sched, step, step_seconds, validation_seconds)
+    if train <= 0:
+        return 1.0
+    f = (margin * max(seconds_left, 0.0) / slowdown - val) / train
+    return float(min(1.0, max(f, 1.0 / ahead)))
 
 
 def plan_factor(sched: StageConfig, budget_seconds: float, step_seconds: Mapping[str, float],
@@ -118,6 +174,29 @@ class StagePlan:
                 f"scheduled steps (x{self.factor:.2f}) for a budget of {self.budget_s:.0f} s: "
                 f"measured steps {steps}, validation {self.validation_s:.1f} s x "
                 f"{self.validations}; predicted {self.predicted_s:.0f} s")
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class Replan:
+    """One re-plan of a running stage (:func:`replan_factor`), kept in ``replans.json`` beside
+    ``plan.json``: at ``step`` the recent steps ran ``slowdown`` times the planned time, so the
+    rest of the schedule shrank by ``factor``, from ``steps_before`` to ``steps_after`` steps."""
+
+    step: int
+    slowdown: float
+    seconds_left: float
+    factor: float
+    steps_before: int
+    steps_after: int
+
+    def summary(self, stage: int) -> str:
+        return (f"stage {stage} step {self.step}: steps take {self.slowdown:.2f}x the planned "
+                f"time; the rest of the schedule shrinks x{self.factor:.2f} "
+                f"({self.steps_before} -> {self.steps_after} steps) to keep its cool-down inside "
+                f"the {self.seconds_left:.0f} s left")
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)

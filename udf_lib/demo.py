@@ -171,13 +171,16 @@ def _plan_lines(results: Sequence[train.StageResult]) -> list[str]:
     """The plan of each stage (``plan.json``), as report lines."""
     import json
 
-    from .budget import StagePlan
+    from .budget import Replan, StagePlan
 
     lines = []
     for r in results:
         path = r.folder / "plan.json"
         if path.is_file():
             lines.append("* " + StagePlan(**json.loads(path.read_text())).summary())
+        path = r.folder / "replans.json"
+        if path.is_file():   # the host slowed down after the plan measured it
+            lines += ["  * " + Replan(**d).summary(r.stage) for d in json.loads(path.read_text())]
     if not lines:
         return []
     return ["", "Each stage first measured this machine's step and validation times and scaled "

@@ -6,7 +6,8 @@ from __future__ import annotations
 import json
 import os
 import time
-from dataclasses import dataclass, field
+from collections import deque
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Callable, Sequence, Union
 
@@ -14,6 +15,7 @@ import torch
 from torch import nn
 from tqdm.auto import tqdm
 
+from .. import budget
 from ..checkpoints import (CheckpointError, Networks, build_networks, load_checkpoint,
                            networks_from_checkpoint, save_checkpoint)
 from ..data.datasets import Kitti2015Eval, RawPairs, training_pairs
@@ -32,6 +34,10 @@ from .validation import (DIAGNOSED_STAGES, _write_png, diagnosis_line, validate,
 __all__ = ["NonFiniteLossError", "StageResult", "run_stage", "run_all"]
 
 PathLike = Union[str, os.PathLike]
+
+#: A planned run compares its last this many steps with the plan's step times, every this many
+#: steps, and re-plans when they ran slower (:func:`_replanned`).
+REPLAN_WINDOW = 25
 
 
 class NonFiniteLossError(RuntimeError):
@@ -61,6 +67,28 @@ class StageResult:
         starts."""
         best = self.folder / "best.pt"
         return best if best.exists() else self.folder / "last.pt"
+
+
+def _replanned(sched: StageConfig, step: int, plan: budget.StagePlan,
+               recent: deque, seconds_left: float
+               ) -> tuple[StageConfig, budget.Replan] | None:
+    """The rest of ``sched`` shortened when the last :data:`REPLAN_WINDOW` steps (``recent``:
+    ``(seconds taken, seconds planned)`` each) ran so much slower than ``plan`` measured that
+    the rest would not fit the ``seconds_left`` (:func:`udf_lib.budget.replan_factor`); None
+    when it fits, or when it is not yet time to look (after the warm-up, every
+    :data:`REPLAN_WINDOW` steps)."""
+    if (step % REPLAN_WINDOW or step < sched.warmup_steps or len(recent) < REPLAN_WINDOW
+            or step >= sched.steps - 1):
+        return None
+    slowdown = sum(taken for taken, _ in recent) / max(sum(p for _, p in recent), 1e-9)
+    factor = budget.replan_factor(sched, step, plan.step_seconds, plan.validation_s, slowdown,
+                                  seconds_left)
+    if factor >= budget.REPLAN_BELOW:
+        return None
+    new = sched.squeezed(step, factor)
+    return new, budget.Replan(step=step, slowdown=round(slowdown, 4),
+                              seconds_left=round(seconds_left, 2), factor=round(factor, 4),
+                              steps_before=sched.steps, steps_after=new.steps)
 
 
 def _stage_state(stage: int, config: TrainConfig, out: Path, init: PathLike | None,
@@ -144,7 +172,12 @@ def run_stage(stage: int, config: TrainConfig, data: PathLike, val: PathLike | N
             (:func:`plan_stage`, :mod:`udf_lib.budget`): the curriculum, the cool-down and the
             validations then all happen within the budget instead of the clock cutting the
             recipe short. The plan is written to ``out/stageN/plan.json`` and logged; the
-            scaled schedule is the run's config (a resume keeps it).
+            scaled schedule is the run's config (a resume keeps it). While it runs, every
+            :data:`REPLAN_WINDOW` steps it compares its recent steps with the plan's times; where
+            the host has slowed so that the rest would overrun, the rest of the schedule is
+            shortened (:meth:`StageConfig.squeezed`), so the curriculum and the cool-down
+            still end inside the budget. Each such change is logged and kept in
+            ``replans.json``.
         progress: show a tqdm bar (rank 0).
         env: the distributed context (default: :func:`init_distributed`).
         log: where messages go (rank 0).
@@ -164,11 +197,13 @@ def run_stage(stage: int, config: TrainConfig, data: PathLike, val: PathLike | N
     _barrier(env)
     nets, ckpt, config, restored = _stage_state(stage, config, out, init, resume)
     clock = time.monotonic()
+    stage_plan: budget.StagePlan | None = None
     if plan and seconds is not None and ckpt is None and not env.enabled:
         at_start = bool(config.stage(stage).val_every) and val is not None and \
             set(trainable_networks(stage)) <= set(restored)
         config, stage_plan = plan_stage(nets, stage, config, data, val, dev, seconds, at_start)
         if env.is_main:
+            (folder / "replans.json").unlink(missing_ok=True)   # of an earlier plan
             atomic_write_bytes(folder / "plan.json",
                                json.dumps(stage_plan.to_dict(), indent=1).encode())
             log(stage_plan.summary())
@@ -211,6 +246,8 @@ def run_stage(stage: int, config: TrainConfig, data: PathLike, val: PathLike | N
     last_terms: dict[str, float] = {}
     validated_at = -1
     zero: dict[str, float] | None = None
+    recent: deque = deque(maxlen=REPLAN_WINDOW)   # (seconds taken, planned) of the last steps
+    replans: list[dict[str, Any]] = []
 
     def save(finished: bool) -> None:
         if main:
@@ -261,6 +298,7 @@ def run_stage(stage: int, config: TrainConfig, data: PathLike, val: PathLike | N
                                                 time_swap=stage in config.time_swap_stages,
                                                 photometric=config.photometric_augment)
             dataset = datasets[size]
+            t_batch = time.monotonic()   # the plan's step times include loading the batch
             items = stream_items(len(dataset), config.seed, stage, position, phase.batch_size)
             batch = load_batch(dataset, items[env.rank::env.world_size], dev,
                                config.channels_last)
@@ -300,6 +338,23 @@ def run_stage(stage: int, config: TrainConfig, data: PathLike, val: PathLike | N
                     f"stage {stage}: {consecutive} consecutive non-finite losses (last at step "
                     f"{step}); stopped and saved {folder / 'last.pt'}. Lower the learning rate "
                     f"(StageConfig.lr) or try without bf16")
+            if stage_plan is not None:
+                recent.append((time.monotonic() - t_batch,
+                               stage_plan.step_seconds.get(budget.phase_key(phase), dt)))
+                change = _replanned(sched, step, stage_plan, recent,
+                                    seconds - (time.monotonic() - start))
+                if change is not None:
+                    # the checkpoints carry the shortened schedule, so a resumed run keeps it;
+                    # config.json keeps the plan (what a resume compares), replans.json the rest
+                    sched, record = change
+                    config = replace(config, **{f"stage{stage}": sched})
+                    target = sched.steps if max_steps is None else min(sched.steps, max_steps)
+                    bar.total = sched.steps
+                    replans.append(record.to_dict())
+                    if main:
+                        atomic_write_bytes(folder / "replans.json",
+                                           json.dumps(replans, indent=1).encode())
+                        bar.write(record.summary(stage))
             if sched.val_every and step % sched.val_every == 0:
                 validate_now()
             if step % sched.checkpoint_every == 0:
