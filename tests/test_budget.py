@@ -174,7 +174,7 @@ def test_a_run_slower_than_its_plan_shortens_the_rest_and_still_cools_down(tmp_p
     folder = tmp_path / "run" / "stage1"
     assert json.loads((folder / "plan.json").read_text())["planned_steps"] == 400
     replans = json.loads((folder / "replans.json").read_text())
-    assert replans and replans[0]["slowdown"] > 3 and replans[0]["step"] % 25 == 0
+    assert replans and replans[0]["slowdown"] > 3 and replans[0]["step"] % train.stages.REPLAN_EVERY == 0
     assert all(r["steps_after"] < r["steps_before"] for r in replans)
     assert result.finished and result.step == replans[-1]["steps_after"] < 400
     sched = train.load_checkpoint(folder / "last.pt")["config"]["stage1"]

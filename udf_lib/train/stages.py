@@ -35,9 +35,10 @@ __all__ = ["NonFiniteLossError", "StageResult", "run_stage", "run_all"]
 
 PathLike = Union[str, os.PathLike]
 
-#: A planned run compares its last this many steps with the plan's step times, every this many
-#: steps, and re-plans when they ran slower (:func:`_replanned`).
-REPLAN_WINDOW = 25
+#: A planned run compares its last :data:`REPLAN_WINDOW` steps with the plan's step times, every
+#: :data:`REPLAN_EVERY` steps, and re-plans when they ran slower (:func:`_replanned`).
+REPLAN_WINDOW = 50
+REPLAN_EVERY = 25
 
 
 class NonFiniteLossError(RuntimeError):
@@ -75,9 +76,13 @@ def _replanned(sched: StageConfig, step: int, plan: budget.StagePlan,
     """The rest of ``sched`` shortened when the last :data:`REPLAN_WINDOW` steps (``recent``:
     ``(seconds taken, seconds planned)`` each) ran so much slower than ``plan`` measured that
     the rest would not fit the ``seconds_left`` (:func:`udf_lib.budget.replan_factor`); None
-    when it fits, or when it is not yet time to look (after the warm-up, every
-    :data:`REPLAN_WINDOW` steps)."""
-    if (step % REPLAN_WINDOW or step < sched.warmup_steps or len(recent) < REPLAN_WINDOW
+    when it fits, or when it is not yet time to look (after the warm-up and a full window,
+    every :data:`REPLAN_EVERY` steps).
+
+    The seconds taken are the optimizer step's alone, without loading the batch: the plan
+    measured the loading with every frame already decoded, and the first epoch of each phase
+    decodes its frames, which would otherwise read as a slower host."""
+    if (step % REPLAN_EVERY or step < sched.warmup_steps or len(recent) < REPLAN_WINDOW
             or step >= sched.steps - 1):
         return None
     slowdown = sum(taken for taken, _ in recent) / max(sum(p for _, p in recent), 1e-9)
@@ -298,7 +303,6 @@ def run_stage(stage: int, config: TrainConfig, data: PathLike, val: PathLike | N
                                                 time_swap=stage in config.time_swap_stages,
                                                 photometric=config.photometric_augment)
             dataset = datasets[size]
-            t_batch = time.monotonic()   # the plan's step times include loading the batch
             items = stream_items(len(dataset), config.seed, stage, position, phase.batch_size)
             batch = load_batch(dataset, items[env.rank::env.world_size], dev,
                                config.channels_last)
@@ -339,8 +343,7 @@ def run_stage(stage: int, config: TrainConfig, data: PathLike, val: PathLike | N
                     f"{step}); stopped and saved {folder / 'last.pt'}. Lower the learning rate "
                     f"(StageConfig.lr) or try without bf16")
             if stage_plan is not None:
-                recent.append((time.monotonic() - t_batch,
-                               stage_plan.step_seconds.get(budget.phase_key(phase), dt)))
+                recent.append((dt, stage_plan.step_seconds.get(budget.phase_key(phase), dt)))
                 change = _replanned(sched, step, stage_plan, recent,
                                     seconds - (time.monotonic() - start))
                 if change is not None:
