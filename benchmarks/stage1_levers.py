@@ -8,13 +8,15 @@ the steps that cost what the baseline's cost (:data:`SWITCH_STEPS`). Each runs a
     udf train --stage 1 --config OUT/NAME.json --no-plan --seed S --data WORLD/raw --val WORLD/kitti2015
 
 two side by side, one thread each: by steps, not by time, so the pairing does not bias the
-comparison (the logged ``step_s`` is comparable only within a pair). Two levers are no config
-field (:data:`PATCHED`): ``finest`` (the stage-1 loss on the finest scale alone, UFlow's choice)
-and ``featnorm`` (UFlow's feature normalisation before the cost volume). Their runs go through
-this script's ``--patch NAME`` entry, which patches the library for that process only.
+comparison (the logged ``step_s`` is comparable only within a pair). One lever is no config
+field (:data:`PATCHED`): ``finest`` (the stage-1 loss on the finest scale alone, UFlow's
+choice). Its run goes through this script's ``--patch NAME`` entry, which patches the library
+for that process only.
 
-Session 14 adds ``lr2x``, ``lr_half`` and ``featnorm``, each one change from ``switch50``, the
-preset since session 13 (``--out runs/s14``).
+Session 14 adds ``lr2x``, ``lr_half`` and ``featnorm`` (UFlow's feature normalisation before the
+cost volume, ``TrainConfig.normalize_features``; its session-14 runs patched the same formula into
+the library before the field existed), each one change from ``switch50``, the preset since
+session 13 (``--out runs/s14``).
 
     python benchmarks/stage1_levers.py --world runs/worlds/kitti_like            # all pairs
     python benchmarks/stage1_levers.py --world W --levers preset,switch50 --seed 1
@@ -49,7 +51,7 @@ ORDER = ("preset", "smooth4", "switch50", "census", "smooth16", "cooldown_all", 
          "switch50_smooth4", "switch25", "full_only", "lr2x", "featnorm", "lr_half")
 #: Levers with no config field: their runs go through this script's ``--patch NAME`` entry, which
 #: changes the library for that process only (:func:`_patch_main`).
-PATCHED = ("finest", "featnorm")
+PATCHED = ("finest",)
 
 
 def _session12() -> TrainConfig:
@@ -89,44 +91,23 @@ def levers() -> dict[str, TrainConfig]:
         "full_only": _switch(base, 0.0),
         # session 14: one change each from switch50, the preset since session 13
         "lr2x": switch50.with_stage(1, lr=2 * switch50.stage1.lr),
-        "featnorm": switch50,
+        "featnorm": replace(switch50, normalize_features=True),
         "lr_half": switch50.with_stage(1, lr=switch50.stage1.lr / 2),
     }
 
 
-def _normalized_cost(self, f1, f2):
-    """UFlow's feature normalisation before the cost volume: each map centred per channel (as
-    ``centre_features``), then both divided by one standard deviation per sample over channels,
-    rows and columns of the two maps together, so the volume is a correlation of unit-scale
-    features whatever the features' magnitude."""
-    import torch
-
-    from udf_lib.models.cost_volume import cost_volume
-
-    f1 = f1 - f1.mean(dim=(2, 3), keepdim=True)
-    f2 = f2 - f2.mean(dim=(2, 3), keepdim=True)
-    var = 0.5 * (f1.pow(2).mean(dim=(1, 2, 3), keepdim=True)
-                 + f2.pow(2).mean(dim=(1, 2, 3), keepdim=True))
-    std = torch.sqrt(var + 1e-16)
-    return cost_volume(f1 / std, f2 / std, self.radius_x, self.radius_y)
-
-
 def _patch_main(name: str, argv: list[str]) -> int:
     """``udf`` with lever ``name`` patched into the library (this process only): ``finest``, the
-    stage-1 loss on the finest scale alone; ``featnorm``, :func:`_normalized_cost` in PWC-Flow
-    and PWC-Disp."""
+    stage-1 loss on the finest scale alone."""
     import udf_lib.losses as losses
     from udf_lib.cli import main
     from udf_lib.losses import stages
-    from udf_lib.models import pwc
 
     if name == "finest":
         def finest(left1, left2, flow12, visible1, config):
             return stages.stage1_loss(left1[:1], left2[:1], flow12[:1], visible1[:1], config)
 
         losses.stage1_loss = finest
-    elif name == "featnorm":
-        pwc.CoarseToFine._cost = _normalized_cost
     else:
         raise SystemExit(f"--patch: unknown lever {name!r}; choose from {PATCHED}")
     sys.argv = ["udf", *argv]

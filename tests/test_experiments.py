@@ -341,6 +341,14 @@ def test_stage1_levers_change_one_thing_at_the_baselines_cost():
     for name in ("switch50", "switch25", "full_only", "cooldown_all"):
         assert changed[name] == {"stage1"}
     assert changed["switch50_smooth4"] == {"stage1", "loss"}
+    # session 14: one change each from switch50
+    switch50 = configs["switch50"]
+    against50 = {name: {f.name for f in fields(c)
+                        if getattr(c, f.name) != getattr(switch50, f.name)}
+                 for name, c in configs.items()}
+    assert against50["featnorm"] == {"normalize_features"}
+    assert against50["lr2x"] == against50["lr_half"] == {"stage1"}
+    assert configs["lr2x"].stage1.lr == 2 * switch50.stage1.lr == 4 * configs["lr_half"].stage1.lr
 
     def cost(c, ratio):
         s = c.stage1

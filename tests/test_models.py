@@ -364,3 +364,51 @@ def test_disp_from_flow_rejects_other_sizes():
     from udf_lib.models.pwc_disp import init_from_flow
     with pytest.raises(ValueError, match="differ in width"):
         init_from_flow(PWCDisp("tutorial"), PWCFlow("tutorial", width=0.5))
+
+
+# ------------------------------------------------------------------ feature normalisation
+
+def test_normalized_features_make_the_cost_volume_scale_free():
+    """With normalize_features the cost volume of features scaled by k equals that of the
+    features (without it, it scales by k^2), and the normalised maps' joint mean square is 1;
+    a computation of the scale written out by hand agrees."""
+    from udf_lib.models.cost_volume import cost_volume
+    from udf_lib.models.pwc import normalized_features
+
+    g = torch.Generator().manual_seed(4)
+    f1, f2 = torch.randn(2, 2, 12, 8, 16, generator=g).unbind(0)
+    f1 = f1 * torch.tensor([1.0, 5.0]).view(2, 1, 1, 1)     # two samples of different scale
+    f2 = f2 * torch.tensor([1.0, 5.0]).view(2, 1, 1, 1)
+    n1, n2 = normalized_features(f1, f2)
+    for b in range(2):
+        joint = torch.cat([f1[b].flatten(), f2[b].flatten()])
+        torch.testing.assert_close(n1[b], f1[b] / joint.pow(2).mean().sqrt())
+        assert float(torch.cat([n1[b].flatten(), n2[b].flatten()]).pow(2).mean()) == \
+            pytest.approx(1.0, rel=1e-5)
+    on = PWCFlow("tutorial", normalize_features=True).flow
+    off = PWCFlow("tutorial").flow
+    for k in (0.1, 7.0):
+        torch.testing.assert_close(on._cost(k * f1, k * f2), on._cost(f1, f2), rtol=1e-4,
+                                   atol=1e-5)
+        torch.testing.assert_close(off._cost(k * f1, k * f2), k * k * off._cost(f1, f2),
+                                   rtol=1e-4, atol=1e-5 * k * k)
+    c1, c2 = (f - f.mean(dim=(2, 3), keepdim=True) for f in (f1, f2))   # the preset centres
+    torch.testing.assert_close(on._cost(f1, f2), cost_volume(*normalized_features(c1, c2), 4, 4))
+
+
+def test_normalize_features_reaches_both_pwc_networks_and_old_checkpoints_stay_off():
+    """TrainConfig.normalize_features builds PWC-Flow and PWC-Disp with it; a checkpoint config
+    written before the field existed (no key) loads with it off, the way it was trained."""
+    from dataclasses import replace
+
+    from udf_lib.checkpoints import build_networks
+    from udf_lib.train_config import TrainConfig, config_from_dict, config_to_dict
+
+    config = replace(TrainConfig.preset("tutorial"), normalize_features=True)
+    nets = build_networks(config)
+    assert nets.flow.config.normalize_features and nets.disp.config.normalize_features
+    d = config_to_dict(config)
+    assert config_from_dict(d).normalize_features
+    del d["normalize_features"]
+    assert not config_from_dict(d).normalize_features
+    assert not build_networks(config_from_dict(d)).flow.config.normalize_features

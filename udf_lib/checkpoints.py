@@ -77,10 +77,11 @@ def build_networks(config: TrainConfig, seed: int | None = None) -> Networks:
     """Fresh networks of ``config.networks`` size, initialised from ``seed`` (default
     ``config.seed``) without touching the global RNG."""
     overrides = {} if config.network_width is None else {"width": config.network_width}
+    pwc = dict(overrides, normalize_features=True) if config.normalize_features else overrides
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(config.seed if seed is None else seed)
-        return Networks(PWCFlow(config.networks, **overrides),
-                        PWCDisp(config.networks, **overrides),
+        return Networks(PWCFlow(config.networks, **pwc),
+                        PWCDisp(config.networks, **pwc),
                         MotionNet(config.networks, **overrides))
 
 

@@ -254,6 +254,10 @@ class TrainConfig:
             the horizontal flow channel), so that PWC-Disp matches from its first step. Started
             at random, PWC-Disp learns the scene's layout from the left image and ignores the
             right one. Stage 2 trains the copy; the flow network keeps its own.
+        normalize_features: PWC-Flow and PWC-Disp divide their (centred) features by their
+            scale before each cost volume (:attr:`udf_lib.models.PWCConfig.normalize_features`,
+            UFlow's normalisation; not in the paper). A checkpoint written before this field
+            existed loads with it off, as it was trained.
         split: the training frames of the data folder (:func:`udf_lib.data.datasets.training_pairs`):
             ``"all"`` drives of a raw-layout folder; ``"paper"`` (the paper preset): without
             the raw drives that hold a KITTI 2015 training frame; ``"odometry"``: sequences
@@ -285,6 +289,7 @@ class TrainConfig:
     stage_minutes: tuple[float, float, float] | None = None
     rigid_depth_gate: str = "none"
     disp_pyramid_init: str = "random"
+    normalize_features: bool = False
 
     def __post_init__(self) -> None:
         w, h = self.size

@@ -61,6 +61,11 @@ class PWCConfig:
             part, which dominates the raw dot products: the cost volume of a random network then
             hardly changes with the offset, and supervised training on shifted textures makes no
             progress in 500 steps; centred, it learns within a few hundred.
+        normalize_features: then divide both maps by one scale per sample, the root mean square
+            of the two (centred: their standard deviation) over channels, rows and columns
+            (UFlow, Jonschkowski et al. 2020; not in the original): the cost volume becomes a
+            correlation of unit-scale features and no longer grows or shrinks with the
+            features' magnitude as they train.
         prediction_gain: gain of the Xavier-uniform initialisation of the flow-prediction convs.
             1.0 is the original's; a small value starts the network near zero flow.
         resize: bilinear upsampling of flows. ``'half_pixel'`` is PyTorch's
@@ -79,6 +84,7 @@ class PWCConfig:
     leaky_slope: float = 0.1
     weight_init: Literal["xavier", "kaiming"] = "xavier"
     centre_features: bool = False
+    normalize_features: bool = False
     prediction_gain: float = 1.0
     resize: Resize = "half_pixel"
 

@@ -35,9 +35,8 @@ from .config import PWCConfig
 from .cost_volume import cost_volume
 
 __all__ = ["conv", "prediction_conv", "init_weights", "FeaturePyramid", "Decoder",
-           "ContextNetwork", "CoarseToFine", "resize_flow", "fitted_size", "fit_to_multiple",
-           "output_sizes",
-           "check_images", "count_parameters", "NUM_SCALES"]
+           "ContextNetwork", "CoarseToFine", "resize_flow", "normalized_features", "fitted_size",
+           "fit_to_multiple", "output_sizes", "check_images", "count_parameters", "NUM_SCALES"]
 
 #: Number of output scales (s0 .. s3), as the losses use.
 NUM_SCALES = 4
@@ -200,6 +199,17 @@ def resize_flow(flow: Tensor, size: tuple[int, int], mode: str = "half_pixel",
     return out * scale
 
 
+def normalized_features(f1: Tensor, f2: Tensor, eps: float = 1e-16) -> tuple[Tensor, Tensor]:
+    """``f1, f2`` ``(B, C, H, W)`` divided by one scale per sample, ``s_b = sqrt((mean(f1_b^2) +
+    mean(f2_b^2)) / 2 + eps)``, the means over channels, rows and columns (UFlow's feature
+    normalisation; for centred maps ``s_b`` is their standard deviation). The cost volume of
+    the results is unchanged when both inputs are multiplied by a positive number."""
+    var = 0.5 * (f1.pow(2).mean(dim=(1, 2, 3), keepdim=True)
+                 + f2.pow(2).mean(dim=(1, 2, 3), keepdim=True))
+    scale = torch.sqrt(var + eps)
+    return f1 / scale, f2 / scale
+
+
 def fitted_size(h: int, w: int, multiple: int) -> tuple[int, int]:
     """The network size of an ``h x w`` input: each side rounded to the nearest multiple of
     ``multiple`` (halves up), at least ``multiple``."""
@@ -242,7 +252,9 @@ class CoarseToFine(nn.Module):
     ``up = resize_flow(flow_{l+1})`` (x 2), ``f2w = backward_warp(f2_l, up)``,
     ``flow_l = up + dec_l([CV(f1_l, f2w), f1_l, up])``. At the finest level
     ``flow += context([flow, c5])``. With ``config.centre_features`` each map's per-channel mean
-    over the image is subtracted before the cost volume (not in the original).
+    over the image is subtracted before the cost volume, and with ``config.normalize_features``
+    both maps are then divided by their joint per-sample scale (:func:`normalized_features`;
+    neither is in the original).
 
     With ``out_channels = 1`` (PWC-Disp) only the horizontal component is predicted and the
     vertical one is zero; ``sign`` clamps the flow after every level (and after the context net):
@@ -282,6 +294,8 @@ class CoarseToFine(nn.Module):
         if self.config.centre_features:
             f1 = f1 - f1.mean(dim=(2, 3), keepdim=True)
             f2 = f2 - f2.mean(dim=(2, 3), keepdim=True)
+        if self.config.normalize_features:
+            f1, f2 = normalized_features(f1, f2)
         return cost_volume(f1, f2, self.radius_x, self.radius_y)
 
     def forward(self, feats1: list[Tensor], feats2: list[Tensor]) -> dict[int, Tensor]:
