@@ -48,15 +48,17 @@ STEPS = 1064
 SWITCH_STEPS = {0.5: 919, 0.25: 781, 0.0: 689}
 #: The levers in the order they run, two at a time.
 ORDER = ("preset", "smooth4", "switch50", "census", "smooth16", "cooldown_all", "finest",
-         "switch50_smooth4", "switch25", "full_only", "lr2x", "featnorm", "lr_half")
+         "switch50_smooth4", "switch25", "full_only", "lr2x", "featnorm", "lr_half",
+         "featnorm_lr_half", "featnorm_photaug")
 #: Levers with no config field: their runs go through this script's ``--patch NAME`` entry, which
 #: changes the library for that process only (:func:`_patch_main`).
 PATCHED = ("finest",)
 
 
 def _session12() -> TrainConfig:
-    """The preset of session 12: 416 x 128 x 4 from step 1200 of 1600."""
-    base = TrainConfig.preset("tutorial")
+    """The preset of session 12: 416 x 128 x 4 from step 1200 of 1600, no feature
+    normalisation (in the preset since session 14)."""
+    base = replace(TrainConfig.preset("tutorial"), normalize_features=False)
     return base.with_stage(1, phases=(Phase(0, 208, 64, 8), Phase(1200, 416, 128, 4)))
 
 
@@ -77,6 +79,7 @@ def levers() -> dict[str, TrainConfig]:
         return replace(c, loss=replace(c.loss, smooth_flow_scale=smooth / factor))
 
     switch50 = _switch(base, 0.5)
+    featnorm = replace(switch50, normalize_features=True)
     return {
         "preset": base,
         "smooth4": smoothed(base, 4),
@@ -91,8 +94,11 @@ def levers() -> dict[str, TrainConfig]:
         "full_only": _switch(base, 0.0),
         # session 14: one change each from switch50, the preset since session 13
         "lr2x": switch50.with_stage(1, lr=2 * switch50.stage1.lr),
-        "featnorm": replace(switch50, normalize_features=True),
+        "featnorm": featnorm,
         "lr_half": switch50.with_stage(1, lr=switch50.stage1.lr / 2),
+        # and one change each from featnorm
+        "featnorm_lr_half": featnorm.with_stage(1, lr=featnorm.stage1.lr / 2),
+        "featnorm_photaug": replace(featnorm, photometric_augment=True),
     }
 
 

@@ -39,8 +39,10 @@ def configs() -> dict[str, TrainConfig]:
     base = replace(TrainConfig.preset("tutorial"), stage_minutes=None, bf16_stages=())
     # The shipped checkpoints were trained with stage 1's 416 x 128 phase from three quarters of
     # its steps on (the preset until session 13, which moved it to half): the recipe keeps the
-    # schedule its checkpoints were trained with until it is trained again.
+    # schedule its checkpoints were trained with until it is trained again. So does the PWC
+    # networks' feature normalisation (in the preset since session 14): the checkpoints have none.
     base = base.with_stage(1, phases=(Phase(0, 208, 64, 8), Phase(1200, 416, 128, 4)))
+    base = replace(base, normalize_features=False)
     full = replace(base.scaled_schedule((1.5, 1.0, 1.0)), name="full_cpu")
     stereo = replace(full.scaled_schedule((1.0, 0.5, 1.0)), name="stereo_only",
                      loss=replace(full.loss, lambda_rig=0.0))

@@ -349,6 +349,10 @@ def test_stage1_levers_change_one_thing_at_the_baselines_cost():
     assert against50["featnorm"] == {"normalize_features"}
     assert against50["lr2x"] == against50["lr_half"] == {"stage1"}
     assert configs["lr2x"].stage1.lr == 2 * switch50.stage1.lr == 4 * configs["lr_half"].stage1.lr
+    featnorm = configs["featnorm"]
+    assert {f.name for f in fields(featnorm) if getattr(featnorm, f.name)
+            != getattr(configs["featnorm_photaug"], f.name)} == {"photometric_augment"}
+    assert configs["featnorm_lr_half"].stage1 == replace(featnorm.stage1, lr=featnorm.stage1.lr / 2)
 
     def cost(c, ratio):
         s = c.stage1

@@ -160,8 +160,10 @@ def test_the_rigid_depth_gate_changes_gradients_not_values(stage, gate, open_sha
     ``pose_beats_identity`` is closed for every sample and the depth gets the stereo term's
     gradient only, which differs from the ungated gradient; the random flow explains even less
     than a random pose, so ``pose_rivals_flow`` is open for every sample and every gradient is
-    the ungated one. MotionNet's gradient is the same either way."""
-    config = tiny_config(rigid_depth_gate="none")
+    the ungated one. MotionNet's gradient is the same either way. (Which one explains less is a
+    property of these random networks: the tutorial ones without the feature normalisation;
+    with it, the seed-4 flow explains one of the two pairs better than the pose.)"""
+    config = tiny_config(rigid_depth_gate="none", normalize_features=False)
     gated = replace(config, rigid_depth_gate=gate)
     batch, grads, totals = fixed_batch(), {}, {}
     for name, c in (("paper", config), ("gated", gated)):
@@ -202,8 +204,11 @@ def test_channels_last_gives_the_same_loss_and_gradients(stage):
     """Each stage in both memory formats: the same loss; in stages 1 and 2 gradients close to a
     float64 run (a layout bug would break most tensors; a few gradients are ill-conditioned sums
     on which contiguous float32 itself is off by several percent, hence median and max bounds;
-    stage 3's mask and alignment are discontinuous, so its gradients are not compared)."""
-    config = tiny_config()
+    stage 3's mask and alignment are discontinuous, so its gradients are not compared). The
+    networks are the tutorial ones without the feature normalisation: with it, these random
+    stage-2 networks are so ill-conditioned in float32 that two summation orders differ by up to
+    10 % on some tensors; the float64 test below covers the preset itself."""
+    config = tiny_config(normalize_features=False)
     f32, g32 = _loss_and_grads(config, stage, "contiguous")
     cl, gcl = _loss_and_grads(config, stage, "channels_last")
     assert cl == pytest.approx(f32, rel=1e-5)
@@ -217,6 +222,35 @@ def test_channels_last_gives_the_same_loss_and_gradients(stage):
         assert np.median(errors["contiguous"]) < 1e-2 and errors["contiguous"].max() < 0.25
         assert np.median(errors["channels_last"]) < 2 * np.median(errors["contiguous"]) + 1e-4
         assert errors["channels_last"].max() < 0.25, errors["channels_last"].max()
+
+
+def _loss_and_grads_float64(config, stage: int, channels_last: bool):
+    nets, batch = train.build_networks(config).double(), fixed_batch()
+    batch = {k: v.double() if v.is_floating_point() else v for k, v in batch.items()}
+    if channels_last:
+        nets = nets.to(memory_format=torch.channels_last)
+        batch = {k: v.contiguous(memory_format=torch.channels_last) if v.dim() == 4 else v
+                 for k, v in batch.items()}
+    train.set_trainable(nets, stage)
+    total, _ = train.compute_stage_loss(nets, batch, stage, config)
+    total.backward()
+    return float(total.detach()), {n: p.grad for n, p in nets.named_parameters()
+                                   if p.grad is not None}
+
+
+@pytest.mark.parametrize("stage", [1, 2, 3])
+def test_channels_last_is_the_same_computation_in_float64(stage):
+    """The preset's networks (feature normalisation on) in float64: the memory format changes
+    the summation order only, so loss and every gradient agree to float64 rounding (a layout bug
+    would not)."""
+    config = tiny_config()
+    assert config.normalize_features
+    total, grads = _loss_and_grads_float64(config, stage, False)
+    total_cl, grads_cl = _loss_and_grads_float64(config, stage, True)
+    assert total_cl == pytest.approx(total, rel=1e-12)
+    assert set(grads_cl) == set(grads)
+    for name, g in grads.items():
+        assert float((grads_cl[name] - g).norm()) <= 1e-9 * float(g.norm()) + 1e-300, name
 
 
 def test_a_channels_last_run_trains_channels_last_weights(tmp_path):

@@ -388,6 +388,10 @@ class TrainConfig:
             # world": EPE-noc 8.31 / 7.63 at steps 125 / 250 with it, 9.76 / 8.58 without;
             # census instead of SSIM was worse, 8.52 / 7.70 at 250 / 500 and 40 % slower steps).
             # udf train plans it to 10 minutes (stage_minutes) on the machine at hand.
+            # Both PWC networks normalise their features before each cost volume
+            # (normalize_features, UFlow's): at equal steps on kitti_like, EPE-noc 3.36 / 3.24
+            # (seeds 0 / 1) against 3.62 / 4.22 without (benchmarks/README.md, "Stage-1 levers
+            # by steps, session 14"), at the same step time.
             stage1 = StageConfig(
                 1600, (Phase(0, 208, 64, 8), Phase(800, 416, 128, 4)), lr=1e-3,
                 warmup_steps=20, val_every=320, checkpoint_every=100, cooldown_steps=600)
@@ -423,7 +427,8 @@ class TrainConfig:
                        stage2=stage2, stage3=stage3, loss=LossConfig.original(),
                        flow_both_directions=True, bf16=False, bf16_stages=(1,),
                        channels_last=True, time_swap_stages=(1,), stage_minutes=(10.0, 10.0, 10.0),
-                       rigid_depth_gate="pose_rivals_flow", disp_pyramid_init="flow_net")
+                       rigid_depth_gate="pose_rivals_flow", disp_pyramid_init="flow_net",
+                       normalize_features=True)
         raise ValueError(f"unknown training preset {name!r}; expected one of {TRAIN_PRESETS}")
 
 
