@@ -167,6 +167,8 @@ def table(names: list[str], out: Path, seed: int) -> str:
             rows = list(csv.DictReader(f))
         with open(stage / "val.csv", newline="") as f:
             val = list(csv.DictReader(f))
+        if not val:   # a run that has not validated yet
+            continue
         low = sum(1 for r in rows if int(r["width"]) < 416)
         curve = ", ".join(f"{int(v['step'])}: {float(v['flow.epe_noc']):.2f}" for v in val)
         best = min(float(v["flow.epe_noc"]) for v in val)

@@ -389,9 +389,9 @@ class TrainConfig:
             # census instead of SSIM was worse, 8.52 / 7.70 at 250 / 500 and 40 % slower steps).
             # udf train plans it to 10 minutes (stage_minutes) on the machine at hand.
             # Both PWC networks normalise their features before each cost volume
-            # (normalize_features, UFlow's): at equal steps on kitti_like, EPE-noc 3.36 / 3.24
-            # (seeds 0 / 1) against 3.62 / 4.22 without (benchmarks/README.md, "Stage-1 levers
-            # by steps, session 14"), at the same step time.
+            # (normalize_features, UFlow's): at equal steps on kitti_like, EPE-noc 3.36 / 3.19
+            # (seeds 0 / 1; 3.41 seed 2) against 3.62 / 4.22 without, at the same step time
+            # (benchmarks/README.md, "Stage-1 levers by steps on kitti_like (session 14)").
             stage1 = StageConfig(
                 1600, (Phase(0, 208, 64, 8), Phase(800, 416, 128, 4)), lr=1e-3,
                 warmup_steps=20, val_every=320, checkpoint_every=100, cooldown_steps=600)
