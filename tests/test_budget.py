@@ -95,6 +95,9 @@ def test_a_planned_stage_shrinks_its_schedule_to_the_budget_and_says_so(tmp_path
     plan is known and the run's clock never cuts it short on a loaded machine."""
     times = {"64x32x2": 0.2, "128x32x2": 0.4}
     monkeypatch.setattr(train.planning, "measure_stage", lambda *a, **k: (times, 1.0))
+    # the run would find itself faster than these times and grow its plan: re-planning is
+    # tested on its own below
+    monkeypatch.setattr(train.stages, "_replanned", lambda *a, **k: None)
     config = small_config(steps=400)
     lines: list[str] = []
     result = train.run_stage(1, config, RAW, small_val, tmp_path / "run", seconds=40.0,
@@ -109,45 +112,79 @@ def test_a_planned_stage_shrinks_its_schedule_to_the_budget_and_says_so(tmp_path
     sched = ckpt["config"]["stage1"]
     assert sched["steps"] == plan["planned_steps"] and len(sched["phases"]) in (1, 2)
     assert result.step == plan["planned_steps"] and result.finished
-    # the stated times are pessimistic: the run was never slower than planned
     assert not (tmp_path / "run" / "stage1" / "replans.json").exists()
 
 
-def test_squeezing_the_rest_of_a_schedule_keeps_its_shape():
-    """The steps done stay; the rest is mapped by s -> step + f (s - step): the later phase
-    starts, the end and the cool-down; the rate at the current step is unchanged and the last
-    step still reaches lr * cooldown_factor."""
+def test_rescaling_the_rest_of_a_schedule_keeps_its_shape():
+    """The steps done stay; the rest is mapped by s -> step + f (s - step), shorter or longer:
+    the later phase starts, the end and the cool-down; the rate at the current step is unchanged
+    and the last step still reaches lr * cooldown_factor."""
     sched = replace(TWO_PHASES, lr=1e-3, warmup_steps=20, cooldown_steps=300)
-    for step, f in ((100, 0.5), (500, 0.5), (850, 0.2), (999, 0.5)):
-        new = sched.squeezed(step, f)
+    for step, f in ((100, 0.5), (500, 0.5), (850, 0.2), (999, 0.5), (100, 1.5), (800, 2.0)):
+        new = sched.rest_scaled(step, f)
         assert new.steps == step + max(1, round(f * (1000 - step)))
-        assert new.cooldown_steps == round(f * 300)
+        assert new.cooldown_steps == min(new.steps, round(f * 300))
         switch = 400 if step >= 400 else step + round(f * (400 - step))
         assert [p.start_step for p in new.phases] == [0, switch]
-        assert [sched.lr_at(s) for s in range(step)] == [new.lr_at(s) for s in range(step)] \
-            or step >= 700   # inside the cool-down the past rates are not recomputed
+        if step < 700:   # before the cool-down the rates of the steps done are unchanged
+            assert [sched.lr_at(s) for s in range(step)] == [new.lr_at(s) for s in range(step)]
         one_step = 1e-3 * (1 - sched.cooldown_factor) / new.cooldown_steps   # of the new one
         assert new.lr_at(step) == pytest.approx(sched.lr_at(step), abs=1.01 * one_step)
         assert new.lr_at(new.steps - 1) == pytest.approx(1e-4)
         assert (new.val_every, new.warmup_steps) == (250, 20)
-    assert sched.squeezed(100, 1.0) == sched
-    for bad in ((100, 0.0), (100, 1.5), (1000, 0.5), (-1, 0.5)):
-        with pytest.raises(ValueError, match="squeezed"):
-            sched.squeezed(*bad)
+    assert sched.rest_scaled(100, 1.0) == sched
+    for bad in ((100, 0.0), (100, -1.0), (1000, 0.5), (-1, 0.5)):
+        with pytest.raises(ValueError, match="rest_scaled"):
+            sched.rest_scaled(*bad)
 
 
 def test_replan_factor_solves_the_budget_equation_for_the_rest():
-    # at step 500: 100 steps ahead... 500 steps of 1.0 s and 2 validations of 10 s ahead
+    # at step 500: 500 steps of 1.0 s and 2 validations of 10 s ahead
     train_s, val_s = budget.remaining_seconds(TWO_PHASES, 500, TIMES, 10.0)
     assert (train_s, val_s) == (500.0, 20.0)
     assert budget.remaining_seconds(TWO_PHASES, 0, TIMES, 10.0) == (800.0, 40.0)
     # twice as slow as planned, 420 s left: 2 (f 500 + 20) = 420 -> f = 0.38
-    assert budget.replan_factor(TWO_PHASES, 500, TIMES, 10.0, 2.0, 420.0, margin=1.0) == \
-        pytest.approx(0.38)
-    assert budget.replan_factor(TWO_PHASES, 500, TIMES, 10.0, 1.0, 1e6) == 1.0   # never longer
-    assert budget.replan_factor(TWO_PHASES, 500, TIMES, 10.0, 5.0, 1.0) == 1 / 500
+    assert budget.replan_factor(TWO_PHASES, 500, TIMES, 10.0, 2.0, 420.0, 1000,
+                                margin=1.0) == pytest.approx(0.38)
+    assert budget.replan_factor(TWO_PHASES, 500, TIMES, 10.0, 5.0, 1.0, 1000) == 1 / 500
+    # four times as fast, 420 s left: (f 500 + 20) / 4 = 420 -> f = 3.32, but a plan of a
+    # 1000-step recipe never grows beyond it; of a 3000-step recipe it may
+    assert budget.replan_factor(TWO_PHASES, 500, TIMES, 10.0, 0.25, 420.0, 1000,
+                                margin=1.0) == 1.0
+    assert budget.replan_factor(TWO_PHASES, 500, TIMES, 10.0, 0.25, 420.0, 3000,
+                                margin=1.0) == pytest.approx(3.32)
+    assert budget.replan_factor(TWO_PHASES, 500, TIMES, 10.0, 0.25, 1e6, 3000) == 5.0
     with pytest.raises(ValueError, match="slowdown"):
-        budget.replan_factor(TWO_PHASES, 500, TIMES, 10.0, 0.0, 100.0)
+        budget.replan_factor(TWO_PHASES, 500, TIMES, 10.0, 0.0, 100.0, 1000)
+
+
+def test_a_replan_looks_every_few_steps_and_both_ways():
+    """_replanned: nothing before a full window, off the checking steps, or when the rest fits;
+    a slow host shrinks the rest, a fast one grows it up to the recipe's steps."""
+    from collections import deque
+
+    from udf_lib.train.stages import REPLAN_EVERY, REPLAN_WINDOW, _replanned
+
+    sched = replace(TWO_PHASES, val_every=0)
+    plan = budget.StagePlan(stage=1, budget_s=900.0, factor=0.5, scheduled_steps=2000,
+                            planned_steps=1000, step_seconds=TIMES, validation_s=10.0,
+                            validations=1, predicted_s=850.0, measure_s=5.0)
+
+    def recent(slowdown):
+        return deque([(0.5 * slowdown, 0.5)] * REPLAN_WINDOW, maxlen=REPLAN_WINDOW)
+
+    step = 4 * REPLAN_EVERY   # 100, in the first phase: 300 x 0.5 s + 600 x 1.0 s = 750 s ahead
+    fits = (750 + 10) / 0.92   # the rest fills the budget's margin exactly
+    assert _replanned(sched, step, plan, recent(1.0), fits) is None
+    assert _replanned(sched, step + 1, plan, recent(3.0), fits) is None
+    assert _replanned(sched, step, plan, deque(list(recent(3.0))[1:]), fits) is None
+    slow, record = _replanned(sched, step, plan, recent(2.0), fits)
+    assert record.factor == pytest.approx((760 / 2 - 10) / 750, rel=1e-3) and record.slowdown == 2
+    assert slow.steps == record.steps_after < 1000 and record.steps_before == 1000
+    fast, record = _replanned(sched, step, plan, recent(0.5), fits)
+    assert fast.steps == record.steps_after == 100 + round(record.factor * 900) > 1000
+    huge, record = _replanned(sched, step, plan, recent(0.01), 1e6)
+    assert huge.steps == 2000   # the recipe's own length, not more
 
 
 def test_a_run_slower_than_its_plan_shortens_the_rest_and_still_cools_down(tmp_path, small_val,

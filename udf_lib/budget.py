@@ -20,12 +20,13 @@ never trains longer than the recipe.
 (:func:`udf_lib.train.measure_stage`) and applies the plan (``run_stage(..., plan=True)``,
 ``udf train --minutes M``, ``udf demo``).
 
-A plan is measured once, in a few steps, and a shared machine may slow down later. So a planned
-run also compares its recent steps with the planned times as it goes; where the rest of the
-schedule would overrun what is left of the budget, it shortens the rest by the factor of
-:func:`replan_factor` (:meth:`~udf_lib.train_config.StageConfig.squeezed`: the steps done stay,
-the later phase starts, the cool-down and the end move closer), records it (:class:`Replan`,
-``replans.json``) and goes on. A run never lengthens its plan.
+A plan is measured once, in a few steps, and a shared machine changes speed: it may slow down
+later, or have been busy while the plan measured it. So a planned run also compares its recent
+steps with the planned times as it goes; where the rest of the schedule would overrun what is
+left of the budget, or would leave much of it unused, it rescales the rest by the factor of
+:func:`replan_factor` (:meth:`~udf_lib.train_config.StageConfig.rest_scaled`: the steps done
+stay, the later phase starts, the cool-down and the end move), records it (:class:`Replan`,
+``replans.json``) and goes on. It never grows beyond the recipe's own steps.
 """
 from __future__ import annotations
 
@@ -34,7 +35,7 @@ from typing import Any, Mapping
 
 from .train_config import Phase, StageConfig
 
-__all__ = ["MARGIN", "REPLAN_BELOW", "phase_key", "phase_steps", "validations",
+__all__ = ["MARGIN", "REPLAN_BELOW", "REPLAN_ABOVE", "phase_key", "phase_steps", "validations",
            "predicted_seconds", "remaining_seconds", "plan_factor", "replan_factor", "StagePlan",
            "Replan"]
 
@@ -42,8 +43,10 @@ __all__ = ["MARGIN", "REPLAN_BELOW", "phase_key", "phase_steps", "validations",
 #: and the checkpoint writes.
 MARGIN = 0.92
 #: A run re-plans (:func:`replan_factor`) only when the rest of its schedule must shrink below
-#: this share: smaller corrections are left to the margin.
+#: ``REPLAN_BELOW`` or can grow above ``REPLAN_ABOVE`` of its length: smaller corrections are
+#: left to the margin.
 REPLAN_BELOW = 0.97
+REPLAN_ABOVE = 1.05
 
 
 def phase_key(phase: Phase) -> str:
@@ -93,19 +96,22 @@ def remaining_seconds(sched: StageConfig, step: int, step_seconds: Mapping[str, 
 
 def replan_factor(sched: StageConfig, step: int, step_seconds: Mapping[str, float],
                   validation_seconds: float, slowdown: float, seconds_left: float,
-                  margin: float = MARGIN) -> float:
-    """The factor by which a run that is ``slowdown`` times slower than its plan measured
-    (observed over its recent steps) shortens the rest of its schedule
-    (:meth:`StageConfig.squeezed`), so that the rest fits ``margin * seconds_left``:
+                  scheduled_steps: int, margin: float = MARGIN) -> float:
+    """The factor by which a run whose recent steps took ``slowdown`` times what its plan
+    measured rescales the rest of its schedule (:meth:`StageConfig.rest_scaled`), so that the
+    rest fills ``margin * seconds_left``:
 
-        slowdown * (f * T_rest + V_rest * t_val) <= margin * seconds_left
+        slowdown * (f * T_rest + V_rest * t_val) = margin * seconds_left
 
     with ``T_rest`` the planned seconds of the steps ahead and ``V_rest`` the validations ahead
-    (counted as if the schedule were not shortened: fewer remain, so this errs on the safe
-    side). A plan is made once, from a few steps; a shared machine can slow down later (a
-    10-minute stage 1 of ``udf demo`` measured 0.543 s per 416x128 step and then took 0.731 s,
-    so the clock stopped it at 722 of 860 steps, in the middle of its cool-down). Returns ``f``
-    in ``(0, 1]``, at least one step's worth; 1 when the rest fits (a run never lengthens).
+    (counted as if the schedule kept its length: a shortened one has fewer, so this errs on the
+    safe side). A plan is measured once, in a few steps, and a shared machine changes speed:
+    a 10-minute stage 1 of ``udf demo`` measured 0.543 s per 416x128 step and then took 0.731
+    s, so the clock stopped it at 722 of 860 steps, in its cool-down; a plan measured while
+    another program ran got 1.31 s for a step that then took 0.30 s, and planned a third of the
+    steps it had time for. ``f > 1`` lengthens the rest, up to the recipe's own
+    ``scheduled_steps`` (a run never trains longer than its recipe). Returns ``f > 0``, at
+    least one step's worth.
     """
     if slowdown <= 0 or not 0 < margin <= 1:
         raise ValueError(f"replan_factor: slowdown must be > 0 and margin in (0, 1], got "
@@ -117,7 +123,8 @@ def replan_factor(sched: StageConfig, step: int, step_seconds: Mapping[str, floa
     if train <= 0:
         return 1.0
     f = (margin * max(seconds_left, 0.0) / slowdown - val) / train
-    return float(min(1.0, max(f, 1.0 / ahead)))
+    longest = max(1.0, (scheduled_steps - step) / ahead)
+    return float(min(longest, max(f, 1.0 / ahead)))
 
 
 def plan_factor(sched: StageConfig, budget_seconds: float, step_seconds: Mapping[str, float],
@@ -183,7 +190,8 @@ class StagePlan:
 class Replan:
     """One re-plan of a running stage (:func:`replan_factor`), kept in ``replans.json`` beside
     ``plan.json``: at ``step`` the recent steps ran ``slowdown`` times the planned time, so the
-    rest of the schedule shrank by ``factor``, from ``steps_before`` to ``steps_after`` steps."""
+    rest of the schedule was rescaled by ``factor``, from ``steps_before`` to ``steps_after``
+    steps."""
 
     step: int
     slowdown: float
@@ -193,9 +201,10 @@ class Replan:
     steps_after: int
 
     def summary(self, stage: int) -> str:
+        verb = "shrinks" if self.factor < 1 else "grows"
         return (f"stage {stage} step {self.step}: steps take {self.slowdown:.2f}x the planned "
-                f"time; the rest of the schedule shrinks x{self.factor:.2f} "
-                f"({self.steps_before} -> {self.steps_after} steps) to keep its cool-down inside "
+                f"time; the rest of the schedule {verb} x{self.factor:.2f} "
+                f"({self.steps_before} -> {self.steps_after} steps) to end its cool-down within "
                 f"the {self.seconds_left:.0f} s left")
 
     def to_dict(self) -> dict[str, Any]:

@@ -140,19 +140,20 @@ class StageConfig:
                 / self.cooldown_steps
         return lr
 
-    def squeezed(self, step: int, factor: float) -> "StageConfig":
-        """This schedule with its part after (0-based) step ``step`` shortened by ``factor`` in
-        ``(0, 1]``: what a run does when the host turns out slower than its plan assumed
-        (:func:`udf_lib.budget.replan_factor`). The steps done stay as they were. Every count
-        that lies ahead is mapped by ``s -> step + factor (s - step)``: the end of the stage, the
-        later phase starts and the start of the cool-down, whose length is ``factor`` times
-        its old length. So the curriculum still reaches its last phase, the rate still cools
-        down to ``lr * cooldown_factor`` by the new last step, and ``lr_at(step)`` is the same
-        in both schedules (to the rounding of one step). Intervals (validation, checkpoints)
-        stay; the warm-up stays (a run squeezes only after it).
+    def rest_scaled(self, step: int, factor: float) -> "StageConfig":
+        """This schedule with its part after (0-based) step ``step`` shortened (``factor < 1``)
+        or lengthened (``factor > 1``): what a run does when the host turns out slower or
+        faster than its plan measured (:func:`udf_lib.budget.replan_factor`). The steps done
+        stay as they were. Every count that lies ahead is mapped by ``s -> step + factor (s -
+        step)``: the end of the stage, the later phase starts and the start of the cool-down,
+        whose length is ``factor`` times its old length. So the curriculum still reaches its
+        last phase, the rate still cools down to ``lr * cooldown_factor`` by the new last step,
+        and ``lr_at(step)`` is the same in both schedules (to the rounding of one step of the
+        cool-down). Intervals (validation, checkpoints) stay; the warm-up stays (a run re-plans
+        only after it).
         """
-        if not 0 < factor <= 1 or not 0 <= step < self.steps:
-            raise ValueError(f"StageConfig.squeezed: factor must be in (0, 1] and step in "
+        if not factor > 0 or not 0 <= step < self.steps:
+            raise ValueError(f"StageConfig.rest_scaled: factor must be > 0 and step in "
                              f"[0, {self.steps}), got factor={factor}, step={step}")
         ahead = self.steps - step
         steps = step + max(1, round(factor * ahead))
@@ -163,7 +164,7 @@ class StageConfig:
             if start not in starts:
                 starts.add(start)
                 phases.append(replace(p, start_step=start))
-            else:   # two phases squeezed onto one step: the later one wins
+            else:   # two phases moved onto one step: the later one wins
                 phases[-1] = replace(p, start_step=start)
         cooldown = min(steps, round(factor * self.cooldown_steps))
         return replace(self, steps=steps, phases=tuple(phases), cooldown_steps=cooldown)

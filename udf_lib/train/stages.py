@@ -73,9 +73,10 @@ class StageResult:
 def _replanned(sched: StageConfig, step: int, plan: budget.StagePlan,
                recent: deque, seconds_left: float
                ) -> tuple[StageConfig, budget.Replan] | None:
-    """The rest of ``sched`` shortened when the last :data:`REPLAN_WINDOW` steps (``recent``:
+    """The rest of ``sched`` rescaled when the last :data:`REPLAN_WINDOW` steps (``recent``:
     ``(seconds taken, seconds planned)`` each) ran so much slower than ``plan`` measured that
-    the rest would not fit the ``seconds_left`` (:func:`udf_lib.budget.replan_factor`); None
+    the rest would not fit the ``seconds_left``, or so much faster that it would leave much of
+    them unused (:func:`udf_lib.budget.replan_factor`; never beyond the recipe's steps); None
     when it fits, or when it is not yet time to look (after the warm-up and a full window,
     every :data:`REPLAN_EVERY` steps).
 
@@ -83,14 +84,16 @@ def _replanned(sched: StageConfig, step: int, plan: budget.StagePlan,
     measured the loading with every frame already decoded, and the first epoch of each phase
     decodes its frames, which would otherwise read as a slower host."""
     if (step % REPLAN_EVERY or step < sched.warmup_steps or len(recent) < REPLAN_WINDOW
-            or step >= sched.steps - 1):
+            or step >= sched.steps - REPLAN_EVERY):
         return None
     slowdown = sum(taken for taken, _ in recent) / max(sum(p for _, p in recent), 1e-9)
     factor = budget.replan_factor(sched, step, plan.step_seconds, plan.validation_s, slowdown,
-                                  seconds_left)
-    if factor >= budget.REPLAN_BELOW:
+                                  seconds_left, plan.scheduled_steps)
+    if budget.REPLAN_BELOW <= factor <= budget.REPLAN_ABOVE:
         return None
-    new = sched.squeezed(step, factor)
+    new = sched.rest_scaled(step, factor)
+    if new.steps == sched.steps:
+        return None
     return new, budget.Replan(step=step, slowdown=round(slowdown, 4),
                               seconds_left=round(seconds_left, 2), factor=round(factor, 4),
                               steps_before=sched.steps, steps_after=new.steps)
@@ -178,10 +181,11 @@ def run_stage(stage: int, config: TrainConfig, data: PathLike, val: PathLike | N
             validations then all happen within the budget instead of the clock cutting the
             recipe short. The plan is written to ``out/stageN/plan.json`` and logged; the
             scaled schedule is the run's config (a resume keeps it). While it runs, every
-            :data:`REPLAN_WINDOW` steps it compares its recent steps with the plan's times; where
-            the host has slowed so that the rest would overrun, the rest of the schedule is
-            shortened (:meth:`StageConfig.squeezed`), so the curriculum and the cool-down
-            still end inside the budget. Each such change is logged and kept in
+            :data:`REPLAN_EVERY` steps it compares its recent steps with the plan's times; where
+            the host's speed has changed so that the rest would overrun the budget or leave
+            much of it unused, the rest of the schedule is rescaled
+            (:meth:`StageConfig.rest_scaled`, at most to the recipe's steps), so the curriculum
+            and the cool-down still end inside the budget. Each change is logged and kept in
             ``replans.json``.
         progress: show a tqdm bar (rank 0).
         env: the distributed context (default: :func:`init_distributed`).
