@@ -310,3 +310,20 @@ def test_the_demo_report_states_each_replan(tmp_path):
     lines = _plan_lines([train.StageResult(1, folder, 713, True, {})])
     assert any("plan 800 of 1600" in line for line in lines)
     assert any("step 500" in line and "1.35x" in line and "800 -> 713" in line for line in lines)
+
+
+def test_the_demo_report_sums_up_many_replans(tmp_path):
+    from udf_lib.demo import _plan_lines
+
+    folder = tmp_path / "stage1"
+    folder.mkdir()
+    records = [budget.Replan(step=25 * (i + 2), slowdown=s, seconds_left=300.0 - 10 * i,
+                             factor=f, steps_before=b, steps_after=a)
+               for i, (s, f, b, a) in enumerate([(1.3, 0.8, 769, 627), (1.1, 1.1, 627, 660),
+                                                  (1.8, 0.9, 660, 610), (0.9, 1.06, 610, 606)])]
+    (folder / "replans.json").write_text(json.dumps([x.to_dict() for x in records]))
+    lines = _plan_lines([train.StageResult(1, folder, 606, True, {})])
+    assert len([x for x in lines if "re-planned" in x]) == 1
+    line = next(x for x in lines if "re-planned" in x)
+    assert "4 times between steps 50 and 125" in line and "0.90-1.80x" in line
+    assert "769 -> 606 steps" in line and "stage1/replans.json" in line

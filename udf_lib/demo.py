@@ -179,8 +179,17 @@ def _plan_lines(results: Sequence[train.StageResult]) -> list[str]:
         if path.is_file():
             lines.append("* " + StagePlan(**json.loads(path.read_text())).summary())
         path = r.folder / "replans.json"
-        if path.is_file():   # the host slowed down after the plan measured it
-            lines += ["  * " + Replan(**d).summary(r.stage) for d in json.loads(path.read_text())]
+        if path.is_file():   # the host's speed changed after the plan measured it
+            replans = [Replan(**d) for d in json.loads(path.read_text())]
+            if len(replans) <= 3:
+                lines += ["  * " + x.summary(r.stage) for x in replans]
+            elif replans:
+                slow = [x.slowdown for x in replans]
+                lines.append(
+                    f"  * re-planned {len(replans)} times between steps {replans[0].step} and "
+                    f"{replans[-1].step} (its steps took {min(slow):.2f}-{max(slow):.2f}x the "
+                    f"planned time): {replans[0].steps_before} -> {replans[-1].steps_after} "
+                    f"steps; each change is in `{r.folder.name}/replans.json`")
     if not lines:
         return []
     return ["", "Each stage first measured this machine's step and validation times and scaled "
