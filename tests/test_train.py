@@ -206,8 +206,9 @@ def test_channels_last_gives_the_same_loss_and_gradients(stage):
     on which contiguous float32 itself is off by several percent, hence median and max bounds;
     stage 3's mask and alignment are discontinuous, so its gradients are not compared). The
     networks are the tutorial ones without the feature normalisation: with it, these random
-    stage-2 networks are so ill-conditioned in float32 that two summation orders differ by up to
-    10 % on some tensors; the float64 test below covers the preset itself."""
+    stage-2 networks are so ill-conditioned in float32 that channels_last's median gradient error
+    against float64 was 1.2 % against contiguous float32's 0.2 % (this test, session 14), with
+    float64 in both layouts equal; the float64 test below covers the preset itself."""
     config = tiny_config(normalize_features=False)
     f32, g32 = _loss_and_grads(config, stage, "contiguous")
     cl, gcl = _loss_and_grads(config, stage, "channels_last")

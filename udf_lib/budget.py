@@ -82,16 +82,10 @@ def remaining_seconds(sched: StageConfig, step: int, step_seconds: Mapping[str, 
                       validation_seconds: float) -> tuple[float, float]:
     """``(training, validation)`` seconds that the steps ``step .. steps - 1`` of ``sched`` and
     the validations after ``step`` take at the planned times."""
-    train = 0.0
-    for p, n in phase_steps(sched):
-        start = p.start_step
-        train += max(0, min(n, start + n - step)) * step_seconds[phase_key(p)]
-    if sched.val_every:
-        count = sched.steps // sched.val_every - step // sched.val_every \
-            + int(sched.steps % sched.val_every != 0)
-    else:
-        count = 1
-    return train, max(count, 1) * validation_seconds
+    train = sum(max(0, min(n, p.start_step + n - step)) * step_seconds[phase_key(p)]
+                for p, n in phase_steps(sched))
+    done = step // sched.val_every if sched.val_every else 0   # validations before the rest
+    return train, max(validations(sched) - done, 1) * validation_seconds
 
 
 def replan_factor(sched: StageConfig, step: int, step_seconds: Mapping[str, float],

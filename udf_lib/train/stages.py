@@ -36,7 +36,7 @@ __all__ = ["NonFiniteLossError", "StageResult", "run_stage", "run_all"]
 PathLike = Union[str, os.PathLike]
 
 #: A planned run compares its last :data:`REPLAN_WINDOW` steps with the plan's step times, every
-#: :data:`REPLAN_EVERY` steps, and re-plans when they ran slower (:func:`_replanned`).
+#: :data:`REPLAN_EVERY` steps, and re-plans when they ran slower or faster (:func:`_replanned`).
 REPLAN_WINDOW = 50
 REPLAN_EVERY = 25
 
@@ -351,7 +351,7 @@ def run_stage(stage: int, config: TrainConfig, data: PathLike, val: PathLike | N
                 change = _replanned(sched, step, stage_plan, recent,
                                     seconds - (time.monotonic() - start))
                 if change is not None:
-                    # the checkpoints carry the shortened schedule, so a resumed run keeps it;
+                    # the checkpoints carry the rescaled schedule, so a resumed run keeps it;
                     # config.json keeps the plan (what a resume compares), replans.json the rest
                     sched, record = change
                     config = replace(config, **{f"stage{stage}": sched})
