@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
 # Measured analyses behind RESULTS.md's claim-by-claim section (after full_cpu.sh and results.py).
 #
-#   bash experiments/ablations.sh          # about 2 h on 2 idle CPU cores; resumable
+#   bash experiments/ablations.sh                  # about 2 h on 2 idle CPU cores; resumable
+#   bash experiments/ablations.sh --analyses-only  # evaluation only (items 2, 3, 7-9 on the
+#                                                  # recipe's checkpoints)
 #
 # 1. claim 3: PWC-only trained further on stage 3's exact schedule with the stage-1 loss alone
 #    (is the Full model's better flow due to stage 3's losses or to 1200 more steps?);
@@ -73,34 +75,13 @@ done
 [ -e runs/results/disparity_gap_stage3.json ] || "$PY" experiments/disparity_gap.py \
     --checkpoint data_samples/checkpoints/stage3.pt --data "$TEST" \
     --json runs/results/disparity_gap_stage3.json | tee runs/results/disparity_gap_stage3.md
-# 4. claim 4: the paper's ungated rigid term in stage 2
-train 2 ungated runs/ungated --init runs/full/stage1/best.pt
-kitti ungated runs/ungated/stage2/best.pt
-odometry ungated runs/ungated/stage2/best.pt
-# 5. claim 6: the moving region's own photometric term in stage 3
-train 3 moving runs/moving --init runs/full/stage2/best.pt
-kitti moving runs/moving/stage3/best.pt
-# 6. claims 1, 2 and 4 without the gate in any stage: stage 3 from the ungated stage 2 (the
-#    paper's stages 2 and 3 from the recipe's stage-1 flow)
-train 3 ungated runs/ungated
-# its last step: it never beat its start on validation, so its best.pt is the ungated stage 2
-kitti ungated_full runs/ungated/stage3/last.pt
-odometry ungated_full runs/ungated/stage3/last.pt
-# 1. claim 3: PWC-only trained further with the stage-1 loss alone
-train 1 pwc_longer runs/pwc_longer --init runs/full/stage1/best.pt
-kitti pwc_longer runs/pwc_longer/stage1/best.pt
-# 7. claims 2, 4 and 5: the region chosen 3 times, on the stage-2 checkpoint and in stage 3
+# 7. claims 2 and 5: the region chosen 3 times on the recipe's stage-2 checkpoint (evaluation)
 kitti stage2_iter runs/full/stage2/best.pt --align-iterations 3
 odometry stage2_iter runs/full/stage2/best.pt --align-iterations 3
-train 3 align_iter runs/align_iter --init runs/full/stage2/best.pt
-kitti align_iter runs/align_iter/stage3/best.pt
-odometry align_iter runs/align_iter/stage3/best.pt
-[ -e runs/results/region_r_align_iter.json ] || "$PY" experiments/region_r.py \
-    --checkpoint runs/align_iter/stage3/best.pt --data "$TEST" \
-    --json runs/results/region_r_align_iter.json | tee runs/results/region_r_align_iter.md
+# claim 4: the depth's signed error by distance, Stereo-only -> Ego-motion -> Full
 [ -e runs/results/depth_bias.json ] || "$PY" experiments/depth_bias.py \
     --checkpoint runs/stereo_only/stage2/best.pt --checkpoint runs/full/stage2/best.pt \
-    --checkpoint runs/full/stage3/best.pt --checkpoint runs/align_iter/stage3/best.pt \
+    --checkpoint runs/full/stage3/best.pt \
     --data "$TEST" --json runs/results/depth_bias.json | tee runs/results/depth_bias.md
 # 8. claim 2: which part of the aligned stage-2 pose raises the 5-frame ATE (parts swapped)
 for seq in 09 10; do
@@ -120,3 +101,32 @@ for s in 2 3; do
     kitti stage${s}_relative data_samples/checkpoints/stage$s.pt --align-selection relative
     odometry stage${s}_relative data_samples/checkpoints/stage$s.pt --align-selection relative
 done
+[ "${1:-}" = --analyses-only ] && { echo "ablations.sh: analyses done"; exit 0; }
+# 4. claim 4: the paper's ungated rigid term in stage 2
+train 2 ungated runs/ungated --init runs/full/stage1/best.pt
+kitti ungated runs/ungated/stage2/best.pt
+odometry ungated runs/ungated/stage2/best.pt
+# 5. claim 6: the moving region's own photometric term in stage 3
+train 3 moving runs/moving --init runs/full/stage2/best.pt
+kitti moving runs/moving/stage3/best.pt
+# 6. claims 1, 2 and 4 without the gate in any stage: stage 3 from the ungated stage 2 (the
+#    paper's stages 2 and 3 from the recipe's stage-1 flow)
+train 3 ungated runs/ungated
+# its last step: it never beat its start on validation, so its best.pt is the ungated stage 2
+kitti ungated_full runs/ungated/stage3/last.pt
+odometry ungated_full runs/ungated/stage3/last.pt
+# 1. claim 3: PWC-only trained further with the stage-1 loss alone
+train 1 pwc_longer runs/pwc_longer --init runs/full/stage1/best.pt
+kitti pwc_longer runs/pwc_longer/stage1/best.pt
+# 7. claims 2, 4 and 5: the region chosen 3 times, on the stage-2 checkpoint and in stage 3
+train 3 align_iter runs/align_iter --init runs/full/stage2/best.pt
+kitti align_iter runs/align_iter/stage3/best.pt
+odometry align_iter runs/align_iter/stage3/best.pt
+[ -e runs/results/region_r_align_iter.json ] || "$PY" experiments/region_r.py \
+    --checkpoint runs/align_iter/stage3/best.pt --data "$TEST" \
+    --json runs/results/region_r_align_iter.json | tee runs/results/region_r_align_iter.md
+[ -e runs/results/depth_bias_align_iter.json ] || "$PY" experiments/depth_bias.py \
+    --checkpoint runs/align_iter/stage3/best.pt \
+    --data "$TEST" --json runs/results/depth_bias_align_iter.json \
+    | tee runs/results/depth_bias_align_iter.md
+echo "ablations.sh: done"

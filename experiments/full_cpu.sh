@@ -5,7 +5,7 @@
 # three stages with the steps of experiments/full_cpu.json (no class-time plan), and a
 # Stereo-only run.
 #
-#   bash experiments/full_cpu.sh            # ~1 h 55 min on a 2-core AVX2 CPU; resumable: rerun it
+#   bash experiments/full_cpu.sh            # 1 h 28 min on a 2-core AVX2 CPU (session 15); resumable
 #
 # Output (git-ignored): runs/world/{raw,test_kitti2015,test_odometry}, runs/full/stage{1,2,3},
 # runs/stereo_only/stage2. Validation (best-checkpoint choice) uses data_samples/kitti2015 (seed 1);

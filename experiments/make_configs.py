@@ -2,9 +2,9 @@
 
 * ``full_cpu.json``: the ``tutorial`` preset, steps only (no class-time plan: the recipe runs
   every step on any machine) and float32 throughout (the same numbers on every CPU), with stage 1
-  x1.5 (2400 steps, 208x64x8 until step 1800) and stages 2 and 3 as the preset (1500 and 1000
-  steps): about 95 minutes of training on a 2-core AVX2 CPU (``benchmarks/README.md``: 0.57 /
-  0.99 s per stage-1 step, 0.8 / 1.4 s per stage-2 step, 2.1 s per stage-3 step).
+  x1.5 (2400 steps, 208x64x8 until step 1200) and stages 2 and 3 as the preset (1500 and 1000
+  steps): 81 minutes of training on a 2-core AVX2 CPU in session 15, Stereo-only included
+  (median steps 0.54 s in stage 1, 0.78 s in stage 2, 1.35 s in stage 3; RESULTS.md).
 * ``stereo_only.json``: stage 2 of the same with ``lambda_rig = 0`` and half the steps: PWC-Disp
   with the stereo loss alone (the paper's "Stereo-only" row of Table 2).
 * ``pwc_longer.json`` (ablation for claim 3): stage 1 continued from the recipe's PWC-only
@@ -29,20 +29,16 @@ import json
 from dataclasses import replace
 from pathlib import Path
 
-from udf_lib.train_config import Phase, TrainConfig, config_to_dict
+from udf_lib.train_config import TrainConfig, config_to_dict
 
 HERE = Path(__file__).resolve().parent
 
 
 def configs() -> dict[str, TrainConfig]:
     """The six configs by file stem."""
+    # the preset as it is (since session 15: stage 1's 416 x 128 phase from half its steps and
+    # the PWC networks' feature normalisation, as the class-time runs measured them best)
     base = replace(TrainConfig.preset("tutorial"), stage_minutes=None, bf16_stages=())
-    # The shipped checkpoints were trained with stage 1's 416 x 128 phase from three quarters of
-    # its steps on (the preset until session 13, which moved it to half): the recipe keeps the
-    # schedule its checkpoints were trained with until it is trained again. So does the PWC
-    # networks' feature normalisation (in the preset since session 14): the checkpoints have none.
-    base = base.with_stage(1, phases=(Phase(0, 208, 64, 8), Phase(1200, 416, 128, 4)))
-    base = replace(base, normalize_features=False)
     full = replace(base.scaled_schedule((1.5, 1.0, 1.0)), name="full_cpu")
     stereo = replace(full.scaled_schedule((1.0, 0.5, 1.0)), name="stereo_only",
                      loss=replace(full.loss, lambda_rig=0.0))

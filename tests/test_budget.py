@@ -205,6 +205,10 @@ def test_a_run_slower_than_its_plan_shortens_the_rest_and_still_cools_down(tmp_p
         return out
 
     monkeypatch.setattr(train.stages, "train_step", slow_step)
+    # a short window, so that a loaded host (real steps of 0.2 s beside the 0.05 s sleep) still
+    # re-plans well before the clock ends: with the 50-step window it failed to reach one there
+    monkeypatch.setattr(train.stages, "REPLAN_WINDOW", 10)
+    monkeypatch.setattr(train.stages, "REPLAN_EVERY", 5)
     config = small_config(steps=400)
     result = train.run_stage(1, config, RAW, small_val, tmp_path / "run", seconds=12.0,
                              plan=True, progress=False, log=lambda m: None)
@@ -212,7 +216,10 @@ def test_a_run_slower_than_its_plan_shortens_the_rest_and_still_cools_down(tmp_p
     assert json.loads((folder / "plan.json").read_text())["planned_steps"] == 400
     replans = json.loads((folder / "replans.json").read_text())
     assert replans and replans[0]["slowdown"] > 3 and replans[0]["step"] % train.stages.REPLAN_EVERY == 0
-    assert all(r["steps_after"] < r["steps_before"] for r in replans)
+    # the first re-plan shortens; a later one may lengthen again where the loaded host sped up
+    # (both ways by design), never beyond the recipe's 400 steps
+    assert replans[0]["steps_after"] < replans[0]["steps_before"]
+    assert all(r["steps_after"] < 400 for r in replans)
     assert result.finished and result.step == replans[-1]["steps_after"] < 400
     sched = train.load_checkpoint(folder / "last.pt")["config"]["stage1"]
     assert sched["steps"] == result.step

@@ -316,11 +316,13 @@ def test_train_plans_to_the_configs_minutes_unless_told_not_to(tmp_path, capsys)
             "--no-progress", "--overwrite"]
     assert main(base + ["--out", str(tmp_path / "a")]) == 0
     plan = json.loads((tmp_path / "a" / "stage1" / "plan.json").read_text())
-    assert plan["budget_s"] == pytest.approx(3.0) and plan["planned_steps"] < 400
+    # the stage's budget is what is left of the run's clock when it starts: the minutes less the
+    # microseconds since run_all started it (more on a loaded host; an exact 3.0 failed there)
+    assert 2.5 < plan["budget_s"] <= 3.0 and plan["planned_steps"] < 400
     assert "stage 1: plan" in capsys.readouterr().out
     assert main(base + ["--out", str(tmp_path / "b"), "--minutes", "0.1"]) == 0
-    assert json.loads((tmp_path / "b" / "stage1" / "plan.json").read_text())["budget_s"] == \
-        pytest.approx(6.0)
+    assert 5.5 < json.loads((tmp_path / "b" / "stage1" / "plan.json").read_text())["budget_s"] \
+        <= 6.0
     assert main(base + ["--out", str(tmp_path / "c"), "--no-plan", "--max-steps", "2"]) == 0
     assert not (tmp_path / "c" / "stage1" / "plan.json").exists()
     # the same recipe resumes its planned run (the saved config is the scaled one); another
