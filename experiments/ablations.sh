@@ -75,9 +75,12 @@ done
 [ -e runs/results/disparity_gap_stage3.json ] || "$PY" experiments/disparity_gap.py \
     --checkpoint data_samples/checkpoints/stage3.pt --data "$TEST" \
     --json runs/results/disparity_gap_stage3.json | tee runs/results/disparity_gap_stage3.md
-# 7. claims 2 and 5: the region chosen 3 times on the recipe's stage-2 checkpoint (evaluation)
+# 7. claims 2 and 5: the region chosen 3 times on the recipe's stage-2 and Full checkpoints
+#    (evaluation)
 kitti stage2_iter runs/full/stage2/best.pt --align-iterations 3
 odometry stage2_iter runs/full/stage2/best.pt --align-iterations 3
+kitti stage3_iter runs/full/stage3/best.pt --align-iterations 3
+odometry stage3_iter runs/full/stage3/best.pt --align-iterations 3
 # claim 4: the depth's signed error by distance, Stereo-only -> Ego-motion -> Full
 [ -e runs/results/depth_bias.json ] || "$PY" experiments/depth_bias.py \
     --checkpoint runs/stereo_only/stage2/best.pt --checkpoint runs/full/stage2/best.pt \
