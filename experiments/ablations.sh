@@ -24,6 +24,11 @@
 #    shipped stage-2 and Full checkpoints: what the claim-5 lever does to the pose;
 # and, for Table 2, experiments/disparity_gap.py on the Full checkpoint.
 set -euo pipefail
+case "${1:-}" in
+    ""|--analyses-only) ;;
+    *) echo "ablations.sh: error: unknown argument '$1' (expected nothing or --analyses-only)" >&2
+       exit 2 ;;
+esac
 cd "$(dirname "$0")/.."
 export GOMP_SPINCOUNT=${GOMP_SPINCOUNT:-10000}
 UDF=${UDF:-.venv/bin/udf}
@@ -121,7 +126,7 @@ odometry ungated_full runs/ungated/stage3/last.pt
 # 1. claim 3: PWC-only trained further with the stage-1 loss alone
 train 1 pwc_longer runs/pwc_longer --init runs/full/stage1/best.pt
 kitti pwc_longer runs/pwc_longer/stage1/best.pt
-# 7. claims 2, 4 and 5: the region chosen 3 times, on the stage-2 checkpoint and in stage 3
+# 7. claims 2, 4 and 5: stage 3 trained with the region chosen 3 times
 train 3 align_iter runs/align_iter --init runs/full/stage2/best.pt
 kitti align_iter runs/align_iter/stage3/best.pt
 odometry align_iter runs/align_iter/stage3/best.pt

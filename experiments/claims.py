@@ -67,16 +67,14 @@ def check(folder: Path = RESULTS) -> list[dict[str, Any]]:
     ungated = _load(folder, "kitti_ungated")
     names = {"stage2": "stage-2 model", "stage3": "Full model",
              "ungated": "the paper's ungated stage-2 model, ablation",
+             "ungated_full": "the paper's ungated stages 2 and 3, ablation",
              "stage2_iter": "stage-2 model, region chosen 3 times (lever)",
              "stage3_iter": "Full model, region chosen 3 times at evaluation (lever)",
              "align_iter": "Full model trained with the region chosen 3 times (lever)",
-             "ungated_full": "the paper's ungated stages 2 and 3, ablation",
              "stage2_relative": "stage-2 model, R ranked by distance / depth (lever)",
              "stage3_relative": "Full model, R ranked by distance / depth (lever)"}
     models: tuple[str, ...] = ("stage2", "stage3")
-    for extra in ("ungated", "ungated_full", "stage2_iter", "stage3_iter", "align_iter",
-                  "stage2_relative",
-                  "stage3_relative"):   # where ablations.sh has run them
+    for extra in list(names)[len(models):]:   # the ablations, where ablations.sh has run them
         data = _load(folder, f"kitti_{extra}")
         if data is not None:
             k[extra] = data

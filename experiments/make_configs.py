@@ -3,7 +3,7 @@
 * ``full_cpu.json``: the ``tutorial`` preset, steps only (no class-time plan: the recipe runs
   every step on any machine) and float32 throughout (the same numbers on every CPU), with stage 1
   x1.5 (2400 steps, 208x64x8 until step 1200) and stages 2 and 3 as the preset (1500 and 1000
-  steps): 81 minutes of training on a 2-core AVX2 CPU in session 15, Stereo-only included
+  steps): 81 minutes of training wall time on a 2-core AVX2 CPU in session 15, Stereo-only included
   (median steps 0.54 s in stage 1, 0.78 s in stage 2, 1.35 s in stage 3; RESULTS.md).
 * ``stereo_only.json``: stage 2 of the same with ``lambda_rig = 0`` and half the steps: PWC-Disp
   with the stereo loss alone (the paper's "Stereo-only" row of Table 2).
@@ -18,7 +18,7 @@
 * ``align_iter.json`` (lever for claims 2, 4 and 5): stage 3 from the recipe's stage-2 checkpoint
   with the rigid alignment choosing its region three times (``align_iterations = 3``, ICP-like):
   the first region, ranked with the MotionNet pose, inherits the stage-1 flow's shortfall on near
-  pixels (measured: the aligned rigid flow 10 % short at 5-10 m) and the stage-3 rigid terms then
+  pixels (measured in session 10: the aligned rigid flow 10 % short at 5-10 m) and the stage-3 rigid terms then
   push the depth too far.
 
 Run from the repository root: ``python experiments/make_configs.py`` (the shell recipe does).

@@ -183,7 +183,7 @@ def _plan_lines(results: Sequence[train.StageResult]) -> list[str]:
             replans = [Replan(**d) for d in json.loads(path.read_text())]
             if len(replans) <= 3:
                 lines += ["  * " + x.summary(r.stage) for x in replans]
-            elif replans:
+            else:
                 slow = [x.slowdown for x in replans]
                 lines.append(
                     f"  * re-planned {len(replans)} times between steps {replans[0].step} and "
