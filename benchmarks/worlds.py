@@ -23,6 +23,14 @@ below DIS on at least one world), stage 2 D1-all at most 25 %.
     python benchmarks/worlds.py --jobs 2 --stages 1,2 --stage2-worlds kitti_like
                                  # two runs side by side, one thread each (what was run)
     python benchmarks/worlds.py --table-only                # re-print from OUT/
+    python benchmarks/worlds.py --bf16-ab --minutes 10      # float32 against bf16, one run
+
+``--bf16-ab`` is the issue's float32-against-bf16 question settled in one benchmark run on one
+machine: per world, the recipe with ``bf16_stages=()`` (tag ``TAG_fp32``) and then with every
+stage of ``--stages`` under bf16 autocast (``TAG_bf16``), one after the other, each with the
+whole machine, and a table of the steps each reached in its minutes and its best validation.
+It needs a CPU with bf16 matrix units (AVX512-BF16 or AMX): elsewhere bf16 is emulated and the
+answer is known (float32; ``benchmarks/train_step.py``), so it refuses.
 """
 from __future__ import annotations
 
@@ -39,6 +47,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from udf_lib.machine import cpu_description  # noqa: E402
+from udf_lib.train_config import config_to_dict, load_config  # noqa: E402
 
 #: ``name -> (WorldConfig overrides as ``udf render --world`` text, training seeds, held-out
 #: seed)``. Each training seed is one drive of ``FRAMES`` frames.
@@ -210,6 +219,47 @@ def table(out: Path, stages: list[int], tag: str) -> str:
     return "\n".join(lines)
 
 
+def ab_recipes(out: Path, recipe: str, stages: list[int]) -> dict[str, str]:
+    """``{arm: JSON path}`` of the A/B's two recipes, written to ``OUT/recipe_ARM.json``:
+    ``fp32`` (``bf16_stages=()``) and ``bf16`` (``bf16_stages`` = ``stages``), otherwise the
+    recipe as it is."""
+    from dataclasses import replace
+
+    base = load_config(recipe)
+    arms = {"fp32": replace(base, bf16=False, bf16_stages=()),
+            "bf16": replace(base, bf16=False, bf16_stages=tuple(stages))}
+    paths = {}
+    out.mkdir(parents=True, exist_ok=True)
+    for arm, cfg in arms.items():
+        path = out / f"recipe_{arm}.json"
+        tmp = path.with_suffix(".tmp")
+        tmp.write_text(json.dumps(config_to_dict(cfg), indent=1))
+        tmp.replace(path)
+        paths[arm] = str(path)
+    return paths
+
+
+def ab_table(out: Path, names: list[str], stages: list[int], tag: str) -> str:
+    """Per world and stage: each arm's steps in its minutes and its best validation."""
+    key = {1: "flow.epe_noc", 2: "disp.d1_all"}
+    lines = ["", "float32 against bf16 (one run, one arm after the other per world):", "",
+             "| world | stage | metric | fp32 steps | fp32 best | bf16 steps | bf16 best | "
+             "winner |", "|---|---|---|---|---|---|---|---|"]
+    for name in names:
+        for stage in stages:
+            cells, best = [], {}
+            for arm in ("fp32", "bf16"):
+                rows = read_val(out / name / f"run_{tag}_{arm}" / f"stage{stage}")
+                values = [r[key[stage]] for r in rows if key[stage] in r]
+                best[arm] = min(values, default=float("nan"))
+                cells += [str(int(rows[-1]["step"])) if rows else "-", f"{best[arm]:.3g}"]
+            both = all(v == v for v in best.values())
+            winner = min(best, key=best.get) if both else "-"
+            lines.append(f"| {name} | {stage} | {key[stage]} | " + " | ".join(cells)
+                         + f" | {winner} |")
+    return "\n".join(lines)
+
+
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--out", type=Path, default=ROOT / "runs" / "worlds")
@@ -224,8 +274,18 @@ def main() -> int:
                    help="the worlds that also train stage 2 (with --stages 1,2)")
     p.add_argument("--render-only", action="store_true")
     p.add_argument("--table-only", action="store_true")
+    p.add_argument("--bf16-ab", action="store_true",
+                   help="float32 against bf16 in one run (needs bf16 matrix units)")
     args = p.parse_args()
     names = args.worlds.split(",")
+    if args.bf16_ab and not args.table_only:
+        d = cpu_description()
+        if not d["native_bf16"]:
+            p.exit(2, f"worlds.py: error: --bf16-ab needs a CPU with bf16 matrix units "
+                      f"(AVX512-BF16 or AMX); this one ({d['model']}; avx512 {d['avx512']}, "
+                      f"amx {d['amx']}) has none, so bf16 would be emulated\n")
+        if args.jobs != 1:
+            p.exit(2, "worlds.py: error: --bf16-ab runs one training at a time (--jobs 1)\n")
     stages = [int(s) for s in args.stages.split(",")]
     os.environ.setdefault("PYTHONUNBUFFERED", "1")
     if not args.table_only:
@@ -233,9 +293,21 @@ def main() -> int:
             render(args.out, name)
             look(args.out, name)
             references(args.out, name)
-        if not args.render_only:
+        if not args.render_only and args.bf16_ab:
+            recipes = ab_recipes(args.out, args.recipe, stages)
+            for name in names:   # per world both arms, back to back: the host drifts less
+                for arm, recipe in recipes.items():
+                    train_all(args.out, [name], stages, recipe, args.minutes,
+                              f"{args.tag}_{arm}", 1, args.stage2_worlds.split(","))
+        elif not args.render_only:
             train_all(args.out, names, stages, args.recipe, args.minutes, args.tag, args.jobs,
                       args.stage2_worlds.split(","))
+    if args.bf16_ab:
+        for arm in ("fp32", "bf16"):
+            print(f"\n## {args.tag}_{arm}\n")
+            print(table(args.out, stages, f"{args.tag}_{arm}"))
+        print(ab_table(args.out, names, stages, args.tag))
+        return 0
     print(table(args.out, stages, args.tag))
     return 0
 
