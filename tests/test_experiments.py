@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import sys
 from dataclasses import replace
 from pathlib import Path
 
@@ -363,3 +364,35 @@ def test_stage1_levers_change_one_thing_at_the_baselines_cost():
         ratio = 1.72 if name == "switch50" else 1.9
         assert abs(cost(configs[name], ratio) / cost(base, ratio) - 1) < 0.06, name
 
+
+
+def test_worlds_bf16_ab_arms_differ_in_bf16_alone(tmp_path, monkeypatch, capsys):
+    """benchmarks/worlds.py --bf16-ab: its two recipes are the preset with bf16_stages () and
+    with the A/B's stages, nothing else changed; on a CPU without bf16 units the A/B refuses in
+    one line (exit 2) before it renders or trains anything."""
+    from dataclasses import fields
+
+    from udf_lib.train_config import TrainConfig, load_config
+
+    spec = importlib.util.spec_from_file_location("worlds", ROOT / "benchmarks" / "worlds.py")
+    worlds = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(worlds)
+    paths = worlds.ab_recipes(tmp_path, "tutorial", [1])
+    arms = {arm: load_config(path) for arm, path in paths.items()}
+    base = TrainConfig.preset("tutorial")
+    for arm, config in arms.items():
+        assert {f.name for f in fields(config)
+                if getattr(config, f.name) != getattr(base, f.name)} <= {"bf16_stages"}, arm
+    assert arms["fp32"].bf16_stages == () and arms["bf16"].bf16_stages == (1,)
+    assert not arms["fp32"].uses_bf16(1, True) and arms["bf16"].uses_bf16(1, True)
+    assert not arms["bf16"].uses_bf16(1, False)   # never emulated: the A/B needs the units
+
+    monkeypatch.setattr(worlds, "cpu_description", lambda: {
+        "model": "Test CPU", "avx2": True, "avx512": False, "amx": False, "native_bf16": False})
+    monkeypatch.setattr(worlds, "render", lambda *a: pytest.fail("rendered before refusing"))
+    monkeypatch.setattr(sys, "argv", ["worlds.py", "--bf16-ab", "--out", str(tmp_path)])
+    with pytest.raises(SystemExit) as stop:
+        worlds.main()
+    assert stop.value.code == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "bf16 matrix units" in err and "Test CPU" in err
