@@ -617,3 +617,43 @@ def test_pose_rivals_flow_opens_only_for_a_rigid_flow_as_good_as_the_optical_flo
     useless = torch.full((3, 2, 16, 32), 5.0)
     assert pose_rivals_flow(left1, left2, depth, T, K, useless, visible)[:2].tolist() == [
         True, True]
+
+def test_rigid_beats_flow_opens_where_the_rigid_flow_explains_the_static_region_better():
+    """The shifted pair of the depth-gate test: F = (-2, 0) explains it exactly. A rigid flow
+    that is exact beats an optical flow 1 px off; the same 1 px-off flow as the rigid one
+    does not beat the exact optical flow, nor does one equal to it (strictly better)."""
+    from udf_lib.losses import rigid_beats_flow
+    torch.manual_seed(0)
+    left1 = torch.rand(2, 3, 16, 32)
+    left2 = torch.roll(left1, -2, 3)
+    static = torch.ones(2, 1, 16, 32)
+    static[..., -3:] = 0
+    exact = torch.zeros(2, 2, 16, 32)
+    exact[:, 0] = -2.0
+    off = exact.clone()
+    off[:, 0] = -1.0
+    assert rigid_beats_flow(left1, left2, exact, off, static).tolist() == [True, True]
+    assert rigid_beats_flow(left1, left2, off, exact, static).tolist() == [False, False]
+    assert rigid_beats_flow(left1, left2, exact, exact, static).tolist() == [False, False]
+    mixed = torch.stack([exact[0], off[1]])
+    assert rigid_beats_flow(left1, left2, mixed, off, static).tolist() == [True, False]
+
+
+def test_stage3_consistency_gate_counts_l_con_for_open_samples_only():
+    """All open: the paper's l_con; all closed: 0 (nothing else changes); one of two open: that
+    sample's share of the paper's mean (l_con divides by all pixels of the batch)."""
+    b = _batch(n_scales=2)
+    args = [b[k] for k in ("left1", "right1", "left2", "flow12", "disp1", "depth1", "K", "T12",
+                           "T12_refined", "visible1")]
+    total, terms = L.stage3_loss(*args)
+    total_open, open_ = L.stage3_loss(*args, consistency_gate=torch.tensor([True, True]))
+    assert torch.allclose(open_["con"], terms["con"]) and torch.allclose(total_open, total)
+    _, closed = L.stage3_loss(*args, consistency_gate=torch.tensor([False, False]))
+    assert float(closed["con"].detach()) == 0.0 and float(terms["con"].detach()) > 0
+    assert all(torch.equal(closed[k], terms[k]) for k in ("opt_ph", "opt_sm", "rig", "st"))
+    _, first = L.stage3_loss(*args, consistency_gate=torch.tensor([True, False]))
+    one = [[x[:1] for x in a] if isinstance(a, list) else a[:1] for a in args]
+    _, alone = L.stage3_loss(*one)
+    assert torch.allclose(first["con"], alone["con"] / 2)
+    with pytest.raises(ValueError, match="consistency_gate"):
+        L.stage3_loss(*args, consistency_gate=torch.tensor([True]))

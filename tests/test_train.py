@@ -704,3 +704,26 @@ def test_a_save_killed_midway_leaves_no_temp_file_for_long(tmp_path):
     kept.write_text("not an atomic write's\n")
     train.run_stage(1, config, RAW, None, run, resume=True, progress=False, log=lambda m: None)
     assert not stale.exists() and kept.exists()
+
+
+def test_the_consistency_gate_changes_l_con_alone_and_is_logged():
+    """Stage 3 with consistency_gate="rigid_beats_flow": every other term is the paper's number,
+    l_con is the paper's or less (it counts the open samples only), the open share is logged as
+    con_gate; an unknown gate is refused by name."""
+    config = tiny_config(consistency_gate="none")
+    gated = replace(config, consistency_gate="rigid_beats_flow")
+    batch, terms = fixed_batch(), {}
+    for name, c in (("paper", config), ("gated", gated)):
+        nets = train.build_networks(c, seed=4)
+        train.set_trainable(nets, 3)
+        with torch.no_grad():
+            _, terms[name] = train.compute_stage_loss(nets, batch, 3, c)
+    assert "con_gate" not in terms["paper"]
+    share = float(terms["gated"]["con_gate"])
+    assert share in (0.0, 0.5, 1.0)
+    for k in ("opt_ph", "opt_sm", "st", "rig1", "rig2"):
+        assert torch.allclose(terms["gated"][k], terms["paper"][k], rtol=1e-6), k
+    assert torch.allclose(terms["gated"]["con"], terms["paper"]["con"] * share, rtol=1e-5) \
+        if share in (0.0, 1.0) else float(terms["gated"]["con"]) < float(terms["paper"]["con"])
+    with pytest.raises(ValueError, match="consistency_gate"):
+        replace(config, consistency_gate="always")

@@ -48,6 +48,8 @@ __all__ = ["Phase", "StageConfig", "TrainConfig", "TRAIN_PRESETS", "STAGES", "VA
 TRAIN_PRESETS = ("paper", "tutorial")
 #: The choices of :attr:`TrainConfig.rigid_depth_gate`.
 RIGID_DEPTH_GATES = ("none", "pose_beats_identity", "pose_rivals_flow")
+#: The choices of :attr:`TrainConfig.consistency_gate`.
+CONSISTENCY_GATES = ("none", "rigid_beats_flow")
 #: The choices of :attr:`TrainConfig.disp_pyramid_init`.
 DISP_PYRAMID_INITS = ("random", "flow", "flow_net")
 #: The stages: 1 flow, 2 disparity + pose (flow frozen), 3 everything.
@@ -244,6 +246,11 @@ class TrainConfig:
             (:func:`udf_lib.losses.pose_rivals_flow`; stage 2 then also computes the frozen
             flow network's ``F12``, in the same no-grad bidirectional pass as ``F21``). The share
             of open samples is logged as ``depth_gate``.
+        consistency_gate: which samples ``l_con`` of stage 3 teaches: ``"none"`` (the paper:
+            all) or ``"rigid_beats_flow"``: only those whose refined rigid flow reconstructs
+            frame 1 on the static region ``O1 (1 - M1)`` better than the optical flow does
+            (:func:`udf_lib.losses.rigid_beats_flow`, finest scale, per sample and step; not
+            in the paper). The share of open samples is logged as ``con_gate``.
         disp_pyramid_init: how stage 2 starts PWC-Disp's feature pyramid: ``"random"`` (the
             paper and the original code: disparity and pose start from scratch) or ``"flow"``:
             a copy of the stage-1 PWC-Flow's pyramid (the two pyramids have the same layers;
@@ -289,6 +296,7 @@ class TrainConfig:
     split: str = "all"
     stage_minutes: tuple[float, float, float] | None = None
     rigid_depth_gate: str = "none"
+    consistency_gate: str = "none"
     disp_pyramid_init: str = "random"
     normalize_features: bool = False
 
@@ -318,6 +326,9 @@ class TrainConfig:
         if self.rigid_depth_gate not in RIGID_DEPTH_GATES:
             raise ValueError(f"TrainConfig.rigid_depth_gate must be one of "
                              f"{RIGID_DEPTH_GATES}, got {self.rigid_depth_gate!r}")
+        if self.consistency_gate not in CONSISTENCY_GATES:
+            raise ValueError(f"TrainConfig.consistency_gate must be one of "
+                             f"{CONSISTENCY_GATES}, got {self.consistency_gate!r}")
         if self.disp_pyramid_init not in DISP_PYRAMID_INITS:
             raise ValueError(f"TrainConfig.disp_pyramid_init must be one of "
                              f"{DISP_PYRAMID_INITS}, got {self.disp_pyramid_init!r}")

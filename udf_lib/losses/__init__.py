@@ -32,7 +32,7 @@ selects all of the code's choices.
 
 The package: :mod:`~udf_lib.losses.config` (weights), :mod:`~udf_lib.losses.pyramids`,
 :mod:`~udf_lib.losses.photometric` (SSIM, ``Psi``, census), :mod:`~udf_lib.losses.terms`
-(smoothness, stereo, rigid, consistency), :mod:`~udf_lib.losses.gates` (the depth gates) and
+(smoothness, stereo, rigid, consistency), :mod:`~udf_lib.losses.gates` (the depth and consistency gates) and
 :mod:`~udf_lib.losses.stages` (the totals).
 """
 from __future__ import annotations
@@ -43,7 +43,8 @@ from .pyramids import depth_pyramid, image_pyramid, intrinsics_pyramid
 from .photometric import (CENSUS_RADIUS, box_mean3, census_loss, census_transform, dssim,
                           masked_mean, photometric_loss, ssim)
 from .terms import charbonnier, consistency_loss, rigid_loss, smoothness_loss, stereo_loss
-from .gates import POSE_GATE_MARGIN, gate_gradient, pose_beats_identity, pose_rivals_flow
+from .gates import (POSE_GATE_MARGIN, gate_gradient, pose_beats_identity, pose_rivals_flow,
+                    rigid_beats_flow)
 from .stages import stage1_loss, stage2_loss, stage3_loss
 
 __all__ = [
@@ -73,6 +74,7 @@ __all__ = [
     "POSE_GATE_MARGIN",
     "pose_beats_identity",
     "pose_rivals_flow",
+    "rigid_beats_flow",
     "gate_gradient",
     "CENSUS_RADIUS",
     "census_transform",

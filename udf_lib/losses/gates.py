@@ -1,5 +1,6 @@
-"""The depth gates of stage 2 and 3 (``TrainConfig.rigid_depth_gate``, not in the paper): per
-sample, may the rigid terms move the depth? Measured criteria, no gradient."""
+"""The gates of stages 2 and 3 (not in the paper), measured criteria without gradient, per sample:
+may the rigid terms move the depth (``TrainConfig.rigid_depth_gate``), and may the rigid flow
+teach the optical flow through ``l_con`` (``TrainConfig.consistency_gate``)?"""
 from __future__ import annotations
 
 from typing import Sequence
@@ -79,6 +80,31 @@ def pose_rivals_flow(left1: Tensor, left2: Tensor, depth1: Tensor, T12: Tensor, 
         rigid_err = _reconstruction_l1(left1, left2, rigid_flow(depth1, T12, K), visible1)
         flow_err = _reconstruction_l1(left1, left2, flow12, visible1)
         return rigid_err < (1.0 + margin) * flow_err
+
+
+def rigid_beats_flow(left1: Tensor, left2: Tensor, flow_rig: Tensor, flow12: Tensor,
+                     static1: Tensor) -> Tensor:
+    """Per sample: does the refined rigid flow reconstruct ``L1`` from ``L2`` on the static
+    region better than the optical flow does? ``mean |L1 - warp(L2, F_rig')| O1 (1 - M1) <
+    mean |L1 - warp(L2, F_opt)| O1 (1 - M1)``.
+
+    The criterion of ``TrainConfig.consistency_gate``: ``l_con`` pulls ``F_opt`` towards
+    ``F_rig'`` on the static region, which teaches the flow only where the rigid flow is the
+    better of the two; the paper's stage 3 assumes it is ("F_rig' is more accurate than F_opt in
+    the static region"), which holds for networks trained long enough (RESULTS.md, claim 1) and
+    not for 10-minute ones (benchmarks/README.md, "The whole tutorial schedule"). No gradient.
+
+    Args:
+        left1, left2: ``(B, 3, H, W)`` frames 1 and 2.
+        flow_rig: ``(B, 2, H, W)`` ``F_rig'`` (pixels); flow12: ``(B, 2, H, W)`` ``F_opt``.
+        static1: ``(B, 1, H, W)`` ``O1 (1 - M1)``, where ``l_con`` applies.
+
+    Returns:
+        ``(B,)`` bool.
+    """
+    with torch.no_grad():
+        return (_reconstruction_l1(left1, left2, flow_rig, static1)
+                < _reconstruction_l1(left1, left2, flow12, static1))
 
 
 def gate_gradient(xs: Sequence[Tensor], gate: Tensor) -> list[Tensor]:

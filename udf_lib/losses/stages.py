@@ -81,8 +81,8 @@ def stage2_loss(left1: Sequence[Tensor], right1: Sequence[Tensor], left2: Sequen
 def stage3_loss(left1: Sequence[Tensor], right1: Sequence[Tensor], left2: Sequence[Tensor],
                 flow12: Sequence[Tensor], disp1: Sequence[Tensor], depth1: Sequence[Tensor],
                 K: Sequence[Tensor], T12: Tensor, T12_refined: Tensor,
-                visible1: Sequence[Tensor], config: LossConfig = LossConfig()
-                ) -> tuple[Tensor, dict[str, Tensor]]:
+                visible1: Sequence[Tensor], config: LossConfig = LossConfig(),
+                consistency_gate: Tensor | None = None) -> tuple[Tensor, dict[str, Tensor]]:
     """Stage 3 (everything): ``l_opt-ph + lambda_sm l_opt-sm + lambda_st l_st + lambda_rig l_rig +
     lambda_con l_con`` (``+ lambda_move l_opt-ph^M`` where ``config.lambda_move > 0``), summed
     over scales.
@@ -103,6 +103,9 @@ def stage3_loss(left1: Sequence[Tensor], right1: Sequence[Tensor], left2: Sequen
         T12: ``(B, 4, 4)`` MotionNet pose; T12_refined: ``(B, 4, 4)`` :func:`refine_pose` output.
         visible1: per scale ``O1``.
         config: weights and variants.
+        consistency_gate: ``(B,)`` bool or None (the paper: every sample): ``l_con`` counts
+            only for the samples where it is true (not in the paper; ``TrainConfig.
+            consistency_gate``, :func:`~udf_lib.losses.rigid_beats_flow`).
 
     Returns:
         ``(total, {"opt_ph", "opt_sm", "st", "st_image", "st_smooth", "st_lr", "rig1", "rig2",
@@ -113,6 +116,12 @@ def stage3_loss(left1: Sequence[Tensor], right1: Sequence[Tensor], left2: Sequen
                  depth1=depth1, K=K, visible1=visible1)
     st, st_terms = stereo_loss(left1, right1, disp1, config)
     T_ref = T12_refined.detach()
+    gate = None
+    if consistency_gate is not None:
+        if consistency_gate.shape != (T12.shape[0],):
+            raise ValueError(f"consistency_gate must be ({T12.shape[0]},), got "
+                             f"{tuple(consistency_gate.shape)}")
+        gate = consistency_gate.to(flow12[0].dtype).view(-1, 1, 1, 1)
     opt_ph = opt_sm = rig1 = rig2 = con = opt_ph_move = 0.0
     for s, (img1, img2, flow, depth, Ks, vis) in enumerate(
             zip(left1, left2, flow12, depth1, K, visible1)):
@@ -131,7 +140,8 @@ def stage3_loss(left1: Sequence[Tensor], right1: Sequence[Tensor], left2: Sequen
                                  config.photometric)
         rig2 = rig2 + rigid_loss(img1, img2, flow_rig_ref, vis, moving, config.alpha,
                                  config.photometric)
-        con = con + consistency_loss(flow, flow_rig_ref, moving, config.consistency_penalty)
+        excluded = moving if consistency_gate is None else 1.0 - (1.0 - moving) * gate
+        con = con + consistency_loss(flow, flow_rig_ref, excluded, config.consistency_penalty)
     rig = rig1 + rig2
     total = (opt_ph + config.lambda_sm * opt_sm + config.lambda_st * st
              + config.lambda_rig * rig + config.lambda_con * con)
