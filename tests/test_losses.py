@@ -657,3 +657,24 @@ def test_stage3_consistency_gate_counts_l_con_for_open_samples_only():
     assert torch.allclose(first["con"], alone["con"] / 2)
     with pytest.raises(ValueError, match="consistency_gate"):
         L.stage3_loss(*args, consistency_gate=torch.tensor([True]))
+
+
+def test_stage3_smooth_closed_keeps_stage1_smoothness_for_closed_samples():
+    """smooth_closed: a closed sample is smoothed on the whole image (stage 1's term, M1 = 1), an
+    open one on M1 as in the paper; without a gate nothing changes."""
+    b = _batch(n_scales=2)
+    args = [b[k] for k in ("left1", "right1", "left2", "flow12", "disp1", "depth1", "K", "T12",
+                           "T12_refined", "visible1")]
+    c = L.LossConfig()
+    _, paper = L.stage3_loss(*args, c)
+    _, no_gate = L.stage3_loss(*args, c, smooth_closed=True)
+    assert torch.equal(no_gate["opt_sm"], paper["opt_sm"])
+    _, opened = L.stage3_loss(*args, c, consistency_gate=torch.tensor([True, True]),
+                              smooth_closed=True)
+    assert torch.allclose(opened["opt_sm"], paper["opt_sm"])
+    _, closed = L.stage3_loss(*args, c, consistency_gate=torch.tensor([False, False]),
+                              smooth_closed=True)
+    whole = sum(c.smooth_flow_scale * L.smoothness_loss(f, i, None, c.beta)
+                for f, i in zip(b["flow12"], b["left1"]))
+    assert torch.allclose(closed["opt_sm"], whole)
+    assert float(whole.detach()) > float(paper["opt_sm"].detach())

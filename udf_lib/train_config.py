@@ -49,7 +49,7 @@ TRAIN_PRESETS = ("paper", "tutorial")
 #: The choices of :attr:`TrainConfig.rigid_depth_gate`.
 RIGID_DEPTH_GATES = ("none", "pose_beats_identity", "pose_rivals_flow")
 #: The choices of :attr:`TrainConfig.consistency_gate`.
-CONSISTENCY_GATES = ("none", "rigid_beats_flow")
+CONSISTENCY_GATES = ("none", "rigid_beats_flow", "rigid_beats_flow_else_smooth")
 #: The choices of :attr:`TrainConfig.disp_pyramid_init`.
 DISP_PYRAMID_INITS = ("random", "flow", "flow_net")
 #: The stages: 1 flow, 2 disparity + pose (flow frozen), 3 everything.
@@ -250,7 +250,10 @@ class TrainConfig:
             all) or ``"rigid_beats_flow"``: only those whose refined rigid flow reconstructs
             frame 1 on the static region ``O1 (1 - M1)`` better than the optical flow does
             (:func:`udf_lib.losses.rigid_beats_flow`, finest scale, per sample and step; not
-            in the paper). The share of open samples is logged as ``con_gate``.
+            in the paper). The share of open samples is logged as ``con_gate``. Or
+            ``"rigid_beats_flow_else_smooth"``: the same, and the closed samples keep stage 1's
+            flow smoothness on the whole image (the paper's stage 3 smooths ``M1`` alone,
+            leaving the static region to ``l_con``).
         disp_pyramid_init: how stage 2 starts PWC-Disp's feature pyramid: ``"random"`` (the
             paper and the original code: disparity and pose start from scratch) or ``"flow"``:
             a copy of the stage-1 PWC-Flow's pyramid (the two pyramids have the same layers;

@@ -82,7 +82,8 @@ def stage3_loss(left1: Sequence[Tensor], right1: Sequence[Tensor], left2: Sequen
                 flow12: Sequence[Tensor], disp1: Sequence[Tensor], depth1: Sequence[Tensor],
                 K: Sequence[Tensor], T12: Tensor, T12_refined: Tensor,
                 visible1: Sequence[Tensor], config: LossConfig = LossConfig(),
-                consistency_gate: Tensor | None = None) -> tuple[Tensor, dict[str, Tensor]]:
+                consistency_gate: Tensor | None = None, smooth_closed: bool = False
+                ) -> tuple[Tensor, dict[str, Tensor]]:
     """Stage 3 (everything): ``l_opt-ph + lambda_sm l_opt-sm + lambda_st l_st + lambda_rig l_rig +
     lambda_con l_con`` (``+ lambda_move l_opt-ph^M`` where ``config.lambda_move > 0``), summed
     over scales.
@@ -106,6 +107,9 @@ def stage3_loss(left1: Sequence[Tensor], right1: Sequence[Tensor], left2: Sequen
         consistency_gate: ``(B,)`` bool or None (the paper: every sample): ``l_con`` counts
             only for the samples where it is true (not in the paper; ``TrainConfig.
             consistency_gate``, :func:`~udf_lib.losses.rigid_beats_flow`).
+        smooth_closed: with ``consistency_gate``, the samples it closes keep stage 1's flow
+            smoothness on the whole image instead of on ``M1`` alone (not in the paper): where
+            the rigid flow cannot teach the static region, the smoothness still does.
 
     Returns:
         ``(total, {"opt_ph", "opt_sm", "st", "st_image", "st_smooth", "st_lr", "rig1", "rig2",
@@ -134,13 +138,14 @@ def stage3_loss(left1: Sequence[Tensor], right1: Sequence[Tensor], left2: Sequen
         if config.lambda_move:
             opt_ph_move = opt_ph_move + photometric_loss(img1, recon, vis * moving, config.alpha,
                                                          config.photometric)
-        opt_sm = opt_sm + config.smooth_flow_scale * smoothness_loss(flow, img1, moving,
+        excluded = moving if gate is None else 1.0 - (1.0 - moving) * gate
+        smoothed = excluded if smooth_closed else moving
+        opt_sm = opt_sm + config.smooth_flow_scale * smoothness_loss(flow, img1, smoothed,
                                                                      config.beta)
         rig1 = rig1 + rigid_loss(img1, img2, flow_rig, vis, moving, config.alpha,
                                  config.photometric)
         rig2 = rig2 + rigid_loss(img1, img2, flow_rig_ref, vis, moving, config.alpha,
                                  config.photometric)
-        excluded = moving if consistency_gate is None else 1.0 - (1.0 - moving) * gate
         con = con + consistency_loss(flow, flow_rig_ref, excluded, config.consistency_penalty)
     rig = rig1 + rig2
     total = (opt_ph + config.lambda_sm * opt_sm + config.lambda_st * st

@@ -212,7 +212,7 @@ def compute_stage_loss(nets: Networks, batch: Mapping[str, Tensor], stage: int,
         gate = _depth_gate(config, p1[0], p2[0], depth1[0], T_refined, K[0], f12, visible[0])
         depth1 = losses.gate_gradient(depth1, gate)
     con_gate = None
-    if config.consistency_gate == "rigid_beats_flow":
+    if config.consistency_gate != "none":
         with torch.no_grad():
             flow_rig = rigid_flow(depth1[0].detach(), T_refined.detach(), K[0])
             moving = motion_mask(f12[0].detach(), flow_rig, visible[0], cfg.delta, 0,
@@ -220,7 +220,8 @@ def compute_stage_loss(nets: Networks, batch: Mapping[str, Tensor], stage: int,
             con_gate = losses.rigid_beats_flow(p1[0], p2[0], flow_rig, f12[0].detach(),
                                                visible[0] * (1.0 - moving))
     total, terms = losses.stage3_loss(p1, pr1, p2, f12, disp1, depth1, K, T12, T_refined,
-                                      visible, cfg, consistency_gate=con_gate)
+                                      visible, cfg, consistency_gate=con_gate,
+                                      smooth_closed=config.consistency_gate.endswith("smooth"))
     if gate is not None:
         terms["depth_gate"] = gate.float().mean()
     if con_gate is not None:
