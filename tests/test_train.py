@@ -153,7 +153,7 @@ def test_stereo_census_is_zero_for_the_true_disparity_of_a_shifted_pair():
 
 
 @pytest.mark.parametrize("gate, open_share", [("pose_beats_identity", 0.0),
-                                               ("pose_rivals_flow", 1.0)])
+                                               ("pose_rivals_flow", 1.0), ("closed", 0.0)])
 @pytest.mark.parametrize("stage", [2, 3])
 def test_the_rigid_depth_gate_changes_gradients_not_values(stage, gate, open_share):
     """With the gate the loss is the same number. Random networks: the pose explains nothing, so

@@ -47,7 +47,7 @@ __all__ = ["Phase", "StageConfig", "TrainConfig", "TRAIN_PRESETS", "STAGES", "VA
 #: The preset names of :meth:`TrainConfig.preset`.
 TRAIN_PRESETS = ("paper", "tutorial")
 #: The choices of :attr:`TrainConfig.rigid_depth_gate`.
-RIGID_DEPTH_GATES = ("none", "pose_beats_identity", "pose_rivals_flow")
+RIGID_DEPTH_GATES = ("none", "pose_beats_identity", "pose_rivals_flow", "closed")
 #: The choices of :attr:`TrainConfig.consistency_gate`.
 CONSISTENCY_GATES = ("none", "rigid_beats_flow", "rigid_beats_flow_else_smooth")
 #: The choices of :attr:`TrainConfig.disp_pyramid_init`.
@@ -244,8 +244,10 @@ class TrainConfig:
             terms always train the pose); or ``"pose_rivals_flow"``: only where that rigid
             reconstruction is within 10 % of the optical flow's own
             (:func:`udf_lib.losses.pose_rivals_flow`; stage 2 then also computes the frozen
-            flow network's ``F12``, in the same no-grad bidirectional pass as ``F21``). The share
-            of open samples is logged as ``depth_gate``.
+            flow network's ``F12``, in the same no-grad bidirectional pass as ``F21``); or
+            ``"closed"`` (an ablation): never, so the depth learns from the stereo loss alone
+            while the rigid terms train the pose (and, in stage 3, mask the flow). The share of
+            open samples is logged as ``depth_gate``.
         consistency_gate: which samples ``l_con`` of stage 3 teaches: ``"none"`` (the paper:
             all) or ``"rigid_beats_flow"``: only those whose refined rigid flow reconstructs
             frame 1 on the static region ``O1 (1 - M1)`` better than the optical flow does

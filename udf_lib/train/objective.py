@@ -121,6 +121,8 @@ def _depth_gate(config: TrainConfig, left1: Tensor, left2: Tensor, depth1: Tenso
                 K: Tensor, flow12: Sequence[Tensor] | None, visible1: Tensor) -> Tensor:
     """``(B,)`` bool: the samples whose rigid terms may move the depth (``config.rigid_depth_gate``,
     finest scale, no gradient)."""
+    if config.rigid_depth_gate == "closed":
+        return torch.zeros(depth1.shape[0], dtype=torch.bool, device=depth1.device)
     if config.rigid_depth_gate == "pose_rivals_flow":
         return losses.pose_rivals_flow(left1, left2, depth1.detach(), T12.detach(), K,
                                        flow12[0].detach().float(), visible1)
