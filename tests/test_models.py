@@ -91,7 +91,11 @@ def test_an_input_off_the_multiple_sees_the_image_border(net_class):
     """Height bug (issue 19): a 416 x 132 input was padded with 28 replicated rows to 160, so the
     network's bottom border lay 28 rows below the image's. Now the pyramid sees the input resized
     to 416 x 128, and the result is that of the hand-resized input, resized back (values too; the
-    two interpolation orders differ by far less than 0.05 px)."""
+    two interpolation orders differ by far less than 0.05 px). The network is seeded: unseeded,
+    its random weights came from whatever the tests before it had drawn, and their output scale
+    with them (the orders' difference grows with it: 0.063 px once, in session 16, after new
+    tests had run before it)."""
+    torch.manual_seed(0)
     net = net_class("tutorial").eval()
     finest_flow = (lambda a, b: net(a, b)[0]) if net_class is PWCFlow else \
         (lambda a, b: net.flows(a, b)[0][0])   # PWC-Disp: its left -> right flow (-d_L, 0)
