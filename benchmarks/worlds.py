@@ -41,13 +41,14 @@ import os
 import subprocess
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from udf_lib.machine import cpu_description  # noqa: E402
-from udf_lib.train_config import config_to_dict, load_config  # noqa: E402
+from udf_lib.train_config import VAL_METRICS, config_to_dict, load_config  # noqa: E402
 
 #: ``name -> (WorldConfig overrides as ``udf render --world`` text, training seeds, held-out
 #: seed)``. Each training seed is one drive of ``FRAMES`` frames.
@@ -179,7 +180,7 @@ def train_all(out: Path, names: list[str], stages: list[int], recipe: str, minut
 
 
 def table(out: Path, stages: list[int], tag: str) -> str:
-    key = {1: "flow.epe_noc", 2: "disp.d1_all"}
+    key = {stage: VAL_METRICS[stage][0] for stage in (1, 2)}   # each stage's score
     d = cpu_description()
     lines = [f"CPU: {d['model']}; avx2 {d['avx2']}, avx512 {d['avx512']}, amx {d['amx']}, "
              f"bf16 units {d['native_bf16']}", "",
@@ -223,8 +224,6 @@ def ab_recipes(out: Path, recipe: str, stages: list[int]) -> dict[str, str]:
     """``{arm: JSON path}`` of the A/B's two recipes, written to ``OUT/recipe_ARM.json``:
     ``fp32`` (``bf16_stages=()``) and ``bf16`` (``bf16_stages`` = ``stages``), otherwise the
     recipe as it is."""
-    from dataclasses import replace
-
     base = load_config(recipe)
     arms = {"fp32": replace(base, bf16=False, bf16_stages=()),
             "bf16": replace(base, bf16=False, bf16_stages=tuple(stages))}
@@ -241,7 +240,7 @@ def ab_recipes(out: Path, recipe: str, stages: list[int]) -> dict[str, str]:
 
 def ab_table(out: Path, names: list[str], stages: list[int], tag: str) -> str:
     """Per world and stage: each arm's steps in its minutes and its best validation."""
-    key = {1: "flow.epe_noc", 2: "disp.d1_all"}
+    key = {stage: VAL_METRICS[stage][0] for stage in (1, 2)}   # each stage's score
     lines = ["", "float32 against bf16 (one run, one arm after the other per world):", "",
              "| world | stage | metric | fp32 steps | fp32 best | bf16 steps | bf16 best | "
              "winner |", "|---|---|---|---|---|---|---|---|"]

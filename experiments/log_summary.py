@@ -1,5 +1,5 @@
-"""Step times and the depth gate of training runs, from their ``log.csv`` (RESULTS.md's training
-times and the gate's open share).
+"""Step times and the gates of training runs, from their ``log.csv`` (RESULTS.md's training
+times and the gates' open shares).
 
     python experiments/log_summary.py runs/full/stage2 runs/ungated/stage2 runs/moving/stage3
 
@@ -7,7 +7,8 @@ One row per stage folder: the steps logged, the median and mean of ``step_s`` (a
 shared machine inflates the mean, hardly the median), their sum (the training steps' time,
 ``elapsed_s`` of the last row; validation and checkpoints not included), and, where the run
 had a rigid depth gate, the mean of ``depth_gate`` (the share of samples whose depth the rigid
-terms could move).
+terms could move), and where it had a consistency gate, the mean of ``con_gate`` (the share of
+samples ``l_con`` taught).
 """
 from __future__ import annotations
 
@@ -19,8 +20,8 @@ from pathlib import Path
 
 
 def summary(folder: Path) -> dict[str, float | int | None]:
-    """``steps``, ``median_step_s``, ``mean_step_s``, ``steps_min`` (their sum) and
-    ``depth_gate`` (None where not logged) of one stage folder.
+    """``steps``, ``median_step_s``, ``mean_step_s``, ``steps_min`` (their sum), ``depth_gate``
+    and ``con_gate`` (each None where not logged) of one stage folder.
 
     Raises:
         SystemExit: no ``log.csv``, or one without a ``step_s`` column or rows.
@@ -33,10 +34,12 @@ def summary(folder: Path) -> dict[str, float | int | None]:
     if not rows or "step_s" not in rows[0]:
         raise SystemExit(f"{log}: no rows with a step_s column")
     steps = [float(r["step_s"]) for r in rows]
-    gate = [float(r["depth_gate"]) for r in rows if r.get("depth_gate")]
+    gates = {}
+    for name in ("depth_gate", "con_gate"):
+        values = [float(r[name]) for r in rows if r.get(name)]
+        gates[name] = sum(values) / len(values) if values else None
     return {"steps": len(rows), "median_step_s": statistics.median(steps),
-            "mean_step_s": sum(steps) / len(steps), "steps_min": sum(steps) / 60,
-            "depth_gate": sum(gate) / len(gate) if gate else None}
+            "mean_step_s": sum(steps) / len(steps), "steps_min": sum(steps) / 60, **gates}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -44,13 +47,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("folders", nargs="+", type=Path, help="stage folders (RUN/stageN)")
     args = p.parse_args(argv)
     print("| stage folder | steps | median step (s) | mean step (s) | steps' time (min) | "
-          "depth gate open |")
-    print("|---|---:|---:|---:|---:|---:|")
+          "depth gate open | consistency gate open |")
+    print("|---|---:|---:|---:|---:|---:|---:|")
     for folder in args.folders:
         s = summary(folder)
-        gate = "–" if s["depth_gate"] is None else f"{100 * s['depth_gate']:.1f} %"
+        depth, con = ("–" if s[k] is None else f"{100 * s[k]:.1f} %"
+                      for k in ("depth_gate", "con_gate"))
         print(f"| {folder} | {s['steps']} | {s['median_step_s']:.2f} | {s['mean_step_s']:.2f} | "
-              f"{s['steps_min']:.1f} | {gate} |")
+              f"{s['steps_min']:.1f} | {depth} | {con} |")
     return 0
 
 

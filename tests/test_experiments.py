@@ -248,14 +248,15 @@ def test_log_summary_reads_step_times_and_the_gate(tmp_path):
     spec.loader.exec_module(module)
     stage = tmp_path / "run" / "stage2"
     stage.mkdir(parents=True)
-    (stage / "log.csv").write_text("step,step_s,elapsed_s,depth_gate\n1,1.0,1.0,0.0\n"
-                                   "2,3.0,4.0,0.5\n3,1.2,5.2,0.25\n4,600.0,605.2,0.25\n")
+    (stage / "log.csv").write_text("step,step_s,elapsed_s,depth_gate,con_gate\n1,1.0,1.0,0.0,1.0\n"
+                                   "2,3.0,4.0,0.5,0.0\n3,1.2,5.2,0.25,0.0\n4,600.0,605.2,0.25,0.0\n")
     s = module.summary(stage)
     assert s["steps"] == 4 and s["median_step_s"] == pytest.approx(2.1)
     assert s["mean_step_s"] == pytest.approx(151.3) and s["steps_min"] == pytest.approx(605.2 / 60)
-    assert s["depth_gate"] == pytest.approx(0.25)
+    assert s["depth_gate"] == pytest.approx(0.25) and s["con_gate"] == pytest.approx(0.25)
     (stage / "log.csv").write_text("step,step_s\n1,1.0\n")
     assert module.summary(stage)["depth_gate"] is None
+    assert module.summary(stage)["con_gate"] is None
     with pytest.raises(SystemExit, match="stage3/log.csv: missing"):
         module.summary(tmp_path / "run" / "stage3")
 

@@ -639,42 +639,54 @@ def test_rigid_beats_flow_opens_where_the_rigid_flow_explains_the_static_region_
     assert rigid_beats_flow(left1, left2, mixed, off, static).tolist() == [True, False]
 
 
-def test_stage3_consistency_gate_counts_l_con_for_open_samples_only():
-    """All open: the paper's l_con; all closed: 0 (nothing else changes); one of two open: that
-    sample's share of the paper's mean (l_con divides by all pixels of the batch)."""
-    b = _batch(n_scales=2)
+def _gated_stage3(monkeypatch, b, gate, opened, config=L.LossConfig()):
+    """stage3_loss of ``b`` with ``consistency_gate=gate`` and its criterion
+    (:func:`rigid_beats_flow`, tested above) replaced by the fixed answer ``opened``."""
+    import udf_lib.losses.stages as stages
+    monkeypatch.setattr(stages, "rigid_beats_flow", lambda *a: torch.tensor(opened))
     args = [b[k] for k in ("left1", "right1", "left2", "flow12", "disp1", "depth1", "K", "T12",
                            "T12_refined", "visible1")]
-    total, terms = L.stage3_loss(*args)
-    total_open, open_ = L.stage3_loss(*args, consistency_gate=torch.tensor([True, True]))
+    return L.stage3_loss(*args, config, consistency_gate=gate)
+
+
+def test_stage3_consistency_gate_counts_l_con_for_open_samples_only(monkeypatch):
+    """All open: the paper's l_con; all closed: 0 (nothing else changes); one of two open: that
+    sample's share of the paper's mean (l_con divides by all pixels of the batch); the open
+    share is logged; an unknown gate is refused by name."""
+    b = _batch(n_scales=2)
+    total, terms = _stage(3, b)
+    assert "con_gate" not in terms
+    gate = "rigid_beats_flow"
+    total_open, open_ = _gated_stage3(monkeypatch, b, gate, [True, True])
     assert torch.allclose(open_["con"], terms["con"]) and torch.allclose(total_open, total)
-    _, closed = L.stage3_loss(*args, consistency_gate=torch.tensor([False, False]))
+    assert float(open_["con_gate"]) == 1.0
+    _, closed = _gated_stage3(monkeypatch, b, gate, [False, False])
     assert float(closed["con"].detach()) == 0.0 and float(terms["con"].detach()) > 0
     assert all(torch.equal(closed[k], terms[k]) for k in ("opt_ph", "opt_sm", "rig", "st"))
-    _, first = L.stage3_loss(*args, consistency_gate=torch.tensor([True, False]))
-    one = [[x[:1] for x in a] if isinstance(a, list) else a[:1] for a in args]
-    _, alone = L.stage3_loss(*one)
+    assert float(closed["con_gate"]) == 0.0
+    _, first = _gated_stage3(monkeypatch, b, gate, [True, False])
+    one = {k: [x[:1] for x in v] if isinstance(v, list) else v[:1] for k, v in b.items()}
+    _, alone = _stage(3, one)
     assert torch.allclose(first["con"], alone["con"] / 2)
+    assert float(first["con_gate"]) == 0.5
     with pytest.raises(ValueError, match="consistency_gate"):
-        L.stage3_loss(*args, consistency_gate=torch.tensor([True]))
+        _gated_stage3(monkeypatch, b, "always", [True, True])
 
 
-def test_stage3_smooth_closed_keeps_stage1_smoothness_for_closed_samples():
-    """smooth_closed: a closed sample is smoothed on the whole image (stage 1's term, M1 = 1), an
-    open one on M1 as in the paper; without a gate nothing changes."""
+def test_stage3_smooth_closed_keeps_stage1_smoothness_for_closed_samples(monkeypatch):
+    """"rigid_beats_flow_else_smooth": a closed sample is smoothed on the whole image (stage 1's
+    term, M1 = 1), an open one on M1 as in the paper; "rigid_beats_flow" never changes the
+    smoothness."""
     b = _batch(n_scales=2)
-    args = [b[k] for k in ("left1", "right1", "left2", "flow12", "disp1", "depth1", "K", "T12",
-                           "T12_refined", "visible1")]
     c = L.LossConfig()
-    _, paper = L.stage3_loss(*args, c)
-    _, no_gate = L.stage3_loss(*args, c, smooth_closed=True)
-    assert torch.equal(no_gate["opt_sm"], paper["opt_sm"])
-    _, opened = L.stage3_loss(*args, c, consistency_gate=torch.tensor([True, True]),
-                              smooth_closed=True)
+    _, paper = _stage(3, b, c)
+    gate = "rigid_beats_flow_else_smooth"
+    _, opened = _gated_stage3(monkeypatch, b, gate, [True, True], c)
     assert torch.allclose(opened["opt_sm"], paper["opt_sm"])
-    _, closed = L.stage3_loss(*args, c, consistency_gate=torch.tensor([False, False]),
-                              smooth_closed=True)
+    _, closed = _gated_stage3(monkeypatch, b, gate, [False, False], c)
     whole = sum(c.smooth_flow_scale * L.smoothness_loss(f, i, None, c.beta)
                 for f, i in zip(b["flow12"], b["left1"]))
     assert torch.allclose(closed["opt_sm"], whole)
     assert float(whole.detach()) > float(paper["opt_sm"].detach())
+    _, con_only = _gated_stage3(monkeypatch, b, "rigid_beats_flow", [False, False], c)
+    assert torch.equal(con_only["opt_sm"], paper["opt_sm"])

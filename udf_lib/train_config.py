@@ -39,7 +39,7 @@ from typing import Any, Mapping
 
 from .alignment import SELECTIONS, check_iterations
 from .data.splits import TRAIN_SPLITS
-from .losses import LossConfig
+from .losses import CONSISTENCY_GATES, LossConfig
 
 __all__ = ["Phase", "StageConfig", "TrainConfig", "TRAIN_PRESETS", "STAGES", "VAL_METRICS",
            "config_to_dict", "config_from_dict", "load_config"]
@@ -48,8 +48,6 @@ __all__ = ["Phase", "StageConfig", "TrainConfig", "TRAIN_PRESETS", "STAGES", "VA
 TRAIN_PRESETS = ("paper", "tutorial")
 #: The choices of :attr:`TrainConfig.rigid_depth_gate`.
 RIGID_DEPTH_GATES = ("none", "pose_beats_identity", "pose_rivals_flow", "closed")
-#: The choices of :attr:`TrainConfig.consistency_gate`.
-CONSISTENCY_GATES = ("none", "rigid_beats_flow", "rigid_beats_flow_else_smooth")
 #: The choices of :attr:`TrainConfig.disp_pyramid_init`.
 DISP_PYRAMID_INITS = ("random", "flow", "flow_net")
 #: The stages: 1 flow, 2 disparity + pose (flow frozen), 3 everything.

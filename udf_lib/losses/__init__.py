@@ -32,13 +32,14 @@ selects all of the code's choices.
 
 The package: :mod:`~udf_lib.losses.config` (weights), :mod:`~udf_lib.losses.pyramids`,
 :mod:`~udf_lib.losses.photometric` (SSIM, ``Psi``, census), :mod:`~udf_lib.losses.terms`
-(smoothness, stereo, rigid, consistency), :mod:`~udf_lib.losses.gates` (the depth and consistency gates) and
+(smoothness, stereo, rigid, consistency), :mod:`~udf_lib.losses.gates` (the depth and
+consistency gates) and
 :mod:`~udf_lib.losses.stages` (the totals).
 """
 from __future__ import annotations
 
-from .config import (CHARBONNIER_EPS, CHARBONNIER_EXPONENT, EPS, ORIGINAL_SMOOTH_FLOW_SCALE,
-                     SSIM_C1, SSIM_C2, LossConfig)
+from .config import (CHARBONNIER_EPS, CHARBONNIER_EXPONENT, CONSISTENCY_GATES, EPS,
+                     ORIGINAL_SMOOTH_FLOW_SCALE, SSIM_C1, SSIM_C2, LossConfig)
 from .pyramids import depth_pyramid, image_pyramid, intrinsics_pyramid
 from .photometric import (CENSUS_RADIUS, box_mean3, census_loss, census_transform, dssim,
                           masked_mean, photometric_loss, ssim)
@@ -55,6 +56,7 @@ __all__ = [
     "CHARBONNIER_EXPONENT",
     "CHARBONNIER_EPS",
     "LossConfig",
+    "CONSISTENCY_GATES",
     "image_pyramid",
     "intrinsics_pyramid",
     "depth_pyramid",

@@ -23,6 +23,8 @@ CHARBONNIER_EXPONENT = 0.45
 CHARBONNIER_EPS = 1e-3
 
 Style = Literal["paper", "original"]
+#: The choices of ``TrainConfig.consistency_gate`` (:func:`udf_lib.losses.stage3_loss`).
+CONSISTENCY_GATES = ("none", "rigid_beats_flow", "rigid_beats_flow_else_smooth")
 Scalar = Union[float, Tensor]
 
 

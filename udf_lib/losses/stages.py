@@ -9,7 +9,8 @@ from torch import Tensor
 from ..consistency import motion_mask
 from ..geometry import rigid_flow
 from ..warp import backward_warp
-from .config import LossConfig
+from .config import CONSISTENCY_GATES, LossConfig
+from .gates import rigid_beats_flow
 from .photometric import photometric_loss
 from .pyramids import _check_lists
 from .terms import consistency_loss, rigid_loss, smoothness_loss, stereo_loss
@@ -82,8 +83,7 @@ def stage3_loss(left1: Sequence[Tensor], right1: Sequence[Tensor], left2: Sequen
                 flow12: Sequence[Tensor], disp1: Sequence[Tensor], depth1: Sequence[Tensor],
                 K: Sequence[Tensor], T12: Tensor, T12_refined: Tensor,
                 visible1: Sequence[Tensor], config: LossConfig = LossConfig(),
-                consistency_gate: Tensor | None = None, smooth_closed: bool = False
-                ) -> tuple[Tensor, dict[str, Tensor]]:
+                consistency_gate: str = "none") -> tuple[Tensor, dict[str, Tensor]]:
     """Stage 3 (everything): ``l_opt-ph + lambda_sm l_opt-sm + lambda_st l_st + lambda_rig l_rig +
     lambda_con l_con`` (``+ lambda_move l_opt-ph^M`` where ``config.lambda_move > 0``), summed
     over scales.
@@ -104,12 +104,13 @@ def stage3_loss(left1: Sequence[Tensor], right1: Sequence[Tensor], left2: Sequen
         T12: ``(B, 4, 4)`` MotionNet pose; T12_refined: ``(B, 4, 4)`` :func:`refine_pose` output.
         visible1: per scale ``O1``.
         config: weights and variants.
-        consistency_gate: ``(B,)`` bool or None (the paper: every sample): ``l_con`` counts
-            only for the samples where it is true (not in the paper; ``TrainConfig.
-            consistency_gate``, :func:`~udf_lib.losses.rigid_beats_flow`).
-        smooth_closed: with ``consistency_gate``, the samples it closes keep stage 1's flow
-            smoothness on the whole image instead of on ``M1`` alone (not in the paper): where
-            the rigid flow cannot teach the static region, the smoothness still does.
+        consistency_gate: ``TrainConfig.consistency_gate`` (not in the paper): ``"none"`` (the
+            paper: ``l_con`` on every sample); ``"rigid_beats_flow"``: ``l_con`` counts only for
+            the samples where :func:`~udf_lib.losses.rigid_beats_flow` holds at the finest
+            scale (``F_rig'`` and ``M1`` of scale 0, the gate then applied at every scale;
+            logged as ``"con_gate"``, the open share); ``"rigid_beats_flow_else_smooth"``: the
+            same, and the samples it closes keep stage 1's flow smoothness on the whole image
+            instead of on ``M1`` alone.
 
     Returns:
         ``(total, {"opt_ph", "opt_sm", "st", "st_image", "st_smooth", "st_lr", "rig1", "rig2",
@@ -119,13 +120,11 @@ def stage3_loss(left1: Sequence[Tensor], right1: Sequence[Tensor], left2: Sequen
     _check_lists(left1=left1, right1=right1, left2=left2, flow12=flow12, disp1=disp1,
                  depth1=depth1, K=K, visible1=visible1)
     st, st_terms = stereo_loss(left1, right1, disp1, config)
+    if consistency_gate not in CONSISTENCY_GATES:
+        raise ValueError(f"consistency_gate must be one of {CONSISTENCY_GATES}, got "
+                         f"{consistency_gate!r}")
     T_ref = T12_refined.detach()
-    gate = None
-    if consistency_gate is not None:
-        if consistency_gate.shape != (T12.shape[0],):
-            raise ValueError(f"consistency_gate must be ({T12.shape[0]},), got "
-                             f"{tuple(consistency_gate.shape)}")
-        gate = consistency_gate.to(flow12[0].dtype).view(-1, 1, 1, 1)
+    open_ = gate = None
     opt_ph = opt_sm = rig1 = rig2 = con = opt_ph_move = 0.0
     for s, (img1, img2, flow, depth, Ks, vis) in enumerate(
             zip(left1, left2, flow12, depth1, K, visible1)):
@@ -138,8 +137,12 @@ def stage3_loss(left1: Sequence[Tensor], right1: Sequence[Tensor], left2: Sequen
         if config.lambda_move:
             opt_ph_move = opt_ph_move + photometric_loss(img1, recon, vis * moving, config.alpha,
                                                          config.photometric)
+        if s == 0 and consistency_gate != "none":
+            open_ = rigid_beats_flow(img1, img2, flow_rig_ref.detach(), flow.detach(),
+                                     vis * (1.0 - moving))
+            gate = open_.to(flow.dtype).view(-1, 1, 1, 1)
         excluded = moving if gate is None else 1.0 - (1.0 - moving) * gate
-        smoothed = excluded if smooth_closed else moving
+        smoothed = excluded if consistency_gate == "rigid_beats_flow_else_smooth" else moving
         opt_sm = opt_sm + config.smooth_flow_scale * smoothness_loss(flow, img1, smoothed,
                                                                      config.beta)
         rig1 = rig1 + rigid_loss(img1, img2, flow_rig, vis, moving, config.alpha,
@@ -152,6 +155,8 @@ def stage3_loss(left1: Sequence[Tensor], right1: Sequence[Tensor], left2: Sequen
              + config.lambda_rig * rig + config.lambda_con * con)
     terms = {"opt_ph": opt_ph, "opt_sm": opt_sm, "st": st, **st_terms, "rig1": rig1,
              "rig2": rig2, "rig": rig, "con": con}
+    if open_ is not None:
+        terms["con_gate"] = open_.float().mean()
     if config.lambda_move:
         total = total + config.lambda_move * opt_ph_move
         terms["opt_ph_move"] = opt_ph_move

@@ -23,8 +23,7 @@ from torch import Tensor, nn
 from .. import losses
 from ..alignment import refine_pose
 from ..checkpoints import TRAINED, Networks
-from ..consistency import motion_mask
-from ..geometry import disparity_to_depth, pose_vec_to_mat, rigid_flow
+from ..geometry import disparity_to_depth, pose_vec_to_mat
 from ..models.pwc_disp import disparity_flows
 from ..train_config import STAGES, TrainConfig
 from ..warp import backward_warp, occlusion_mask
@@ -213,21 +212,10 @@ def compute_stage_loss(nets: Networks, batch: Mapping[str, Tensor], stage: int,
     if config.rigid_depth_gate != "none":
         gate = _depth_gate(config, p1[0], p2[0], depth1[0], T_refined, K[0], f12, visible[0])
         depth1 = losses.gate_gradient(depth1, gate)
-    con_gate = None
-    if config.consistency_gate != "none":
-        with torch.no_grad():
-            flow_rig = rigid_flow(depth1[0].detach(), T_refined.detach(), K[0])
-            moving = motion_mask(f12[0].detach(), flow_rig, visible[0], cfg.delta, 0,
-                                 cfg.visible_threshold)
-            con_gate = losses.rigid_beats_flow(p1[0], p2[0], flow_rig, f12[0].detach(),
-                                               visible[0] * (1.0 - moving))
     total, terms = losses.stage3_loss(p1, pr1, p2, f12, disp1, depth1, K, T12, T_refined,
-                                      visible, cfg, consistency_gate=con_gate,
-                                      smooth_closed=config.consistency_gate.endswith("smooth"))
+                                      visible, cfg, consistency_gate=config.consistency_gate)
     if gate is not None:
         terms["depth_gate"] = gate.float().mean()
-    if con_gate is not None:
-        terms["con_gate"] = con_gate.float().mean()
     if config.census_weight:
         terms["census"] = _census_term(p1, p2, f12, visible)
         total = total + config.census_weight * terms["census"]
