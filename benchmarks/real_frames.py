@@ -1,8 +1,9 @@
 """Real frames, numbers only: a trained model against OpenCV DIS and SGBM where no ground truth is.
 
-Usage: ``python benchmarks/real_frames.py FOLDER [--checkpoint CKPT ...] [--json OUT]``, for
-instance on ``../shared/real_kitti`` (real KITTI frames; their licence keeps them and every image
-made from them out of the project: this script writes numbers only).
+Usage: ``python benchmarks/real_frames.py FOLDER [--checkpoint CKPT ...] [--breakdown]
+[--limit N] [--json OUT]``, for instance on ``../shared/real_kitti`` (real KITTI frames; their
+licence keeps them and every image made from them out of the project: this script writes
+numbers only).
 
 In ``FOLDER`` it finds:
 
@@ -23,6 +24,26 @@ method runs on those same images. For each pair and method it prints
   predicts a ramp: near 1); and the right-image use: how much the left disparity changes when
   the left image is given as the right one (every true disparity is then 0), over its mean
   (about 1 for a method that matches, about 0 for one that paints its world's layout).
+
+``FOLDER`` may also be a KITTI 2015 layout at the model's size (``image_2``, ``image_3``,
+``flow_occ``, ``disp_occ_0``: a rendered held-out set, ``udf render kitti2015``): its pairs are
+``NNNNNN_10 -> NNNNNN_11`` and ``image_2 / image_3``, and the ground truth joins as the method
+"truth", every method then scored on the pixels where the truth is valid. That calibrates the
+measure: where the truth is known, it says how far the census error ranks the methods as their
+end-point errors do, and what the truth itself scores.
+
+``--breakdown`` splits each census error over three partitions of the scored pixels
+(:func:`udf_lib.evaluate.census_by_region`): the target image's texture (the thirds of its
+pixels by grey-level gradient), its rows (top, middle, bottom third: sky and far, middle, road)
+and where the first checkpoint agrees with OpenCV (its flow or disparity within 1 px of
+OpenCV's, 1-3 px, beyond 3 px). Each region's row gives its share, every method's census there
+and the part of the gap between the first checkpoint and OpenCV that it holds (share x
+difference; the parts of a partition add up to the whole gap).
+
+``--probes`` adds three flow rows that test two explanations of a census gap: OpenCV DIS's
+flow averaged over 4 x 4 blocks and upsampled bilinearly (the grid of PWC-Flow's finest output,
+which is upsampled x 4 the same way: does the output resolution cost that much?), and the first
+checkpoint's flow times 0.95 and 1.05 (is it too long or too short?).
 
 "zero" (no motion, no disparity) is the reference a method has to beat. SGBM's pixels without a
 match are filled as the evaluation fills them (:func:`~udf_lib.evaluate.fill_invalid_disparity`),
@@ -46,14 +67,21 @@ from udf_lib.baselines import (opencv_disparity, opencv_flow,  # noqa: E402
                                opencv_right_disparity, search_range)
 from udf_lib.checkpoints import load_checkpoint, networks_from_checkpoint  # noqa: E402
 from udf_lib.data.datasets.common import resize_image  # noqa: E402
-from udf_lib.evaluate import (disparity_flow, fill_invalid_disparity, right_image_use,  # noqa: E402
-                              inside_all, left_right_consistency, ramp_share,
-                              reconstruction_error)
+from udf_lib.data import kitti  # noqa: E402
+from udf_lib.evaluate import (census_by_region, disparity_flow,  # noqa: E402
+                              fill_invalid_disparity, inside_all, left_right_consistency,
+                              ramp_share, reconstruction_error, right_image_use)
 from udf_lib.machine import cpu_description  # noqa: E402
 from udf_lib.predict import read_frame  # noqa: E402
 
 DEFAULT_CHECKPOINT = ROOT / "data_samples" / "checkpoints" / "stage3.pt"
 FLOW_NAME = re.compile(r"^(?P<prefix>.+)_(?P<k>\d+)\.png$")
+#: The ground-truth folders that make FOLDER a KITTI 2015 layout with truth.
+TRUTH_FOLDERS = ("image_2", "image_3", "flow_occ", "disp_occ_0")
+#: ``--probes``: the scale factors of the first checkpoint's flow.
+PROBE_SCALES = (0.95, 1.05)
+#: ``--breakdown``'s agreement bins (px): the first checkpoint against OpenCV.
+AGREEMENT_PX = (1.0, 3.0)
 
 
 def find_pairs(folder: Path) -> tuple[list[tuple[Path, Path]], list[tuple[Path, Path]]]:
@@ -79,6 +107,106 @@ def find_pairs(folder: Path) -> tuple[list[tuple[Path, Path]], list[tuple[Path, 
         raise SystemExit(f"{folder}: no PREFIX_K.png / PREFIX_K+1.png flow pair and no "
                          f"PREFIX_left.png / PREFIX_right.png stereo pair")
     return flow, stereo
+
+
+def kitti_pairs(folder: Path) -> tuple[list[tuple[Path, Path]], list[tuple[Path, Path]]]:
+    """``(flow_pairs, stereo_pairs)`` of a KITTI 2015 layout: ``image_2/N_10 -> N_11`` and
+    ``image_2/N_10 / image_3/N_10`` for every frame ``N`` with its truth.
+
+    Raises:
+        SystemExit: a ground-truth folder or file missing (the message names it).
+    """
+    for name in TRUTH_FOLDERS:
+        if not (folder / name).is_dir():
+            raise SystemExit(f"{folder}: a KITTI 2015 layout needs {name}/, which is missing")
+    ids = sorted(p.name[:-len("_10.png")] for p in (folder / "image_2").glob("*_10.png"))
+    if not ids:
+        raise SystemExit(f"{folder / 'image_2'}: no NNNNNN_10.png frames")
+    for i in ids:
+        for path in (folder / "image_2" / f"{i}_11.png", folder / "image_3" / f"{i}_10.png",
+                     folder / "flow_occ" / f"{i}_10.png", folder / "disp_occ_0" / f"{i}_10.png"):
+            if not path.is_file():
+                raise SystemExit(f"{path}: missing (frame {i} of {folder})")
+    return ([(folder / "image_2" / f"{i}_10.png", folder / "image_2" / f"{i}_11.png")
+             for i in ids],
+            [(folder / "image_2" / f"{i}_10.png", folder / "image_3" / f"{i}_10.png")
+             for i in ids])
+
+
+def _truth(path: Path, kind: str, size: tuple[int, int]) -> tuple[torch.Tensor, torch.Tensor]:
+    """``(value, valid)`` of the ground truth of the frame ``path`` (``image_2/N_10.png``):
+    ``kind`` ``"flow"`` gives ``(1, 2, H, W)``, ``"disp"`` ``(1, 1, H, W)``, pixels, with the
+    ``(1, 1, H, W)`` 0/1 validity.
+
+    Raises:
+        SystemExit: a truth map at another size than the model's (it is not resized here).
+    """
+    root, name = path.parent.parent, path.name
+    if kind == "flow":
+        value, valid = kitti.read_flow_png(root / "flow_occ" / name)
+        value = torch.from_numpy(value).permute(2, 0, 1)[None].float()
+    else:
+        value, valid = kitti.read_disparity_png(root / "disp_occ_0" / name)
+        value = torch.from_numpy(value)[None, None].float()
+    if tuple(value.shape[-2:]) != (size[1], size[0]):
+        raise SystemExit(f"{root}: ground truth at {value.shape[-1]}x{value.shape[-2]}, the "
+                         f"model's size is {size[0]}x{size[1]}; with truth, render the frames "
+                         f"at the model's size")
+    return value, torch.from_numpy(valid)[None, None].float()
+
+
+def _texture(img: torch.Tensor, scored: torch.Tensor) -> dict[str, torch.Tensor]:
+    """Thirds of the scored pixels by the grey-level gradient magnitude of ``img``."""
+    grey = img.mean(1, keepdim=True)
+    gx = torch.zeros_like(grey)
+    gy = torch.zeros_like(grey)
+    gx[..., 1:-1] = (grey[..., 2:] - grey[..., :-2]) / 2
+    gy[..., 1:-1, :] = (grey[..., 2:, :] - grey[..., :-2, :]) / 2
+    g = (gx ** 2 + gy ** 2).sqrt()
+    values = g[scored > 0]
+    if values.numel() < 3:
+        low = high = float("inf")
+    else:
+        low, high = (float(torch.quantile(values, q)) for q in (1 / 3, 2 / 3))
+    return {"texture: lowest third": (g <= low).float(),
+            "texture: middle third": ((g > low) & (g <= high)).float(),
+            "texture: highest third": (g > high).float()}
+
+
+def _rows(img: torch.Tensor) -> dict[str, torch.Tensor]:
+    h = img.shape[-2]
+    v = torch.arange(h).view(1, 1, h, 1).expand(1, 1, h, img.shape[-1])
+    return {"rows: top third": (v < h / 3).float(),
+            "rows: middle third": ((v >= h / 3) & (v < 2 * h / 3)).float(),
+            "rows: bottom third": (v >= 2 * h / 3).float()}
+
+
+def _agreement(a: torch.Tensor, b: torch.Tensor) -> dict[str, torch.Tensor]:
+    d = (a - b).norm(dim=1, keepdim=True)
+    lo, hi = AGREEMENT_PX
+    return {f"agrees with OpenCV: within {lo:g} px": (d <= lo).float(),
+            f"agrees with OpenCV: {lo:g}-{hi:g} px": ((d > lo) & (d <= hi)).float(),
+            f"agrees with OpenCV: beyond {hi:g} px": (d > hi).float()}
+
+
+def breakdown(target: torch.Tensor, source: torch.Tensor, flows: dict[str, torch.Tensor],
+              scored: torch.Tensor, first: str, opencv: str) -> dict[str, dict[str, dict]]:
+    """region -> method -> ``{"share", "census"}`` (``census_by_region``) over the partitions of
+    the module docstring; ``first`` is the method whose agreement with ``opencv`` bins the
+    pixels."""
+    regions = {**_texture(target, scored), **_rows(target),
+               **_agreement(flows[first], flows[opencv])}
+    per_method = {name: census_by_region(target, source, f, regions, scored)
+                  for name, f in flows.items()}
+    return {region: {name: per_method[name][region] for name in flows} for region in regions}
+
+
+def quarter_grid(flow: torch.Tensor) -> torch.Tensor:
+    """``(1, 2, H, W)`` flow averaged over 4 x 4 blocks and upsampled bilinearly back to ``H x
+    W`` (``H, W`` multiples of 4): the grid of PWC-Flow's finest output."""
+    import torch.nn.functional as F
+    return F.interpolate(F.avg_pool2d(flow, 4), size=flow.shape[-2:], mode="bilinear",
+                         align_corners=False)
 
 
 def _read(path: Path, size: tuple[int, int]) -> np.ndarray:
@@ -155,8 +283,10 @@ def checkpoint_labels(checkpoints: list[Path]) -> list[str]:
     return ["udf " + str(p) for p in paths]
 
 
-def measure(folder: Path, checkpoints: list[Path]) -> dict:
-    """Every figure of the module docstring, as a JSON-ready dict."""
+def measure(folder: Path, checkpoints: list[Path], breakdown_regions: bool = False,
+            limit: int | None = None, probes: bool = False) -> dict:
+    """Every figure of the module docstring, as a JSON-ready dict (the first ``limit`` pairs of
+    each kind where given)."""
     nets_by_name, size = {}, None
     for path, label in zip(checkpoints, checkpoint_labels(checkpoints)):
         ckpt = load_checkpoint(path)
@@ -166,17 +296,30 @@ def measure(folder: Path, checkpoints: list[Path]) -> dict:
             raise SystemExit(f"{path}: input size {config.size}, the others' {size}")
         size = tuple(config.size)
         nets_by_name[label] = nets
-    flow_pairs, stereo_pairs = find_pairs(folder)
+    with_truth = (folder / "image_2").is_dir()
+    flow_pairs, stereo_pairs = kitti_pairs(folder) if with_truth else find_pairs(folder)
+    flow_pairs, stereo_pairs = flow_pairs[:limit], stereo_pairs[:limit]
+    first = next(iter(nets_by_name))
     results = {"folder": str(folder), "size": list(size), "cpu": cpu_description(),
-               "flow": [], "stereo": []}
+               "truth": with_truth, "first": first, "flow": [], "stereo": []}
     for a, b in flow_pairs:
         img1, img2 = (_read(p, size) for p in (a, b))
         flows = _flows(nets_by_name, img1, img2)
+        if probes:
+            flows["OpenCV DIS medium on a 1/4 grid"] = quarter_grid(flows["OpenCV DIS medium"])
+            for factor in PROBE_SCALES:
+                flows[f"{first} x{factor:g}"] = factor * flows[first]
         t1, t2 = _tensor(img1), _tensor(img2)
-        inside = inside_all(list(flows.values()))
+        valid = None
+        if with_truth:
+            flows["truth"], valid = _truth(a, "flow", size)
+        inside = inside_all(list(flows.values())) * (1.0 if valid is None else valid)
         rows = {name: {**reconstruction_error(t1, t2, f, inside),
                        "mean_flow_px": float(f.norm(dim=1).mean())} for name, f in flows.items()}
-        results["flow"].append({"pair": f"{a.name} -> {b.name}", "methods": rows})
+        entry = {"pair": f"{a.name} -> {b.name}", "methods": rows}
+        if breakdown_regions:
+            entry["regions"] = breakdown(t1, t2, flows, inside, first, "OpenCV DIS medium")
+        results["flow"].append(entry)
     for a, b in stereo_pairs:
         left, right = (_read(p, size) for p in (a, b))
         disps, unmatched = _disparities(nets_by_name, left, right)
@@ -184,7 +327,11 @@ def measure(folder: Path, checkpoints: list[Path]) -> dict:
         tl, tr = _tensor(left), _tensor(right)
         flows = {name: disparity_flow(dl) for name, (dl, _) in disps.items()}
         flows["zero"] = torch.zeros_like(next(iter(flows.values())))
-        inside = inside_all(list(flows.values()))
+        valid = None
+        if with_truth:
+            d, valid = _truth(a, "disp", size)
+            flows["truth"] = disparity_flow(d)
+        inside = inside_all(list(flows.values())) * (1.0 if valid is None else valid)
         rows = {}
         for name, flow in flows.items():
             row = reconstruction_error(tl, tr, flow, inside)
@@ -193,8 +340,10 @@ def measure(folder: Path, checkpoints: list[Path]) -> dict:
                 row.update(left_right_consistency(dl, dr), ramp_share=ramp_share(dl),
                            mean_disp_px=float(dl.mean()), right_use=use[name])
             rows[name] = row
-        results["stereo"].append({"pair": f"{a.name} / {b.name}", "methods": rows,
-                                  "sgbm_unmatched": unmatched})
+        entry = {"pair": f"{a.name} / {b.name}", "methods": rows, "sgbm_unmatched": unmatched}
+        if breakdown_regions:
+            entry["regions"] = breakdown(tl, tr, flows, inside, first, "OpenCV SGBM")
+        results["stereo"].append(entry)
     return results
 
 
@@ -231,19 +380,63 @@ def format_tables(results: dict) -> str:
     return "\n".join(lines)
 
 
+def format_breakdown(results: dict) -> str:
+    """The ``--breakdown`` tables: per region its mean share of the scored pixels, each method's
+    census there (weighted by the region's pixels in each pair) and the mean part of the gap
+    between the first checkpoint and OpenCV that it holds; the parts of one partition add up to
+    the gap of the main table."""
+    lines = []
+    for kind, opencv in (("flow", "OpenCV DIS medium"), ("stereo", "OpenCV SGBM")):
+        entries = [e for e in results[kind] if "regions" in e]
+        if not entries:
+            continue
+        first = results["first"]
+        regions = list(entries[0]["regions"])
+        methods = list(entries[0]["regions"][regions[0]])
+        lines += ["", f"{kind.capitalize()}, census by region ({len(entries)} pairs; the gap is "
+                  f"{first} minus {opencv}):", "",
+                  "| region | share | " + " | ".join(methods) + " | part of the gap |",
+                  "|---|---|" + "---|" * len(methods) + "---|"]
+        for region in regions:
+            cells = [e["regions"][region] for e in entries]
+            share = float(np.mean([c[first]["share"] for c in cells]))
+            census = []
+            for m in methods:
+                w = sum(c[m]["share"] for c in cells)
+                census.append(sum(c[m]["share"] * c[m]["census"] for c in cells) / w if w
+                              else float("nan"))
+            part = float(np.mean([c[first]["share"] * c[first]["census"]
+                                  - c[opencv]["share"] * c[opencv]["census"] for c in cells]))
+            lines.append(f"| {region} | {share:.3f} | "
+                         + " | ".join(f"{v:.4f}" for v in census) + f" | {part:+.4f} |")
+    return "\n".join(lines)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("folder", type=Path)
     parser.add_argument("--checkpoint", type=Path, action="append",
                         help=f"a trained checkpoint (repeatable; default {DEFAULT_CHECKPOINT})")
     parser.add_argument("--json", type=Path, help="also write every figure to this JSON file")
+    parser.add_argument("--breakdown", action="store_true",
+                        help="also split each census error by texture, rows and agreement with "
+                             "OpenCV (the module docstring)")
+    parser.add_argument("--probes", action="store_true",
+                        help="also score DIS on PWC-Flow's 1/4 grid and the first checkpoint's "
+                             "flow scaled by 0.95 and 1.05 (the module docstring)")
+    parser.add_argument("--limit", type=int, default=None,
+                        help="measure only the first N pairs of each kind")
     args = parser.parse_args()
+    if args.limit is not None and args.limit < 1:
+        parser.error(f"--limit must be at least 1, got {args.limit}")
     checkpoints = args.checkpoint or [DEFAULT_CHECKPOINT]
     for path in checkpoints:
         if not path.is_file():
             raise SystemExit(f"{path}: no such checkpoint file")
-    results = measure(args.folder, checkpoints)
+    results = measure(args.folder, checkpoints, args.breakdown, args.limit, args.probes)
     print(format_tables(results))
+    if args.breakdown:
+        print(format_breakdown(results))
     if args.json:
         tmp = args.json.with_suffix(args.json.suffix + ".tmp")
         tmp.write_text(json.dumps(results, indent=1))

@@ -15,6 +15,13 @@ and prints, per frame pair, the spread of the translation length's ratio to the 
 coefficient of variation: what one scale per snippet cannot remove) and the mean angle between
 the predicted and the true translation direction.
 
+It also splits each trajectory's rotation error (why a pose can be more accurate frame by frame
+and still drift more, RESULTS.md claim 2's ``r_err``): per frame pair the error rotation
+``log(R_true^T R_pred)`` as a vector in the camera's axes (x right: pitch, y down: yaw, z
+forward: roll), its mean length, its mean (the bias, which accumulates along a sequence, while
+errors that change sign cancel) and the drift of the same trajectory with that bias taken out
+of every rotation (an attribution that uses the truth, not a method).
+
     udf predict --layout odometry --data runs/world/test_odometry --sequence 09 \\
         --checkpoint runs/full/stage2/best.pt --out /tmp/odo09
     python experiments/ate_decomposition.py --data runs/world/test_odometry --sequence 09 \\
@@ -30,7 +37,8 @@ import numpy as np
 from udf_lib.data.kitti.poses import read_odometry_poses
 from udf_lib.evaluate.files import write_json
 from udf_lib.metrics.odometry import (ate_over_snippets, chain_relative_poses,
-                                      kitti_odometry_errors, relative_poses)
+                                      kitti_odometry_errors, relative_poses,
+                                      rotation_error_vectors, rotation_exp)
 
 
 def _compose(rotation_from: np.ndarray, translation_from: np.ndarray) -> np.ndarray:
@@ -67,6 +75,25 @@ def translation_stats(gt_rel: np.ndarray, rel: np.ndarray, min_motion: float = 0
             "pairs": int(keep.sum())}
 
 
+def without_bias(gt_rel: np.ndarray, rel: np.ndarray) -> np.ndarray:
+    """``rel`` with the mean error rotation taken out of every rotation: ``R_pred exp(-mean
+    w)``, so ``R_true^T R`` is ``exp(w - mean w)`` to first order."""
+    out = rel.copy()
+    out[:, :3, :3] = rel[:, :3, :3] @ rotation_exp(-rotation_error_vectors(gt_rel, rel).mean(0))
+    return out
+
+
+def rotation_stats(gt_rel: np.ndarray, rel: np.ndarray) -> dict[str, float]:
+    """Degrees: the mean angle of the error rotations, their mean vector (pitch, yaw, roll) and
+    its length over the mean angle (1: every error is the same rotation; 0: no bias)."""
+    w = np.degrees(rotation_error_vectors(gt_rel, rel))
+    mean_angle = float(np.linalg.norm(w, axis=1).mean())
+    bias = w.mean(0)
+    return {"rotation_error_deg": mean_angle, "bias_pitch_deg": float(bias[0]),
+            "bias_yaw_deg": float(bias[1]), "bias_roll_deg": float(bias[2]),
+            "bias_share": float(np.linalg.norm(bias) / max(mean_angle, 1e-12))}
+
+
 def decompose(gt: np.ndarray, ego: np.ndarray, align: np.ndarray) -> dict[str, dict]:
     """ATE and drift of the two trajectories and of their swapped combinations."""
     g, e, a = relative_poses(gt), relative_poses(ego), relative_poses(align)
@@ -75,12 +102,14 @@ def decompose(gt: np.ndarray, ego: np.ndarray, align: np.ndarray) -> dict[str, d
             "MotionNet rotation + aligned translation": _compose(e, a),
             "aligned pose, MotionNet translation length": _with_length(a, e),
             "aligned pose, true translation length": _with_length(a, g),
-            "MotionNet pose, true translation length": _with_length(e, g)}
+            "MotionNet pose, true translation length": _with_length(e, g),
+            "Ego-motion, its mean rotation error removed": without_bias(g, e),
+            "Ego+align, its mean rotation error removed": without_bias(g, a)}
     out = {}
     for name, rel in rows.items():
         traj = chain_relative_poses(rel)
         out[name] = {**ate_over_snippets(gt, traj), **kitti_odometry_errors(gt, traj),
-                     **translation_stats(g, rel)}
+                     **translation_stats(g, rel), **rotation_stats(g, rel)}
     return out
 
 
@@ -104,6 +133,17 @@ def main() -> None:
         print(f"| {name} | {r['ate_mean']:.4f} | {r['t_err']:.2f} | {r['r_err']:.2f} | "
               f"{r['length_ratio']:.3f} | {r['length_ratio_cv']:.3f} | "
               f"{r['direction_error_deg']:.2f} |")
+    print("\nRotation error per frame pair, degrees (the mean of log(R_true^T R_pred) is the "
+          "bias; camera axes)\n")
+    print("| trajectory | mean angle | bias pitch | bias yaw | bias roll | bias / mean angle | "
+          "r_err (°/100 m) |")
+    print("|---|---:|---:|---:|---:|---:|---:|")
+    for name, r in res.items():
+        if "translation" in name:
+            continue
+        print(f"| {name} | {r['rotation_error_deg']:.4f} | {r['bias_pitch_deg']:+.4f} | "
+              f"{r['bias_yaw_deg']:+.4f} | {r['bias_roll_deg']:+.4f} | {r['bias_share']:.2f} | "
+              f"{r['r_err']:.2f} |")
     if args.json:
         write_json(Path(args.json), res)
 

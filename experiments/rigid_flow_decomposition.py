@@ -7,6 +7,13 @@ swapped for the truth in turn. Prints the EPE of every combination on the static
 flow ground truth (all / non-occluded / occluded), beside the PWC optical flow of the same model
 and of a stage-1 checkpoint, and the pose errors (translation in cm, rotation in degrees).
 
+The rotation of the aligned pose is split as well (RESULTS.md, claim 2's ``r_err``): the mean
+error rotation ``log(R_true^T R)`` over the pairs (its bias, which accumulates along a
+sequence; :func:`udf_lib.metrics.rotation_error_vectors`) of the alignment run on the model's
+own inputs, and with each input swapped for the truth in turn: the depth of frame 1 (frame 2
+has no depth truth in this layout) and the optical flow (the truth where it is valid, the
+model's elsewhere).
+
     python experiments/rigid_flow_decomposition.py --checkpoint data_samples/checkpoints/stage2.pt \\
         [--pwc data_samples/checkpoints/stage1.pt] [--data runs/world/test_kitti2015]
 """
@@ -24,6 +31,7 @@ from udf_lib.alignment import refine_pose
 from udf_lib.data.datasets import Kitti2015Eval
 from udf_lib.evaluate import load_predictor
 from udf_lib.geometry import disparity_to_depth, rigid_flow
+from udf_lib.metrics import rotation_error_vectors
 from udf_lib.warp import occlusion_mask
 
 
@@ -47,6 +55,7 @@ def main() -> None:
     data = Kitti2015Eval(args.data, model.size)
     sums: dict[str, np.ndarray] = {}
     poses: dict[str, list[tuple[float, float]]] = {"MotionNet": [], "aligned": []}
+    rotations: dict[str, list[np.ndarray]] = {}
 
     def add(name: str, flow: torch.Tensor, gt: np.ndarray, masks: dict[str, np.ndarray]) -> None:
         epe = np.linalg.norm(flow[0].permute(1, 2, 0).numpy() - gt, axis=-1)
@@ -88,6 +97,18 @@ def main() -> None:
                 add(f"rigid: {dname} + {tname}", rigid_flow(depth, T, K), gt, masks)
         poses["MotionNet"].append(pose_errors(T_ego[0].double().numpy(), item["T12"]))
         poses["aligned"].append(pose_errors(T_ref[0].double().numpy(), item["T12"]))
+        true_flow = torch.from_numpy(item["flow_occ"]).permute(2, 0, 1)[None].float()
+        valid = torch.from_numpy(item["flow_occ_valid"])[None, None]
+        variants = {"MotionNet": T_ego, "aligned (the model's depth and flow)": T_ref}
+        for vname, d1, f in (("aligned, GT depth of frame 1", depth_gt, flow),
+                             ("aligned, GT optical flow", depth_pred,
+                              torch.where(valid, true_flow, flow))):
+            variants[vname] = refine_pose(d1, depth2, T_ego, K, f, visible,
+                                          selection=model.selection,
+                                          iterations=model.iterations)[0]
+        for vname, T in variants.items():
+            rotations.setdefault(vname, []).append(rotation_error_vectors(
+                item["T12"][None], T[0].double().numpy()[None])[0])
     out: dict[str, dict[str, float]] = {}
     print(f"# {args.checkpoint} on {args.data} ({len(data)} pairs), static pixels, pooled EPE (px)")
     print("| flow | EPE all | EPE noc | EPE occ |")
@@ -102,6 +123,15 @@ def main() -> None:
         e = np.array(errs)
         out[f"pose {name}"] = {"t_cm": float(e[:, 0].mean()), "r_deg": float(e[:, 1].mean())}
         print(f"| {name} | {e[:, 0].mean():.2f} | {e[:, 1].mean():.3f} |")
+    print("\n| pose | rotation error deg (mean angle) | bias pitch | bias yaw | bias roll | "
+          "bias / mean angle |")
+    print("|---|---:|---:|---:|---:|---:|")
+    for name, ws in rotations.items():
+        w = np.degrees(np.array(ws))
+        angle, bias = float(np.linalg.norm(w, axis=1).mean()), w.mean(0)
+        out[f"rotation {name}"] = {"r_deg": angle, "bias_deg": [float(b) for b in bias]}
+        print(f"| {name} | {angle:.4f} | {bias[0]:+.4f} | {bias[1]:+.4f} | {bias[2]:+.4f} | "
+              f"{np.linalg.norm(bias) / max(angle, 1e-12):.2f} |")
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=1))
 

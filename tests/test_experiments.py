@@ -239,6 +239,49 @@ def test_ate_decomposition_tells_a_constant_scale_from_a_jitter():
     assert res["Ego+align"]["direction_error_deg"] < 1e-4
 
 
+def test_ate_decomposition_tells_a_rotation_bias_from_a_rotation_jitter():
+    """MotionNet's yaw off by a random +-0.05 deg per pair, the aligned yaw off by a constant
+    0.02 deg: per pair the aligned rotation is better, but only its error accumulates, so it
+    drifts more (claim 2's r_err). The script finds the bias, its share, and the drift without
+    it; the log and exp maps invert each other."""
+    import numpy as np
+    import torch
+
+    from udf_lib.geometry import euler_to_rotation, pose_vec_to_mat
+    from udf_lib.metrics.odometry import chain_relative_poses, rotation_exp, rotation_log
+
+    decomposition = _experiment("ate_decomposition")
+    rng = np.random.default_rng(1)
+    w = rng.normal(0, 0.2, (50, 3))
+    R = np.stack([rotation_exp(v) for v in w])
+    assert np.allclose(rotation_log(R), w, atol=1e-9)
+    # an independent truth: a rotation about the y axis alone is that axis times its angle
+    yaw = euler_to_rotation(torch.tensor([[0.0, 0.3, 0.0]], dtype=torch.float64)).numpy()
+    assert np.allclose(rotation_log(yaw), [[0.0, 0.3, 0.0]], atol=1e-12)
+    with pytest.raises(ValueError, match=r"R must be \(N, 3, 3\)"):
+        rotation_log(np.eye(3))
+    n = 600
+    vec = np.zeros((n, 6))
+    vec[:, 2] = -1.2
+    vec[:, 4] = 0.004 * np.sin(np.arange(n) / 40)            # gentle yaw (radians)
+    true_rel = pose_vec_to_mat(torch.tensor(vec)).numpy()
+    jitter = np.radians(0.05) * np.where(np.arange(n) % 2, 1.0, -1.0)
+    ego_rel, align_rel = true_rel.copy(), true_rel.copy()
+    for i in range(n):
+        ego_rel[i, :3, :3] = true_rel[i, :3, :3] @ rotation_exp(np.array([0.0, jitter[i], 0.0]))
+        align_rel[i, :3, :3] = true_rel[i, :3, :3] @ rotation_exp(
+            np.array([0.0, np.radians(0.02), 0.0]))
+    gt, ego, align = (chain_relative_poses(r) for r in (true_rel, ego_rel, align_rel))
+    res = decomposition.decompose(gt, ego, align)
+    e, a = res["Ego-motion"], res["Ego+align"]
+    assert e["rotation_error_deg"] == pytest.approx(0.05, rel=1e-3)
+    assert a["rotation_error_deg"] == pytest.approx(0.02, rel=1e-3)
+    assert a["bias_yaw_deg"] == pytest.approx(0.02, rel=1e-3) and a["bias_share"] > 0.99
+    assert abs(e["bias_yaw_deg"]) < 1e-6 and e["bias_share"] < 1e-3
+    assert a["r_err"] > e["r_err"]
+    assert res["Ego+align, its mean rotation error removed"]["r_err"] < 0.01 * a["r_err"]
+
+
 def test_log_summary_reads_step_times_and_the_gate(tmp_path):
     """Median, mean and sum of ``step_s`` and the gate's mean, from a log.csv as udf train
     writes it; a folder without a log is refused with its name."""

@@ -11,8 +11,8 @@ import torch
 
 from udf_lib.data import kitti
 from udf_lib.demo import DATA_SAMPLES
-from udf_lib.evaluate import (disparity_flow, inside_all, left_right_consistency, ramp_share,
-                              reconstruction_error)
+from udf_lib.evaluate import (census_by_region, disparity_flow, inside_all,
+                              left_right_consistency, ramp_share, reconstruction_error)
 
 VAL = DATA_SAMPLES / "kitti2015"
 
@@ -55,6 +55,39 @@ def test_an_exact_integer_shift_reconstructs_exactly_and_counts_what_it_scores()
     assert exact["census"] < 0.02 and exact["dssim"] < 0.02
     wrong = reconstruction_error(target, source, torch.zeros_like(flow))
     assert wrong["census"] > 10 * exact["census"] and wrong["dssim"] > 10 * exact["dssim"]
+
+
+def test_census_by_region_adds_up_to_the_whole_and_finds_the_wrong_half():
+    """A flow exact on the left half of the image and wrong on the right half: the left region
+    scores (nearly) 0, the right one all the error, and share-weighted the regions give
+    reconstruction_error's census; a region with no scored pixel has share 0."""
+    torch.manual_seed(0)
+    h, w, s = 32, 64, 2
+    target = torch.rand(1, 3, h, w)
+    source = torch.zeros_like(target)
+    source[..., s:] = target[..., :w - s]              # target(x) = source(x + s)
+    flow = torch.zeros(1, 2, h, w)
+    flow[:, 0, :, :w // 2] = s                          # right on the left half only
+    left = torch.zeros(1, 1, h, w)
+    left[..., :w // 2 - 4] = 1.0                        # away from the seam (census window 3)
+    seam = torch.zeros(1, 1, h, w)
+    seam[..., w // 2 - 4:w // 2 + 4] = 1.0
+    right = 1.0 - left - seam
+    parts = census_by_region(target, source, flow, {"left": left, "seam": seam, "right": right,
+                                                    "none": torch.zeros(1, 1, h, w)})
+    assert parts["left"]["census"] < 1e-6 < 0.2 < parts["right"]["census"]
+    assert parts["none"] == {"share": 0.0, "census": 0.0}
+    assert sum(p["share"] for p in parts.values()) == pytest.approx(1.0)
+    whole = reconstruction_error(target, source, flow)["census"]
+    assert sum(p["share"] * p["census"] for p in parts.values()) == pytest.approx(whole, rel=1e-5)
+    mask = left + seam
+    masked = census_by_region(target, source, flow, {"left": left, "right": right}, mask)
+    assert masked["right"]["share"] == 0.0 and masked["left"]["share"] > 0.5
+    with pytest.raises(ValueError, match="region 'bad' must be"):
+        census_by_region(target, source, flow, {"bad": left[..., :8]})
+    with pytest.raises(ValueError, match="takes one image"):
+        census_by_region(target.expand(2, -1, -1, -1), source.expand(2, -1, -1, -1),
+                         flow.expand(2, -1, -1, -1), {"left": left})
 
 
 def test_left_right_consistency_of_a_slanted_plane_and_of_a_shifted_one():
@@ -175,6 +208,46 @@ def test_the_real_frames_benchmark_finds_its_pairs_and_measures_every_method(tmp
     empty.mkdir()
     with pytest.raises(SystemExit, match="empty: no PREFIX_K.png"):
         script.find_pairs(empty)
+
+
+def test_the_real_frames_benchmark_on_a_rendered_set_scores_the_truth_and_splits_the_gap(
+        tmp_path):
+    """On a KITTI 2015 layout the truth joins as a method (it must explain its images better
+    than no motion), and --breakdown's parts of each partition add up to the gap of the main
+    table; a layout without its truth is refused with the missing folder's name."""
+    import shutil
+    script = _real_frames_script()
+    for name in script.TRUTH_FOLDERS:
+        (tmp_path / name).mkdir()
+        for f in (VAL / name).glob("00000[01]_1*.png"):
+            shutil.copy(f, tmp_path / name / f.name)
+    results = script.measure(tmp_path, [script.DEFAULT_CHECKPOINT], breakdown_regions=True,
+                             limit=1, probes=True)
+    assert results["truth"] and len(results["flow"]) == len(results["stereo"]) == 1
+    assert {"OpenCV DIS medium on a 1/4 grid", "udf stage3 x0.95", "udf stage3 x1.05"} <= set(
+        results["flow"][0]["methods"])
+    # the 1/4 grid keeps a constant flow and loses a checkerboard of 4 x 4 blocks' detail
+    const = torch.full((1, 2, 16, 24), 2.5)
+    assert torch.allclose(script.quarter_grid(const), const)
+    blocks = torch.zeros(1, 2, 16, 24)
+    blocks[..., ::2, ::2] = 1.0
+    assert torch.allclose(script.quarter_grid(blocks), torch.full_like(blocks, 0.25))
+    for kind, cv in (("flow", "OpenCV DIS medium"), ("stereo", "OpenCV SGBM")):
+        entry = results[kind][0]
+        rows = entry["methods"]
+        assert rows["truth"]["census"] < 0.7 * rows["zero"]["census"]
+        gap = rows["udf stage3"]["census"] - rows[cv]["census"]
+        regions = entry["regions"]
+        for prefix in ("texture", "rows", "agrees"):
+            part = sum(r["udf stage3"]["share"] * r["udf stage3"]["census"]
+                       - r[cv]["share"] * r[cv]["census"]
+                       for name, r in regions.items() if name.startswith(prefix))
+            assert part == pytest.approx(gap, abs=1e-5)
+    text = script.format_breakdown(results)
+    assert "texture: lowest third" in text and "part of the gap" in text
+    shutil.rmtree(tmp_path / "disp_occ_0")
+    with pytest.raises(SystemExit, match="needs disp_occ_0/"):
+        script.kitti_pairs(tmp_path)
 
 
 def test_inside_all_keeps_the_pixels_every_flow_keeps_inside():

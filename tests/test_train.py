@@ -114,6 +114,30 @@ def test_stage3_moving_term_reaches_the_training_loss():
     assert torch.allclose(total, total0 + 3.0 * terms["opt_ph_move"])
 
 
+def test_stage3_flow_backward_adds_stage1_loss_of_the_backward_flow():
+    """``stage3_flow_backward`` adds stage 1's loss of ``F21`` (frames swapped, visibility from
+    ``F12``) to stage 3's total, logged as ``opt_ph_bw`` / ``opt_sm_bw``; it is exactly
+    :func:`udf_lib.losses.stage1_loss` of the network's own backward flow."""
+    from udf_lib import losses
+    from udf_lib.warp import occlusion_mask
+    config = tiny_config(rigid_depth_gate="none")
+    torch.manual_seed(0)
+    nets = train.build_networks(config)
+    batch = fixed_batch()
+    with torch.no_grad():
+        total0, terms0 = train.compute_stage_loss(nets, batch, 3, config)
+        back = replace(config, stage3_flow_backward=True)
+        total, terms = train.compute_stage_loss(nets, batch, 3, back)
+        f12, f21 = nets.flow.bidirectional(batch["L1"], batch["L2"])
+        p1, p2 = losses.image_pyramid(batch["L1"]), losses.image_pyramid(batch["L2"])
+        expected, _ = losses.stage1_loss(p2, p1, f21, [occlusion_mask(f) for f in f12],
+                                         config.loss)
+    assert "opt_ph_bw" not in terms0 and float(terms["opt_ph_bw"]) > 0
+    assert torch.allclose(total, total0 + expected)
+    assert torch.allclose(terms["opt_ph_bw"] + config.loss.lambda_sm * terms["opt_sm_bw"],
+                          expected)
+
+
 @pytest.mark.parametrize("stage", [2, 3])
 def test_stereo_census_reaches_the_stage_loss_and_trains_the_disparity_only(stage):
     """``stereo_census_weight`` adds its weighted term to stages 2 and 3 (logged as

@@ -254,6 +254,11 @@ class TrainConfig:
             ``"rigid_beats_flow_else_smooth"``: the same, and the closed samples keep stage 1's
             flow smoothness on the whole image (the paper's stage 3 smooths ``M1`` alone,
             leaving the static region to ``l_con``).
+        stage3_flow_backward: stage 3 also scores the backward flow ``F21`` with stage 1's loss
+            (photometric + whole-image smoothness, masked by the visibility from ``F12``; terms
+            ``opt_ph_bw``, ``opt_sm_bw``), as stage 1 does with ``flow_both_directions``. The
+            paper's stage 3 scores ``F12`` alone, so nothing trains the ``F21`` that gives the
+            occlusion mask ``O1`` of every stage-3 term (``False``; not in the paper).
         disp_pyramid_init: how stage 2 starts PWC-Disp's feature pyramid: ``"random"`` (the
             paper and the original code: disparity and pose start from scratch) or ``"flow"``:
             a copy of the stage-1 PWC-Flow's pyramid (the two pyramids have the same layers;
@@ -300,6 +305,7 @@ class TrainConfig:
     stage_minutes: tuple[float, float, float] | None = None
     rigid_depth_gate: str = "none"
     consistency_gate: str = "none"
+    stage3_flow_backward: bool = False
     disp_pyramid_init: str = "random"
     normalize_features: bool = False
 

@@ -31,7 +31,7 @@ The pieces, in the order one evaluation runs through them:
 One module per step, each importing only from the ones above it: :mod:`.predictors` (1),
 :mod:`.resize` (2), :mod:`.scoring` (3), :mod:`.diagnostics` (whether a training run learns:
 :func:`flow_diagnostics`, :func:`disparity_diagnostics`), :mod:`.reconstruction` (what can be
-measured on frames without ground truth: :func:`reconstruction_error`,
+measured on frames without ground truth: :func:`reconstruction_error`, :func:`census_by_region`,
 :func:`left_right_consistency`, :func:`ramp_share`),
 :mod:`.files` (4), :mod:`.tables` (5). Every public name is
 importable from ``udf_lib.evaluate``.
@@ -64,6 +64,7 @@ from .predictors import (
     make_predictor,
 )
 from .reconstruction import (
+    census_by_region,
     disparity_flow,
     inside_all,
     left_right_consistency,
@@ -106,6 +107,7 @@ __all__ = [
     "disparity_flow",
     "inside_all",
     "reconstruction_error",
+    "census_by_region",
     "left_right_consistency",
     "ramp_share",
     "ROW_LABELS",

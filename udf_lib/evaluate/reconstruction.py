@@ -6,7 +6,9 @@ two disparities of a stereo pair agree, and whether a disparity is only the worl
   ``source`` by a flow (paper Eq. 2, :func:`~udf_lib.warp.backward_warp`): the census distance
   (:func:`~udf_lib.losses.census_loss`, UnFlow's ternary census, insensitive to brightness and
   contrast) and the SSIM dissimilarity ``(1 - SSIM) / 2`` (:func:`~udf_lib.losses.dssim`), on
-  the pixels of ``mask`` whose sample point lies inside ``source``. For a stereo pair the flow
+  the pixels of ``mask`` whose sample point lies inside ``source``; :func:`census_by_region`
+  splits the census error over the regions of a partition of those pixels (where a method
+  loses to another, and how much of the gap each region holds). For a stereo pair the flow
   is ``(-d_L, 0)`` (:func:`disparity_flow`): the right image warped by the left disparity
   reconstructs the left one. Lower is better; a method that moves nothing scores the error of
   the images themselves (:func:`reconstruction_error` with a zero flow).
@@ -24,16 +26,16 @@ means as plain floats, averaged over the batch.
 """
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 
 import torch
 from torch import Tensor
 
-from ..losses import census_loss, dssim, masked_mean
+from ..losses import census_distance, census_loss, dssim, masked_mean
 from ..warp import backward_warp, sample_positions
 
-__all__ = ["disparity_flow", "inside_all", "reconstruction_error", "left_right_consistency",
-           "ramp_share"]
+__all__ = ["disparity_flow", "inside_all", "reconstruction_error", "census_by_region",
+           "left_right_consistency", "ramp_share"]
 
 
 def _check_image_pair(target: Tensor, source: Tensor) -> None:
@@ -97,6 +99,45 @@ def reconstruction_error(target: Tensor, source: Tensor, flow: Tensor,
                      float(m.mean())))
     census, structural, coverage = (sum(v) / len(rows) for v in zip(*rows))
     return {"census": census, "dssim": structural, "coverage": coverage}
+
+
+@torch.no_grad()
+def census_by_region(target: Tensor, source: Tensor, flow: Tensor, regions: Mapping[str, Tensor],
+                     mask: Tensor | None = None) -> dict[str, dict[str, float]]:
+    """The census error of :func:`reconstruction_error`, region by region.
+
+    The scored pixels are those of :func:`reconstruction_error` (``mask``, sample point inside
+    ``source``, census window inside the image). For one image, a region's ``share`` is the
+    fraction of the scored pixels that lie in it and its ``census`` the mean distance over
+    them; where ``regions`` partition the image, ``sum(share * census)`` over the regions is
+    :func:`reconstruction_error`'s census, so ``share * (census_A - census_B)`` is the part of
+    the gap between two methods A and B that a region holds.
+
+    Args:
+        target, source, flow, mask: as :func:`reconstruction_error`; a batch of one image.
+        regions: name -> ``(1, 1, H, W)`` 0/1 mask of the region.
+
+    Returns:
+        name -> ``{"share", "census"}`` (census 0 for a region with no scored pixel).
+    """
+    _check_image_pair(target, source)
+    if target.shape[0] != 1 or flow.shape != (1, 2, *target.shape[-2:]):
+        raise ValueError(f"census_by_region takes one image and its (1, 2, H, W) flow, got "
+                         f"{tuple(target.shape)} and {tuple(flow.shape)}")
+    recon, inside = backward_warp(source.float(), flow.float())
+    distance, interior = census_distance(target.float(), recon)
+    scored = inside * interior * (1.0 if mask is None else mask.float())
+    total = float(scored.sum())
+    out = {}
+    for name, region in regions.items():
+        if region.shape != scored.shape:
+            raise ValueError(f"region {name!r} must be {tuple(scored.shape)}, got "
+                             f"{tuple(region.shape)}")
+        here = scored * region.float()
+        count = float(here.sum())
+        out[name] = {"share": count / total if total else 0.0,
+                     "census": float((distance * here).sum()) / count if count else 0.0}
+    return out
 
 
 @torch.no_grad()

@@ -41,8 +41,8 @@ from __future__ import annotations
 from .config import (CHARBONNIER_EPS, CHARBONNIER_EXPONENT, CONSISTENCY_GATES, EPS,
                      ORIGINAL_SMOOTH_FLOW_SCALE, SSIM_C1, SSIM_C2, LossConfig)
 from .pyramids import depth_pyramid, image_pyramid, intrinsics_pyramid
-from .photometric import (CENSUS_RADIUS, box_mean3, census_loss, census_transform, dssim,
-                          masked_mean, photometric_loss, ssim)
+from .photometric import (CENSUS_RADIUS, box_mean3, census_distance, census_loss,
+                          census_transform, dssim, masked_mean, photometric_loss, ssim)
 from .terms import charbonnier, consistency_loss, rigid_loss, smoothness_loss, stereo_loss
 from .gates import (POSE_GATE_MARGIN, gate_gradient, pose_beats_identity, pose_rivals_flow,
                     rigid_beats_flow)
@@ -81,4 +81,5 @@ __all__ = [
     "CENSUS_RADIUS",
     "census_transform",
     "census_loss",
+    "census_distance",
 ]

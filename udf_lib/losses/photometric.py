@@ -174,6 +174,23 @@ def census_loss(target: Tensor, recon: Tensor, mask: Tensor,
     Returns:
         Scalar, 0 when ``recon`` equals ``target``; 0 for an all-zero mask.
     """
+    distance, interior = census_distance(target, recon, radius)
+    return masked_mean(distance, mask * interior)
+
+
+def census_distance(target: Tensor, recon: Tensor, radius: int = CENSUS_RADIUS
+                    ) -> tuple[Tensor, Tensor]:
+    """The per-pixel distance of :func:`census_loss`, before the mask and the mean.
+
+    Args:
+        target, recon: ``(B, 3, H, W)`` images in [0, 1]; radius: half window size, ``H, W >
+            2 radius``.
+
+    Returns:
+        ``(distance, interior)``, both ``(B, 1, H, W)``: the ternary census distance in
+        ``[0, 1)``, and 1 on the pixels whose whole window lies in the image (the only ones
+        :func:`census_loss` scores), 0 on the band of width ``radius`` around them.
+    """
     if target.shape != recon.shape:
         raise ValueError(f"target {tuple(target.shape)} and recon {tuple(recon.shape)} differ")
     h, w = target.shape[-2:]
@@ -190,6 +207,6 @@ def census_loss(target: Tensor, recon: Tensor, mask: Tensor,
             d2 = d * d
             distance = distance + d2 / (CENSUS_DISTANCE_EPS + d2)
     distance = distance / (size * size)
-    interior = torch.zeros_like(mask)
+    interior = torch.zeros_like(distance)
     interior[..., radius:h - radius, radius:w - radius] = 1.0
-    return masked_mean(distance, mask * interior)
+    return distance, interior

@@ -48,7 +48,8 @@ from .depth import (disparity_error_ratios, disparity_errors, disparity_outliers
                     UDF_DEPTH, MD1_KITTI_DEPTH, EIGEN_DEPTH, kitti_focal_from_width,
                     disparity_to_depth_for_eval, crop_mask, depth_errors)
 from .odometry import (relative_poses, chain_relative_poses, trajectory_snippets, snippet_ate,
-                       ate_over_snippets, kitti_odometry_errors)
+                       ate_over_snippets, kitti_odometry_errors, rotation_log, rotation_exp,
+                       rotation_error_vectors)
 from .segmentation import (segmentation_scores, moving_fraction_in_region_ratio,
                            moving_fraction_in_region)
 
@@ -82,6 +83,9 @@ __all__ = [
     "snippet_ate",
     "ate_over_snippets",
     "kitti_odometry_errors",
+    "rotation_log",
+    "rotation_exp",
+    "rotation_error_vectors",
     "segmentation_scores",
     "moving_fraction_in_region_ratio",
     "moving_fraction_in_region",

@@ -1,5 +1,7 @@
 """Odometry errors of Tables 3 and 4 (``metrics.md`` section 5): the ATE of 5-frame snippets and
-KITTI's t_err / r_err over 100-800 m segments."""
+KITTI's t_err / r_err over 100-800 m segments; and the rotation's log and exp maps, with which a
+pose's rotation error splits into a bias that accumulates and a jitter that cancels
+(:func:`rotation_error_vectors`)."""
 from __future__ import annotations
 
 import math
@@ -171,3 +173,45 @@ def kitti_odometry_errors(gt_poses: ArrayLike, pred_poses: ArrayLike, first: int
     t = np.linalg.norm(E[:, :3, 3], axis=1)
     return {"t_err": float(100.0 * np.mean(t / seg)),
             "r_err": float(100.0 * np.degrees(np.mean(r / seg)))}
+
+
+def rotation_log(R: np.ndarray) -> np.ndarray:
+    """``(N, 3)`` axis-angle vectors (radians) of ``(N, 3, 3)`` rotations, for angles below
+    pi."""
+    R = np.asarray(R, dtype=np.float64)
+    if R.ndim != 3 or R.shape[1:] != (3, 3):
+        raise ValueError(f"R must be (N, 3, 3) rotations, got shape {R.shape}")
+    cos = np.clip((np.trace(R, axis1=1, axis2=2) - 1) / 2, -1.0, 1.0)
+    angle = np.arccos(cos)
+    vee = np.stack([R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0], R[:, 1, 0] - R[:, 0, 1]],
+                   1) / 2                                       # sin(angle) * axis
+    sin = np.sin(angle)
+    factor = np.where(sin > 1e-9, angle / np.where(sin > 1e-9, sin, 1.0), 1.0)
+    return vee * factor[:, None]
+
+
+def rotation_exp(w: np.ndarray) -> np.ndarray:
+    """``(3, 3)`` rotation of the axis-angle vector ``w`` (radians; Rodrigues)."""
+    w = np.asarray(w, dtype=np.float64)
+    if w.shape != (3,):
+        raise ValueError(f"w must be one axis-angle vector of shape (3,), got {w.shape}")
+    angle = float(np.linalg.norm(w))
+    if angle < 1e-12:
+        return np.eye(3)
+    k = w / angle
+    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * K @ K
+
+
+def rotation_error_vectors(gt_rel: ArrayLike, rel: ArrayLike) -> np.ndarray:
+    """``(N, 3)`` error rotations ``log(R_true^T R_pred)`` of each frame pair, radians, in the
+    camera's axes (x right: pitch, y down: yaw, z forward: roll).
+
+    Args:
+        gt_rel, rel: ``(N, 4, 4)`` or ``(N, 3, 4)`` true and predicted frame-to-frame poses
+            (:func:`relative_poses`).
+    """
+    g, p = _poses(gt_rel, "gt_rel"), _poses(rel, "rel")
+    if g.shape != p.shape:
+        raise ValueError(f"gt_rel and rel must have one shape, got {g.shape} and {p.shape}")
+    return rotation_log(np.transpose(g[:, :3, :3], (0, 2, 1)) @ p[:, :3, :3])

@@ -8,7 +8,8 @@
   lambda_rig l_rig^1`` with ``M1 = 0`` (:func:`~udf_lib.losses.stage2_loss`).
 * **stage 3** (everything): flows, both frames' depths, ``T12``; the rigid alignment module
   refines the pose at scale 0 (:func:`~udf_lib.alignment.refine_pose`, no gradient); loss
-  :func:`~udf_lib.losses.stage3_loss` (motion mask, rigid, consistency terms inside).
+  :func:`~udf_lib.losses.stage3_loss` (motion mask, rigid, consistency terms inside), plus
+  stage 1's loss on ``F21`` where ``TrainConfig.stage3_flow_backward``.
 
 Also which networks each stage trains (:func:`trainable_networks`, :func:`set_trainable`) and
 whether the device computes bfloat16 in hardware (:func:`native_bf16`).
@@ -216,6 +217,12 @@ def compute_stage_loss(nets: Networks, batch: Mapping[str, Tensor], stage: int,
                                       visible, cfg, consistency_gate=config.consistency_gate)
     if gate is not None:
         terms["depth_gate"] = gate.float().mean()
+    if config.stage3_flow_backward:
+        visible2 = [occlusion_mask(f.detach()) for f in f12]
+        back, back_terms = losses.stage1_loss(p2, p1, f21, visible2, cfg)
+        total = total + back
+        terms.update(opt_ph_bw=back_terms["opt_ph"], opt_sm_bw=back_terms["opt_sm"])
+        terms["total"] = total
     if config.census_weight:
         terms["census"] = _census_term(p1, p2, f12, visible)
         total = total + config.census_weight * terms["census"]
