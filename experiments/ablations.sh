@@ -22,6 +22,8 @@
 # 8. claim 2: the aligned stage-2 pose against MotionNet's, parts swapped (experiments/ate_decomposition.py);
 # 9. claims 2 and 5: region R ranked by distance / depth (align_selection "relative") on the
 #    shipped stage-2 and Full checkpoints: what the claim-5 lever does to the pose;
+# 10. claims 2-4: stage 3 with stage 1's loss on the backward flow too (stage3_flow_backward,
+#    experiments/flow_backward.json, session 17);
 # and, for Table 2, experiments/disparity_gap.py on the Full checkpoint.
 set -euo pipefail
 case "${1:-}" in
@@ -137,4 +139,8 @@ odometry align_iter runs/align_iter/stage3/best.pt
     --checkpoint runs/align_iter/stage3/best.pt \
     --data "$TEST" --json runs/results/depth_bias_align_iter.json \
     | tee runs/results/depth_bias_align_iter.md
+# 10. claims 2-4 (session 17): stage 3 with stage 1's loss on the backward flow as well
+train 3 flow_backward runs/flow_backward --init runs/full/stage2/best.pt
+kitti flow_backward runs/flow_backward/stage3/best.pt
+odometry flow_backward runs/flow_backward/stage3/best.pt
 echo "ablations.sh: done"

@@ -21,6 +21,11 @@
   pixels (measured in session 10: the aligned rigid flow 10 % short at 5-10 m) and the stage-3 rigid terms then
   push the depth too far.
 
+* ``flow_backward.json`` (session 17; claims 2-4): stage 3 from the recipe's stage-2 checkpoint
+  with stage 1's loss on the backward flow as well (``stage3_flow_backward``): the paper's stage 3
+  trains ``F12`` alone, so nothing trains the ``F21`` whose occlusion mask ``O1`` weighs every
+  stage-3 term; in class time it kept the flow at its start (benchmarks/README.md).
+
 Run from the repository root: ``python experiments/make_configs.py`` (the shell recipe does).
 """
 from __future__ import annotations
@@ -35,7 +40,7 @@ HERE = Path(__file__).resolve().parent
 
 
 def configs() -> dict[str, TrainConfig]:
-    """The six configs by file stem."""
+    """The seven configs by file stem."""
     # the preset as it is (since session 15: stage 1's 416 x 128 phase from half its steps and
     # the PWC networks' feature normalisation, as the class-time runs measured them best)
     base = replace(TrainConfig.preset("tutorial"), stage_minutes=None, bf16_stages=())
@@ -46,8 +51,9 @@ def configs() -> dict[str, TrainConfig]:
     ungated = replace(full, name="ungated", rigid_depth_gate="none")
     moving = replace(full, name="moving", loss=replace(full.loss, lambda_move=1.0))
     align_iter = replace(full, name="align_iter", align_iterations=3)
+    flow_backward = replace(full, name="flow_backward", stage3_flow_backward=True)
     return {"full_cpu": full, "stereo_only": stereo, "pwc_longer": longer, "ungated": ungated,
-            "moving": moving, "align_iter": align_iter}
+            "moving": moving, "align_iter": align_iter, "flow_backward": flow_backward}
 
 
 def main() -> None:

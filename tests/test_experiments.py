@@ -48,6 +48,9 @@ def test_levers_change_one_thing():
     assert CONFIGS["pwc_longer"].stage1 == full.stage3
     assert full.align_iterations == 1
     assert CONFIGS["align_iter"] == replace(full, name="align_iter", align_iterations=3)
+    assert not full.stage3_flow_backward
+    assert CONFIGS["flow_backward"] == replace(full, name="flow_backward",
+                                               stage3_flow_backward=True)
 
 
 def _claims_module():
