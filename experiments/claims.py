@@ -72,7 +72,8 @@ def check(folder: Path = RESULTS) -> list[dict[str, Any]]:
              "stage3_iter": "Full model, region chosen 3 times at evaluation (lever)",
              "align_iter": "Full model trained with the region chosen 3 times (lever)",
              "stage2_relative": "stage-2 model, R ranked by distance / depth (lever)",
-             "stage3_relative": "Full model, R ranked by distance / depth (lever)"}
+             "stage3_relative": "Full model, R ranked by distance / depth (lever)",
+             "flow_backward": "Full model, stage 3 also training the backward flow (lever)"}
     models: tuple[str, ...] = ("stage2", "stage3")
     for extra in list(names)[len(models):]:   # the ablations, where ablations.sh has run them
         data = _load(folder, f"kitti_{extra}")
@@ -154,6 +155,9 @@ def check(folder: Path = RESULTS) -> list[dict[str, Any]]:
     if "align_iter" in k:   # the lever: stage 3 trained with the region chosen 3 times
         depth_chain(" (lever in stage 3)",
                     steps[:2] + [("Full, region chosen 3 times (lever)", k["align_iter"])])
+    if "flow_backward" in k:   # the lever: stage 3 also trains the backward flow (session 17)
+        depth_chain(" (lever: stage 3 also training the backward flow)",
+                    steps[:2] + [("Full, backward flow trained (lever)", k["flow_backward"])])
     region = _load(folder, "region_r_stage3")
     relative = _load(folder, "region_r_stage3_relative")
     if region is None:   # udf evaluate's own figure (experiments/region_r.py adds the true flow)
