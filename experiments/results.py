@@ -248,6 +248,9 @@ def main() -> None:
                (ABLATIONS["stage2_relative"], "stage2_relative", "align"),
                ("Full's rigid flow, Ego+align, R ranked by distance / depth (lever)",
                 "stage3_relative", "align"),
+               (ABLATIONS["flow_backward"], "flow_backward", ""),
+               ("Full, backward flow trained in stage 3: rigid flow, Ego+align (lever)",
+                "flow_backward", "align"),
                (f"Ego+align, ungated stage 2, PWC-Disp started at random ({_S9})", "s9_ungated",
                 "align"),
                (ABLATIONS["s9_moving"], "s9_moving", "")])
@@ -257,6 +260,7 @@ def main() -> None:
                ("Full (stage 3), float32 weights", "stage3_fp32", ""),
                (ABLATIONS["ungated"], "ungated", ""), (ABLATIONS["ungated_full"], "ungated_full", ""),
                (ABLATIONS["moving"], "moving", ""), (ABLATIONS["align_iter"], "align_iter", ""),
+               (ABLATIONS["flow_backward"], "flow_backward", ""),
                *((ABLATIONS[n], n, "") for n in ("s9_stereo_only", "s9_stage2", "s9_stage3",
                                                  "s9_ungated", "s9_ungated_full", "s9_moving"))])
     t5 = pick([("Ego+align (stage 2 + alignment)", "stage2", ""), ("Full (stage 3)", "stage3", ""),
@@ -266,6 +270,7 @@ def main() -> None:
                (ABLATIONS["align_iter"], "align_iter", ""),
                (ABLATIONS["stage2_relative"], "stage2_relative", ""),
                (ABLATIONS["stage3_relative"], "stage3_relative", ""),
+               (ABLATIONS["flow_backward"], "flow_backward", ""),
                (ABLATIONS["s9_stage3"], "s9_stage3", ""),
                (ABLATIONS["s9_moving"], "s9_moving", "")])
     odo_rows = {}
