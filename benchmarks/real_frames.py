@@ -59,6 +59,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
@@ -204,7 +205,6 @@ def breakdown(target: torch.Tensor, source: torch.Tensor, flows: dict[str, torch
 def quarter_grid(flow: torch.Tensor) -> torch.Tensor:
     """``(1, 2, H, W)`` flow averaged over 4 x 4 blocks and upsampled bilinearly back to ``H x
     W`` (``H, W`` multiples of 4): the grid of PWC-Flow's finest output."""
-    import torch.nn.functional as F
     return F.interpolate(F.avg_pool2d(flow, 4), size=flow.shape[-2:], mode="bilinear",
                          align_corners=False)
 

@@ -38,7 +38,8 @@ from udf_lib.data.kitti.poses import read_odometry_poses
 from udf_lib.evaluate.files import write_json
 from udf_lib.metrics.odometry import (ate_over_snippets, chain_relative_poses,
                                       kitti_odometry_errors, relative_poses,
-                                      rotation_error_vectors, rotation_exp)
+                                      rotation_error_stats, rotation_error_vectors,
+                                      rotation_exp)
 
 
 def _compose(rotation_from: np.ndarray, translation_from: np.ndarray) -> np.ndarray:
@@ -83,17 +84,6 @@ def without_bias(gt_rel: np.ndarray, rel: np.ndarray) -> np.ndarray:
     return out
 
 
-def rotation_stats(gt_rel: np.ndarray, rel: np.ndarray) -> dict[str, float]:
-    """Degrees: the mean angle of the error rotations, their mean vector (pitch, yaw, roll) and
-    its length over the mean angle (1: every error is the same rotation; 0: no bias)."""
-    w = np.degrees(rotation_error_vectors(gt_rel, rel))
-    mean_angle = float(np.linalg.norm(w, axis=1).mean())
-    bias = w.mean(0)
-    return {"rotation_error_deg": mean_angle, "bias_pitch_deg": float(bias[0]),
-            "bias_yaw_deg": float(bias[1]), "bias_roll_deg": float(bias[2]),
-            "bias_share": float(np.linalg.norm(bias) / max(mean_angle, 1e-12))}
-
-
 def decompose(gt: np.ndarray, ego: np.ndarray, align: np.ndarray) -> dict[str, dict]:
     """ATE and drift of the two trajectories and of their swapped combinations."""
     g, e, a = relative_poses(gt), relative_poses(ego), relative_poses(align)
@@ -109,7 +99,7 @@ def decompose(gt: np.ndarray, ego: np.ndarray, align: np.ndarray) -> dict[str, d
     for name, rel in rows.items():
         traj = chain_relative_poses(rel)
         out[name] = {**ate_over_snippets(gt, traj), **kitti_odometry_errors(gt, traj),
-                     **translation_stats(g, rel), **rotation_stats(g, rel)}
+                     **translation_stats(g, rel), **rotation_error_stats(g, rel)}
     return out
 
 

@@ -31,7 +31,7 @@ from udf_lib.alignment import refine_pose
 from udf_lib.data.datasets import Kitti2015Eval
 from udf_lib.evaluate import load_predictor
 from udf_lib.geometry import disparity_to_depth, rigid_flow
-from udf_lib.metrics import rotation_error_vectors
+from udf_lib.metrics import rotation_error_stats
 from udf_lib.warp import occlusion_mask
 
 
@@ -55,7 +55,8 @@ def main() -> None:
     data = Kitti2015Eval(args.data, model.size)
     sums: dict[str, np.ndarray] = {}
     poses: dict[str, list[tuple[float, float]]] = {"MotionNet": [], "aligned": []}
-    rotations: dict[str, list[np.ndarray]] = {}
+    rotations: dict[str, list[np.ndarray]] = {}   # name -> the predicted T12 of each pair
+    true_poses: list[np.ndarray] = []
 
     def add(name: str, flow: torch.Tensor, gt: np.ndarray, masks: dict[str, np.ndarray]) -> None:
         epe = np.linalg.norm(flow[0].permute(1, 2, 0).numpy() - gt, axis=-1)
@@ -106,9 +107,9 @@ def main() -> None:
             variants[vname] = refine_pose(d1, depth2, T_ego, K, f, visible,
                                           selection=model.selection,
                                           iterations=model.iterations)[0]
+        true_poses.append(item["T12"])
         for vname, T in variants.items():
-            rotations.setdefault(vname, []).append(rotation_error_vectors(
-                item["T12"][None], T[0].double().numpy()[None])[0])
+            rotations.setdefault(vname, []).append(T[0].double().numpy())
     out: dict[str, dict[str, float]] = {}
     print(f"# {args.checkpoint} on {args.data} ({len(data)} pairs), static pixels, pooled EPE (px)")
     print("| flow | EPE all | EPE noc | EPE occ |")
@@ -126,12 +127,11 @@ def main() -> None:
     print("\n| pose | rotation error deg (mean angle) | bias pitch | bias yaw | bias roll | "
           "bias / mean angle |")
     print("|---|---:|---:|---:|---:|---:|")
-    for name, ws in rotations.items():
-        w = np.degrees(np.array(ws))
-        angle, bias = float(np.linalg.norm(w, axis=1).mean()), w.mean(0)
-        out[f"rotation {name}"] = {"r_deg": angle, "bias_deg": [float(b) for b in bias]}
-        print(f"| {name} | {angle:.4f} | {bias[0]:+.4f} | {bias[1]:+.4f} | {bias[2]:+.4f} | "
-              f"{np.linalg.norm(bias) / max(angle, 1e-12):.2f} |")
+    for name, Ts in rotations.items():
+        r = rotation_error_stats(np.stack(true_poses), np.stack(Ts))
+        out[f"rotation {name}"] = r
+        print(f"| {name} | {r['rotation_error_deg']:.4f} | {r['bias_pitch_deg']:+.4f} | "
+              f"{r['bias_yaw_deg']:+.4f} | {r['bias_roll_deg']:+.4f} | {r['bias_share']:.2f} |")
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=1))
 

@@ -41,12 +41,18 @@ def test_the_true_flow_and_disparity_explain_a_rendered_pair_better_than_none():
     assert 0.3 < true["coverage"] <= float(mask.mean()) + 1e-6
 
 
-def test_an_exact_integer_shift_reconstructs_exactly_and_counts_what_it_scores():
+def _shifted_pair(h: int, w: int, s: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """A random ``target`` and a ``source`` with ``target(x) = source(x + s)``."""
     torch.manual_seed(0)
-    h, w, s = 24, 40, 3
     target = torch.rand(1, 3, h, w)
     source = torch.zeros_like(target)
-    source[..., s:] = target[..., :w - s]          # target(x) = source(x + s)
+    source[..., s:] = target[..., :w - s]
+    return target, source
+
+
+def test_an_exact_integer_shift_reconstructs_exactly_and_counts_what_it_scores():
+    h, w, s = 24, 40, 3
+    target, source = _shifted_pair(h, w, s)
     flow = torch.zeros(1, 2, h, w)
     flow[:, 0] = s
     exact = reconstruction_error(target, source, flow)
@@ -61,11 +67,8 @@ def test_census_by_region_adds_up_to_the_whole_and_finds_the_wrong_half():
     """A flow exact on the left half of the image and wrong on the right half: the left region
     scores (nearly) 0, the right one all the error, and share-weighted the regions give
     reconstruction_error's census; a region with no scored pixel has share 0."""
-    torch.manual_seed(0)
     h, w, s = 32, 64, 2
-    target = torch.rand(1, 3, h, w)
-    source = torch.zeros_like(target)
-    source[..., s:] = target[..., :w - s]              # target(x) = source(x + s)
+    target, source = _shifted_pair(h, w, s)
     flow = torch.zeros(1, 2, h, w)
     flow[:, 0, :, :w // 2] = s                          # right on the left half only
     left = torch.zeros(1, 1, h, w)

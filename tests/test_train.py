@@ -99,17 +99,23 @@ def test_stage1_options_add_their_terms():
     assert float(terms["census"].detach()) > 0
 
 
-def test_stage3_moving_term_reaches_the_training_loss():
-    """``config.loss.lambda_move`` adds its weighted term to stage 3's total in a training step
-    (and the term is logged); without it the total has no such term."""
-    config = tiny_config(rigid_depth_gate="none")
+def _stage3_without_and_with(config, changed):
+    """Stage 3's ``(total, terms)`` under ``config`` and under ``changed``, for one network
+    (seed 0) and one batch, without gradients; also the networks and the batch."""
     torch.manual_seed(0)
     nets = train.build_networks(config)
     batch = fixed_batch()
     with torch.no_grad():
-        total0, terms0 = train.compute_stage_loss(nets, batch, 3, config)
-        moving = replace(config, loss=replace(config.loss, lambda_move=3.0))
-        total, terms = train.compute_stage_loss(nets, batch, 3, moving)
+        return (train.compute_stage_loss(nets, batch, 3, config),
+                train.compute_stage_loss(nets, batch, 3, changed), nets, batch)
+
+
+def test_stage3_moving_term_reaches_the_training_loss():
+    """``config.loss.lambda_move`` adds its weighted term to stage 3's total in a training step
+    (and the term is logged); without it the total has no such term."""
+    config = tiny_config(rigid_depth_gate="none")
+    (total0, terms0), (total, terms), _, _ = _stage3_without_and_with(
+        config, replace(config, loss=replace(config.loss, lambda_move=3.0)))
     assert "opt_ph_move" not in terms0 and float(terms["opt_ph_move"]) > 0
     assert torch.allclose(total, total0 + 3.0 * terms["opt_ph_move"])
 
@@ -121,13 +127,9 @@ def test_stage3_flow_backward_adds_stage1_loss_of_the_backward_flow():
     from udf_lib import losses
     from udf_lib.warp import occlusion_mask
     config = tiny_config(rigid_depth_gate="none")
-    torch.manual_seed(0)
-    nets = train.build_networks(config)
-    batch = fixed_batch()
+    (total0, terms0), (total, terms), nets, batch = _stage3_without_and_with(
+        config, replace(config, stage3_flow_backward=True))
     with torch.no_grad():
-        total0, terms0 = train.compute_stage_loss(nets, batch, 3, config)
-        back = replace(config, stage3_flow_backward=True)
-        total, terms = train.compute_stage_loss(nets, batch, 3, back)
         f12, f21 = nets.flow.bidirectional(batch["L1"], batch["L2"])
         p1, p2 = losses.image_pyramid(batch["L1"]), losses.image_pyramid(batch["L2"])
         expected, _ = losses.stage1_loss(p2, p1, f21, [occlusion_mask(f) for f in f12],

@@ -49,7 +49,7 @@ from .depth import (disparity_error_ratios, disparity_errors, disparity_outliers
                     disparity_to_depth_for_eval, crop_mask, depth_errors)
 from .odometry import (relative_poses, chain_relative_poses, trajectory_snippets, snippet_ate,
                        ate_over_snippets, kitti_odometry_errors, rotation_log, rotation_exp,
-                       rotation_error_vectors)
+                       rotation_error_vectors, rotation_error_stats)
 from .segmentation import (segmentation_scores, moving_fraction_in_region_ratio,
                            moving_fraction_in_region)
 
@@ -86,6 +86,7 @@ __all__ = [
     "rotation_log",
     "rotation_exp",
     "rotation_error_vectors",
+    "rotation_error_stats",
     "segmentation_scores",
     "moving_fraction_in_region_ratio",
     "moving_fraction_in_region",

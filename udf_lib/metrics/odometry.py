@@ -215,3 +215,18 @@ def rotation_error_vectors(gt_rel: ArrayLike, rel: ArrayLike) -> np.ndarray:
     if g.shape != p.shape:
         raise ValueError(f"gt_rel and rel must have one shape, got {g.shape} and {p.shape}")
     return rotation_log(np.transpose(g[:, :3, :3], (0, 2, 1)) @ p[:, :3, :3])
+
+
+def rotation_error_stats(gt_rel: ArrayLike, rel: ArrayLike) -> dict[str, float]:
+    """The rotation error of frame-to-frame poses split into a bias and the rest, in degrees:
+    ``rotation_error_deg`` the mean angle of the error rotations
+    (:func:`rotation_error_vectors`), ``bias_pitch_deg``, ``bias_yaw_deg``, ``bias_roll_deg``
+    their mean vector (a bias accumulates along a sequence; errors that change sign cancel) and
+    ``bias_share`` its length over the mean angle (1: every error is the same rotation; 0: no
+    bias)."""
+    w = np.degrees(rotation_error_vectors(gt_rel, rel))
+    mean_angle = float(np.linalg.norm(w, axis=1).mean())
+    bias = w.mean(0)
+    return {"rotation_error_deg": mean_angle, "bias_pitch_deg": float(bias[0]),
+            "bias_yaw_deg": float(bias[1]), "bias_roll_deg": float(bias[2]),
+            "bias_share": float(np.linalg.norm(bias) / max(mean_angle, 1e-12))}

@@ -96,6 +96,19 @@ def _add_stereo_census(total: Tensor, terms: dict[str, Tensor], config: TrainCon
     return total
 
 
+def _add_backward_flow(total: Tensor, terms: dict[str, Tensor], p1: Sequence[Tensor],
+                       p2: Sequence[Tensor], f12: Sequence[Tensor], f21: Sequence[Tensor],
+                       cfg: losses.LossConfig) -> tuple[Tensor, list[Tensor]]:
+    """``total`` plus stage 1's loss of the backward flow ``F21`` (frames swapped, visibility
+    ``O2`` from ``F12``), logged in ``terms`` as ``opt_ph_bw`` / ``opt_sm_bw``; returns the new
+    total and ``O2`` per scale (``TrainConfig.flow_both_directions`` in stage 1,
+    ``stage3_flow_backward`` in stage 3)."""
+    visible2 = [occlusion_mask(f.detach()) for f in f12]
+    back, back_terms = losses.stage1_loss(p2, p1, f21, visible2, cfg)
+    terms.update(opt_ph_bw=back_terms["opt_ph"], opt_sm_bw=back_terms["opt_sm"])
+    return total + back, visible2
+
+
 def native_bf16(device: torch.device) -> bool:
     """Whether ``device`` runs bfloat16 matrix products in hardware: CUDA with bf16 support, or
     a CPU with AVX512-BF16 or AMX tiles. Elsewhere bf16 autocast is emulated and slower than
@@ -171,10 +184,7 @@ def compute_stage_loss(nets: Networks, batch: Mapping[str, Tensor], stage: int,
         f12 = _as_float(f12)
         total, terms = losses.stage1_loss(p1, p2, f12, visible, cfg)
         if config.flow_both_directions:
-            visible2 = [occlusion_mask(f.detach()) for f in f12]
-            back, back_terms = losses.stage1_loss(p2, p1, f21, visible2, cfg)
-            total = total + back
-            terms.update(opt_ph_bw=back_terms["opt_ph"], opt_sm_bw=back_terms["opt_sm"])
+            total, visible2 = _add_backward_flow(total, terms, p1, p2, f12, f21, cfg)
         if config.census_weight:
             terms["census"] = _census_term(p1, p2, f12, visible)
             if config.flow_both_directions:
@@ -218,10 +228,7 @@ def compute_stage_loss(nets: Networks, batch: Mapping[str, Tensor], stage: int,
     if gate is not None:
         terms["depth_gate"] = gate.float().mean()
     if config.stage3_flow_backward:
-        visible2 = [occlusion_mask(f.detach()) for f in f12]
-        back, back_terms = losses.stage1_loss(p2, p1, f21, visible2, cfg)
-        total = total + back
-        terms.update(opt_ph_bw=back_terms["opt_ph"], opt_sm_bw=back_terms["opt_sm"])
+        total, _ = _add_backward_flow(total, terms, p1, p2, f12, f21, cfg)
         terms["total"] = total
     if config.census_weight:
         terms["census"] = _census_term(p1, p2, f12, visible)
