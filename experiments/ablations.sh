@@ -24,6 +24,9 @@
 #    shipped stage-2 and Full checkpoints: what the claim-5 lever does to the pose;
 # 10. claims 2-4: stage 3 with stage 1's loss on the backward flow too (stage3_flow_backward,
 #    experiments/flow_backward.json, session 17);
+# 11. the real-frame target: stage 3 with a census term on the flow's and the stereo
+#    reconstructions (experiments/census.json, session 18), and benchmarks/real_frames.py on
+#    ../shared/real_kitti where that folder exists (its frames never enter the repository);
 # and, for Table 2, experiments/disparity_gap.py on the Full checkpoint.
 set -euo pipefail
 case "${1:-}" in
@@ -143,4 +146,13 @@ odometry align_iter runs/align_iter/stage3/best.pt
 train 3 flow_backward runs/flow_backward --init runs/full/stage2/best.pt
 kitti flow_backward runs/flow_backward/stage3/best.pt
 odometry flow_backward runs/flow_backward/stage3/best.pt
+# 11. the real-frame target (session 18): stage 3 with census terms on the flow and the stereo
+train 3 census runs/census --init runs/full/stage2/best.pt
+kitti census runs/census/stage3/best.pt
+odometry census runs/census/stage3/best.pt
+if [ -d ../shared/real_kitti ] && [ ! -e runs/results/real_frames_census.md ]; then
+    "$PY" benchmarks/real_frames.py ../shared/real_kitti --checkpoint data_samples/checkpoints/stage3.pt \
+        --checkpoint runs/census/stage3/best.pt --breakdown > runs/results/real_frames_census.md.part \
+        && mv runs/results/real_frames_census.md.part runs/results/real_frames_census.md
+fi
 echo "ablations.sh: done"

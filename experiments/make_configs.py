@@ -25,6 +25,11 @@
   with stage 1's loss on the backward flow as well (``stage3_flow_backward``): the paper's stage 3
   trains ``F12`` alone, so nothing trains the ``F21`` whose occlusion mask ``O1`` weighs every
   stage-3 term; in class time it kept the flow at its start (benchmarks/README.md).
+* ``census.json`` (session 18; the real-frame target): stage 3 from the recipe's stage-2
+  checkpoint with a census term on the flow's and on the stereo reconstructions
+  (``census_weight = stereo_census_weight = 1``, UnFlow's): the real-frame gap was traced to
+  sub-pixel precision on the pixels where the networks and OpenCV agree (RESULTS.md), and census
+  compares local structure, not brightness.
 
 Run from the repository root: ``python experiments/make_configs.py`` (the shell recipe does).
 """
@@ -40,7 +45,7 @@ HERE = Path(__file__).resolve().parent
 
 
 def configs() -> dict[str, TrainConfig]:
-    """The seven configs by file stem."""
+    """The eight configs by file stem."""
     # the preset as it is (since session 15: stage 1's 416 x 128 phase from half its steps and
     # the PWC networks' feature normalisation, as the class-time runs measured them best)
     base = replace(TrainConfig.preset("tutorial"), stage_minutes=None, bf16_stages=())
@@ -52,8 +57,10 @@ def configs() -> dict[str, TrainConfig]:
     moving = replace(full, name="moving", loss=replace(full.loss, lambda_move=1.0))
     align_iter = replace(full, name="align_iter", align_iterations=3)
     flow_backward = replace(full, name="flow_backward", stage3_flow_backward=True)
+    census = replace(full, name="census", census_weight=1.0, stereo_census_weight=1.0)
     return {"full_cpu": full, "stereo_only": stereo, "pwc_longer": longer, "ungated": ungated,
-            "moving": moving, "align_iter": align_iter, "flow_backward": flow_backward}
+            "moving": moving, "align_iter": align_iter, "flow_backward": flow_backward,
+            "census": census}
 
 
 def main() -> None:

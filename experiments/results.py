@@ -68,6 +68,7 @@ ABLATIONS = {
     "stage2_relative": "Ego+align, R ranked by distance / depth (lever, claims 2 and 5)",
     "stage3_relative": "Full, R ranked by distance / depth (lever, claims 2 and 5)",
     "flow_backward": "Full, stage 3 also trains the backward flow (lever, claims 2-4)",
+    "census": "Full, stage 3 with census terms on flow and stereo (lever, real frames)",
     # the session-9 recipe: PWC-Disp started at random (TrainConfig.disp_pyramid_init="random",
     # the paper's start), which learnt the layout and ignored the right image; its runs, kept in
     # runs/s9/ (full_cpu.sh and ablations.sh of commit 2f993b8), are the lever's rows
@@ -90,6 +91,7 @@ ABLATION_CHECKPOINT = {"pwc_longer": "runs/pwc_longer/stage1/best.pt",
                        "stage2_relative": f"{CKPT}/stage2.pt",
                        "stage3_relative": f"{CKPT}/stage3.pt",
                        "flow_backward": "runs/flow_backward/stage3/best.pt",
+                       "census": "runs/census/stage3/best.pt",
                        "s9_stereo_only": "runs/s9/stereo_only/stage2/best.pt",
                        "s9_stage2": "runs/s9/full/stage2/best.pt",
                        "s9_stage3": "runs/s9/full/stage3/best.pt",
@@ -124,6 +126,9 @@ ODO_ABLATIONS = {
     "flow_backward": (ABLATIONS["flow_backward"],
                       {"Ego-motion": "Full, backward flow trained in stage 3, MotionNet (lever)",
                        "Ego+align": "Full, backward flow trained in stage 3, aligned (lever)"}),
+    "census": (ABLATIONS["census"],
+               {"Ego-motion": "Full, census terms in stage 3, MotionNet (lever)",
+                "Ego+align": "Full, census terms in stage 3, aligned (lever)"}),
     "s9_stage2": (ABLATIONS["s9_stage2"],
                   {"Ego-motion": f"Ego-motion, MotionNet, PWC-Disp started at random ({_S9})",
                    "Ego+align": f"Ego+align, PWC-Disp started at random ({_S9})"}),
@@ -251,6 +256,7 @@ def main() -> None:
                (ABLATIONS["flow_backward"], "flow_backward", ""),
                ("Full, backward flow trained in stage 3: rigid flow, Ego+align (lever)",
                 "flow_backward", "align"),
+               (ABLATIONS["census"], "census", ""),
                (f"Ego+align, ungated stage 2, PWC-Disp started at random ({_S9})", "s9_ungated",
                 "align"),
                (ABLATIONS["s9_moving"], "s9_moving", "")])
@@ -261,6 +267,7 @@ def main() -> None:
                (ABLATIONS["ungated"], "ungated", ""), (ABLATIONS["ungated_full"], "ungated_full", ""),
                (ABLATIONS["moving"], "moving", ""), (ABLATIONS["align_iter"], "align_iter", ""),
                (ABLATIONS["flow_backward"], "flow_backward", ""),
+               (ABLATIONS["census"], "census", ""),
                *((ABLATIONS[n], n, "") for n in ("s9_stereo_only", "s9_stage2", "s9_stage3",
                                                  "s9_ungated", "s9_ungated_full", "s9_moving"))])
     t5 = pick([("Ego+align (stage 2 + alignment)", "stage2", ""), ("Full (stage 3)", "stage3", ""),
@@ -271,6 +278,7 @@ def main() -> None:
                (ABLATIONS["stage2_relative"], "stage2_relative", ""),
                (ABLATIONS["stage3_relative"], "stage3_relative", ""),
                (ABLATIONS["flow_backward"], "flow_backward", ""),
+               (ABLATIONS["census"], "census", ""),
                (ABLATIONS["s9_stage3"], "s9_stage3", ""),
                (ABLATIONS["s9_moving"], "s9_moving", "")])
     odo_rows = {}

@@ -51,6 +51,9 @@ def test_levers_change_one_thing():
     assert not full.stage3_flow_backward
     assert CONFIGS["flow_backward"] == replace(full, name="flow_backward",
                                                stage3_flow_backward=True)
+    assert full.census_weight == 0 and full.stereo_census_weight == 0
+    assert CONFIGS["census"] == replace(full, name="census", census_weight=1.0,
+                                        stereo_census_weight=1.0)
 
 
 def _claims_module():
