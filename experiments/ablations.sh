@@ -27,6 +27,9 @@
 # 11. the real-frame target: stage 3 with a census term on the flow's and the stereo
 #    reconstructions (experiments/census.json, session 18), and benchmarks/real_frames.py on
 #    ../shared/real_kitti where that folder exists (its frames never enter the repository);
+# 12. the run-to-run spread (session 18): the recipe's own stage 3 again with seeds 1 and 2
+#    (data order and augmentation), from the same stage-2 checkpoint: how far one run's figures
+#    and each claim's margin can move without any change of method;
 # and, for Table 2, experiments/disparity_gap.py on the Full checkpoint.
 set -euo pipefail
 case "${1:-}" in
@@ -155,4 +158,10 @@ if [ -d ../shared/real_kitti ] && [ ! -e runs/results/real_frames_census.md ]; t
         --checkpoint runs/census/stage3/best.pt --breakdown > runs/results/real_frames_census.md.part \
         && mv runs/results/real_frames_census.md.part runs/results/real_frames_census.md
 fi
+# 12. the run-to-run spread (session 18): the recipe's stage 3 with seeds 1 and 2
+for seed in 1 2; do
+    train 3 full_cpu runs/full_seed$seed --init runs/full/stage2/best.pt --seed $seed
+    kitti seed$seed runs/full_seed$seed/stage3/best.pt
+    odometry seed$seed runs/full_seed$seed/stage3/best.pt
+done
 echo "ablations.sh: done"

@@ -2,6 +2,9 @@
 
     python experiments/claims.py            # after experiments/results.py (and ablations.sh)
     python experiments/claims.py --json runs/results/claims.json
+    python experiments/claims.py --full seed1  # another run as the Full model (kitti_seed1.json,
+                                               # odometry_SS_seed1.json): how a claim's verdict
+                                               # moves from run to run (ablations.sh item 12)
 
 Each claim is a comparison of rows that ``experiments/results.py`` (and, where it has run,
 ``experiments/ablations.sh``) wrote: the script prints the numbers it compares, the criterion,
@@ -57,15 +60,20 @@ def _need(folder: Path, name: str) -> dict[str, Any]:
     return data
 
 
-def check(folder: Path = RESULTS) -> list[dict[str, Any]]:
+def check(folder: Path = RESULTS, full: str = "stage3") -> list[dict[str, Any]]:
     """One dict per claim: ``claim``, ``rows`` (label -> value strings), ``criterion``,
-    ``holds`` (True, False, or None where a needed run is missing)."""
-    k = {n: _need(folder, f"kitti_{n}") for n in ("zero", "stage1", "stereo_only", "stage2",
-                                                  "stage3")}
+    ``holds`` (True, False, or None where a needed run is missing).
+
+    ``full`` names the results of the Full model (``kitti_FULL.json``, ``odometry_SS_FULL.json``,
+    ``region_r_FULL.json``): ``stage3``, the shipped one, or another run of the same recipe."""
+    run = full   # the name; ``full`` holds its figures below
+    k = {n: _need(folder, f"kitti_{n}") for n in ("zero", "stage1", "stereo_only", "stage2")}
+    k["stage3"] = _need(folder, f"kitti_{run}")
     # the paper's ungated stage 2 (experiments/ablations.sh), where it has run: claims 1 and 2
     # are checked for it too
     ungated = _load(folder, "kitti_ungated")
-    names = {"stage2": "stage-2 model", "stage3": "Full model",
+    names = {"stage2": "stage-2 model",
+             "stage3": "Full model" if run == "stage3" else f"Full model, run {run}",
              "ungated": "the paper's ungated stage-2 model, ablation",
              "ungated_full": "the paper's ungated stages 2 and 3, ablation",
              "stage2_iter": "stage-2 model, region chosen 3 times (lever)",
@@ -80,7 +88,8 @@ def check(folder: Path = RESULTS) -> list[dict[str, Any]]:
         if data is not None:
             k[extra] = data
             models += (extra,)
-    odo = {(s, n): _load(folder, f"odometry_{s}_{n}") for s in ("09", "10") for n in models}
+    odo = {(s, n): _load(folder, f"odometry_{s}_{run if n == 'stage3' else n}")
+           for s in ("09", "10") for n in models}
     out: list[dict[str, Any]] = []
 
     def claim(number: int, text: str, rows: dict[str, str], criterion: str,
@@ -158,8 +167,8 @@ def check(folder: Path = RESULTS) -> list[dict[str, Any]]:
     if "flow_backward" in k:   # the lever: stage 3 also trains the backward flow (session 17)
         depth_chain(" (lever: stage 3 also training the backward flow)",
                     steps[:2] + [("Full, backward flow trained (lever)", k["flow_backward"])])
-    region = _load(folder, "region_r_stage3")
-    relative = _load(folder, "region_r_stage3_relative")
+    region = _load(folder, f"region_r_{run}")
+    relative = _load(folder, f"region_r_{run}_relative")
     if region is None:   # udf evaluate's own figure (experiments/region_r.py adds the true flow)
         share = full["rigid_align.region.moving_fraction"]
         claim(5, "few moving pixels fall into region R (paper: 1.4 %)",
@@ -219,8 +228,11 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--results", type=Path, default=RESULTS, help="folder of results.py's JSON")
     p.add_argument("--json", type=Path, default=None, help="also write the claims here")
+    p.add_argument("--full", default="stage3",
+                   help="the Full model's results: stage3 (the shipped model, default) or NAME "
+                        "of another run's kitti_NAME.json and odometry_SS_NAME.json")
     args = p.parse_args(argv)
-    claims = check(args.results)
+    claims = check(args.results, args.full)
     print(to_markdown(claims))
     if args.json:
         args.json.write_text(json.dumps(claims, indent=1) + "\n")

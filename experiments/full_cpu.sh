@@ -6,6 +6,8 @@
 # Stereo-only run.
 #
 #   bash experiments/full_cpu.sh            # 1 h 28 min on a 2-core AVX2 CPU (session 15); resumable
+#   bash experiments/full_cpu.sh --render-only   # the worlds alone (6.5 min): enough for
+#                                                # python experiments/results.py --shipped
 #
 # Output (git-ignored): runs/world/{raw,test_kitti2015,test_odometry}, runs/full/stage{1,2,3},
 # runs/stereo_only/stage2. Validation (best-checkpoint choice) uses data_samples/kitti2015 (seed 1);
@@ -14,6 +16,11 @@
 # 101-123). Afterwards: python experiments/results.py (exports the checkpoints, evaluates every
 # table row) and bash experiments/ablations.sh.
 set -euo pipefail
+case "${1:-}" in
+    ""|--render-only) ;;
+    *) echo "full_cpu.sh: error: unknown argument '$1' (expected nothing or --render-only)" >&2
+       exit 2 ;;
+esac
 cd "$(dirname "$0")/.."
 # waiting threads spin only briefly (libgomp), then sleep: a 2-thread run then survives other
 # jobs on a 2-core machine (the default long spin made steps 20x slower while anything ran)
@@ -38,6 +45,10 @@ mkdir -p "$W/raw" "$W/test_kitti2015" "$W/test_odometry"
   render raw "$W/raw" --seed 13 --count 300 --drive 4
   render odometry "$W/test_odometry" --seed 210 --count 500 --sequence 10 ) &
 wait
+if [ "${1:-}" = --render-only ]; then
+    echo "full_cpu.sh: rendered $W (--render-only: no training)"
+    exit 0
+fi
 "$PY" experiments/make_configs.py
 # the three stages (PWC-only = stage1/best.pt, Ego-motion = stage2/best.pt, Full = stage3/best.pt)
 for stage in 1 2 3; do

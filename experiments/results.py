@@ -1,6 +1,8 @@
 """Every row of RESULTS.md, from the checkpoints of ``experiments/full_cpu.sh``.
 
     python experiments/results.py            # after bash experiments/full_cpu.sh
+    python experiments/results.py --shipped  # on a fresh clone, after
+                                             # bash experiments/full_cpu.sh --render-only
 
 1. exports the recipe's best checkpoints to ``data_samples/checkpoints/`` (``udf export``:
    float16, prediction-only): ``stage1.pt`` (PWC-only), ``stage2.pt`` (Ego-motion; with the
@@ -11,11 +13,16 @@
 3. writes ``runs/results/tables.md``: the paper's Tables 1-5 with these rows and, under each
    table, the command of every row.
 
+With ``--shipped`` step 1 is skipped and the shipped checkpoints are evaluated as they are (the
+row of the float32 training checkpoint, which is not shipped, is left out): the tables of
+RESULTS.md from a fresh clone, with the held-out test sets rendered and no training.
+
 Every command is printed before it runs; a row whose JSON already exists is not rerun (delete
 ``runs/results/`` to redo everything).
 """
 from __future__ import annotations
 
+import argparse
 import json
 import shlex
 import subprocess
@@ -170,30 +177,41 @@ def shown(cmd: str) -> str:
     return cmd.replace(UDF, "udf")
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--shipped", action="store_true",
+                   help="evaluate data_samples/checkpoints/ as shipped: no export from runs/, "
+                        "no row of the float32 training checkpoint")
+    args = p.parse_args(argv)
+    for folder in (TEST, ODO):
+        if not (ROOT / folder).is_dir():
+            raise SystemExit(f"{folder}: missing; render the test sets with "
+                             "bash experiments/full_cpu.sh --render-only")
     (ROOT / OUT).mkdir(parents=True, exist_ok=True)
     commands: dict[str, str] = {}
-    for name, src in EXPORTS.items():
+    for name, src in ({} if args.shipped else EXPORTS).items():
         # always (seconds each): a checkpoint shipped before this run must never be evaluated
         # in its place
         if not (ROOT / src).is_file():
             raise SystemExit(f"{src}: missing; run bash experiments/full_cpu.sh first")
         run([UDF, "export", src, str(CKPT / f"{name}.pt")])
     results: dict[str, dict] = {}
-    for name, (label, args) in KITTI_ROWS.items():
+    for name, (label, row_args) in KITTI_ROWS.items():
+        if args.shipped and name == "stage3_fp32":
+            continue
         js = OUT / f"kitti_{name}.json"
-        cmd = [UDF, "evaluate", "--data", TEST, *args, "--no-progress", "--json", str(js)]
+        cmd = [UDF, "evaluate", "--data", TEST, *row_args, "--no-progress", "--json", str(js)]
         text = " ".join(shlex.quote(c) for c in cmd)
         if not (ROOT / js).exists():
             text = run(cmd)
         commands[label] = shown(text)
         results[label] = json.loads((ROOT / js).read_text())
     odo: dict[str, dict[str, dict]] = {}
-    for name, (label, args) in ODO_ROWS.items():
+    for name, (label, row_args) in ODO_ROWS.items():
         for seq in SEQUENCES:
             js = OUT / f"odometry_{seq}_{name}.json"
             cmd = [UDF, "evaluate", "--layout", "odometry", "--data", ODO, "--sequence", seq,
-                   *args, "--no-progress", "--json", str(js)]
+                   *row_args, "--no-progress", "--json", str(js)]
             text = " ".join(shlex.quote(c) for c in cmd)
             if not (ROOT / js).exists():
                 text = run(cmd)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import subprocess
 import sys
 from dataclasses import replace
 from pathlib import Path
@@ -141,6 +142,22 @@ def test_claims_hold_and_fail_with_their_numbers(tmp_path):
     assert [h for n, text, h in verdicts if n == 5] == [False, False]
     text = claims.to_markdown(claims.check(tmp_path))
     assert "Claim 3: the Full model's optical flow beats PWC-only: does not hold" in text
+    # another run as the Full model: its own test-set and odometry figures, its own label
+    _write(tmp_path, "kitti_seed1", _kitti(epe=3.0, fl=0.15, d1=0.19, abs_rel=0.20,
+                                            rigid_static=2.0, rigid_occ=10.0, iou=0.40))
+    for seq in ("09", "10"):
+        _write(tmp_path, f"odometry_{seq}_seed1", {**odo, "rigid_align.odometry.r_err": 9.0})
+    seeded = claims.check(tmp_path, full="seed1")
+    by_text = {(c["claim"], c["text"]): c["holds"] for c in seeded}
+    assert by_text[(3, "the Full model's optical flow beats PWC-only")] is True   # 3.0 < 3.5
+    assert by_text[(2, "the rigid alignment improves the static rigid flow and the odometry "
+                       "(Full model, run seed1)")] is False   # aligned r_err 9.0 > 4.0
+    assert by_text[(6, "the motion mask segments the moving objects (paper: 0.56, EPC 0.52)")] \
+        is False                                                # 0.40 < 0.52
+    # no region_r_seed1.json: claim 5 falls back on udf evaluate's figure (10 % > 2.8 %)
+    assert [c["holds"] for c in seeded if c["claim"] == 5] == [False]
+    with pytest.raises(SystemExit, match="kitti_seed2.json: missing"):
+        claims.check(tmp_path, full="seed2")
     assert "Claim 5: few moving pixels fall into region R (paper: 1.4 %): does not hold" in text
     (tmp_path / "kitti_stage1.json").unlink()
     with pytest.raises(SystemExit, match="kitti_stage1.json: missing"):
@@ -446,3 +463,25 @@ def test_worlds_bf16_ab_arms_differ_in_bf16_alone(tmp_path, monkeypatch, capsys)
     assert stop.value.code == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "bf16 matrix units" in err and "Test CPU" in err
+
+
+def test_results_refuses_without_the_rendered_test_sets(monkeypatch):
+    """``results.py`` (``--shipped`` too) names the missing test set and how to render it,
+    before it exports or evaluates anything."""
+    spec = importlib.util.spec_from_file_location("results", ROOT / "experiments" / "results.py")
+    results = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(results)
+    monkeypatch.setattr(results, "TEST", "runs/no_such_test_set")
+    with pytest.raises(SystemExit, match="runs/no_such_test_set: missing; render the test sets "
+                                         "with bash experiments/full_cpu.sh --render-only"):
+        results.main(["--shipped"])
+
+
+@pytest.mark.parametrize("script", ["full_cpu.sh", "ablations.sh"])
+def test_recipe_scripts_refuse_an_unknown_argument(script):
+    proc = subprocess.run(["bash", str(ROOT / "experiments" / script), "--bogus"],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2
+    assert proc.stderr.strip().splitlines() == [
+        f"{script}: error: unknown argument '--bogus' (expected nothing or "
+        f"{'--render-only' if script == 'full_cpu.sh' else '--analyses-only'})"]
