@@ -60,20 +60,20 @@ def _need(folder: Path, name: str) -> dict[str, Any]:
     return data
 
 
-def check(folder: Path = RESULTS, full: str = "stage3") -> list[dict[str, Any]]:
+def check(folder: Path = RESULTS, full_run: str = "stage3") -> list[dict[str, Any]]:
     """One dict per claim: ``claim``, ``rows`` (label -> value strings), ``criterion``,
     ``holds`` (True, False, or None where a needed run is missing).
 
-    ``full`` names the results of the Full model (``kitti_FULL.json``, ``odometry_SS_FULL.json``,
-    ``region_r_FULL.json``): ``stage3``, the shipped one, or another run of the same recipe."""
-    run = full   # the name; ``full`` holds its figures below
+    ``full_run`` names the results of the Full model (``kitti_NAME.json``,
+    ``odometry_SS_NAME.json``, ``region_r_NAME.json``): ``stage3``, the shipped one, or another
+    run of the same recipe."""
     k = {n: _need(folder, f"kitti_{n}") for n in ("zero", "stage1", "stereo_only", "stage2")}
-    k["stage3"] = _need(folder, f"kitti_{run}")
+    k["stage3"] = _need(folder, f"kitti_{full_run}")
     # the paper's ungated stage 2 (experiments/ablations.sh), where it has run: claims 1 and 2
     # are checked for it too
     ungated = _load(folder, "kitti_ungated")
     names = {"stage2": "stage-2 model",
-             "stage3": "Full model" if run == "stage3" else f"Full model, run {run}",
+             "stage3": "Full model" if full_run == "stage3" else f"Full model, run {full_run}",
              "ungated": "the paper's ungated stage-2 model, ablation",
              "ungated_full": "the paper's ungated stages 2 and 3, ablation",
              "stage2_iter": "stage-2 model, region chosen 3 times (lever)",
@@ -88,7 +88,7 @@ def check(folder: Path = RESULTS, full: str = "stage3") -> list[dict[str, Any]]:
         if data is not None:
             k[extra] = data
             models += (extra,)
-    odo = {(s, n): _load(folder, f"odometry_{s}_{run if n == 'stage3' else n}")
+    odo = {(s, n): _load(folder, f"odometry_{s}_{full_run if n == 'stage3' else n}")
            for s in ("09", "10") for n in models}
     out: list[dict[str, Any]] = []
 
@@ -167,8 +167,8 @@ def check(folder: Path = RESULTS, full: str = "stage3") -> list[dict[str, Any]]:
     if "flow_backward" in k:   # the lever: stage 3 also trains the backward flow (session 17)
         depth_chain(" (lever: stage 3 also training the backward flow)",
                     steps[:2] + [("Full, backward flow trained (lever)", k["flow_backward"])])
-    region = _load(folder, f"region_r_{run}")
-    relative = _load(folder, f"region_r_{run}_relative")
+    region = _load(folder, f"region_r_{full_run}")
+    relative = _load(folder, f"region_r_{full_run}_relative")
     if region is None:   # udf evaluate's own figure (experiments/region_r.py adds the true flow)
         share = full["rigid_align.region.moving_fraction"]
         claim(5, "few moving pixels fall into region R (paper: 1.4 %)",

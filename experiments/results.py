@@ -197,8 +197,8 @@ def main(argv: list[str] | None = None) -> None:
         run([UDF, "export", src, str(CKPT / f"{name}.pt")])
     results: dict[str, dict] = {}
     for name, (label, row_args) in KITTI_ROWS.items():
-        if args.shipped and name == "stage3_fp32":
-            continue
+        if args.shipped and set(row_args) & set(EXPORTS.values()):
+            continue   # a training checkpoint of runs/, which is not shipped
         js = OUT / f"kitti_{name}.json"
         cmd = [UDF, "evaluate", "--data", TEST, *row_args, "--no-progress", "--json", str(js)]
         text = " ".join(shlex.quote(c) for c in cmd)

@@ -142,12 +142,13 @@ def test_claims_hold_and_fail_with_their_numbers(tmp_path):
     assert [h for n, text, h in verdicts if n == 5] == [False, False]
     text = claims.to_markdown(claims.check(tmp_path))
     assert "Claim 3: the Full model's optical flow beats PWC-only: does not hold" in text
+    assert "Claim 5: few moving pixels fall into region R (paper: 1.4 %): does not hold" in text
     # another run as the Full model: its own test-set and odometry figures, its own label
     _write(tmp_path, "kitti_seed1", _kitti(epe=3.0, fl=0.15, d1=0.19, abs_rel=0.20,
                                             rigid_static=2.0, rigid_occ=10.0, iou=0.40))
     for seq in ("09", "10"):
         _write(tmp_path, f"odometry_{seq}_seed1", {**odo, "rigid_align.odometry.r_err": 9.0})
-    seeded = claims.check(tmp_path, full="seed1")
+    seeded = claims.check(tmp_path, full_run="seed1")
     by_text = {(c["claim"], c["text"]): c["holds"] for c in seeded}
     assert by_text[(3, "the Full model's optical flow beats PWC-only")] is True   # 3.0 < 3.5
     assert by_text[(2, "the rigid alignment improves the static rigid flow and the odometry "
@@ -157,8 +158,7 @@ def test_claims_hold_and_fail_with_their_numbers(tmp_path):
     # no region_r_seed1.json: claim 5 falls back on udf evaluate's figure (10 % > 2.8 %)
     assert [c["holds"] for c in seeded if c["claim"] == 5] == [False]
     with pytest.raises(SystemExit, match="kitti_seed2.json: missing"):
-        claims.check(tmp_path, full="seed2")
-    assert "Claim 5: few moving pixels fall into region R (paper: 1.4 %): does not hold" in text
+        claims.check(tmp_path, full_run="seed2")
     (tmp_path / "kitti_stage1.json").unlink()
     with pytest.raises(SystemExit, match="kitti_stage1.json: missing"):
         claims.check(tmp_path)
