@@ -1,4 +1,4 @@
-"""Stage-1 learning curves in class time (issue 6, item 5).
+"""Stage-1 learning curves in class time.
 
 Trains PWC-Flow with the stage-1 loss (``udf_lib.losses.stage1_loss``: forward-flow photometric
 term + edge-aware smoothness, occlusion mask ``O1`` from the backward flow, 4 scales) on the

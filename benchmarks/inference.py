@@ -28,7 +28,8 @@ import numpy as np
 import torch
 
 from udf_lib.baselines import opencv_disparity, opencv_flow
-from udf_lib.checkpoints import build_networks, load_checkpoint, networks_from_checkpoint
+from udf_lib.checkpoints import load_checkpoint, networks_from_checkpoint
+from udf_lib.models.networks import build_networks
 from udf_lib.data.datasets import Kitti2015Eval
 from udf_lib.evaluate import ModelPredictor
 from udf_lib.train_config import TrainConfig

@@ -1,7 +1,7 @@
 """Real frames, numbers only: a trained model against OpenCV DIS and SGBM where no ground truth is.
 
 Usage: ``python benchmarks/real_frames.py FOLDER [--checkpoint CKPT ...] [--breakdown]
-[--limit N] [--json OUT]``, for instance on ``../shared/real_kitti`` (real KITTI frames; their
+[--limit N] [--json OUT]``, for instance on a folder of real KITTI frames (not shipped: their
 licence keeps them and every image made from them out of the project: this script writes
 numbers only).
 
@@ -292,9 +292,9 @@ def measure(folder: Path, checkpoints: list[Path], breakdown_regions: bool = Fal
         ckpt = load_checkpoint(path)
         nets, config = networks_from_checkpoint(ckpt)
         nets.flow.eval(), nets.disp.eval()
-        if size is not None and tuple(config.size) != size:
-            raise SystemExit(f"{path}: input size {config.size}, the others' {size}")
-        size = tuple(config.size)
+        if size is not None and tuple(config.data.size) != size:
+            raise SystemExit(f"{path}: input size {config.data.size}, the others' {size}")
+        size = tuple(config.data.size)
         nets_by_name[label] = nets
     with_truth = (folder / "image_2").is_dir()
     flow_pairs, stereo_pairs = kitti_pairs(folder) if with_truth else find_pairs(folder)

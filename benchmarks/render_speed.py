@@ -2,8 +2,8 @@
 
 A *pair* is what :func:`udf_lib.data.synthetic.render_sample` returns: left and right images of
 frames t and t + 1 with every ground truth (depth, disparities, flow, both validity masks of
-each, object map, pose). Frames are spread over the drive. The target (issue "A world that
-looks and moves like KITTI") is at least 2 pairs/s at 416x128 on one core.
+each, object map, pose). Frames are spread over the drive. The target is at least 2 pairs/s at
+416x128 on one core.
 
 ``--before REV`` also times the renderer of git revision ``REV`` (the single-file
 ``udf_lib/data/synthetic.py`` before the KITTI-like world; default ``d27606b``) in the same run,

@@ -1,8 +1,8 @@
-"""Stage 1 in class time (issue 6, item 5): the real training command, one run per recipe.
+"""Stage 1 in class time: the real training command, one run per recipe.
 
 Every recipe is the ``tutorial`` preset with some fields of stage 1 changed, and a training
 set (:data:`DATA`: the shipped ``data_samples/raw`` -- eight 25-frame drives -- or a world
-rendered first, e.g. the single 200-frame drive shipped until session 3); each runs as
+rendered first, e.g. the single 200-frame drive the project once shipped); each runs as
 
     udf train --stage 1 --config RECIPE.json --minutes M --data DATA --out OUT/NAME
 
@@ -29,7 +29,6 @@ import os
 import subprocess
 import sys
 import time
-from dataclasses import replace
 from pathlib import Path
 from typing import Any, Callable
 
@@ -47,7 +46,7 @@ ZERO_EPE_NOC = 6.79
 #: ``udf render raw`` arguments of each drive, rendered into ``OUT/data/NAME`` when missing.
 DATA: dict[str, list[list[str]] | None] = {
     "shipped": None,
-    # the single 200-frame drive shipped until session 3 (seed 0)
+    # the single 200-frame drive the project once shipped (seed 0)
     "drive200": [["--seed", "0", "--count", "200", "--drive", "1"]],
     # the training world of experiments/full_cpu.sh: 4 drives x 300 frames, seeds 10-13
     "world1200": [["--seed", str(10 + d), "--count", "300", "--drive", str(1 + d)]
@@ -67,10 +66,10 @@ def recipes() -> dict[str, tuple[str, Callable[[TrainConfig], TrainConfig], str]
     previous = dict(steps=3000, phases=short, lr=1e-3, cooldown_steps=0)
     return {
         "tutorial": ("the preset as shipped", lambda c: c, "shipped"),
-        "previous_fp32": ("session-2 preset: 3000 steps, constant lr, float32",
-                          lambda c: replace(c.with_stage(1, **previous), bf16_stages=()),
+        "previous_fp32": ("an earlier preset: 3000 steps, constant lr, float32",
+                          lambda c: c.with_stage(1, **previous).set("runtime.bf16_stages", ()),
                           "drive200"),
-        "previous_bf16": ("session-2 preset with bf16 autocast", _stage1(**previous),
+        "previous_bf16": ("the earlier preset with bf16 autocast", _stage1(**previous),
                           "drive200"),
         "cooldown_drive200": ("the preset (bf16, 2500 steps, cool-down 1000) on the old drive",
                               lambda c: c, "drive200"),
@@ -142,7 +141,7 @@ def table(out: Path, names: list[str]) -> str:
     rows.append("|" + "---|" * (len(cols) + 6))
     for name, curve in curves.items():
         at = dict(curve)
-        scheduled = recipes()[name][1](TrainConfig.preset("tutorial")).stage1.steps
+        scheduled = recipes()[name][1](TrainConfig.preset("tutorial")).stage(1).steps
         best = min(v for _, v in curve)
         rows.append(f"| {name} | {recipes()[name][0]} | {recipes()[name][2]} | "
                     + " | ".join(f"{at[s]:.2f}" if s in at else "" for s in cols)

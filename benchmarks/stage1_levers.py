@@ -1,6 +1,6 @@
-"""Stage-1 levers compared by steps (session 13; benchmarks/README.md, "Stage-1 levers by steps").
+"""Stage-1 levers compared by steps (benchmarks/README.md, "Stage-1 levers by steps").
 
-Every lever is the ``tutorial`` preset of session 12 (416 x 128 from three quarters of stage 1)
+Every lever is the ``tutorial`` preset before its switch moved (416 x 128 from three quarters)
 with its stage-1 schedule scaled to :data:`STEPS` steps (what 10 minutes gave it on an AVX2
 laptop) and one thing changed (:func:`levers`). A lever that moves the phase switch gets about
 the steps that cost what the baseline's cost (:data:`SWITCH_STEPS`). Each runs as
@@ -13,10 +13,10 @@ field (:data:`PATCHED`): ``finest`` (the stage-1 loss on the finest scale alone,
 choice). Its run goes through this script's ``--patch NAME`` entry, which patches the library
 for that process only.
 
-Session 14 adds ``lr2x``, ``lr_half`` and ``featnorm`` (UFlow's feature normalisation before the
-cost volume, ``TrainConfig.normalize_features``; its session-14 runs patched the same formula into
-the library before the field existed), each one change from ``switch50``, the preset since
-session 13 (``--out runs/s14``).
+``lr2x``, ``lr_half`` and ``featnorm`` (UFlow's feature normalisation before the cost volume,
+``networks.flow/disp.normalize_features``; its measured runs patched the same formula into the
+library before the field existed) are each one change from ``switch50``, the schedule of the
+preset (``--out runs/levers``; benchmarks/README.md, "Stage-1 levers by steps on kitti_like").
 
     python benchmarks/stage1_levers.py --world runs/worlds/kitti_like            # all pairs
     python benchmarks/stage1_levers.py --world W --levers preset,switch50 --seed 1
@@ -25,7 +25,6 @@ session 13 (``--out runs/s14``).
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import os
 import subprocess
@@ -37,13 +36,14 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from udf_lib.machine import cpu_description  # noqa: E402
+from udf_lib.train import read_log  # noqa: E402
 from udf_lib.train_config import Phase, TrainConfig, config_to_dict  # noqa: E402
 
-#: Stage-1 steps of the baseline: the 10-minute plan of session 12 on kitti_like.
+#: Stage-1 steps of the baseline: a 10-minute plan of the baseline on kitti_like.
 STEPS = 1064
 #: Steps of the levers that move the switch to 416 x 128, by the fraction of the steps spent at
 #: 208 x 64 first, chosen to cost what the baseline's 798 + 266 steps cost. The switch at half was
-#: costed with a 416 x 128 x 4 step at 1.72 208 x 64 x 8 steps (the ratio session 12's plan
+#: costed with a 416 x 128 x 4 step at 1.72 208 x 64 x 8 steps (the ratio a 10-minute plan
 #: measured, two threads alone), the other two at 1.9 (these side-by-side runs' ratio).
 SWITCH_STEPS = {0.5: 919, 0.25: 781, 0.0: 689}
 #: The levers in the order they run, two at a time.
@@ -55,11 +55,17 @@ ORDER = ("preset", "smooth4", "switch50", "census", "smooth16", "cooldown_all", 
 PATCHED = ("finest",)
 
 
-def _session12() -> TrainConfig:
-    """The preset of session 12: 416 x 128 x 4 from step 1200 of 1600, no feature
-    normalisation (in the preset since session 14)."""
-    base = replace(TrainConfig.preset("tutorial"), normalize_features=False)
+def _earlier_preset() -> TrainConfig:
+    """The preset before its switch moved: 416 x 128 x 4 from step 1200 of 1600, no feature
+    normalisation (both in the preset now)."""
+    base = _feature_normalisation(TrainConfig.preset("tutorial"), False)
     return base.with_stage(1, phases=(Phase(0, 208, 64, 8), Phase(1200, 416, 128, 4)))
+
+
+def _feature_normalisation(config: TrainConfig, on: bool) -> TrainConfig:
+    """``config`` with ``normalize_features`` set to ``on`` in PWC-Flow and PWC-Disp."""
+    return config.set("networks.flow.normalize_features", on).set(
+        "networks.disp.normalize_features", on)
 
 
 def _switch(base: TrainConfig, fraction: float) -> TrainConfig:
@@ -72,33 +78,33 @@ def _switch(base: TrainConfig, fraction: float) -> TrainConfig:
 
 def levers() -> dict[str, TrainConfig]:
     """Name -> config (``finest`` is the baseline's config; its loss is patched at run time)."""
-    base = _session12().scaled_schedule((STEPS / 1600, 1.0, 1.0))
+    base = _earlier_preset().scaled_schedule((STEPS / 1600, 1.0, 1.0))
     smooth = base.loss.smooth_flow_scale
 
     def smoothed(c: TrainConfig, factor: float) -> TrainConfig:
         return replace(c, loss=replace(c.loss, smooth_flow_scale=smooth / factor))
 
     switch50 = _switch(base, 0.5)
-    featnorm = replace(switch50, normalize_features=True)
+    featnorm = _feature_normalisation(switch50, True)
     return {
         "preset": base,
         "smooth4": smoothed(base, 4),
         "switch50": switch50,
-        "census": replace(base, census_weight=1.0),
+        "census": base.set("options.census_weight", 1.0),
         "smooth16": smoothed(base, 16),
-        "cooldown_all": base.with_stage(1, cooldown_steps=base.stage1.steps
-                                        - base.stage1.warmup_steps),
+        "cooldown_all": base.with_stage(1, cooldown_steps=base.stage(1).steps
+                                        - base.stage(1).warmup_steps),
         "finest": base,
         "switch50_smooth4": smoothed(switch50, 4),
         "switch25": _switch(base, 0.25),
         "full_only": _switch(base, 0.0),
-        # session 14: one change each from switch50, the preset since session 13
-        "lr2x": switch50.with_stage(1, lr=2 * switch50.stage1.lr),
+        # one change each from switch50, the preset's schedule
+        "lr2x": switch50.with_stage(1, lr=2 * switch50.stage(1).lr),
         "featnorm": featnorm,
-        "lr_half": switch50.with_stage(1, lr=switch50.stage1.lr / 2),
+        "lr_half": switch50.with_stage(1, lr=switch50.stage(1).lr / 2),
         # and one change each from featnorm
-        "featnorm_lr_half": featnorm.with_stage(1, lr=featnorm.stage1.lr / 2),
-        "featnorm_photaug": replace(featnorm, photometric_augment=True),
+        "featnorm_lr_half": featnorm.with_stage(1, lr=featnorm.stage(1).lr / 2),
+        "featnorm_photaug": featnorm.set("options.photometric_augment", True),
     }
 
 
@@ -107,11 +113,11 @@ def _patch_main(name: str, argv: list[str]) -> int:
     stage-1 loss on the finest scale alone."""
     import udf_lib.losses as losses
     from udf_lib.cli import main
-    from udf_lib.losses import stages
+    from udf_lib.losses import totals
 
     if name == "finest":
         def finest(left1, left2, flow12, visible1, config):
-            return stages.stage1_loss(left1[:1], left2[:1], flow12[:1], visible1[:1], config)
+            return totals.stage1_loss(left1[:1], left2[:1], flow12[:1], visible1[:1], config)
 
         losses.stage1_loss = finest
     else:
@@ -163,16 +169,13 @@ def table(names: list[str], out: Path, seed: int) -> str:
         stage = _run_dir(out, name, seed) / "stage1"
         if not (stage / "val.csv").is_file():
             continue
-        with open(stage / "log.csv", newline="") as f:
-            rows = list(csv.DictReader(f))
-        with open(stage / "val.csv", newline="") as f:
-            val = list(csv.DictReader(f))
+        rows, val = read_log(stage / "log.csv"), read_log(stage / "val.csv")
         if not val:   # a run that has not validated yet
             continue
-        low = sum(1 for r in rows if int(r["width"]) < 416)
-        curve = ", ".join(f"{int(v['step'])}: {float(v['flow.epe_noc']):.2f}" for v in val)
-        best = min(float(v["flow.epe_noc"]) for v in val)
-        seconds = sum(float(r["step_s"]) for r in rows)
+        low = sum(1 for r in rows if r["width"] < 416)
+        curve = ", ".join(f"{int(v['step'])}: {v['flow.epe_noc']:.2f}" for v in val)
+        best = min(v["flow.epe_noc"] for v in val)
+        seconds = sum(r["step_s"] for r in rows)
         lines.append(f"| {stage.parent.name} | {low} + {len(rows) - low} | {seconds:.0f} | "
                      f"{curve} | {best:.2f} |")
     return "\n".join(lines)

@@ -1,4 +1,4 @@
-"""Speed and memory of one training step of each stage (issue 6, "Measured, not asserted").
+"""Speed and memory of one training step of each stage.
 
 For stages 1, 2, 3 at the ``tutorial`` preset's final resolution (416 x 128, tutorial networks)
 and batch 4, in float32 and bfloat16 autocast: seconds per step, samples per second, peak resident
@@ -22,7 +22,6 @@ import resource
 import subprocess
 import sys
 import time
-from dataclasses import replace
 
 import torch
 
@@ -62,19 +61,19 @@ def _one(stage: int, dtype: str, steps: int, batch_size: int) -> dict[str, float
     from udf_lib.train_config import TrainConfig
 
     bf16 = dtype == "bf16"
-    config = replace(TrainConfig.preset("tutorial"), bf16=bf16)
+    config = TrainConfig.preset("tutorial").set("runtime.bf16", bf16)
     if dtype == "fp32_contiguous":   # the preset without its channels-last option
-        config = replace(config, channels_last=False)
-    w, h = config.size
+        config = config.set("runtime.channels_last", False)
+    w, h = config.data.size
     nets = train.build_networks(config)
-    if config.channels_last:   # as run_stage does
+    if config.runtime.channels_last:   # as run_stage does
         nets = nets.to(memory_format=torch.channels_last)
     objective = train.StageObjective(nets, stage, config)
     optimizer = train.make_optimizer(train.set_trainable(nets, stage), 1e-4)
     dataset = RawPairs(DATA_SAMPLES / "raw", (w, h), augment=True)
     batches = [train.load_batch(dataset, train.stream_items(len(dataset), 0, stage,
                                                             i * batch_size, batch_size),
-                                torch.device("cpu"), config.channels_last)
+                                torch.device("cpu"), config.runtime.channels_last)
                for i in range(steps + 1)]
     counter = FlopCounterMode(display=False)
     with counter:

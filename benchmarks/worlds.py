@@ -1,4 +1,4 @@
-"""The recipe on worlds it was never tuned on (issue "Learning in class time"): one command.
+"""The recipe on worlds it was never tuned on: one command.
 
 Three KITTI-like worlds that differ from ``data_samples/`` (another seed) and from each other
 (speed range, texture contrast, light, traffic), each with its own training drives and its own
@@ -10,7 +10,7 @@ held-out pairs (a seed never used for training), are rendered into ``OUT/NAME/{r
 * ``udf train --stage 1 --config RECIPE --minutes M --data OUT/NAME/raw --val OUT/NAME/kitti2015``
   (and ``--stage 2`` after it with ``--stages 1,2``), one run after the other, each given the
   whole machine (run it on an idle machine);
-* ``python ../shared/tools/world_stats.py``-style statistics of the training images
+* the look statistics of the training images
   (:mod:`udf_lib.data.look`): how flat, how detailed and how fast each world is.
 
 The table printed at the end has, per world, the references, the validation curve of each
@@ -25,7 +25,7 @@ below DIS on at least one world), stage 2 D1-all at most 25 %.
     python benchmarks/worlds.py --table-only                # re-print from OUT/
     python benchmarks/worlds.py --bf16-ab --minutes 10      # float32 against bf16, one run
 
-``--bf16-ab`` is the issue's float32-against-bf16 question settled in one benchmark run on one
+``--bf16-ab`` is the float32-against-bf16 question settled in one benchmark run on one
 machine: per world, the recipe with ``bf16_stages=()`` (tag ``TAG_fp32``) and then with every
 stage of ``--stages`` under bf16 autocast (``TAG_bf16``), one after the other, each with the
 whole machine, and a table of the steps each reached in its minutes and its best validation.
@@ -41,7 +41,6 @@ import os
 import subprocess
 import sys
 import time
-from dataclasses import replace
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -225,8 +224,9 @@ def ab_recipes(out: Path, recipe: str, stages: list[int]) -> dict[str, str]:
     ``fp32`` (``bf16_stages=()``) and ``bf16`` (``bf16_stages`` = ``stages``), otherwise the
     recipe as it is."""
     base = load_config(recipe)
-    arms = {"fp32": replace(base, bf16=False, bf16_stages=()),
-            "bf16": replace(base, bf16=False, bf16_stages=tuple(stages))}
+    base = base.set("runtime.bf16", False)
+    arms = {"fp32": base.set("runtime.bf16_stages", ()),
+            "bf16": base.set("runtime.bf16_stages", tuple(stages))}
     paths = {}
     out.mkdir(parents=True, exist_ok=True)
     for arm, cfg in arms.items():

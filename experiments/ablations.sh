@@ -12,22 +12,23 @@
 # 3. claim 5: the moving pixels inside region R with the optical flow and with the true flow,
 #    for the paper's region rule and for the lever (ranked by distance over depth);
 # 4. claim 4: stage 2 with the paper's ungated rigid term from the same stage-1 checkpoint (the
-#    recipe gates its depth gradient: rigid_depth_gate="pose_rivals_flow");
+#    recipe gates its depth gradient: options.rigid_depth_gate = true);
 # 5. claim 6: stage 3 from the recipe's stage-2 checkpoint with the moving region's own
-#    photometric term (experiments/moving.json, LossConfig.lambda_move = 1);
+#    photometric term (experiments/moving.json, options.lambda_move = 1);
 # 6. stage 3 from that ungated stage 2, ungated too (the paper's stages 2 and 3);
-# 7. claims 2, 4 and 5: the rigid alignment choosing its region 3 times (align_iterations = 3),
+# 7. claims 2, 4 and 5: the rigid alignment choosing its region 3 times (alignment.iterations = 3),
 #    on the recipe's stage-2 checkpoint (evaluation only) and in a stage 3 trained with it
 #    (experiments/align_iter.json), with experiments/depth_bias.py's signed errors;
 # 8. claim 2: the aligned stage-2 pose against MotionNet's, parts swapped (experiments/ate_decomposition.py);
-# 9. claims 2 and 5: region R ranked by distance / depth (align_selection "relative") on the
+# 9. claims 2 and 5: region R ranked by distance / depth (alignment.selection "relative") on the
 #    shipped stage-2 and Full checkpoints: what the claim-5 lever does to the pose;
-# 10. claims 2-4: stage 3 with stage 1's loss on the backward flow too (stage3_flow_backward,
-#    experiments/flow_backward.json, session 17);
+# 10. claims 2-4: stage 3 with stage 1's loss on the backward flow too (options.stage3_flow_backward,
+#    experiments/flow_backward.json);
 # 11. the real-frame target: stage 3 with a census term on the flow's and the stereo
-#    reconstructions (experiments/census.json, session 18), and benchmarks/real_frames.py on
-#    ../shared/real_kitti where that folder exists (its frames never enter the repository);
-# 12. the run-to-run spread (session 18): the recipe's own stage 3 again with seeds 1 and 2
+#    reconstructions (experiments/census.json), and benchmarks/real_frames.py on the folder of
+#    real frames named by REAL_FRAMES_DIR, where it is set (those frames never enter the
+#    repository: KITTI's licence);
+# 12. the run-to-run spread: the recipe's own stage 3 again with seeds 1 and 2
 #    (data order and augmentation), from the same stage-2 checkpoint: how far one run's figures
 #    and each claim's margin can move without any change of method;
 # and, for Table 2, experiments/disparity_gap.py on the Full checkpoint.
@@ -145,20 +146,21 @@ odometry align_iter runs/align_iter/stage3/best.pt
     --checkpoint runs/align_iter/stage3/best.pt \
     --data "$TEST" --json runs/results/depth_bias_align_iter.json \
     | tee runs/results/depth_bias_align_iter.md
-# 10. claims 2-4 (session 17): stage 3 with stage 1's loss on the backward flow as well
+# 10. claims 2-4: stage 3 with stage 1's loss on the backward flow as well
 train 3 flow_backward runs/flow_backward --init runs/full/stage2/best.pt
 kitti flow_backward runs/flow_backward/stage3/best.pt
 odometry flow_backward runs/flow_backward/stage3/best.pt
-# 11. the real-frame target (session 18): stage 3 with census terms on the flow and the stereo
+# 11. the real-frame target: stage 3 with census terms on the flow and the stereo
 train 3 census runs/census --init runs/full/stage2/best.pt
 kitti census runs/census/stage3/best.pt
 odometry census runs/census/stage3/best.pt
-if [ -d ../shared/real_kitti ] && [ ! -e runs/results/real_frames_census.md ]; then
-    "$PY" benchmarks/real_frames.py ../shared/real_kitti --checkpoint data_samples/checkpoints/stage3.pt \
+if [ -n "${REAL_FRAMES_DIR:-}" ] && [ -d "$REAL_FRAMES_DIR" ] \
+        && [ ! -e runs/results/real_frames_census.md ]; then
+    "$PY" benchmarks/real_frames.py "$REAL_FRAMES_DIR" --checkpoint data_samples/checkpoints/stage3.pt \
         --checkpoint runs/census/stage3/best.pt --breakdown > runs/results/real_frames_census.md.part \
         && mv runs/results/real_frames_census.md.part runs/results/real_frames_census.md
 fi
-# 12. the run-to-run spread (session 18): the recipe's stage 3 with seeds 1 and 2
+# 12. the run-to-run spread: the recipe's stage 3 with seeds 1 and 2
 for seed in 1 2; do
     train 3 full_cpu runs/full_seed$seed --init runs/full/stage2/best.pt --seed $seed
     kitti seed$seed runs/full_seed$seed/stage3/best.pt

@@ -8,7 +8,7 @@
 
 Each claim is a comparison of rows that ``experiments/results.py`` (and, where it has run,
 ``experiments/ablations.sh``) wrote: the script prints the numbers it compares, the criterion,
-and whether the claim holds here. Nothing is typed in by hand: RESULTS.md quotes this output.
+and whether the claim holds here. Nothing is typed in by hand: RESULTS.md's verdicts are this output's.
 
 The criteria, in the paper's words and as tested here (per-image means over the test pairs):
 
@@ -164,7 +164,7 @@ def check(folder: Path = RESULTS, full_run: str = "stage3") -> list[dict[str, An
     if "align_iter" in k:   # the lever: stage 3 trained with the region chosen 3 times
         depth_chain(" (lever in stage 3)",
                     steps[:2] + [("Full, region chosen 3 times (lever)", k["align_iter"])])
-    if "flow_backward" in k:   # the lever: stage 3 also trains the backward flow (session 17)
+    if "flow_backward" in k:   # the lever: stage 3 also trains the backward flow
         depth_chain(" (lever: stage 3 also training the backward flow)",
                     steps[:2] + [("Full, backward flow trained (lever)", k["flow_backward"])])
     region = _load(folder, f"region_r_{full_run}")

@@ -81,7 +81,7 @@ def main() -> None:
             raise SystemExit(f"{args.data}: render the test set at the network size "
                              f"{model.size[0]}x{model.size[1]}, not {gt.shape[1]}x{gt.shape[0]}")
         valid, moving = item["disp_occ_valid"] > 0, item["obj_map"] > 0
-        disp = model._left_disparity(b["L1"], b["R1"])
+        disp = model.disp_net.left_disparity(b["L1"], b["R1"])[0]
         preds = {"model": disp[0, 0].numpy(),
                  "sgbm": sgbm.predict(b)[""].disp[0, 0].numpy()}
         for name, pred in preds.items():

@@ -1,5 +1,5 @@
-"""Where the optical flow loses to OpenCV DIS, and whether the loss is to blame (issue "Learning
-in class time": stage 1 below DIS on one world).
+"""Where the optical flow loses to OpenCV DIS, and whether the loss is to blame (the class-time
+target: stage 1 below DIS on one world).
 
 Two measurements on a rendered test set (kitti2015 layout, at the network's size), the flow
 twin of ``experiments/disparity_gap.py``:

@@ -1,11 +1,11 @@
 #!/usr/bin/env bash
-# The full CPU recipe of RESULTS.md (issue "Results on the KITTI-like world"): render a training
+# The full CPU recipe of RESULTS.md: render a training
 # world larger than data_samples/ and held-out test sets (seeds never used for training or
 # validation, here or in benchmarks/worlds.py), then train the tutorial preset through the
 # three stages with the steps of experiments/full_cpu.json (no class-time plan), and a
 # Stereo-only run.
 #
-#   bash experiments/full_cpu.sh            # 1 h 28 min on a 2-core AVX2 CPU (session 15); resumable
+#   bash experiments/full_cpu.sh            # 1 h 28 min on a 2-core AVX2 CPU; resumable
 #   bash experiments/full_cpu.sh --render-only   # the worlds alone (6.5 min): enough for
 #                                                # python experiments/results.py --shipped
 #

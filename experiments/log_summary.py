@@ -13,10 +13,11 @@ samples ``l_con`` taught).
 from __future__ import annotations
 
 import argparse
-import csv
 import statistics
 import sys
 from pathlib import Path
+
+from udf_lib.train import read_log
 
 
 def summary(folder: Path) -> dict[str, float | int | None]:
@@ -29,14 +30,13 @@ def summary(folder: Path) -> dict[str, float | int | None]:
     log = folder / "log.csv"
     if not log.is_file():
         raise SystemExit(f"{log}: missing (a stage folder of udf train holds one)")
-    with open(log, newline="") as f:
-        rows = list(csv.DictReader(f))
+    rows = read_log(log)
     if not rows or "step_s" not in rows[0]:
         raise SystemExit(f"{log}: no rows with a step_s column")
-    steps = [float(r["step_s"]) for r in rows]
+    steps = [r["step_s"] for r in rows]
     gates = {}
     for name in ("depth_gate", "con_gate"):
-        values = [float(r[name]) for r in rows if r.get(name)]
+        values = [r[name] for r in rows if name in r]
         gates[name] = sum(values) / len(values) if values else None
     return {"steps": len(rows), "median_step_s": statistics.median(steps),
             "mean_step_s": sum(steps) / len(steps), "steps_min": sum(steps) / 60, **gates}

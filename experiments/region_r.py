@@ -38,11 +38,11 @@ def main() -> None:
     p.add_argument("--data", default="runs/world/test_kitti2015")
     p.add_argument("--json", default=None)
     p.add_argument("--selection", choices=SELECTIONS, default=None,
-                   help="the region rule (default: the checkpoint's align_selection); "
+                   help="the region rule (default: the checkpoint's alignment.selection); "
                         "'relative' ranks by distance over depth (the claim-5 lever)")
     p.add_argument("--iterations", type=int, default=None,
                    help="how many times the alignment chooses R (default: the checkpoint's "
-                        "align_iterations; 1 is the paper)")
+                        "alignment.iterations; 1 is the paper)")
     args = p.parse_args()
     torch.set_grad_enabled(False)
     model = load_predictor(args.checkpoint, align=True, iterations=args.iterations)
@@ -58,8 +58,8 @@ def main() -> None:
         moving_share.append(float(moving.float().mean()))
         K, fx, B = b["K"], b["K"][:, 0, 0], b["baseline"]
         metres_per_px.append(float(AT_DEPTH ** 2 / (fx * B)))   # dZ = Z^2 / (fx B) per pixel
-        d1 = disparity_to_depth(model._left_disparity(b["L1"], b["R1"]), fx, B)
-        d2 = disparity_to_depth(model._left_disparity(b["L2"], b["R2"]), fx, B)
+        d1 = disparity_to_depth(model.disp_net.left_disparity(b["L1"], b["R1"])[0], fx, B)
+        d2 = disparity_to_depth(model.disp_net.left_disparity(b["L2"], b["R2"])[0], fx, B)
         T = model.pose_net.T12(b["L1"], b["L2"])
         flow = model.flow_net(b["L1"], b["L2"])[0]
         gt_flow = torch.from_numpy(item["flow_occ"]).permute(2, 0, 1)[None].float()

@@ -33,6 +33,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 from udf_lib import evaluate  # noqa: E402
+from udf_lib.train_config import load_config  # noqa: E402
 
 UDF = str(Path(sys.executable).parent / "udf")
 OUT = Path("runs/results")
@@ -58,16 +59,16 @@ KITTI_ROWS = {
     "stage3_fp32": ("Full (stage 3), float32 training checkpoint",
                     ["--checkpoint", EXPORTS["stage3"]]),
 }
-#: how the session-9 rows are labelled
-_S9 = "session 9"
-_LONGER = json.loads((ROOT / "experiments" / "pwc_longer.json").read_text())["stage1"]["steps"]
+#: how the rows of the earlier recipe with PWC-Disp started at random are labelled
+_S9 = "earlier recipe"
+_LONGER = load_config(str(ROOT / "experiments" / "pwc_longer.json")).stage(1).steps
 #: ablation runs of experiments/ablations.sh -> their label in the tables
 ABLATIONS = {
     "pwc_longer": f"PWC-only + {_LONGER} steps of stage-1 loss (ablation, claim 3)",
     "ungated": "Ego-motion, the paper's ungated stage 2 (ablation, claim 4)",
     "moving": "Full + moving-region photometric term (lever, claim 6)",
     # its last step: stage 3 never beat its start on the validation score (D1-all 13.7 -> 15.8 %
-    # while Fl-all fell), so its best.pt holds the ungated stage 2's networks (session 12)
+    # while Fl-all fell), so its best.pt holds the ungated stage 2's networks
     "ungated_full": "Full from the ungated stage 2, ungated, last step (ablation, claims 1, 2, 4)",
     "stage2_iter": "Ego+align, region chosen 3 times (lever, claims 2 and 5)",
     "stage3_iter": "Full, region chosen 3 times at evaluation (lever, claims 2 and 5)",
@@ -76,9 +77,9 @@ ABLATIONS = {
     "stage3_relative": "Full, R ranked by distance / depth (lever, claims 2 and 5)",
     "flow_backward": "Full, stage 3 also trains the backward flow (lever, claims 2-4)",
     "census": "Full, stage 3 with census terms on flow and stereo (lever, real frames)",
-    # the session-9 recipe: PWC-Disp started at random (TrainConfig.disp_pyramid_init="random",
+    # an earlier recipe: PWC-Disp started at random (options.disp_from_flow = false,
     # the paper's start), which learnt the layout and ignored the right image; its runs, kept in
-    # runs/s9/ (full_cpu.sh and ablations.sh of commit 2f993b8), are the lever's rows
+    # runs/s9/ (an earlier version of full_cpu.sh and ablations.sh), are the option's rows
     "s9_stereo_only": f"Stereo-only, PWC-Disp started at random ({_S9})",
     "s9_stage2": f"Ego-motion, PWC-Disp started at random ({_S9})",
     "s9_stage3": f"Full, PWC-Disp started at random ({_S9})",
@@ -86,8 +87,8 @@ ABLATIONS = {
     "s9_ungated_full": f"Full from the ungated stage 2, PWC-Disp started at random ({_S9})",
     "s9_moving": f"Full + moving-region term, PWC-Disp started at random ({_S9})",
 }
-#: ablation -> the checkpoint ablations.sh evaluates (the s9 rows: evaluated in session 10 from
-#: the runs of session 9, moved to runs/s9/)
+#: ablation -> the checkpoint ablations.sh evaluates (the s9 rows: the runs of the earlier recipe,
+#: kept in runs/s9/)
 ABLATION_CHECKPOINT = {"pwc_longer": "runs/pwc_longer/stage1/best.pt",
                        "ungated": "runs/ungated/stage2/best.pt",
                        "moving": "runs/moving/stage3/best.pt",
@@ -164,8 +165,8 @@ def run(cmd: list[str]) -> str:
 def _ablation_command(name: str, data: str) -> str:
     """How an ablation row's numbers were made (RESULTS.md's command column)."""
     if name.startswith("s9_"):
-        return (f"udf evaluate {data} --checkpoint {ABLATION_CHECKPOINT[name]} (runs of "
-                "experiments/full_cpu.sh and ablations.sh at commit 2f993b8, PWC-Disp started "
+        return (f"udf evaluate {data} --checkpoint {ABLATION_CHECKPOINT[name]} (runs of an "
+                "earlier version of experiments/full_cpu.sh and ablations.sh, PWC-Disp started "
                 "at random)")
     extra = f" {ABLATION_ARGS[name]}" if name in ABLATION_ARGS else ""
     return (f"bash experiments/ablations.sh (udf evaluate {data} --checkpoint "

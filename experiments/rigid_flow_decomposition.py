@@ -31,15 +31,92 @@ from udf_lib.alignment import refine_pose
 from udf_lib.data.datasets import Kitti2015Eval
 from udf_lib.evaluate import load_predictor
 from udf_lib.geometry import disparity_to_depth, rigid_flow
-from udf_lib.metrics import rotation_error_stats
+from udf_lib.metrics import pose_errors, rotation_error_stats
 from udf_lib.warp import occlusion_mask
 
 
-def pose_errors(T: np.ndarray, T_gt: np.ndarray) -> tuple[float, float]:
-    """Translation error (cm) and rotation angle error (degrees) of ``T`` against ``T_gt``."""
-    E = np.linalg.inv(T_gt) @ T
-    angle = math.degrees(math.acos(float(np.clip((np.trace(E[:3, :3]) - 1) / 2, -1, 1))))
-    return 100 * float(np.linalg.norm(T[:3, 3] - T_gt[:3, 3])), angle
+def _static_masks(item: dict) -> dict[str, np.ndarray]:
+    """The static pixels with flow ground truth of a pair: all, non-occluded, occluded."""
+    static = item["obj_map"] == 0
+    return {"all": item["flow_occ_valid"] & static,
+            "noc": item["flow_noc_valid"] & static,
+            "occ": item["flow_occ_valid"] & ~item["flow_noc_valid"] & static}
+
+
+def _measure_pair(model, pwc, item: dict, acc: dict) -> None:
+    """Add one pair's pooled EPE sums (``acc["sums"]``: name -> (3, 2) error sum and pixel count
+    per mask), its pose errors (``acc["poses"]``: cm, degrees) and the predicted T12 of each
+    alignment variant (``acc["rotations"]``) to ``acc``."""
+    batch = Kitti2015Eval.collate([item])
+    masks, gt = _static_masks(item), item["flow_occ"]
+
+    def add(name: str, flow: torch.Tensor) -> None:
+        epe = np.linalg.norm(flow[0].permute(1, 2, 0).numpy() - gt, axis=-1)
+        sums = acc["sums"].setdefault(name, np.zeros((len(masks), 2)))
+        for i, m in enumerate(masks.values()):
+            sums[i] += (epe[m].sum(), m.sum())
+
+    L1, R1, L2, R2 = (batch[k] for k in ("L1", "R1", "L2", "R2"))
+    K, baseline = batch["K"], batch["baseline"]
+    fx = K[:, 0, 0]
+    flow = model.flow_net(L1, L2)[0]
+    depth_pred = disparity_to_depth(model.disp_net.left_disparity(L1, R1)[0], fx, baseline)
+    depth2 = disparity_to_depth(model.disp_net.left_disparity(L2, R2)[0], fx, baseline)
+    depth_gt = torch.from_numpy(item["depth"]).float()[None, None].clamp(min=1e-3)
+    T_ego = model.pose_net.T12(L1, L2)
+    visible = occlusion_mask(model.flow_net(L2, L1)[0])
+
+    def align(depth1: torch.Tensor, f: torch.Tensor) -> torch.Tensor:
+        return refine_pose(depth1, depth2, T_ego, K, f, visible, selection=model.selection,
+                           iterations=model.iterations)[0]
+
+    T_ref = align(depth_pred, flow)
+    T_gt = torch.from_numpy(item["T12"]).float()[None]
+    add("PWC flow (this model)", flow)
+    if pwc is not None:
+        add("PWC flow (stage-1 checkpoint)", pwc.flow_net(L1, L2)[0])
+    for dname, depth in (("predicted depth", depth_pred), ("GT depth", depth_gt)):
+        for tname, T in (("MotionNet pose", T_ego), ("aligned pose", T_ref), ("GT pose", T_gt)):
+            add(f"rigid: {dname} + {tname}", rigid_flow(depth, T, K))
+    for pname, T in (("MotionNet", T_ego), ("aligned", T_ref)):
+        t, r = pose_errors(T[:1], item["T12"][None])      # metres, radians
+        acc["poses"][pname].append((100 * float(t[0]), math.degrees(float(r[0]))))
+    true_flow = torch.from_numpy(item["flow_occ"]).permute(2, 0, 1)[None].float()
+    valid = torch.from_numpy(item["flow_occ_valid"])[None, None]
+    variants = {"MotionNet": T_ego, "aligned (the model's depth and flow)": T_ref,
+                "aligned, GT depth of frame 1": align(depth_gt, flow),
+                "aligned, GT optical flow": align(depth_pred, torch.where(valid, true_flow, flow))}
+    acc["true_poses"].append(item["T12"])
+    for vname, T in variants.items():
+        acc["rotations"].setdefault(vname, []).append(T[0].double().numpy())
+
+
+def _report(acc: dict, title: str) -> dict[str, dict[str, float]]:
+    """Print the three tables of ``acc`` (:func:`_measure_pair`) under ``title``; returns their
+    numbers."""
+    out: dict[str, dict[str, float]] = {}
+    print(f"# {title}, static pixels, pooled EPE (px)")
+    print("| flow | EPE all | EPE noc | EPE occ |")
+    print("|---|---:|---:|---:|")
+    for name, sums in acc["sums"].items():
+        vals = sums[:, 0] / np.maximum(sums[:, 1], 1)
+        out[name] = dict(zip(("all", "noc", "occ"), map(float, vals)))
+        print(f"| {name} | {vals[0]:.3f} | {vals[1]:.3f} | {vals[2]:.3f} |")
+    print("\n| pose | translation error cm (mean) | rotation error deg (mean) |")
+    print("|---|---:|---:|")
+    for name, errs in acc["poses"].items():
+        e = np.array(errs)
+        out[f"pose {name}"] = {"t_cm": float(e[:, 0].mean()), "r_deg": float(e[:, 1].mean())}
+        print(f"| {name} | {e[:, 0].mean():.2f} | {e[:, 1].mean():.3f} |")
+    print("\n| pose | rotation error deg (mean angle) | bias pitch | bias yaw | bias roll | "
+          "bias / mean angle |")
+    print("|---|---:|---:|---:|---:|---:|")
+    for name, Ts in acc["rotations"].items():
+        r = rotation_error_stats(np.stack(acc["true_poses"]), np.stack(Ts))
+        out[f"rotation {name}"] = r
+        print(f"| {name} | {r['rotation_error_deg']:.4f} | {r['bias_pitch_deg']:+.4f} | "
+              f"{r['bias_yaw_deg']:+.4f} | {r['bias_roll_deg']:+.4f} | {r['bias_share']:.2f} |")
+    return out
 
 
 def main() -> None:
@@ -53,85 +130,17 @@ def main() -> None:
     model = load_predictor(args.checkpoint, align=True)
     pwc = load_predictor(args.pwc) if args.pwc else None
     data = Kitti2015Eval(args.data, model.size)
-    sums: dict[str, np.ndarray] = {}
-    poses: dict[str, list[tuple[float, float]]] = {"MotionNet": [], "aligned": []}
-    rotations: dict[str, list[np.ndarray]] = {}   # name -> the predicted T12 of each pair
-    true_poses: list[np.ndarray] = []
-
-    def add(name: str, flow: torch.Tensor, gt: np.ndarray, masks: dict[str, np.ndarray]) -> None:
-        epe = np.linalg.norm(flow[0].permute(1, 2, 0).numpy() - gt, axis=-1)
-        acc = sums.setdefault(name, np.zeros((len(masks), 2)))
-        for i, m in enumerate(masks.values()):
-            acc[i] += (epe[m].sum(), m.sum())
-
+    acc = {"sums": {}, "poses": {"MotionNet": [], "aligned": []}, "rotations": {},
+           "true_poses": []}
     for item in data:
-        batch = Kitti2015Eval.collate([item])
         if item["depth"] is None or item["T12"] is None or item["obj_map"] is None:
             raise SystemExit(f"{args.data}: needs the udf extras depth/, pose/ and obj_map/")
         H, W = item["flow_occ"].shape[:2]
         if (W, H) != model.size:
             raise SystemExit(f"{args.data}: ground truth {W}x{H} differs from the network "
                              f"size {model.size}; render the test set at the network size")
-        static = item["obj_map"] == 0
-        masks = {"all": item["flow_occ_valid"] & static,
-                 "noc": item["flow_noc_valid"] & static,
-                 "occ": item["flow_occ_valid"] & ~item["flow_noc_valid"] & static}
-        gt = item["flow_occ"]
-        L1, R1, L2, R2 = (batch[k] for k in ("L1", "R1", "L2", "R2"))
-        K, baseline = batch["K"], batch["baseline"]
-        fx = K[:, 0, 0]
-        flow = model.flow_net(L1, L2)[0]
-        depth_pred = disparity_to_depth(model._left_disparity(L1, R1), fx, baseline)
-        depth2 = disparity_to_depth(model._left_disparity(L2, R2), fx, baseline)
-        depth_gt = torch.from_numpy(item["depth"]).float()[None, None].clamp(min=1e-3)
-        T_ego = model.pose_net.T12(L1, L2)
-        visible = occlusion_mask(model.flow_net(L2, L1)[0])
-        T_ref, _ = refine_pose(depth_pred, depth2, T_ego, K, flow, visible,
-                               selection=model.selection, iterations=model.iterations)
-        T_gt = torch.from_numpy(item["T12"]).float()[None]
-        add("PWC flow (this model)", flow, gt, masks)
-        if pwc is not None:
-            add("PWC flow (stage-1 checkpoint)", pwc.flow_net(L1, L2)[0], gt, masks)
-        for dname, depth in (("predicted depth", depth_pred), ("GT depth", depth_gt)):
-            for tname, T in (("MotionNet pose", T_ego), ("aligned pose", T_ref),
-                             ("GT pose", T_gt)):
-                add(f"rigid: {dname} + {tname}", rigid_flow(depth, T, K), gt, masks)
-        poses["MotionNet"].append(pose_errors(T_ego[0].double().numpy(), item["T12"]))
-        poses["aligned"].append(pose_errors(T_ref[0].double().numpy(), item["T12"]))
-        true_flow = torch.from_numpy(item["flow_occ"]).permute(2, 0, 1)[None].float()
-        valid = torch.from_numpy(item["flow_occ_valid"])[None, None]
-        variants = {"MotionNet": T_ego, "aligned (the model's depth and flow)": T_ref}
-        for vname, d1, f in (("aligned, GT depth of frame 1", depth_gt, flow),
-                             ("aligned, GT optical flow", depth_pred,
-                              torch.where(valid, true_flow, flow))):
-            variants[vname] = refine_pose(d1, depth2, T_ego, K, f, visible,
-                                          selection=model.selection,
-                                          iterations=model.iterations)[0]
-        true_poses.append(item["T12"])
-        for vname, T in variants.items():
-            rotations.setdefault(vname, []).append(T[0].double().numpy())
-    out: dict[str, dict[str, float]] = {}
-    print(f"# {args.checkpoint} on {args.data} ({len(data)} pairs), static pixels, pooled EPE (px)")
-    print("| flow | EPE all | EPE noc | EPE occ |")
-    print("|---|---:|---:|---:|")
-    for name, acc in sums.items():
-        vals = acc[:, 0] / np.maximum(acc[:, 1], 1)
-        out[name] = dict(zip(("all", "noc", "occ"), map(float, vals)))
-        print(f"| {name} | {vals[0]:.3f} | {vals[1]:.3f} | {vals[2]:.3f} |")
-    print("\n| pose | translation error cm (mean) | rotation error deg (mean) |")
-    print("|---|---:|---:|")
-    for name, errs in poses.items():
-        e = np.array(errs)
-        out[f"pose {name}"] = {"t_cm": float(e[:, 0].mean()), "r_deg": float(e[:, 1].mean())}
-        print(f"| {name} | {e[:, 0].mean():.2f} | {e[:, 1].mean():.3f} |")
-    print("\n| pose | rotation error deg (mean angle) | bias pitch | bias yaw | bias roll | "
-          "bias / mean angle |")
-    print("|---|---:|---:|---:|---:|---:|")
-    for name, Ts in rotations.items():
-        r = rotation_error_stats(np.stack(true_poses), np.stack(Ts))
-        out[f"rotation {name}"] = r
-        print(f"| {name} | {r['rotation_error_deg']:.4f} | {r['bias_pitch_deg']:+.4f} | "
-              f"{r['bias_yaw_deg']:+.4f} | {r['bias_roll_deg']:+.4f} | {r['bias_share']:.2f} |")
+        _measure_pair(model, pwc, item, acc)
+    out = _report(acc, f"{args.checkpoint} on {args.data} ({len(data)} pairs)")
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=1))
 

@@ -1,4 +1,4 @@
-"""The explorer notebook in a real browser (issue 8, item 7).
+"""The explorer notebook in a real browser.
 
 JupyterLab runs headless on localhost (a free port, a random token, a temporary copy of
 ``notebooks/13_explorer.ipynb`` so nothing in the repository is written); Debian's Chromium

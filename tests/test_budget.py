@@ -53,23 +53,28 @@ def test_plan_factor_solves_the_budget_equation():
 
 def test_a_scaled_schedule_fits_the_budget_it_was_planned_for():
     config = TrainConfig.preset("tutorial")
-    full = budget.predicted_seconds(config.stage1, TIMES, 10.0)
+    full = budget.predicted_seconds(config.stage(1), TIMES, 10.0)
     for seconds in (0.3 * full, 0.6 * full, 0.9 * full):
-        f = budget.plan_factor(config.stage1, seconds, TIMES, 10.0, margin=1.0)
+        f = budget.plan_factor(config.stage(1), seconds, TIMES, 10.0, margin=1.0)
         assert f < 1
-        planned = config.scaled_schedule((f, 1.0, 1.0)).stage1
-        assert planned.steps == pytest.approx(config.stage1.steps * f, abs=1)
+        planned = config.scaled_schedule((f, 1.0, 1.0)).stage(1)
+        assert planned.steps == pytest.approx(config.stage(1).steps * f, abs=1)
         # rounding of the step counts and intervals moves the prediction by a few steps
         assert budget.predicted_seconds(planned, TIMES, 10.0) == pytest.approx(seconds, rel=0.04)
         assert [p.width for p in planned.phases] == [208, 416]   # the curriculum stays
-        assert planned.cooldown_steps == round(config.stage1.cooldown_steps * f)
+        assert planned.cooldown_steps == round(config.stage(1).cooldown_steps * f)
 
 
 def small_config(steps: int = 40) -> TrainConfig:
     stage = StageConfig(steps, (Phase(0, 64, 32, 2), Phase(steps // 2, 128, 32, 2)), lr=1e-3,
                         val_every=steps // 2, checkpoint_every=100, cooldown_steps=steps // 4)
-    return replace(TrainConfig.preset("tutorial"), size=(128, 32), network_width=0.25,
-                   stage1=stage, stage2=stage, stage3=stage, bf16_stages=())
+    config = TrainConfig.preset("tutorial")
+    for path, value in {"data.size": (128, 32), "networks.flow.width": 0.25,
+                        "networks.disp.width": 0.25, "networks.pose.width": 0.25,
+                        "schedule.stage1": stage, "schedule.stage2": stage,
+                        "schedule.stage3": stage, "runtime.bf16_stages": ()}.items():
+        config = config.set(path, value)
+    return config
 
 
 def test_measuring_leaves_the_networks_and_the_random_state_alone(small_val):
@@ -97,19 +102,19 @@ def test_a_planned_stage_shrinks_its_schedule_to_the_budget_and_says_so(tmp_path
     monkeypatch.setattr(train.planning, "measure_stage", lambda *a, **k: (times, 1.0))
     # the run would find itself faster than these times and grow its plan: re-planning is
     # tested on its own below
-    monkeypatch.setattr(train.stages, "_replanned", lambda *a, **k: None)
+    monkeypatch.setattr(train.loop, "_replanned", lambda *a, **k: None)
     config = small_config(steps=400)
     lines: list[str] = []
     result = train.run_stage(1, config, RAW, small_val, tmp_path / "run", seconds=40.0,
                              plan=True, progress=False, log=lines.append)
     plan = json.loads((tmp_path / "run" / "stage1" / "plan.json").read_text())
-    expected = budget.plan_factor(config.stage1, 40.0 - plan["measure_s"], times, 1.0)
+    expected = budget.plan_factor(config.stage(1), 40.0 - plan["measure_s"], times, 1.0)
     assert plan["factor"] <= expected and plan["factor"] > 0.9 * expected
     assert plan["scheduled_steps"] == 400 and 1 <= plan["planned_steps"] < 400
     assert plan["predicted_s"] <= 40.0
     assert any(line.startswith("stage 1: plan") for line in lines)
     ckpt = train.load_checkpoint(tmp_path / "run" / "stage1" / "last.pt")
-    sched = ckpt["config"]["stage1"]
+    sched = ckpt["config"]["schedule"]["stage1"]
     assert sched["steps"] == plan["planned_steps"] and len(sched["phases"]) in (1, 2)
     assert result.step == plan["planned_steps"] and result.finished
     assert not (tmp_path / "run" / "stage1" / "replans.json").exists()
@@ -163,7 +168,7 @@ def test_a_replan_looks_every_few_steps_and_both_ways():
     a slow host shrinks the rest, a fast one grows it up to the recipe's steps."""
     from collections import deque
 
-    from udf_lib.train.stages import REPLAN_EVERY, REPLAN_WINDOW, _replanned
+    from udf_lib.train.loop import REPLAN_EVERY, REPLAN_WINDOW, _replanned
 
     sched = replace(TWO_PHASES, val_every=0)
     plan = budget.StagePlan(stage=1, budget_s=900.0, factor=0.5, scheduled_steps=2000,
@@ -197,36 +202,36 @@ def test_a_run_slower_than_its_plan_shortens_the_rest_and_still_cools_down(tmp_p
 
     times = {"64x32x2": 0.01, "128x32x2": 0.01}
     monkeypatch.setattr(train.planning, "measure_stage", lambda *a, **k: (times, 0.05))
-    real_step = train.stages.train_step
+    real_step = train.loop.train_step
 
     def slow_step(*args, **kwargs):
         out = real_step(*args, **kwargs)
         _time.sleep(0.05)
         return out
 
-    monkeypatch.setattr(train.stages, "train_step", slow_step)
+    monkeypatch.setattr(train.loop, "train_step", slow_step)
     # a short window, so that a loaded host (real steps of 0.2 s beside the 0.05 s sleep) still
     # re-plans well before the clock ends: with the 50-step window it failed to reach one there
-    monkeypatch.setattr(train.stages, "REPLAN_WINDOW", 10)
-    monkeypatch.setattr(train.stages, "REPLAN_EVERY", 5)
+    monkeypatch.setattr(train.loop, "REPLAN_WINDOW", 10)
+    monkeypatch.setattr(train.loop, "REPLAN_EVERY", 5)
     config = small_config(steps=400)
     result = train.run_stage(1, config, RAW, small_val, tmp_path / "run", seconds=12.0,
                              plan=True, progress=False, log=lambda m: None)
     folder = tmp_path / "run" / "stage1"
     assert json.loads((folder / "plan.json").read_text())["planned_steps"] == 400
     replans = json.loads((folder / "replans.json").read_text())
-    assert replans and replans[0]["slowdown"] > 3 and replans[0]["step"] % train.stages.REPLAN_EVERY == 0
+    assert replans and replans[0]["slowdown"] > 3 and replans[0]["step"] % train.loop.REPLAN_EVERY == 0
     # the first re-plan shortens; a later one may lengthen again where the loaded host sped up
     # (both ways by design), never beyond the recipe's 400 steps
     assert replans[0]["steps_after"] < replans[0]["steps_before"]
     assert all(r["steps_after"] < 400 for r in replans)
     assert result.finished and result.step == replans[-1]["steps_after"] < 400
-    sched = train.load_checkpoint(folder / "last.pt")["config"]["stage1"]
+    sched = train.load_checkpoint(folder / "last.pt")["config"]["schedule"]["stage1"]
     assert sched["steps"] == result.step
     import csv
     with open(folder / "log.csv", newline="") as f:
         last = list(csv.DictReader(f))[-1]
-    assert float(last["lr"]) == pytest.approx(1e-3 * config.stage1.cooldown_factor)
+    assert float(last["lr"]) == pytest.approx(1e-3 * config.stage(1).cooldown_factor)
 
 
 def test_without_a_plan_the_clock_only_stops_the_run(tmp_path):

@@ -6,7 +6,6 @@ import shutil
 import subprocess
 import sys
 import tempfile
-from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -16,28 +15,35 @@ from udf_lib import checkpoints as ck
 from udf_lib.cli import main as cli_main
 from udf_lib.data.datasets import Kitti2015Eval
 from udf_lib.evaluate import ZeroPredictor, evaluate_kitti2015, load_predictor
-from udf_lib.train_config import Phase, StageConfig, TrainConfig, config_to_dict
+from udf_lib.models.networks import TRAINED, build_networks
+from udf_lib.train_config import NetworksConfig, Phase, StageConfig, TrainConfig, config_to_dict
 
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 def tiny_config() -> TrainConfig:
+    """The tutorial preset at 64 x 32, quarter-width networks, one step per stage."""
     stage = StageConfig(1, (Phase(0, 64, 32, 2),), val_every=0)
-    return replace(TrainConfig.preset("tutorial"), size=(64, 32), network_width=0.25,
-                   stage1=stage, stage2=stage, stage3=stage)
+    config = TrainConfig.preset("tutorial")
+    for path, value in {"data.size": (64, 32), "networks.flow.width": 0.25,
+                        "networks.disp.width": 0.25, "networks.pose.width": 0.25,
+                        "schedule.stage1": stage, "schedule.stage2": stage,
+                        "schedule.stage3": stage}.items():
+        config = config.set(path, value)
+    return config
 
 
 def fake_checkpoint(path: Path, stage: int, seed: int = 5) -> dict:
     """A training checkpoint as train writes one, with random (non-initial) weights."""
     config = tiny_config()
-    nets = ck.build_networks(config, seed=seed)
+    nets = build_networks(config, seed=seed)
     with torch.no_grad():
         for p in nets.parameters():
             p.add_(0.01 * torch.randn_like(p))
     opt = torch.optim.Adam(nets.parameters())
     ckpt = {"format": ck.CHECKPOINT_FORMAT, "stage": stage, "step": 7, "finished": True,
-            "trained": sorted({n for s in range(1, stage + 1) for n in ck.TRAINED[s]}),
+            "trained": sorted({n for s in range(1, stage + 1) for n in TRAINED[s]}),
             "models": {n: getattr(nets, n).state_dict() for n in ("flow", "disp", "pose")},
             "optimizer": opt.state_dict(), "rng": {"torch": torch.get_rng_state()},
             "config": config_to_dict(config), "best": {"score": 1.0}, "nonfinite": 0,
@@ -76,7 +82,7 @@ def test_stage1_export_keeps_only_the_flow_network(tmp_path):
     out = ck.export_checkpoint(src, dst)
     assert out["models"]["disp"] == {} and out["models"]["pose"] == {}
     nets, _ = ck.networks_from_checkpoint(ck.load_checkpoint(dst))
-    fresh = ck.build_networks(tiny_config())
+    fresh = build_networks(tiny_config())
     for x, y in zip(nets.disp.parameters(), fresh.disp.parameters()):
         assert torch.equal(x, y)                 # untrained disparity net: a fresh one
     predictor = load_predictor(dst)
@@ -124,7 +130,8 @@ def test_shipped_checkpoints_are_safe_small_exports(name, stage, trained):
     assert ckpt["exported"] and ckpt["stage"] == stage and ckpt["trained"] == trained
     assert "optimizer" not in ckpt
     nets, config = ck.networks_from_checkpoint(ckpt)
-    assert config.size == (416, 128) and config.networks == "tutorial"
+    assert config.data.size == (416, 128)
+    assert config.networks == NetworksConfig.preset("tutorial", normalize_features=True)
 
 
 def test_shipped_full_model_beats_a_zero_prediction():
@@ -141,7 +148,7 @@ def test_shipped_full_model_beats_a_zero_prediction():
     assert ours["disp.d1_all"] < 0.5 * zero["disp.d1_all"]
 
 
-# ----------------------------------------------------------- checked before use (issue 19)
+# ---------------------------------------------------------------------- checked before use
 
 
 def test_non_finite_weights_are_refused(tmp_path):
@@ -156,13 +163,13 @@ def test_non_finite_weights_are_refused(tmp_path):
 
 def test_weights_that_do_not_fit_their_config_are_refused(tmp_path):
     ckpt = fake_checkpoint(tmp_path / "s.pt", stage=1)
-    ckpt["config"]["network_width"] = 0.5
+    ckpt["config"]["networks"]["flow"]["width"] = 0.5
     ck.save_checkpoint(tmp_path / "wide.pt", ckpt)
     with pytest.raises(ck.CheckpointError, match=r"wide.pt: its flow network does not fit its "
-                                                 r"own config \('tutorial', width 0.5\)"):
+                                                 r"own config \(networks.flow.width 0.5\)"):
         ck.load_checkpoint(tmp_path / "wide.pt")
     del ckpt["models"]["pose"]["pose.weight"]
-    ckpt["config"]["network_width"] = 0.25
+    ckpt["config"]["networks"]["flow"]["width"] = 0.25
     ck.save_checkpoint(tmp_path / "short.pt", ckpt)
     with pytest.raises(ck.CheckpointError, match="short.pt: its pose network .*missing "
                                                  r"\['pose.weight'\]"):
@@ -172,7 +179,7 @@ def test_weights_that_do_not_fit_their_config_are_refused(tmp_path):
 def test_an_absurd_width_is_refused_before_any_network_is_built(tmp_path, monkeypatch):
     """A width of 10000 used to build the huge networks first, and hang."""
     ckpt = fake_checkpoint(tmp_path / "s.pt", stage=1)
-    ckpt["config"]["network_width"] = 10000.0
+    ckpt["config"]["networks"]["flow"]["width"] = 10000.0
     ck.save_checkpoint(tmp_path / "huge.pt", ckpt)
     devices = []
     real = ck.build_networks
@@ -190,8 +197,10 @@ def test_an_absurd_width_is_refused_before_any_network_is_built(tmp_path, monkey
 
 @pytest.mark.parametrize("change, message", [
     (lambda c: c.pop("config"), "no training config in the checkpoint"),
-    (lambda c: c["config"].pop("size"), r"its config is not valid \(training config: 'size'"),
-    (lambda c: c["config"].update(network_width=-1.0), "its config describes no valid networks"),
+    (lambda c: c["config"]["data"].pop("size"),
+     r"its config is not valid \(training config: data: .*'size'"),
+    (lambda c: c["config"]["networks"]["pose"].update(width=-1.0),
+     r"its config is not valid \(training config: MotionNetConfig: width must be > 0"),
     (lambda c: c["models"].pop("disp"), "'models' must hold the flow, disp and pose"),
 ])
 def test_a_checkpoint_without_a_usable_config_is_refused(tmp_path, change, message):

@@ -4,7 +4,6 @@ import os
 import re
 import subprocess
 import sys
-from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -41,7 +40,7 @@ def test_no_command_prints_help(capsys):
     assert "usage: udf" in capsys.readouterr().out
 
 
-# ------------------------------------------ every bad input ends in one clear line (issue 19)
+# ----------------------------------------------------- every bad input ends in one clear line
 
 #: A CUDA device this machine lacks: cuda on a CPU-only torch, else one past the last GPU.
 MISSING_CUDA = "cuda" if not torch.cuda.is_available() else f"cuda:{torch.cuda.device_count()}"
@@ -228,12 +227,12 @@ def test_predict_refuses_a_used_folder(tmp_path, capsys, k15):
 
 
 def test_a_real_bug_keeps_its_traceback(monkeypatch):
-    from udf_lib import cli
+    from udf_lib import machine
 
-    def broken(args):
+    def broken():
         raise KeyError("a bug")
 
-    monkeypatch.setattr(cli.training, "_cmd_info", broken)
+    monkeypatch.setattr(machine, "cpu_description", broken)   # called by `udf info`
     with pytest.raises(KeyError):
         main(["info"])
 
@@ -247,11 +246,22 @@ def test_an_unusable_checkpoint_is_one_line(tmp_path, capsys, k15):
 
 # ----------------------------------------------------------------------- train's run folder
 
+def tiny_config(stage: StageConfig, minutes=None) -> TrainConfig:
+    """The tutorial preset at 64 x 32 with quarter-width networks, ``stage`` as each stage's
+    schedule, float32, planned to ``minutes`` per stage (None: not planned)."""
+    config = TrainConfig.preset("tutorial")
+    for path, value in {"data.size": (64, 32), "networks.flow.width": 0.25,
+                        "networks.disp.width": 0.25, "networks.pose.width": 0.25,
+                        "schedule.stage1": stage, "schedule.stage2": stage,
+                        "schedule.stage3": stage, "runtime.bf16_stages": (),
+                        "schedule.stage_minutes": minutes}.items():
+        config = config.set(path, value)
+    return config
+
+
 def tiny_config_file(tmp_path: Path) -> Path:
     stage = StageConfig(2, (Phase(0, 64, 32, 2),), val_every=0)
-    config = replace(TrainConfig.preset("tutorial"), size=(64, 32), network_width=0.25,
-                     stage1=stage, stage2=stage, stage3=stage, bf16_stages=(),
-                     stage_minutes=None)   # no plan: the tests of planning are test_budget.py
+    config = tiny_config(stage)   # no plan: the tests of planning are test_budget.py
     path = tmp_path / "tiny.json"
     path.write_text(json.dumps(config_to_dict(config)))
     return path
@@ -270,7 +280,8 @@ def test_train_never_mixes_two_runs_in_one_folder(tmp_path, capsys):
     capsys.readouterr()
     assert main(train + ["--data", str(raw)]) == 2
     assert "run/stage1: holds the outputs of an earlier run" in one_error_line(capsys, "train")
-    for more, difference in ((["--seed", "3"], "seed: 0 -> 3"), (["--bf16"], "bf16: False -> True"),
+    for more, difference in ((["--seed", "3"], "runtime.seed: 0 -> 3"),
+                             (["--bf16"], "runtime.bf16: False -> True"),
                              (["--data", str(other)], f"data: '{raw}' -> '{other}'")):
         given = ["--data", str(raw)] if "--data" not in more else []
         assert main(train + given + more + ["--resume"]) == 2
@@ -280,7 +291,7 @@ def test_train_never_mixes_two_runs_in_one_folder(tmp_path, capsys):
     stale.write_bytes(b"PK\x03\x04 half a checkpoint")
     saved = run / "stage1" / "config.json"      # as a run written before the field existed
     older = json.loads(saved.read_text())
-    assert older.pop("stereo_census_weight") == 0.0
+    assert older["options"].pop("stereo_census_weight") == 0.0
     saved.write_text(json.dumps(older))
     assert main(train + ["--data", str(raw), "--resume"]) == 0
     assert not stale.exists()                                   # cleaned at the start
@@ -302,14 +313,12 @@ def test_export_does_not_replace_its_own_source(tmp_path, capsys):
 
 
 def test_train_plans_to_the_configs_minutes_unless_told_not_to(tmp_path, capsys):
-    """A config with stage_minutes (the tutorial preset: 10 per stage) is planned by default;
-    --minutes plans to another budget; --no-plan keeps the step counts."""
+    """A config with schedule.stage_minutes (the tutorial preset: 10 per stage) is planned by
+    default; --minutes plans to another budget; --no-plan keeps the step counts."""
     raw = tmp_path / "raw"
     assert render(raw, "raw") == 0
     stage = StageConfig(400, (Phase(0, 64, 32, 2),), val_every=0)
-    config = replace(TrainConfig.preset("tutorial"), size=(64, 32), network_width=0.25,
-                     stage1=stage, stage2=stage, stage3=stage, bf16_stages=(),
-                     stage_minutes=(0.05, 1.0, 1.0))
+    config = tiny_config(stage, minutes=(0.05, 1.0, 1.0))
     path = tmp_path / "tiny.json"
     path.write_text(json.dumps(config_to_dict(config)))
     base = ["train", "--stage", "1", "--config", str(path), "--data", str(raw), "--no-val",
@@ -334,4 +343,4 @@ def test_train_plans_to_the_configs_minutes_unless_told_not_to(tmp_path, capsys)
     other.write_text(json.dumps(config_to_dict(config.with_stage(1, lr=5e-4))))
     capsys.readouterr()
     assert main([a if a != str(path) else str(other) for a in resume]) == 2
-    assert "stage1.lr: 0.0001 -> 0.0005" in one_error_line(capsys, "train")
+    assert "schedule.stage1.lr: 0.0001 -> 0.0005" in one_error_line(capsys, "train")

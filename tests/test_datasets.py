@@ -610,7 +610,7 @@ def test_odometry_times_are_read_and_checked(tmp_path: Path) -> None:
         OdometrySequence(tmp_path / "odo", 3)
 
 
-# --------------------------------------------------- sizes that do not fit together (issue 19)
+# -------------------------------------------------------------- sizes that do not fit together
 
 
 def test_images_of_another_size_than_their_calibration_are_refused(tmp_path: Path) -> None:
@@ -675,3 +675,14 @@ def test_image_cache_gives_the_files_values_and_stays_within_its_budget(raw_root
     assert torch.equal(small.get(path, (64, 32))[0], one)
     with pytest.raises(ValueError, match="max_bytes"):
         ImageCache(-1)
+
+
+def test_one_size_check_for_datasets_and_evaluation() -> None:
+    """``(W, H)``: two positive whole numbers (numpy's too, ``416.0`` counts), None passes."""
+    from udf_lib.data.datasets.common import check_size
+
+    assert check_size((np.int64(416), 128.0)) == (416, 128)
+    assert check_size(None) is None
+    for bad in ((416,), (0, 128), (416.5, 128), (float("nan"), 128), ("416", 128)):
+        with pytest.raises(ValueError, match="positive integers"):
+            check_size(bad)

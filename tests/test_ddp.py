@@ -2,7 +2,6 @@
 with identical parameters; only rank 0 writes checkpoints and logs."""
 from __future__ import annotations
 
-from dataclasses import replace
 from pathlib import Path
 
 import torch
@@ -18,8 +17,13 @@ RAW = DATA_SAMPLES / "raw"
 
 def _config() -> TrainConfig:
     stage = StageConfig(3, (Phase(0, 64, 32, 2),), lr=1e-3, val_every=0, checkpoint_every=100)
-    return replace(TrainConfig.preset("tutorial"), size=(64, 32), network_width=0.25,
-                   stage1=stage, stage2=stage, stage3=stage)
+    config = TrainConfig.preset("tutorial")
+    for path, value in {"data.size": (64, 32), "networks.flow.width": 0.25,
+                        "networks.disp.width": 0.25, "networks.pose.width": 0.25,
+                        "schedule.stage1": stage, "schedule.stage2": stage,
+                        "schedule.stage3": stage}.items():
+        config = config.set(path, value)
+    return config
 
 
 def _run_and_save(rank: int, world: int, folder: str) -> None:
@@ -46,7 +50,7 @@ def test_two_processes_keep_identical_parameters(tmp_path):
     assert p0.keys() == p1.keys()
     for k in p0:
         assert torch.equal(p0[k], p1[k]), k
-    start = train.build_networks(_config(), seed=_config().seed + 1).state_dict()
+    start = train.build_networks(_config(), seed=_config().runtime.seed + 1).state_dict()
     assert any(not torch.equal(start[k], p0[k]) for k in p0 if k.startswith("flow."))
     for stage in (1, 3):  # rank 0 alone wrote the files
         files = sorted(p.name for p in (tmp_path / "run" / f"stage{stage}").iterdir())

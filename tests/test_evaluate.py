@@ -198,7 +198,7 @@ def test_missing_dataset_file_is_named(kitti_dir, tmp_path):
 
 
 # --------------------------------------------------------------------------------------------
-# resizing to the ground truth (metrics.md §1.6)
+# resizing to the ground truth (docs/metrics.md §1.6)
 
 
 @pytest.mark.parametrize("dtype", [np.float32, np.float64])

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import pytest
 
+from udf_lib.config_paths import leaves
 from udf_lib.train_config import config_to_dict, load_config
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -39,22 +40,35 @@ def test_every_json_is_written_by_make_configs():
     assert {p.stem for p in (ROOT / "experiments").glob("*.json")} == set(CONFIGS)
 
 
+def changed(a, b) -> set[str]:
+    """The dotted paths (:func:`udf_lib.config_paths.leaves`) where configs ``a`` and ``b``
+    differ."""
+    la, lb = dict(leaves(a)), dict(leaves(b))
+    return {path for path in la if la[path] != lb[path]}
+
+
+def groups(paths) -> set[str]:
+    """``paths`` cut to their first two keys (``schedule.stage1.lr`` -> ``schedule.stage1``)."""
+    return {".".join(path.split(".")[:2]) for path in paths}
+
+
 def test_levers_change_one_thing():
     full = CONFIGS["full_cpu"]
-    assert full.rigid_depth_gate == "pose_rivals_flow" and full.loss.lambda_move == 0
-    assert CONFIGS["ungated"] == replace(full, name="ungated", rigid_depth_gate="none")
-    assert CONFIGS["moving"] == replace(full, name="moving",
-                                        loss=replace(full.loss, lambda_move=1.0))
+    assert full.options.rigid_depth_gate and full.options.lambda_move == 0
+    assert full.alignment.iterations == 1 and not full.options.stage3_flow_backward
+    assert full.options.census_weight == 0 and full.options.stereo_census_weight == 0
+    levers = {"ungated": {"options.rigid_depth_gate": False},
+              "moving": {"options.lambda_move": 1.0},
+              "align_iter": {"alignment.iterations": 3},
+              "flow_backward": {"options.stage3_flow_backward": True},
+              "census": {"options.census_weight": 1.0, "options.stereo_census_weight": 1.0}}
+    for name, lever in levers.items():
+        assert changed(full, CONFIGS[name]) == {"name", *lever}, name
+        assert all(dict(leaves(CONFIGS[name]))[k] == v for k, v in lever.items()), name
+        assert CONFIGS[name].name == name
     assert CONFIGS["stereo_only"].loss.lambda_rig == 0 and full.loss.lambda_rig > 0
-    assert CONFIGS["pwc_longer"].stage1 == full.stage3
-    assert full.align_iterations == 1
-    assert CONFIGS["align_iter"] == replace(full, name="align_iter", align_iterations=3)
-    assert not full.stage3_flow_backward
-    assert CONFIGS["flow_backward"] == replace(full, name="flow_backward",
-                                               stage3_flow_backward=True)
-    assert full.census_weight == 0 and full.stereo_census_weight == 0
-    assert CONFIGS["census"] == replace(full, name="census", census_weight=1.0,
-                                        stereo_census_weight=1.0)
+    assert CONFIGS["pwc_longer"].stage(1) == full.stage(3)
+    assert groups(changed(full, CONFIGS["pwc_longer"])) == {"name", "schedule.stage1"}
 
 
 def _claims_module():
@@ -387,10 +401,8 @@ def test_flow_gap_on_the_shipped_model_agrees_with_the_evaluation(tmp_path):
 
 def test_stage1_levers_change_one_thing_at_the_baselines_cost():
     """benchmarks/stage1_levers.py: each lever differs from the baseline in one field, the
-    baseline is session 12's preset (416 x 128 from three quarters), and a lever that moves the
+    baseline has 416 x 128 from three quarters of the steps, and a lever that moves the
     switch costs within 6 % of the baseline for a 416 x 128 step at 1.72-1.9 208 x 64 steps."""
-    from dataclasses import fields
-
     spec = importlib.util.spec_from_file_location(
         "stage1_levers", ROOT / "benchmarks" / "stage1_levers.py")
     levers = importlib.util.module_from_spec(spec)
@@ -398,32 +410,31 @@ def test_stage1_levers_change_one_thing_at_the_baselines_cost():
     configs = levers.levers()
     assert tuple(configs) == levers.ORDER
     base = configs["preset"]
-    assert base.stage1.steps == levers.STEPS
-    assert [p.start_step for p in base.stage1.phases] == [0, round(0.75 * levers.STEPS)]
-    changed = {name: {f.name for f in fields(c) if getattr(c, f.name) != getattr(base, f.name)}
-               for name, c in configs.items()}
-    assert changed["preset"] == changed["finest"] == set()
-    assert changed["census"] == {"census_weight"}
+    assert base.stage(1).steps == levers.STEPS
+    assert [p.start_step for p in base.stage(1).phases] == [0, round(0.75 * levers.STEPS)]
+    against = {name: changed(base, c) for name, c in configs.items()}
+    assert against["preset"] == against["finest"] == set()
+    assert against["census"] == {"options.census_weight"}
     for name in ("smooth4", "smooth16"):
-        assert changed[name] == {"loss"}
+        assert against[name] == {"loss.smooth_flow_scale"}
     for name in ("switch50", "switch25", "full_only", "cooldown_all"):
-        assert changed[name] == {"stage1"}
-    assert changed["switch50_smooth4"] == {"stage1", "loss"}
-    # session 14: one change each from switch50
+        assert groups(against[name]) == {"schedule.stage1"}
+    assert groups(against["switch50_smooth4"]) == {"schedule.stage1", "loss.smooth_flow_scale"}
+    # one change each from switch50
     switch50 = configs["switch50"]
-    against50 = {name: {f.name for f in fields(c)
-                        if getattr(c, f.name) != getattr(switch50, f.name)}
-                 for name, c in configs.items()}
-    assert against50["featnorm"] == {"normalize_features"}
-    assert against50["lr2x"] == against50["lr_half"] == {"stage1"}
-    assert configs["lr2x"].stage1.lr == 2 * switch50.stage1.lr == 4 * configs["lr_half"].stage1.lr
+    against50 = {name: changed(switch50, c) for name, c in configs.items()}
+    assert against50["featnorm"] == {"networks.flow.normalize_features",
+                                     "networks.disp.normalize_features"}
+    assert against50["lr2x"] == against50["lr_half"] == {"schedule.stage1.lr"}
+    assert configs["lr2x"].stage(1).lr == 2 * switch50.stage(1).lr \
+        == 4 * configs["lr_half"].stage(1).lr
     featnorm = configs["featnorm"]
-    assert {f.name for f in fields(featnorm) if getattr(featnorm, f.name)
-            != getattr(configs["featnorm_photaug"], f.name)} == {"photometric_augment"}
-    assert configs["featnorm_lr_half"].stage1 == replace(featnorm.stage1, lr=featnorm.stage1.lr / 2)
+    assert changed(featnorm, configs["featnorm_photaug"]) == {"options.photometric_augment"}
+    assert configs["featnorm_lr_half"].stage(1) == replace(featnorm.stage(1),
+                                                           lr=featnorm.stage(1).lr / 2)
 
     def cost(c, ratio):
-        s = c.stage1
+        s = c.stage(1)
         switch = s.phases[-1].start_step if s.phases[-1].width == 416 else s.steps
         return switch + (s.steps - switch) * ratio
 
@@ -437,8 +448,6 @@ def test_worlds_bf16_ab_arms_differ_in_bf16_alone(tmp_path, monkeypatch, capsys)
     """benchmarks/worlds.py --bf16-ab: its two recipes are the preset with bf16_stages () and
     with the A/B's stages, nothing else changed; on a CPU without bf16 units the A/B refuses in
     one line (exit 2) before it renders or trains anything."""
-    from dataclasses import fields
-
     from udf_lib.train_config import TrainConfig, load_config
 
     spec = importlib.util.spec_from_file_location("worlds", ROOT / "benchmarks" / "worlds.py")
@@ -448,9 +457,8 @@ def test_worlds_bf16_ab_arms_differ_in_bf16_alone(tmp_path, monkeypatch, capsys)
     arms = {arm: load_config(path) for arm, path in paths.items()}
     base = TrainConfig.preset("tutorial")
     for arm, config in arms.items():
-        assert {f.name for f in fields(config)
-                if getattr(config, f.name) != getattr(base, f.name)} <= {"bf16_stages"}, arm
-    assert arms["fp32"].bf16_stages == () and arms["bf16"].bf16_stages == (1,)
+        assert changed(base, config) <= {"runtime.bf16_stages"}, arm
+    assert arms["fp32"].runtime.bf16_stages == () and arms["bf16"].runtime.bf16_stages == (1,)
     assert not arms["fp32"].uses_bf16(1, True) and arms["bf16"].uses_bf16(1, True)
     assert not arms["bf16"].uses_bf16(1, False)   # never emulated: the A/B needs the units
 

@@ -452,7 +452,7 @@ def test_stereo_calib_validates_shapes() -> None:
         kitti.StereoCalib(K=np.eye(2), baseline=0.5, P2=np.zeros((3, 4)), P3=np.zeros((3, 4)))
 
 
-# ------------------------------------------------------------ physical plausibility (issue 19)
+# ----------------------------------------------------------------------- physical plausibility
 
 
 def _with_entry(p: str, index: int, value: str) -> str:

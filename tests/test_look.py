@@ -36,8 +36,8 @@ def test_a_vertical_edge():
 
 
 @pytest.mark.skipif(not REFERENCE.is_file(),
-                    reason="the maintainers' ../shared/tools/world_stats.py is not here (a "
-                           "user's clone has no ../shared)")
+                    reason="the maintainers' reference script world_stats.py is not here (a "
+                           "user's clone does not have it)")
 def test_agrees_with_the_reference_script(tmp_path):
     spec = importlib.util.spec_from_file_location("world_stats", REFERENCE)
     ref = importlib.util.module_from_spec(spec)

@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from udf_lib import losses as L
-from udf_lib.consistency import motion_mask
+from udf_lib.motion_mask import motion_mask
 from udf_lib.geometry import pose_vec_to_mat, rigid_flow
 from udf_lib.warp import backward_warp
 
@@ -384,14 +384,29 @@ def test_stage3_masks_follow_motion_mask():
     assert torch.allclose(terms["opt_sm"], expected)
 
 
-def test_stage3_moving_photometric_term():
-    """lambda_move adds lambda_move * sum_s Psi(L1, L~1, O1 M1) to the total (the paper's loss,
-    and no extra term, at 0); the term reaches the optical flow alone, and is 0 where nothing
-    moves (F_opt = F_rig')."""
+def test_stage3_moving_photometric_option():
+    """options.lambda_move adds lambda_move * sum_s Psi(L1, L~1, O1 M1) to stage 3's total (the
+    paper's loss, and no extra term, at 0); the term reaches the optical flow alone, and is 0
+    where nothing moves (F_opt = F_rig')."""
+    from udf_lib.pipeline import Figure2
+    from udf_lib.train.options import ImagePyramids, add_option_terms
+    from udf_lib.train_config import TrainConfig
+
     b = _batch(n_scales=2)
-    total0, terms0 = _stage(3, b)
+    config = TrainConfig.preset("paper")
+    img = ImagePyramids(b["left1"], b["right1"], b["left2"])
+
+    def with_option(batch, weight):
+        out = Figure2(K=batch["K"], flow12=batch["flow12"], visible1=batch["visible1"],
+                      disp1=batch["disp1"], depth1=batch["depth1"], T12=batch["T12"],
+                      T12_refined=batch["T12_refined"])
+        total, terms = _stage(3, batch)
+        return add_option_terms(3, total, dict(terms), out, img, batch["depth1"],
+                                config.set("options.lambda_move", weight))
+
+    total0, terms0 = with_option(b, 0.0)
     assert "opt_ph_move" not in terms0
-    total, terms = _stage(3, b, L.LossConfig(lambda_move=2.0))
+    total, terms = with_option(b, 2.0)
     expected = 0.0
     for s, (f, d, k, v, i1, i2) in enumerate(zip(b["flow12"], b["depth1"], b["K"],
                                                  b["visible1"], b["left1"], b["left2"])):
@@ -402,16 +417,14 @@ def test_stage3_moving_photometric_term():
         expected = expected + (err * v * m).sum() / (v * m).sum()
     assert torch.allclose(terms["opt_ph_move"], expected)
     assert torch.allclose(total, total0 + 2.0 * expected)
-    for k in terms0:
-        if k != "total":
-            assert torch.allclose(terms[k], terms0[k]), k
+    assert torch.allclose(terms["total"], total)
     leaves = [b["flow12"][0], b["disp1"][0], b["pose"]]
     grads = torch.autograd.grad(terms["opt_ph_move"], leaves, allow_unused=True)
     assert grads[0] is not None and grads[0].abs().sum() > 0
     assert all(g is None or g.abs().sum() == 0 for g in grads[1:])
     still = dict(b, flow12=[rigid_flow(d, b["T12_refined"], k).detach()
                             for d, k in zip(b["depth1"], b["K"])])
-    _, terms_still = _stage(3, still, L.LossConfig(lambda_move=2.0))
+    _, terms_still = with_option(still, 2.0)
     assert terms_still["opt_ph_move"] == 0
 
 
@@ -572,33 +585,23 @@ def test_census_loss_rejects_bad_input():
         L.census_transform(torch.rand(B, 2, H, W))
 
 
-def test_pose_gate_opens_only_for_a_pose_that_explains_the_motion():
-    """L2 is L1 shifted 2 px left: at depth 10 m and fx 20 px the camera moved 1 m to the right
-    (T12 translation x = -1 m) -- that pose passes the gate; the opposite translation and
-    standing still do not. The gate passes the values and keeps the gradient per sample."""
-    from udf_lib.losses import gate_gradient, pose_beats_identity
-    torch.manual_seed(0)
-    left1 = torch.rand(3, 3, 16, 32)
-    left2 = torch.roll(left1, -2, 3)
-    depth = torch.full((3, 1, 16, 32), 10.0)
-    K = torch.tensor([[20.0, 0, 16], [0, 20, 8], [0, 0, 1]]).expand(3, 3, 3)
-    T = torch.eye(4).repeat(3, 1, 1)
-    T[0, 0, 3], T[1, 0, 3] = -1.0, 1.0          # right, wrong, standing still
-    gate = pose_beats_identity(left1, left2, depth, T, K, torch.ones(3, 1, 16, 32))
-    assert gate.tolist() == [True, False, False]
+def test_gate_gradient_passes_the_values_and_keeps_the_gradient_per_sample():
+    """The depth gate's gradient gate: the values unchanged, the gradient kept for the open
+    samples only."""
+    from udf_lib.losses import gate_gradient
     d = torch.rand(3, 1, 4, 4, requires_grad=True)
-    gated = gate_gradient([d], gate)[0]
+    gated = gate_gradient([d], torch.tensor([True, False, False]))[0]
     assert torch.equal(gated, d)
     gated.sum().backward()
     assert d.grad[0].abs().min() == 1 and d.grad[1:].abs().max() == 0
 
 
-
 def test_pose_rivals_flow_opens_only_for_a_rigid_flow_as_good_as_the_optical_flow():
-    """The same shifted pair: the optical flow (-2, 0) explains it exactly. The right pose with
-    the right depth rivals it; the right pose with a depth twice too far (a 1 px shift) does
-    not, nor does standing still; against a useless optical flow the right pose and the
-    half-right one both pass (the yardstick is the optical flow, not the truth)."""
+    """L2 is L1 shifted 2 px left (at depth 10 m and fx 20 px: the camera moved 1 m to the
+    right, T12 translation x = -1 m); the optical flow (-2, 0) explains it exactly. The right
+    pose with the right depth rivals it; the right pose with a depth twice too far (a 1 px
+    shift) does not, nor does standing still; against a useless optical flow the right pose
+    and the half-right one both pass (the yardstick is the optical flow, not the truth)."""
     from udf_lib.losses import pose_rivals_flow
     torch.manual_seed(0)
     left1 = torch.rand(3, 3, 16, 32)
@@ -618,75 +621,3 @@ def test_pose_rivals_flow_opens_only_for_a_rigid_flow_as_good_as_the_optical_flo
     assert pose_rivals_flow(left1, left2, depth, T, K, useless, visible)[:2].tolist() == [
         True, True]
 
-def test_rigid_beats_flow_opens_where_the_rigid_flow_explains_the_static_region_better():
-    """The shifted pair of the depth-gate test: F = (-2, 0) explains it exactly. A rigid flow
-    that is exact beats an optical flow 1 px off; the same 1 px-off flow as the rigid one
-    does not beat the exact optical flow, nor does one equal to it (strictly better)."""
-    from udf_lib.losses import rigid_beats_flow
-    torch.manual_seed(0)
-    left1 = torch.rand(2, 3, 16, 32)
-    left2 = torch.roll(left1, -2, 3)
-    static = torch.ones(2, 1, 16, 32)
-    static[..., -3:] = 0
-    exact = torch.zeros(2, 2, 16, 32)
-    exact[:, 0] = -2.0
-    off = exact.clone()
-    off[:, 0] = -1.0
-    assert rigid_beats_flow(left1, left2, exact, off, static).tolist() == [True, True]
-    assert rigid_beats_flow(left1, left2, off, exact, static).tolist() == [False, False]
-    assert rigid_beats_flow(left1, left2, exact, exact, static).tolist() == [False, False]
-    mixed = torch.stack([exact[0], off[1]])
-    assert rigid_beats_flow(left1, left2, mixed, off, static).tolist() == [True, False]
-
-
-def _gated_stage3(monkeypatch, b, gate, opened, config=L.LossConfig()):
-    """stage3_loss of ``b`` with ``consistency_gate=gate`` and its criterion
-    (:func:`rigid_beats_flow`, tested above) replaced by the fixed answer ``opened``."""
-    import udf_lib.losses.stages as stages
-    monkeypatch.setattr(stages, "rigid_beats_flow", lambda *a: torch.tensor(opened))
-    args = [b[k] for k in ("left1", "right1", "left2", "flow12", "disp1", "depth1", "K", "T12",
-                           "T12_refined", "visible1")]
-    return L.stage3_loss(*args, config, consistency_gate=gate)
-
-
-def test_stage3_consistency_gate_counts_l_con_for_open_samples_only(monkeypatch):
-    """All open: the paper's l_con; all closed: 0 (nothing else changes); one of two open: that
-    sample's share of the paper's mean (l_con divides by all pixels of the batch); the open
-    share is logged; an unknown gate is refused by name."""
-    b = _batch(n_scales=2)
-    total, terms = _stage(3, b)
-    assert "con_gate" not in terms
-    gate = "rigid_beats_flow"
-    total_open, open_ = _gated_stage3(monkeypatch, b, gate, [True, True])
-    assert torch.allclose(open_["con"], terms["con"]) and torch.allclose(total_open, total)
-    assert float(open_["con_gate"]) == 1.0
-    _, closed = _gated_stage3(monkeypatch, b, gate, [False, False])
-    assert float(closed["con"].detach()) == 0.0 and float(terms["con"].detach()) > 0
-    assert all(torch.equal(closed[k], terms[k]) for k in ("opt_ph", "opt_sm", "rig", "st"))
-    assert float(closed["con_gate"]) == 0.0
-    _, first = _gated_stage3(monkeypatch, b, gate, [True, False])
-    one = {k: [x[:1] for x in v] if isinstance(v, list) else v[:1] for k, v in b.items()}
-    _, alone = _stage(3, one)
-    assert torch.allclose(first["con"], alone["con"] / 2)
-    assert float(first["con_gate"]) == 0.5
-    with pytest.raises(ValueError, match="consistency_gate"):
-        _gated_stage3(monkeypatch, b, "always", [True, True])
-
-
-def test_stage3_smooth_closed_keeps_stage1_smoothness_for_closed_samples(monkeypatch):
-    """"rigid_beats_flow_else_smooth": a closed sample is smoothed on the whole image (stage 1's
-    term, M1 = 1), an open one on M1 as in the paper; "rigid_beats_flow" never changes the
-    smoothness."""
-    b = _batch(n_scales=2)
-    c = L.LossConfig()
-    _, paper = _stage(3, b, c)
-    gate = "rigid_beats_flow_else_smooth"
-    _, opened = _gated_stage3(monkeypatch, b, gate, [True, True], c)
-    assert torch.allclose(opened["opt_sm"], paper["opt_sm"])
-    _, closed = _gated_stage3(monkeypatch, b, gate, [False, False], c)
-    whole = sum(c.smooth_flow_scale * L.smoothness_loss(f, i, None, c.beta)
-                for f, i in zip(b["flow12"], b["left1"]))
-    assert torch.allclose(closed["opt_sm"], whole)
-    assert float(whole.detach()) > float(paper["opt_sm"].detach())
-    _, con_only = _gated_stage3(monkeypatch, b, "rigid_beats_flow", [False, False], c)
-    assert torch.equal(con_only["opt_sm"], paper["opt_sm"])

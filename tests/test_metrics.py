@@ -1,4 +1,4 @@
-"""udf_lib.metrics on hand-computed cases (metrics.md §2-6 and the paper's region-R statistic)."""
+"""udf_lib.metrics on hand-computed cases (docs/metrics.md §2-6 and the paper's region-R statistic)."""
 import math
 
 import numpy as np
@@ -27,6 +27,7 @@ from udf_lib.metrics import (
     kitti_odometry_errors,
     moving_fraction_in_region,
     moving_fraction_in_region_ratio,
+    pose_errors,
     prefix_keys,
     relative_poses,
     segmentation_scores,
@@ -388,6 +389,22 @@ def test_t_err_of_a_one_percent_scale_error():
         assert out["t_err"] == pytest.approx(expected, rel=1e-9)
         assert out["t_err"] == pytest.approx(1.0, rel=0.01)
         assert out["r_err"] == pytest.approx(0.0, abs=1e-9)
+
+
+def test_pose_errors_hand_computed():
+    """E = T_ref^-1 T: a turn of 0.3 rad about y after 2 m forward is 2 m and 0.3 rad off the
+    identity, whichever pose is the reference; KITTI's 3 x 4 rows and float32 tensors too."""
+    T = translation(0, 0, 2.0) @ rot_y(0.3)
+    ref = np.stack([np.eye(4), T])
+    t, r = pose_errors(np.stack([T, T]), ref)
+    np.testing.assert_allclose(t, [2.0, 0.0], atol=1e-12)
+    np.testing.assert_allclose(r, [0.3, 0.0], atol=1e-7)
+    t_back, r_back = pose_errors(ref, np.stack([T, T]))
+    np.testing.assert_allclose((t_back, r_back), (t, r), atol=1e-7)
+    t32, r32 = pose_errors(torch.tensor(T[None, :3], dtype=torch.float32), np.eye(4)[None])
+    assert t32 == pytest.approx([2.0], abs=1e-6) and r32 == pytest.approx([0.3], abs=1e-4)
+    with pytest.raises(ValueError, match="one shape"):
+        pose_errors(ref, ref[:1])
 
 
 def test_first_start_frame_matters_and_short_drives_give_nan():

@@ -88,12 +88,12 @@ def test_fitted_size_is_the_nearest_multiple():
 
 @pytest.mark.parametrize("net_class", [PWCFlow, PWCDisp])
 def test_an_input_off_the_multiple_sees_the_image_border(net_class):
-    """Height bug (issue 19): a 416 x 132 input was padded with 28 replicated rows to 160, so the
+    """Height bug: a 416 x 132 input was padded with 28 replicated rows to 160, so the
     network's bottom border lay 28 rows below the image's. Now the pyramid sees the input resized
     to 416 x 128, and the result is that of the hand-resized input, resized back (values too; the
     two interpolation orders differ by far less than 0.05 px). The network is seeded: unseeded,
     its random weights came from whatever the tests before it had drawn, and their output scale
-    with them (the orders' difference grows with it: 0.063 px once, in session 16, after new
+    with them (the orders' difference grows with it: 0.063 px once, after new
     tests had run before it)."""
     torch.manual_seed(0)
     net = net_class("tutorial").eval()
@@ -306,7 +306,7 @@ def test_pwc_flow_learns_constant_shifts():
 
 
 def test_motion_net_sees_an_input_off_the_multiple_at_its_fitted_size():
-    """Height bug (issue 19), MotionNet: a 416 x 132 input left 2 rows at the last stride-2 level
+    """Height bug, MotionNet: a 416 x 132 input left 2 rows at the last stride-2 level
     (1 at 128), the second mostly padding; now it gets the pose of the input resized to 128."""
     net = MotionNet("tutorial").eval()
     img1, img2 = _images(2, 132, 416, seed=4)
@@ -400,19 +400,25 @@ def test_normalized_features_make_the_cost_volume_scale_free():
     torch.testing.assert_close(on._cost(f1, f2), cost_volume(*normalized_features(c1, c2), 4, 4))
 
 
-def test_normalize_features_reaches_both_pwc_networks_and_old_checkpoints_stay_off():
-    """TrainConfig.normalize_features builds PWC-Flow and PWC-Disp with it; a checkpoint config
-    written before the field existed (no key) loads with it off, the way it was trained."""
-    from dataclasses import replace
+def test_normalize_features_reaches_each_pwc_network_and_old_checkpoints_stay_off():
+    """``networks.flow.normalize_features`` and ``networks.disp.normalize_features`` build each
+    PWC with it (the tutorial preset: both); a flat checkpoint config written before the field
+    existed (no key) loads with it off in both, the way it was trained."""
+    from pathlib import Path
 
-    from udf_lib.checkpoints import build_networks
-    from udf_lib.train_config import TrainConfig, config_from_dict, config_to_dict
+    from udf_lib.checkpoints import load_checkpoint
+    from udf_lib.models.networks import build_networks
+    from udf_lib.train_config import TrainConfig, config_from_dict
 
-    config = replace(TrainConfig.preset("tutorial"), normalize_features=True)
+    config = TrainConfig.preset("tutorial")
     nets = build_networks(config)
     assert nets.flow.config.normalize_features and nets.disp.config.normalize_features
-    d = config_to_dict(config)
-    assert config_from_dict(d).normalize_features
-    del d["normalize_features"]
-    assert not config_from_dict(d).normalize_features
-    assert not build_networks(config_from_dict(d)).flow.config.normalize_features
+    flow_only = build_networks(config.set("networks.disp.normalize_features", False))
+    assert flow_only.flow.config.normalize_features
+    assert not flow_only.disp.config.normalize_features
+    shipped = Path(__file__).resolve().parents[1] / "data_samples" / "checkpoints" / "stage1.pt"
+    d = dict(load_checkpoint(shipped)["config"])           # a flat config of an older run
+    assert d.pop("normalize_features") is True
+    assert config_from_dict({**d, "normalize_features": True}).networks.flow.normalize_features
+    old = build_networks(config_from_dict(d))
+    assert not old.flow.config.normalize_features and not old.disp.config.normalize_features

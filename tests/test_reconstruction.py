@@ -203,7 +203,7 @@ def test_the_real_frames_benchmark_finds_its_pairs_and_measures_every_method(tmp
     stereo_rows = results["stereo"][0]["methods"]
     assert stereo_rows["OpenCV SGBM"]["census"] < stereo_rows["zero"]["census"]
     assert 0 <= stereo_rows["udf stage3"]["ramp_share"] <= 1
-    # SGBM matches; so must the shipped PWC-Disp (session 9's painted a layout: 0.006)
+    # SGBM matches; so must the shipped PWC-Disp (one started at random painted a layout: 0.006)
     assert stereo_rows["OpenCV SGBM"]["right_use"] > 0.8
     assert stereo_rows["udf stage3"]["right_use"] > 0.3
     assert "| udf stage3 |" in script.format_tables(results)

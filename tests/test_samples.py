@@ -12,7 +12,7 @@ from udf_lib.data import samples
 def tiny(monkeypatch):
     """A two-pair kitti2015 part at 64 x 32 instead of the real recipes (seconds, not minutes)."""
     monkeypatch.setattr(samples, "SIZE", (64, 32))
-    monkeypatch.setattr(samples, "_tasks", lambda part, chunk=30: [
+    monkeypatch.setattr(samples, "render_tasks", lambda part, chunk=30: [
         ("write_kitti2015", {"seed": 1, "count": 2, "only": [0]}, 1),
         ("write_kitti2015", {"seed": 1, "count": 2, "only": [1]}, 1)])
 
@@ -70,3 +70,34 @@ def test_no_manifest_no_render(tmp_path):
         samples.ensure_samples(("raw",), tmp_path, progress=False)
     with pytest.raises(ValueError, match="unknown data_samples part"):
         samples.ensure_samples(("nope",), tmp_path, progress=False)
+
+
+def test_two_processes_needing_one_part_render_it_once(tmp_path, tiny, monkeypatch):
+    """Two callers at once (two test runs, a notebook and `udf train`): the second waits for the
+    first and finds the part, instead of deleting its temporary folder as stale."""
+    import threading
+    import time
+
+    manifest = _manifest(tmp_path, tmp_path / "ref")
+    root = tmp_path / "fresh"
+    root.mkdir()
+    (root / samples.MANIFEST).write_text(json.dumps(manifest))
+    real, running, renders = samples.render_part, [], []
+
+    def slow_render(part, out, progress=True, workers=None):
+        running.append(out)
+        renders.append(len(running))            # how many renders run at this moment
+        time.sleep(0.5)                         # the other caller arrives meanwhile
+        real(part, out, progress=progress, workers=workers)
+        running.remove(out)
+
+    monkeypatch.setattr(samples, "render_part", slow_render)
+    calls = [threading.Thread(target=samples.ensure_samples, args=(("kitti2015",), root),
+                              kwargs={"progress": False, "log": lambda m: None, "workers": 1})
+             for _ in range(2)]
+    for t in calls:
+        t.start()
+    for t in calls:
+        t.join()
+    assert renders == [1]
+    samples.verify_part(root / "kitti2015", manifest["kitti2015"], "kitti2015")

@@ -10,6 +10,7 @@ import os
 import shutil
 from dataclasses import replace
 from pathlib import Path
+from typing import Any, Mapping
 
 import numpy as np
 import pytest
@@ -22,8 +23,8 @@ from udf_lib.data.datasets import RawPairs
 from udf_lib.demo import DATA_SAMPLES, run_demo
 from udf_lib.evaluate import load_predictor
 from udf_lib.losses import LossConfig
-from udf_lib.train_config import (Phase, StageConfig, TrainConfig, config_from_dict,
-                                  config_to_dict, load_config)
+from udf_lib.train_config import (NetworksConfig, Phase, StageConfig, TrainConfig,
+                                  config_from_dict, config_to_dict, load_config)
 
 RAW = DATA_SAMPLES / "raw"
 VAL = DATA_SAMPLES / "kitti2015"
@@ -32,15 +33,27 @@ VAL = DATA_SAMPLES / "kitti2015"
 pytestmark = pytest.mark.usefixtures("one_thread")
 
 
+#: The tutorial networks without the feature normalisation of both PWCs (settings of tiny_config).
+NO_FEATURE_NORM = {"networks.flow.normalize_features": False,
+                   "networks.disp.normalize_features": False}
+
+
 def tiny_config(steps: int = 4, phases=((0, 64, 32, 2),), lr: float = 1e-3,
-                checkpoint_every: int = 100, **kw) -> TrainConfig:
+                checkpoint_every: int = 100, settings: Mapping[str, Any] = {}) -> TrainConfig:
+    """The tutorial preset at 64 x 32 with quarter-width networks and ``steps`` per stage; then
+    ``settings`` (dotted path -> value, :meth:`TrainConfig.set`)."""
     stage = StageConfig(steps, tuple(Phase(*p) for p in phases), lr=lr, val_every=0,
                         checkpoint_every=checkpoint_every)
     # float32 everywhere unless a test asks (the preset's stage-1 bf16 would blur exact checks);
     # no class-time budget (a plan measures steps first: test_budget.py tests it)
-    return replace(TrainConfig.preset("tutorial"), size=(64, 32), network_width=0.25,
-                   stage1=stage, stage2=stage, stage3=stage,
-                   **{"bf16_stages": (), "stage_minutes": None, **kw})
+    config = TrainConfig.preset("tutorial")
+    for path, value in {"data.size": (64, 32), "networks.flow.width": 0.25,
+                        "networks.disp.width": 0.25, "networks.pose.width": 0.25,
+                        "schedule.stage1": stage, "schedule.stage2": stage,
+                        "schedule.stage3": stage, "schedule.stage_minutes": None,
+                        "runtime.bf16_stages": (), **settings}.items():
+        config = config.set(path, value)
+    return config
 
 
 def fixed_batch(size=(64, 32), n: int = 2) -> dict[str, torch.Tensor]:
@@ -90,7 +103,8 @@ def test_steps_lower_the_stage_loss_and_train_only_its_networks(stage):
 
 
 def test_stage1_options_add_their_terms():
-    config = tiny_config(flow_both_directions=True, census_weight=1.0)
+    config = tiny_config(settings={"options.flow_both_directions": True,
+                                   "options.census_weight": 1.0})
     nets = train.build_networks(config)
     total, terms = train.compute_stage_loss(nets, fixed_batch(), 1, config)
     expected = (terms["opt_ph"] + terms["opt_ph_bw"] + config.loss.lambda_sm
@@ -111,24 +125,24 @@ def _stage3_without_and_with(config, changed):
 
 
 def test_stage3_moving_term_reaches_the_training_loss():
-    """``config.loss.lambda_move`` adds its weighted term to stage 3's total in a training step
+    """``options.lambda_move`` adds its weighted term to stage 3's total in a training step
     (and the term is logged); without it the total has no such term."""
-    config = tiny_config(rigid_depth_gate="none")
+    config = tiny_config(settings={"options.rigid_depth_gate": False})
     (total0, terms0), (total, terms), _, _ = _stage3_without_and_with(
-        config, replace(config, loss=replace(config.loss, lambda_move=3.0)))
+        config, config.set("options.lambda_move", 3.0))
     assert "opt_ph_move" not in terms0 and float(terms["opt_ph_move"]) > 0
     assert torch.allclose(total, total0 + 3.0 * terms["opt_ph_move"])
 
 
 def test_stage3_flow_backward_adds_stage1_loss_of_the_backward_flow():
-    """``stage3_flow_backward`` adds stage 1's loss of ``F21`` (frames swapped, visibility from
-    ``F12``) to stage 3's total, logged as ``opt_ph_bw`` / ``opt_sm_bw``; it is exactly
-    :func:`udf_lib.losses.stage1_loss` of the network's own backward flow."""
+    """``options.stage3_flow_backward`` adds stage 1's loss of ``F21`` (frames swapped,
+    visibility from ``F12``) to stage 3's total, logged as ``opt_ph_bw`` / ``opt_sm_bw``; it is
+    exactly :func:`udf_lib.losses.stage1_loss` of the network's own backward flow."""
     from udf_lib import losses
     from udf_lib.warp import occlusion_mask
-    config = tiny_config(rigid_depth_gate="none")
+    config = tiny_config(settings={"options.rigid_depth_gate": False})
     (total0, terms0), (total, terms), nets, batch = _stage3_without_and_with(
-        config, replace(config, stage3_flow_backward=True))
+        config, config.set("options.stage3_flow_backward", True))
     with torch.no_grad():
         f12, f21 = nets.flow.bidirectional(batch["L1"], batch["L2"])
         p1, p2 = losses.image_pyramid(batch["L1"]), losses.image_pyramid(batch["L2"])
@@ -142,14 +156,14 @@ def test_stage3_flow_backward_adds_stage1_loss_of_the_backward_flow():
 
 @pytest.mark.parametrize("stage", [2, 3])
 def test_stereo_census_reaches_the_stage_loss_and_trains_the_disparity_only(stage):
-    """``stereo_census_weight`` adds its weighted term to stages 2 and 3 (logged as
+    """``options.stereo_census_weight`` adds its weighted term to stages 2 and 3 (logged as
     ``st_census``); without it there is no such term. Its gradient reaches PWC-Disp alone."""
-    config = tiny_config(rigid_depth_gate="none")
+    config = tiny_config(settings={"options.rigid_depth_gate": False})
     batch = fixed_batch()
     nets = train.build_networks(config, seed=3)
     with torch.no_grad():
         total0, terms0 = train.compute_stage_loss(nets, batch, stage, config)
-    census = replace(config, stereo_census_weight=2.0)
+    census = config.set("options.stereo_census_weight", 2.0)
     train.set_trainable(nets, stage)
     total, terms = train.compute_stage_loss(nets, batch, stage, census)
     assert "st_census" not in terms0 and float(terms["st_census"].detach()) > 0
@@ -165,32 +179,37 @@ def test_stereo_census_is_zero_for_the_true_disparity_of_a_shifted_pair():
     disparity 3): with ``d_L = d_R = 3`` both reconstructions are exact where they are visible,
     so the term is near 0 (only the census windows that reach into the 3 occluded border
     columns differ); one pixel off, or 3, it is a hundred times larger."""
-    from udf_lib.train.objective import _stereo_census_term
+    from udf_lib.train.options import ImagePyramids, stereo_census_term
     torch.manual_seed(0)
     wide = torch.nn.functional.avg_pool2d(torch.rand(1, 3, 40, 90), 3, 1, 1)
     left, right = wide[..., 6:86], wide[..., 9:89]      # right(x) = left(x + 3)
 
     def term(d: float) -> float:
         disp = torch.full((1, 2, 40, 80), d)
-        return float(_stereo_census_term([left], [right], [disp]))
+        return float(stereo_census_term(ImagePyramids([left], [right], []), [disp]))
 
     assert term(3.0) < 0.01
     assert min(term(0.0), term(2.0), term(4.0), term(6.0)) > 0.5
 
 
-@pytest.mark.parametrize("gate, open_share", [("pose_beats_identity", 0.0),
-                                               ("pose_rivals_flow", 1.0), ("closed", 0.0)])
+@pytest.mark.parametrize("criterion, open_share", [("measured", 1.0), ("closed", 0.0)])
 @pytest.mark.parametrize("stage", [2, 3])
-def test_the_rigid_depth_gate_changes_gradients_not_values(stage, gate, open_share):
-    """With the gate the loss is the same number. Random networks: the pose explains nothing, so
-    ``pose_beats_identity`` is closed for every sample and the depth gets the stereo term's
-    gradient only, which differs from the ungated gradient; the random flow explains even less
-    than a random pose, so ``pose_rivals_flow`` is open for every sample and every gradient is
-    the ungated one. MotionNet's gradient is the same either way. (Which one explains less is a
-    property of these random networks: the tutorial ones without the feature normalisation;
-    with it, the seed-4 flow explains one of the two pairs better than the pose.)"""
-    config = tiny_config(rigid_depth_gate="none", normalize_features=False)
-    gated = replace(config, rigid_depth_gate=gate)
+def test_the_rigid_depth_gate_changes_gradients_not_values(stage, criterion, open_share,
+                                                           monkeypatch):
+    """With ``options.rigid_depth_gate`` the loss is the same number. Random networks: the
+    random flow explains even less than a random pose, so the measured criterion
+    (:func:`udf_lib.losses.pose_rivals_flow`) is open for every sample and every gradient is the
+    ungated one; with the criterion closed for every sample (replaced here) the depth gets the
+    stereo term's gradient only, which differs from the ungated gradient. MotionNet's gradient
+    is the same either way. (Which one explains less is a property of these random networks:
+    the tutorial ones without the feature normalisation; with it, the seed-4 flow explains one
+    of the two pairs better than the pose.)"""
+    from udf_lib import losses
+    if criterion == "closed":
+        monkeypatch.setattr(losses, "pose_rivals_flow",
+                            lambda left1, *args: torch.zeros(left1.shape[0], dtype=torch.bool))
+    config = tiny_config(settings={"options.rigid_depth_gate": False, **NO_FEATURE_NORM})
+    gated = config.set("options.rigid_depth_gate", True)
     batch, grads, totals = fixed_batch(), {}, {}
     for name, c in (("paper", config), ("gated", gated)):
         nets = train.build_networks(c, seed=4)
@@ -202,6 +221,8 @@ def test_the_rigid_depth_gate_changes_gradients_not_values(stage, gate, open_sha
                        if p.grad is not None}
         if name == "gated":
             assert float(terms["depth_gate"]) == open_share
+        else:
+            assert "depth_gate" not in terms
     assert totals["gated"] == pytest.approx(totals["paper"], rel=1e-6)
     disp = [n for n in grads["paper"] if n.startswith("disp.")]
     pose = [n for n in grads["paper"] if n.startswith("pose.")]
@@ -233,9 +254,9 @@ def test_channels_last_gives_the_same_loss_and_gradients(stage):
     stage 3's mask and alignment are discontinuous, so its gradients are not compared). The
     networks are the tutorial ones without the feature normalisation: with it, these random
     stage-2 networks are so ill-conditioned in float32 that channels_last's median gradient error
-    against float64 was 1.2 % against contiguous float32's 0.2 % (this test, session 14), with
+    against float64 was 1.2 % against contiguous float32's 0.2 % (this test, once), with
     float64 in both layouts equal; the float64 test below covers the preset itself."""
-    config = tiny_config(normalize_features=False)
+    config = tiny_config(settings=NO_FEATURE_NORM)
     f32, g32 = _loss_and_grads(config, stage, "contiguous")
     cl, gcl = _loss_and_grads(config, stage, "channels_last")
     assert cl == pytest.approx(f32, rel=1e-5)
@@ -271,7 +292,7 @@ def test_channels_last_is_the_same_computation_in_float64(stage):
     the summation order only, so loss and every gradient agree to float64 rounding (a layout bug
     would not)."""
     config = tiny_config()
-    assert config.normalize_features
+    assert config.networks.flow.normalize_features and config.networks.disp.normalize_features
     total, grads = _loss_and_grads_float64(config, stage, False)
     total_cl, grads_cl = _loss_and_grads_float64(config, stage, True)
     assert total_cl == pytest.approx(total, rel=1e-12)
@@ -281,7 +302,7 @@ def test_channels_last_is_the_same_computation_in_float64(stage):
 
 
 def test_a_channels_last_run_trains_channels_last_weights(tmp_path):
-    cfg = replace(tiny_config(steps=1), channels_last=True)
+    cfg = tiny_config(steps=1, settings={"runtime.channels_last": True})
     train.run_stage(1, cfg, RAW, None, tmp_path, progress=False, log=lambda m: None)
     weights = train.load_checkpoint(tmp_path / "stage1" / "last.pt")["models"]["flow"]
     assert any(v.dim() == 4 and not v.is_contiguous() and
@@ -294,7 +315,7 @@ def test_bf16_step_runs_and_is_close_to_fp32():
     batch = fixed_batch()
     with torch.no_grad():
         fp32 = float(train.compute_stage_loss(nets, batch, 1, config)[0])
-        bf16 = float(train.compute_stage_loss(nets, batch, 1, replace(config, bf16=True))[0])
+        bf16 = float(train.compute_stage_loss(nets, batch, 1, config.set("runtime.bf16", True))[0])
     assert np.isfinite(bf16) and abs(bf16 - fp32) < 0.05 * fp32
 
 
@@ -314,27 +335,27 @@ def test_config_round_trip_and_presets():
         d = config_to_dict(config)
         assert config_from_dict(d) == config
     paper = TrainConfig.preset("paper")
-    assert paper.size == (832, 256) and paper.networks == "paper"
+    assert paper.data.size == (832, 256) and paper.networks == NetworksConfig.preset("paper")
     for s in (1, 2, 3):
         sc = paper.stage(s)
         assert (sc.steps, sc.lr, sc.warmup_steps, sc.phases) == (200_000, 1e-4, 0,
                                                                   (Phase(0, 832, 256, 4),))
-    assert paper.loss == LossConfig() and not paper.flow_both_directions
-    assert paper.stage_minutes is None                  # the paper counts steps, not minutes
+    assert paper.loss == LossConfig() and not paper.options.flow_both_directions
+    assert paper.schedule.stage_minutes is None      # the paper counts steps, not minutes
     # the levers of the claims are options; the paper preset keeps the paper's behaviour
-    assert (paper.rigid_depth_gate, paper.align_selection, paper.disp_pyramid_init,
-            paper.align_iterations) == ("none", "paper", "random", 1)
+    assert (paper.options.rigid_depth_gate, paper.alignment.selection,
+            paper.options.disp_from_flow, paper.alignment.iterations) == (False, "paper", False, 1)
     for bad in (0, 2.0, True):
-        with pytest.raises(ValueError, match="align_iterations"):
-            replace(paper, align_iterations=bad)
-    assert TrainConfig.preset("tutorial").rigid_depth_gate == "pose_rivals_flow"
-    assert TrainConfig.preset("tutorial").disp_pyramid_init == "flow_net"
-    assert TrainConfig.preset("tutorial").stage_minutes == (10.0, 10.0, 10.0)
-    with pytest.raises(ValueError, match="unknown keys"):
+        with pytest.raises(ValueError, match="alignment.iterations"):
+            paper.set("alignment.iterations", bad)
+    tutorial = TrainConfig.preset("tutorial")
+    assert tutorial.options.rigid_depth_gate and tutorial.options.disp_from_flow
+    assert tutorial.schedule.stage_minutes == (10.0, 10.0, 10.0)
+    with pytest.raises(ValueError, match="unknown configuration key 'nonsense'"):
         config_from_dict({**config_to_dict(paper), "nonsense": 1})
     with pytest.raises(ValueError, match="multiples of 8"):
         Phase(0, 65, 32, 2)
-    sched = TrainConfig.preset("tutorial").stage1
+    sched = TrainConfig.preset("tutorial").stage(1)
     assert sched.lr_at(0) == pytest.approx(sched.lr / sched.warmup_steps)
     assert sched.lr_at(sched.warmup_steps) == sched.lr
     assert sched.phase_at(sched.phases[-1].start_step).width == 416
@@ -352,11 +373,12 @@ def test_cooldown_falls_linearly_to_the_final_fraction_at_the_last_step():
     assert all(a > b for a, b in zip(rates, rates[1:]))
     assert StageConfig(100, (Phase(0, 64, 32, 2),)).lr_at(99) == 1e-4   # default: constant
     half = TrainConfig.preset("tutorial").with_stage(1, steps=100, cooldown_steps=40)
-    assert half.scaled_schedule(0.5).stage1.cooldown_steps == 20
+    assert half.scaled_schedule(0.5).stage(1).cooldown_steps == 20
     per_stage = TrainConfig.preset("tutorial").scaled_schedule((0.5, 0.2, 0.15))
     assert [per_stage.stage(s).steps for s in (1, 2, 3)] == [800, 300, 150]     # 1600, 1500, 1000
     # phase starts scale too: the preset switches to 416 x 128 at step 800 of 1600
-    assert per_stage.stage1.phases[1].start_step == 400 and per_stage.stage1.cooldown_steps == 300
+    assert per_stage.stage(1).phases[1].start_step == 400
+    assert per_stage.stage(1).cooldown_steps == 300
     with pytest.raises(ValueError, match="three"):
         half.scaled_schedule((0.5, 0.2))
     with pytest.raises(ValueError, match="cooldown"):
@@ -366,29 +388,31 @@ def test_cooldown_falls_linearly_to_the_final_fraction_at_the_last_step():
 
 
 def test_bf16_stages_turn_autocast_on_per_stage(monkeypatch):
-    config = replace(tiny_config(steps=1), bf16=False, bf16_stages=(1,))
+    from udf_lib.pipeline import run_figure2
+    config = tiny_config(steps=1, settings={"runtime.bf16": False, "runtime.bf16_stages": (1,)})
     assert [config.uses_bf16(s) for s in (1, 2, 3)] == [True, False, False]
-    assert all(replace(config, bf16=True).uses_bf16(s) for s in (1, 2, 3))
+    assert all(config.set("runtime.bf16", True).uses_bf16(s) for s in (1, 2, 3))
     with pytest.raises(ValueError, match="bf16_stages"):
-        replace(config, bf16_stages=(4,))
+        config.set("runtime.bf16_stages", (4,))
     # The CPU's capability is injected, never read from the machine: this test must give the
     # same answer on an AVX2-only laptop and on a CPU with AMX / AVX512-BF16 units.
     monkeypatch.setattr(train.objective, "native_bf16", lambda device: True)
-    seen = []
-    real = train.objective._autocast
-    monkeypatch.setattr(train.objective, "_autocast", lambda device, enabled: seen.append(enabled)
-                        or real(device, enabled))
-    nets = train.build_networks(config)
-    batch = fixed_batch()
-    train.compute_stage_loss(nets, batch, 1, config)
-    train.compute_stage_loss(nets, batch, 2, config)
-    assert seen[0] is True and seen[1:] and not any(seen[1:])
+    cpu = torch.device("cpu")
+    assert [train.objective.stage_plan(s, config, cpu).bf16 for s in (1, 2, 3)] == \
+        [True, False, False]
     # a CPU without bf16 matrix units stays in float32 unless bf16 is forced
     monkeypatch.setattr(train.objective, "native_bf16", lambda device: False)
-    seen.clear()
-    train.compute_stage_loss(nets, batch, 1, config)
-    train.compute_stage_loss(nets, batch, 1, replace(config, bf16=True))
-    assert seen == [False, True]
+    assert not train.objective.stage_plan(1, config, cpu).bf16
+    assert train.objective.stage_plan(1, config.set("runtime.bf16", True), cpu).bf16
+    # the plan's bf16 reaches the networks: float32 outputs, rounded as bf16 products round
+    nets = train.build_networks(config)
+    batch = fixed_batch()
+    plan = train.objective.stage_plan(1, config, cpu)
+    with torch.no_grad():
+        fp32 = run_figure2(nets, batch, plan).flow12[0]
+        bf16 = run_figure2(nets, batch, replace(plan, bf16=True)).flow12[0]
+    assert bf16.dtype == torch.float32 and not torch.equal(bf16, fp32)
+    assert torch.allclose(bf16, fp32, atol=0.05 * float(fp32.abs().max()) + 1e-3)
 
 
 def read_rows(path: Path) -> list[dict[str, str]]:
@@ -413,11 +437,11 @@ def test_kill_and_resume_equals_uninterrupted(tmp_path, monkeypatch):
             raise KeyboardInterrupt  # a kill after the step-2 checkpoint and step 3
         return real_step(*args, **kw)
 
-    monkeypatch.setattr(train.stages, "train_step", killed_at_step_4)
+    monkeypatch.setattr(train.loop, "train_step", killed_at_step_4)
     with pytest.raises(KeyboardInterrupt):
         train.run_stage(1, config, RAW, None, b, progress=False, log=lambda m: None)
     assert train.load_checkpoint(b / "stage1" / "last.pt")["step"] == 2
-    monkeypatch.setattr(train.stages, "train_step", real_step)
+    monkeypatch.setattr(train.loop, "train_step", real_step)
     resumed = train.run_stage(1, config, RAW, None, b, resume=True, progress=False,
                               log=lambda m: None)
     assert resumed.finished and resumed.step == 5
@@ -502,8 +526,8 @@ def test_non_finite_losses_are_skipped_then_stop_the_run(tmp_path, monkeypatch):
     monkeypatch.setattr(train.objective, "compute_stage_loss", always_nan)
     nets0 = train.build_networks(tiny_config(), seed=1)
     with pytest.raises(train.NonFiniteLossError, match="3 consecutive non-finite"):
-        train.run_stage(1, tiny_config(steps=10, max_nonfinite=3), RAW, None, tmp_path / "nan",
-                        progress=False, log=lambda m: None)
+        train.run_stage(1, tiny_config(steps=10, settings={"runtime.max_nonfinite": 3}), RAW,
+                        None, tmp_path / "nan", progress=False, log=lambda m: None)
     ckpt = train.load_checkpoint(tmp_path / "nan" / "stage1" / "last.pt")
     assert ckpt["step"] == 3 and ckpt["nonfinite"] == 3
     for k, v in nets0.flow.state_dict().items():  # never updated
@@ -540,7 +564,7 @@ def test_stage3_validates_its_starting_point(tmp_path, small_val, lr):
     best of all its validations, the start included (lr 10 wrecks or stalls the networks, so
     the start must win); stage 2 (fresh disparity and pose networks) does not."""
     config = tiny_config(steps=2)
-    config = replace(config, stage3=replace(config.stage3, val_every=1, lr=lr))
+    config = config.with_stage(3, val_every=1, lr=lr)
     train.run_all(config, RAW, small_val, tmp_path / "run", progress=False, log=lambda m: None)
     with open(tmp_path / "run" / "stage3" / "val.csv", newline="") as f:
         rows = list(csv.DictReader(f))
@@ -561,12 +585,12 @@ def test_cli_train_from_a_json_config_stops_and_resumes(tmp_path, capsys):
             "--no-val", "--out", str(tmp_path / "run"), "--no-progress", "--seed", "5"]
     assert cli_main(args + ["--max-steps", "1"]) == 0
     ckpt = train.load_checkpoint(tmp_path / "run" / "stage1" / "last.pt")
-    assert (ckpt["step"], ckpt["finished"], ckpt["config"]["seed"]) == (1, False, 5)
+    assert (ckpt["step"], ckpt["finished"], ckpt["config"]["runtime"]["seed"]) == (1, False, 5)
     assert cli_main(args + ["--resume"]) == 0
     ckpt = train.load_checkpoint(tmp_path / "run" / "stage1" / "last.pt")
     assert (ckpt["step"], ckpt["finished"]) == (3, True)
     saved = load_config(str(tmp_path / "run" / "stage1" / "config.json"))
-    assert saved == replace(tiny_config(steps=3), seed=5)
+    assert saved == tiny_config(steps=3).set("runtime.seed", 5)
     assert cli_main(["train", "--stage", "1", "--config", "nonsense"]) == 2
     assert "nonsense" in capsys.readouterr().err
 
@@ -585,9 +609,9 @@ def test_cli_train_splits(tmp_path, capsys):
         shutil.copytree(odo / "sequences" / "00", odo / "sequences" / f"{seq:02d}")
     assert cli_main(args + ["--data", str(odo), "--split", "odometry", "--out",
                             str(tmp_path / "run")]) == 0
-    assert load_config(str(tmp_path / "run" / "stage1" / "config.json")).split == "odometry"
-    assert TrainConfig.preset("paper").split == "paper"
-    assert TrainConfig.preset("tutorial").split == "all"
+    assert load_config(str(tmp_path / "run" / "stage1" / "config.json")).data.split == "odometry"
+    assert TrainConfig.preset("paper").data.split == "paper"
+    assert TrainConfig.preset("tutorial").data.split == "all"
     raw = tmp_path / "raw"
     assert cli_main(["render", "raw", str(raw), "--size", "64x32", "--count", "2", "--drive",
                      "5", "--no-progress"]) == 0
@@ -596,7 +620,7 @@ def test_cli_train_splits(tmp_path, capsys):
                             str(tmp_path / "run2")]) == 2
     assert "left out by split='paper'" in capsys.readouterr().err
     with pytest.raises(ValueError, match="split must be one of"):
-        replace(TrainConfig.preset("paper"), split="eigen")
+        TrainConfig.preset("paper").set("data.split", "eigen")
 
 
 def test_cli_train_reports_bad_input(tmp_path, capsys):
@@ -653,7 +677,7 @@ def test_stage1_from_an_init_continues_that_flow_network(tmp_path):
     first = train.load_checkpoint(tmp_path / "a" / "stage1" / "last.pt")["models"]["flow"]
     train.run_stage(1, config, RAW, None, tmp_path / "b", init=tmp_path / "a" / "stage1" / "last.pt",
                     progress=False, log=lambda m: None)
-    fresh = train.build_networks(config, seed=config.seed + 1).flow.state_dict()
+    fresh = train.build_networks(config, seed=config.runtime.seed + 1).flow.state_dict()
     second = train.load_checkpoint(tmp_path / "b" / "stage1" / "last.pt")["models"]["flow"]
     moved_from_init = max(float((second[k] - v).abs().max()) for k, v in first.items())
     moved_from_fresh = max(float((second[k] - v).abs().max()) for k, v in fresh.items())
@@ -661,9 +685,12 @@ def test_stage1_from_an_init_continues_that_flow_network(tmp_path):
     assert 0 < moved_from_init <= 1.5e-3 < moved_from_fresh
 
 
-@pytest.mark.parametrize("init", ["random", "flow", "flow_net"])
-def test_stage2_disp_pyramid_starts_from_the_flow_pyramid_only_when_asked(tmp_path, init):
-    config = tiny_config(steps=1, disp_pyramid_init=init)
+@pytest.mark.parametrize("from_flow", [False, True])
+def test_stage2_disp_starts_from_the_flow_network_only_when_asked(tmp_path, from_flow):
+    """``options.disp_from_flow``: stage 2's PWC-Disp starts as the stage-1 PWC-Flow (its
+    pyramid copied, its decoders restricted to the cost volume's middle row); off, as the
+    paper, from its own random initialisation."""
+    config = tiny_config(steps=1, settings={"options.disp_from_flow": from_flow})
     train.run_stage(1, config, RAW, None, tmp_path, progress=False, log=lambda m: None)
     train.run_stage(2, config, RAW, None, tmp_path, progress=False, log=lambda m: None)
     flow1 = train.load_checkpoint(tmp_path / "stage1" / "last.pt")["models"]["flow"]
@@ -673,23 +700,18 @@ def test_stage2_disp_pyramid_starts_from_the_flow_pyramid_only_when_asked(tmp_pa
     flow_pyramid = {k[len("pyramid."):]: v for k, v in flow1.items() if k.startswith("pyramid.")}
     assert pyramid.keys() == flow_pyramid.keys() and pyramid
     gap = max(float((pyramid[k] - v).abs().max()) for k, v in flow_pyramid.items())
-    if init in ("flow", "flow_net"):   # one Adam step (lr 1e-3) from the copy; flow untouched
+    if from_flow:        # one Adam step (lr 1e-3) from the copy; flow untouched
         assert 0 < gap <= 1.5e-3
     else:                # independent random initialisations
         assert gap > 0.05
     assert all(torch.equal(models["flow"][k], v) for k, v in flow1.items())
-    # "flow_net" also starts the decoders from the flow's: its coarsest decoder's first conv is
-    # the flow's on the cost volume's middle row, one Adam step away; otherwise unrelated
+    # the decoders start from the flow's too: its coarsest decoder's first conv is the flow's on
+    # the cost volume's middle row, one Adam step away; otherwise unrelated
     w = models["disp"]["left.decoders.5.c1.0.weight"]
     r = 4                                      # the cost volume's search radius
     middle = flow1["flow.decoders.5.c1.0.weight"][:, r * (2 * r + 1):(r + 1) * (2 * r + 1)]
     step = float((w - middle).abs().max())
-    assert (step <= 1.5e-3) if init == "flow_net" else step > 0.05, step
-
-
-def test_disp_pyramid_init_rejects_unknown_values():
-    with pytest.raises(ValueError, match="disp_pyramid_init must be one of"):
-        tiny_config(disp_pyramid_init="stage1")
+    assert (step <= 1.5e-3) if from_flow else step > 0.05, step
 
 
 def test_stage3_init_from_a_stage1_export_says_what_it_lacks(tmp_path):
@@ -732,24 +754,3 @@ def test_a_save_killed_midway_leaves_no_temp_file_for_long(tmp_path):
     assert not stale.exists() and kept.exists()
 
 
-def test_the_consistency_gate_changes_l_con_alone_and_is_logged():
-    """Stage 3 with consistency_gate="rigid_beats_flow": every other term is the paper's number,
-    l_con is the paper's or less (it counts the open samples only), the open share is logged as
-    con_gate; an unknown gate is refused by name."""
-    config = tiny_config(consistency_gate="none")
-    gated = replace(config, consistency_gate="rigid_beats_flow")
-    batch, terms = fixed_batch(), {}
-    for name, c in (("paper", config), ("gated", gated)):
-        nets = train.build_networks(c, seed=4)
-        train.set_trainable(nets, 3)
-        with torch.no_grad():
-            _, terms[name] = train.compute_stage_loss(nets, batch, 3, c)
-    assert "con_gate" not in terms["paper"]
-    share = float(terms["gated"]["con_gate"])
-    assert share in (0.0, 0.5, 1.0)
-    for k in ("opt_ph", "opt_sm", "st", "rig1", "rig2"):
-        assert torch.allclose(terms["gated"][k], terms["paper"][k], rtol=1e-6), k
-    assert torch.allclose(terms["gated"]["con"], terms["paper"]["con"] * share, rtol=1e-5) \
-        if share in (0.0, 1.0) else float(terms["gated"]["con"]) < float(terms["paper"]["con"])
-    with pytest.raises(ValueError, match="consistency_gate"):
-        replace(config, consistency_gate="always")

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from udf_lib.consistency import motion_mask
+from udf_lib.motion_mask import motion_mask
 from udf_lib.data.synthetic import make_world, render_sample
 from udf_lib.evaluate import ModelPredictor
 from udf_lib.losses import LossConfig, stage3_loss
@@ -21,7 +21,7 @@ from udf_lib.widgets import (
     explore,
     explorer_figure,
     explorer_widget,
-    find_checkpoint,
+    find_shipped_checkpoint,
     find_data_samples,
     format_terms,
     load_pair,
@@ -162,15 +162,17 @@ def test_settings_defaults_are_the_papers():
 def test_no_noise_inputs_are_the_ground_truth(world_sample):
     inp = noisy_ground_truth_inputs(_item(world_sample), world_sample.depth2,
                                     world_sample.disp1_right, NO_NOISE)
-    flow = inp.flow12[0][0].permute(1, 2, 0).numpy()
+    flow = inp.figure.flow12[0][0].permute(1, 2, 0).numpy()
     assert np.array_equal(flow, world_sample.flow.astype(np.float32))
-    assert np.allclose(inp.depth1[0][0, 0].numpy(), world_sample.depth1, rtol=1e-5)
-    assert np.allclose(inp.disp1[0][0, 1].numpy(), world_sample.disp1_right, rtol=1e-6)
-    assert torch.allclose(inp.T12[0].double(), torch.from_numpy(world_sample.T12), atol=1e-6)
+    assert np.allclose(inp.figure.depth1[0][0, 0].numpy(), world_sample.depth1, rtol=1e-5)
+    assert np.allclose(inp.figure.disp1[0][0, 1].numpy(), world_sample.disp1_right, rtol=1e-6)
+    assert torch.allclose(inp.figure.T12[0].double(), torch.from_numpy(world_sample.T12),
+                          atol=1e-6)
     # Coarser scales: average-pooled, flows and disparities in pixels of their scale.
-    assert [tuple(f.shape[-2:]) for f in inp.flow12] == [(64, 160), (32, 80), (16, 40), (8, 20)]
-    assert torch.allclose(inp.flow12[1], 0.5 * torch.nn.functional.avg_pool2d(inp.flow12[0], 2))
-    assert torch.allclose(inp.K[2][0, 0, 0], inp.K[0][0, 0, 0] / 4)
+    f12 = inp.figure.flow12
+    assert [tuple(f.shape[-2:]) for f in f12] == [(64, 160), (32, 80), (16, 40), (8, 20)]
+    assert torch.allclose(f12[1], 0.5 * torch.nn.functional.avg_pool2d(f12[0], 2))
+    assert torch.allclose(inp.figure.K[2][0, 0, 0], inp.figure.K[0][0, 0, 0] / 4)
     with pytest.raises(ValueError, match="depth2"):
         noisy_ground_truth_inputs(_item(world_sample), world_sample.depth2[:8],
                                   world_sample.disp1_right)
@@ -180,11 +182,11 @@ def test_noise_has_the_requested_size(world_sample):
     inp = noisy_ground_truth_inputs(_item(world_sample), world_sample.depth2,
                                     world_sample.disp1_right,
                                     ExplorerNoise(flow_sigma=0.7, depth_sigma=0.02, seed=3))
-    err = inp.flow12[0][0].permute(1, 2, 0).numpy() - world_sample.flow
+    err = inp.figure.flow12[0][0].permute(1, 2, 0).numpy() - world_sample.flow
     assert err.std() == pytest.approx(0.7, rel=1e-3)
-    log_ratio = np.log(inp.depth1[0][0, 0].numpy() / world_sample.depth1)
+    log_ratio = np.log(inp.figure.depth1[0][0, 0].numpy() / world_sample.depth1)
     assert log_ratio.std() == pytest.approx(0.02, rel=0.02)
-    t_err = (inp.T12[0, :3, 3] - inp.gt_T12[0, :3, 3]).norm()
+    t_err = (inp.figure.T12[0, :3, 3] - inp.gt_T12[0, :3, 3]).norm()
     assert float(t_err) > 0.05     # the default offset moves the pose by about 10 cm
 
 
@@ -209,19 +211,19 @@ def test_explore_matches_stage3_loss_and_motion_mask(exact_inputs):
     r = explore(exact_inputs, s)
     al = r.alignment
     # Independent calls of the library: stage3_loss with the refined pose, motion_mask.
+    f = exact_inputs.figure
     total, terms = stage3_loss(exact_inputs.left1, exact_inputs.right1, exact_inputs.left2,
-                               exact_inputs.flow12, exact_inputs.disp1, exact_inputs.depth1,
-                               exact_inputs.K, exact_inputs.T12, al.T12_refined,
-                               exact_inputs.visible1, s.loss_config())
+                               f.flow12, f.disp1, f.depth1, f.K, f.T12, al.T12_refined,
+                               f.visible1, s.loss_config())
     assert r.total == pytest.approx(float(total), rel=1e-5)
     assert r.terms["rig"] == pytest.approx(float(terms["rig"]), rel=1e-6)
     assert sum(r.weighted.values()) == pytest.approx(r.total)
     assert r.weighted["con"] == pytest.approx(0.1 * r.terms["con"])
     diff = (al.flows["optical"] - al.flows["rigid_refined"]).norm(dim=1)[0].numpy()
-    expected = (diff > 2.0) & (exact_inputs.visible1[0][0, 0].numpy() >= 0.5)
+    expected = (diff > 2.0) & (exact_inputs.figure.visible1[0][0, 0].numpy() >= 0.5)
     assert np.array_equal(r.motion[0, 0].numpy().astype(bool), expected)
     assert torch.equal(r.motion, motion_mask(al.flows["optical"], al.flows["rigid_refined"],
-                                             exact_inputs.visible1[0], 2.0))
+                                             exact_inputs.figure.visible1[0], 2.0))
     assert r.mask_scores["mean_iou"] > 0.5        # M1 finds the moving car
     # A larger delta marks fewer pixels; the loss weights change the total only.
     assert explore(exact_inputs, ExplorerSettings(delta=6.0), al).motion.sum() < r.motion.sum()
@@ -276,22 +278,23 @@ def test_network_inputs_from_a_model_predictor(world_sample):
     torch.manual_seed(0)
     predictor = ModelPredictor(PWCFlow(), PWCDisp(), MotionNet(), align=True)
     inp = network_inputs(predictor, _item(world_sample), "untrained networks")
-    assert [tuple(d.shape) for d in inp.disp1][:2] == [(1, 2, 64, 160), (1, 2, 32, 80)]
-    assert inp.depth2.shape == (1, 1, 64, 160) and inp.T12.shape == (1, 4, 4)
-    assert all(float(v.min()) >= 0 and float(v.max()) <= 1 for v in inp.visible1)
+    f = inp.figure
+    assert [tuple(d.shape) for d in f.disp1][:2] == [(1, 2, 64, 160), (1, 2, 32, 80)]
+    assert f.depth2.shape == (1, 1, 64, 160) and f.T12.shape == (1, 4, 4)
+    assert all(float(v.min()) >= 0 and float(v.max()) <= 1 for v in f.visible1)
     r = explore(inp)
     assert np.isfinite(r.total) and r.alignment.region.sum() > 0
     with pytest.raises(ValueError, match="flow, disparity and pose"):
         network_inputs(ModelPredictor(PWCFlow()), _item(world_sample), "flow only")
 
 
-def test_find_checkpoint_prefers_stage3(tmp_path):
-    assert find_checkpoint(tmp_path) is None
+def test_find_shipped_checkpoint_prefers_stage3(tmp_path):
+    assert find_shipped_checkpoint(tmp_path) is None
     (tmp_path / "checkpoints").mkdir()
     (tmp_path / "checkpoints" / "stage2.pt").write_bytes(b"")
-    assert find_checkpoint(tmp_path).name == "stage2.pt"
+    assert find_shipped_checkpoint(tmp_path).name == "stage2.pt"
     (tmp_path / "checkpoints" / "stage3.pt").write_bytes(b"")
-    assert find_checkpoint(tmp_path).name == "stage3.pt"
+    assert find_shipped_checkpoint(tmp_path).name == "stage3.pt"
 
 
 def test_cache_falls_back_to_shipped_ground_truth(tmp_path, capsys):
@@ -302,7 +305,7 @@ def test_cache_falls_back_to_shipped_ground_truth(tmp_path, capsys):
     assert len(cache) == 20
     inp = cache.get(3)
     assert cache.get(3) is inp                                 # computed once
-    assert inp.frame_id == "000003" and inp.flow12[0].shape == (1, 2, 128, 416)
+    assert inp.frame_id == "000003" and inp.figure.flow12[0].shape == (1, 2, 128, 416)
     # The re-rendered second frame belongs to this pair: the static scene's points agree.
     r = explore(inp)
     assert r.alignment.pose_errors["refined"][0] < r.alignment.pose_errors["initial"][0]
@@ -341,8 +344,8 @@ def test_cache_uses_a_shipped_checkpoint(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "stage3.pt" in out and "FALLBACK" not in out and cache.predictor is not None
     inp = cache.get(3)
-    assert inp.source.endswith("stage3.pt") and inp.flow12[0].shape == (1, 2, 128, 416)
+    assert inp.source.endswith("stage3.pt") and inp.figure.flow12[0].shape == (1, 2, 128, 416)
     with torch.no_grad():
         expected = nets.flow.eval()(inp.left1[0], inp.left2[0])[0]
-    assert torch.allclose(inp.flow12[0], expected, atol=1e-5)
+    assert torch.allclose(inp.figure.flow12[0], expected, atol=1e-5)
     assert np.isfinite(explore(inp).total)

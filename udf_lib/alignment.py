@@ -13,7 +13,7 @@ static, non-occluded part of the scene:
 Nothing here is differentiable: the module runs under ``torch.no_grad`` and its outputs never
 carry gradient (the original code wraps ``T'12`` in ``stop_gradient``).
 
-Where the original code differs (``shared/reference/original_code_notes.md`` section 3):
+Where the original code differs (``docs/original_code_notes.md`` section 3):
 
 * region: the paper takes "25% of the points in the non-occluded area" (``selection="paper"``:
   the ``fraction`` of the *valid* points, exactly ``ceil(fraction * n_valid)`` of them). The code
@@ -33,7 +33,7 @@ Where the original code differs (``shared/reference/original_code_notes.md`` sec
     depths sit at the clamp of a near-zero disparity (the horizon, the sky: kilometres), the
     clamped sky stays ahead as the camera drives on, so its relative distance is tiny. It then
     filled ``R``, and its kilometres decided Eq. 3: on the test set the aligned rigid flow was
-    off by 10^7 px (session 12);
+    off by 10^7 px;
   - the SVD minimises the distance ``R`` was ranked by, ``sum_R ||dT Q^1 - Q~1||^2 / Z^2``
     (each point weighted by ``1 / Z^2``, ``Z`` of ``Q^1``).
 

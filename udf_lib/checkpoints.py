@@ -1,4 +1,5 @@
-"""Checkpoints: the three networks in one module, and reading, writing and exporting their files.
+"""Checkpoints: reading, writing and exporting the files of the three networks
+(:class:`~udf_lib.models.networks.Networks`).
 
 A training checkpoint (written by :mod:`udf_lib.train`) is a plain dict of tensors, numbers,
 strings and containers, so that it loads with ``torch.load(weights_only=True)``:
@@ -15,30 +16,26 @@ the config, the stage and the validation record -- and drops the optimizer and R
 has ``exported = True`` and cannot be resumed, only evaluated or used as ``--init``. Loading
 (:func:`networks_from_checkpoint`) casts the weights back to the networks' float32.
 
-This module sits below both :mod:`udf_lib.train` and :mod:`udf_lib.evaluate` (layout.md: one
+This module sits below both :mod:`udf_lib.train` and :mod:`udf_lib.evaluate` (docs/layout.md: one
 import direction), which both read checkpoints.
 """
 from __future__ import annotations
 
 import os
 import pickle
-import tempfile
 import zipfile
 from pathlib import Path
 from typing import Any, Mapping, Union
 
 import torch
-from torch import nn
 
-from .models import MotionNet, PWCDisp, PWCFlow
+from .fileio import atomic_write
+from .models.networks import Networks, build_networks
 from .train_config import STAGES, TrainConfig, config_from_dict
 
 __all__ = [
     "CHECKPOINT_FORMAT",
-    "TRAINED",
     "CheckpointError",
-    "Networks",
-    "build_networks",
     "save_checkpoint",
     "load_checkpoint",
     "check_checkpoint",
@@ -50,8 +47,6 @@ __all__ = [
 PathLike = Union[str, os.PathLike]
 #: ``format`` entry of every checkpoint written here.
 CHECKPOINT_FORMAT = "udf-train-1"
-#: The networks each stage trains (the others are frozen).
-TRAINED = {1: ("flow",), 2: ("disp", "pose"), 3: ("flow", "disp", "pose")}
 #: Entries an exported checkpoint keeps.
 EXPORTED_KEYS = ("format", "stage", "step", "finished", "trained", "models", "config", "best",
                  "nonfinite", "elapsed_s")
@@ -64,43 +59,10 @@ class CheckpointError(ValueError):
     of the networks its config describes."""
 
 
-class Networks(nn.Module):
-    """The paper's three networks in one module: ``flow`` (PWC-Flow), ``disp`` (PWC-Disp) and
-    ``pose`` (MotionNet)."""
-
-    def __init__(self, flow: PWCFlow, disp: PWCDisp, pose: MotionNet) -> None:
-        super().__init__()
-        self.flow, self.disp, self.pose = flow, disp, pose
-
-
-def build_networks(config: TrainConfig, seed: int | None = None) -> Networks:
-    """Fresh networks of ``config.networks`` size, initialised from ``seed`` (default
-    ``config.seed``) without touching the global RNG."""
-    overrides = {} if config.network_width is None else {"width": config.network_width}
-    pwc = dict(overrides, normalize_features=True) if config.normalize_features else overrides
-    with torch.random.fork_rng(devices=[]):
-        torch.manual_seed(config.seed if seed is None else seed)
-        return Networks(PWCFlow(config.networks, **pwc),
-                        PWCDisp(config.networks, **pwc),
-                        MotionNet(config.networks, **overrides))
-
-
 def save_checkpoint(path: PathLike, checkpoint: Mapping[str, Any]) -> None:
-    """Write ``checkpoint`` atomically: to a temporary file in the same folder, flushed to disk,
-    then renamed over ``path``. A crash at any moment leaves the previous ``path`` intact."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            torch.save(dict(checkpoint), f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    """Write ``checkpoint`` atomically and durably (:func:`~udf_lib.fileio.atomic_write`): a
+    crash at any moment leaves the previous ``path`` intact."""
+    atomic_write(path, lambda f: torch.save(dict(checkpoint), f), durable=True)
 
 
 def _first_line(e: BaseException) -> str:
@@ -206,9 +168,9 @@ def check_checkpoint(ckpt: Mapping[str, Any], path: PathLike) -> TrainConfig:
             detail = (f"{wrong[0]} is {tuple(state[wrong[0]].shape)}, the config's "
                       f"{tuple(expected[wrong[0]].shape)}" if wrong else
                       f"missing {missing[:2]}" if missing else f"unexpected {extra[:2]}")
+            width = getattr(config.networks, name).width
             raise CheckpointError(f"{path}: its {name} network does not fit its own config "
-                                  f"({config.networks!r}, width {config.network_width}): "
-                                  f"{detail}")
+                                  f"(networks.{name}.width {width}): {detail}")
         bad = [k for k, v in state.items()
                if v.is_floating_point() and not bool(torch.isfinite(v).all())]
         if bad:

@@ -12,13 +12,11 @@ images and networks, two steps per stage (the tests use it).
 """
 from __future__ import annotations
 
-import csv
 import math
 import os
 import shutil
 import tempfile
 import time
-from dataclasses import replace
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence, Union
 
@@ -34,7 +32,7 @@ PathLike = Union[str, os.PathLike]
 #: The shipped rendered world (``data_samples/README.md``).
 DATA_SAMPLES = SAMPLES_ROOT
 #: The whole demo's target time (the issue's 15 minutes on 2 cores, with half a minute to spare;
-#: with 14 minutes the demo took 12.9 minutes on the 2-core AVX2 machine of sessions 6 and 7:
+#: with 14 minutes the demo took 12.9 minutes on a 2-core AVX2 machine:
 #: the evaluation needs 24 s of its 75 s reserve).
 DEMO_TOTAL_SECONDS = 14.5 * 60.0
 #: Time kept for the evaluation after training (zero, OpenCV, the demo run and the shipped
@@ -53,12 +51,10 @@ def fast_mode() -> bool:
 #: Shares of the training budget, stages 1, 2, 3. Every stage is planned to its share from the
 #: step times measured on the machine at hand (:mod:`udf_lib.budget`), so each keeps its
 #: curriculum and cool-down however fast the CPU is. Stage 1 gets the largest share because
-#: stages 2 and 3 need a trained flow; stage 3 the smallest: in the session-6 demo its 55 steps
-#: (a quarter of the time) never beat its start -- the rigid term pulled the depth of a
-#: 4-minute stage 2 away (D1-all 0.40 -> 0.74), so its best.pt was stage 2's networks. Since
-#: stage 2 gates that pull and trains at the full size (session 7) it learns faster: with
-#: shares (0.5, 0.35, 0.15) the demo ended at D1-all 30.1 % (target 35 %) and EPE-noc 60.3 % of
-#: zero flow's (target 60 %), so stage 1 now has a little more of the budget.
+#: stages 2 and 3 need a trained flow; stage 3 the smallest, since it starts from a stage 2 that
+#: already gates the rigid term's pull on the depth. With shares (0.5, 0.35, 0.15) the demo
+#: ended at D1-all 30.1 % (target 35 %) and EPE-noc 60.3 % of zero flow's (target 60 %), so
+#: stage 1 has a little more of the budget.
 DEMO_SHARES = (0.55, 0.30, 0.15)
 
 
@@ -69,10 +65,14 @@ def demo_config(fast: bool = False) -> TrainConfig:
     if not fast:
         return config
     stage = StageConfig(2, (Phase(0, 64, 32, 2),), lr=1e-3, val_every=0, checkpoint_every=2)
-    # float32 throughout: bf16 autocast brings nothing on such small tensors
-    return replace(config, name="tutorial (smoke)", size=(64, 32), network_width=0.25,
-                   stage1=stage, stage2=stage, stage3=stage, bf16_stages=(),
-                   stage_minutes=None)
+    changes = {"name": "tutorial (smoke)", "data.size": (64, 32),
+               "networks.flow.width": 0.25, "networks.disp.width": 0.25,
+               "networks.pose.width": 0.25, "schedule.stage1": stage, "schedule.stage2": stage,
+               "schedule.stage3": stage, "schedule.stage_minutes": None,
+               "runtime.bf16_stages": ()}   # float32: bf16 brings nothing on such small tensors
+    for path, value in changes.items():
+        config = config.set(path, value)
+    return config
 
 
 def demo_data(out: Path, log: Callable[[str], None] = print) -> tuple[Path, Path]:
@@ -89,13 +89,6 @@ def demo_data(out: Path, log: Callable[[str], None] = print) -> tuple[Path, Path
     raw = layouts.write_raw(out / "world" / "raw", seed=0, count=100, progress=False)
     val = layouts.write_kitti2015(out / "world" / "kitti2015", seed=1, count=10, progress=False)
     return Path(raw), Path(val)
-
-
-def _read_log(path: Path) -> list[dict[str, float]]:
-    if not path.exists():
-        return []
-    with open(path, newline="") as f:
-        return [{k: float(v) for k, v in row.items() if v != ""} for row in csv.DictReader(f)]
 
 
 def _loss_summary(rows: list[dict[str, float]]) -> tuple[float, float, int]:
@@ -130,7 +123,7 @@ def _three_panels(path: Path, draw: Callable[[int, Any], None]) -> Path:
 
 def _plot_losses(folder: Path, out: Path) -> Path:
     def draw(stage: int, ax: Any) -> None:
-        rows = _read_log(folder / f"stage{stage}" / "log.csv")
+        rows = train.read_log(folder / f"stage{stage}" / "log.csv")
         if rows:
             steps, total = [r["step"] for r in rows], [r["total"] for r in rows]
             k = max(1, len(rows) // 20)
@@ -155,7 +148,7 @@ def _plot_validation(folder: Path, out: Path) -> Path:
     """Each stage's validation curve (``val.csv``), with zero flow's EPE-noc for stage 1."""
     def draw(stage: int, ax: Any) -> None:
         key, label = CURVE_KEYS[stage]
-        rows = [r for r in _read_log(folder / f"stage{stage}" / "val.csv") if key in r]
+        rows = [r for r in train.read_log(folder / f"stage{stage}" / "val.csv") if key in r]
         if rows:
             ax.plot([r["step"] for r in rows], [r[key] for r in rows], "o-", ms=3)
             last = rows[-1]
@@ -231,6 +224,89 @@ def _kept_start_notes(results: Sequence[train.StageResult]) -> list[str]:
     return lines
 
 
+def _train_budget(start: float, train_seconds: float | None) -> float:
+    """The training seconds: ``train_seconds``, or what is left of :data:`DEMO_TOTAL_SECONDS`
+    since ``start`` (``time.monotonic()``) less :data:`EVALUATION_RESERVE_SECONDS`, at least a
+    minute."""
+    if train_seconds is not None:
+        return train_seconds
+    budget = DEMO_TOTAL_SECONDS - (time.monotonic() - start) - EVALUATION_RESERVE_SECONDS
+    return max(budget, 60.0)
+
+
+def _evaluate(run: Path, val: Path, size: tuple[int, int], train_minutes: float
+              ) -> dict[str, Mapping[str, float]]:
+    """The metrics on the evaluation set ``val`` of a zero prediction, OpenCV, the demo's run
+    (at the training ``size``, W x H) and the shipped checkpoints that exist, by row name."""
+    evaluated: dict[str, Mapping[str, float]] = {}
+    evaluated["zero prediction"] = evaluate.evaluate_kitti2015(
+        evaluate.ZeroPredictor(), val, size=None, progress=False)
+    evaluated["OpenCV DIS + SGBM"] = evaluate.evaluate_kitti2015(
+        evaluate.make_predictor("opencv"), val, size=None, progress=False)
+    evaluated[f"udf, demo ({train_minutes:.0f} min)"] = evaluate.evaluate_kitti2015(
+        evaluate.load_predictor(run), val, size=size, progress=False)
+    shipped = [DATA_SAMPLES / "checkpoints" / f"stage{s}.pt" for s in (1, 2, 3)]
+    for path in shipped:
+        if path.is_file():
+            evaluated[f"udf, shipped {path.stem} (full recipe)"] = evaluate.evaluate_kitti2015(
+                evaluate.load_predictor(path), val, size="auto", progress=False)
+    return evaluated
+
+
+def _training_lines(results: Sequence[train.StageResult], config: TrainConfig) -> list[str]:
+    """The report's training table: per stage the steps done, the mean total loss of the first
+    and the last tenth of the last phase's steps, and the best validation."""
+    lines = [
+        "## Training",
+        "",
+        "| stage | steps done / scheduled | total loss, first 10% | last 10% | best validation |",
+        "| --- | --- | --- | --- | --- |",
+    ]
+    for r in results:
+        first, last, _ = _loss_summary(train.read_log(r.folder / "log.csv"))
+        best = ", ".join(f"{k} {v:.4g}" for k, v in r.best.items() if k not in ("score", "step"))
+        lines.append(f"| {r.stage} | {r.step} / {config.stage(r.stage).steps} | {first:.4f} | "
+                     f"{last:.4f} | {best} (step {r.best.get('step', '--')}) |")
+    return lines
+
+
+def _picture_lines(results: Sequence[train.StageResult], out: Path, curves: Path,
+                   figure: Path) -> list[str]:
+    """The report's figures: the validation and loss curves, and each stage's last validation
+    picture (paths relative to the report's folder ``out``)."""
+    lines = ["", "Validation curves (stage 1 beside zero flow):", "",
+             f"![validation]({curves.name})"]
+    lines += ["", "Loss curves (dashed: the resolution curriculum's switch; the loss of the "
+              "last phase is summarised above):", "", f"![losses]({figure.name})", ""]
+    for r in results:
+        pics = sorted(r.folder.glob("val_*.png"))
+        if pics:
+            rel = pics[-1].relative_to(out)
+            lines += [f"Stage {r.stage} on the first evaluation pair (image, flow, disparity, "
+                      f"motion mask):", "", f"![stage {r.stage}]({rel.as_posix()})", ""]
+    return lines
+
+
+def _evaluation_lines(evaluated: Mapping[str, Mapping[str, float]]) -> list[str]:
+    """The report's evaluation: a table of the main metrics of every row of ``evaluated``, and
+    the paper's Tables 1, 2 and 5 with its KITTI numbers as reference rows."""
+    lines = ["## Evaluation", "",
+             "| method | flow EPE-all | EPE-noc | Fl-all | disp D1-all | depth abs rel |",
+             "| --- | --- | --- | --- | --- | --- |"]
+    for name, res in evaluated.items():
+        lines.append(f"| {name} | {_fmt(res.get('flow.epe_all'))} | "
+                     f"{_fmt(res.get('flow.epe_noc'))} | {_fmt(res.get('flow.fl_all'), True)} | "
+                     f"{_fmt(res.get('disp.d1_all'), True)} | "
+                     f"{_fmt(res.get('depth.abs_rel'))} |")
+    rows: dict[str, dict[str, float]] = {}
+    for name, res in evaluated.items():
+        rows.update(evaluate.rows_from_results(res, name))
+    lines += ["", "The paper's tables (its KITTI numbers as reference rows; ours are on the "
+              "rendered evaluation set):", "", evaluate.format_table1(rows), "",
+              evaluate.format_table2(rows), "", evaluate.format_table5(rows), ""]
+    return lines
+
+
 def run_demo(out: PathLike = "runs/demo", fast: bool | None = None,
              train_seconds: float | None = None, progress: bool = True,
              data: tuple[PathLike, PathLike] | None = None,
@@ -254,11 +330,7 @@ def run_demo(out: PathLike = "runs/demo", fast: bool | None = None,
     run = out / "run"
     if run.exists():
         shutil.rmtree(run)
-    if train_seconds is None:
-        budget = DEMO_TOTAL_SECONDS - (time.monotonic() - start) - EVALUATION_RESERVE_SECONDS
-        budget = max(budget, 60.0)
-    else:
-        budget = train_seconds
+    budget = _train_budget(start, train_seconds)
     log(f"udf demo: training the three stages ({config.name} recipe, planned to "
         f"{budget / 60:.1f} min, shares {DEMO_SHARES}) on {raw}")
     results = train.run_all(config, raw, val, run, seconds=budget, progress=progress, log=log,
@@ -266,20 +338,7 @@ def run_demo(out: PathLike = "runs/demo", fast: bool | None = None,
     train_minutes = (time.monotonic() - start) / 60
 
     log(f"udf demo: evaluating on {val}")
-    size = config.size
-    evaluated: dict[str, Mapping[str, float]] = {}
-    evaluated["zero prediction"] = evaluate.evaluate_kitti2015(
-        evaluate.ZeroPredictor(), val, size=None, progress=False)
-    evaluated["OpenCV DIS + SGBM"] = evaluate.evaluate_kitti2015(
-        evaluate.make_predictor("opencv"), val, size=None, progress=False)
-    evaluated[f"udf, demo ({train_minutes:.0f} min)"] = evaluate.evaluate_kitti2015(
-        evaluate.load_predictor(run), val, size=size, progress=False)
-    shipped = [DATA_SAMPLES / "checkpoints" / f"stage{s}.pt" for s in (1, 2, 3)]
-    for path in shipped:
-        if path.is_file():
-            evaluated[f"udf, shipped {path.stem} (full recipe)"] = evaluate.evaluate_kitti2015(
-                evaluate.load_predictor(path), val, size="auto", progress=False)
-
+    evaluated = _evaluate(run, val, config.data.size, train_minutes)
     figure = _plot_losses(run, out)
     curves = _plot_validation(run, out)
     lines = [
@@ -289,42 +348,12 @@ def run_demo(out: PathLike = "runs/demo", fast: bool | None = None,
         f"`{config.name}` on the demo's quick schedule, {train_minutes:.1f} minutes of training "
         f"in all; the whole demo took {(time.monotonic() - start) / 60:.1f} minutes.",
         "",
-        "## Training",
-        "",
-        "| stage | steps done / scheduled | total loss, first 10% | last 10% | best validation |",
-        "| --- | --- | --- | --- | --- |",
     ]
-    for r in results:
-        first, last, _ = _loss_summary(_read_log(r.folder / "log.csv"))
-        best = ", ".join(f"{k} {v:.4g}" for k, v in r.best.items() if k not in ("score", "step"))
-        lines.append(f"| {r.stage} | {r.step} / {config.stage(r.stage).steps} | {first:.4f} | "
-                     f"{last:.4f} | {best} (step {r.best.get('step', '--')}) |")
+    lines += _training_lines(results, config)
     lines += _kept_start_notes(results)
     lines += _plan_lines(results)
-    lines += ["", "Validation curves (stage 1 beside zero flow):", "",
-              f"![validation]({curves.name})"]
-    lines += ["", "Loss curves (dashed: the resolution curriculum's switch; the loss of the "
-              "last phase is summarised above):", "", f"![losses]({figure.name})", ""]
-    for r in results:
-        pics = sorted(r.folder.glob("val_*.png"))
-        if pics:
-            rel = pics[-1].relative_to(out)
-            lines += [f"Stage {r.stage} on the first evaluation pair (image, flow, disparity, "
-                      f"motion mask):", "", f"![stage {r.stage}]({rel.as_posix()})", ""]
-    lines += ["## Evaluation", "",
-              "| method | flow EPE-all | EPE-noc | Fl-all | disp D1-all | depth abs rel |",
-              "| --- | --- | --- | --- | --- | --- |"]
-    for name, res in evaluated.items():
-        lines.append(f"| {name} | {_fmt(res.get('flow.epe_all'))} | "
-                     f"{_fmt(res.get('flow.epe_noc'))} | {_fmt(res.get('flow.fl_all'), True)} | "
-                     f"{_fmt(res.get('disp.d1_all'), True)} | "
-                     f"{_fmt(res.get('depth.abs_rel'))} |")
-    rows: dict[str, dict[str, float]] = {}
-    for name, res in evaluated.items():
-        rows.update(evaluate.rows_from_results(res, name))
-    lines += ["", "The paper's tables (its KITTI numbers as reference rows; ours are on the "
-              "rendered evaluation set):", "", evaluate.format_table1(rows), "",
-              evaluate.format_table2(rows), "", evaluate.format_table5(rows), ""]
+    lines += _picture_lines(results, out, curves, figure)
+    lines += _evaluation_lines(evaluated)
     report = out / "report.md"
     atomic_write_text(report, "\n".join(lines))
     log(f"udf demo: wrote {report}")

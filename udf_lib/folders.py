@@ -1,4 +1,4 @@
-"""Output folders that never hold a mix of two runs (issue 19).
+"""Output folders that never hold a mix of two runs.
 
 Every command that writes a folder (``udf render``, ``udf predict``, ``udf train``) names the
 paths it *owns* in it -- the files and folders it writes, nothing else -- and before writing:

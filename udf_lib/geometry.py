@@ -1,7 +1,7 @@
 """Camera geometry of the paper: pixel grid, back-projection (Eq. 1), rigid transforms,
 projection and the rigid flow (Eq. 5), 6-DoF poses, and disparity <-> depth.
 
-Conventions (``shared/reference/conventions.md``), which hold for every function here:
+Conventions (``docs/conventions.md``), which hold for every function here:
 
 * Pixel ``(u, v)`` is column ``u``, row ``v``; integer coordinates ``0..W-1``, ``0..H-1`` sit at
   pixel centres (OpenCV's convention, no half-pixel offset).

@@ -1,8 +1,9 @@
 """The ``udf`` command line: thin sub-commands over the library.
 
 ``udf --version``; ``udf info`` (versions, device, threads). Each sub-command is registered by
-an ``_add_<name>(subparsers)`` function that sets ``func`` on its parser: :mod:`.training`
-(``info``, ``demo``, ``train``), :mod:`.rendering` (``render``, ``samples``), :mod:`.inference`
+an ``add_<name>(subparsers)`` function that sets ``func`` on its parser: :mod:`.training`
+(``info``, ``demo``, ``train``), :mod:`.config` (``config show``, ``config diff``),
+:mod:`.rendering` (``render``, ``samples``), :mod:`.inference`
 (``predict``, ``evaluate``, ``export``); :mod:`.args` holds the argument checks and
 :func:`error_line`, the one line every expected error becomes.
 """
@@ -23,16 +24,17 @@ if "OMP_WAIT_POLICY" not in os.environ:
     os.environ.setdefault("GOMP_SPINCOUNT", DEFAULT_GOMP_SPINCOUNT)
 
 from .. import __version__  # noqa: E402  (after the environment, before any torch import)
-from .args import EXPECTED_ERRORS, _Parser, error_line  # noqa: E402
-from .inference import _add_evaluate, _add_export, _add_predict  # noqa: E402
-from .rendering import _add_render, _add_samples  # noqa: E402
-from .training import _add_demo, _add_info, _add_train  # noqa: E402
+from .args import EXPECTED_ERRORS, OneLineParser, error_line  # noqa: E402
+from .config import add_config  # noqa: E402
+from .inference import add_evaluate, add_export, add_predict  # noqa: E402
+from .rendering import add_render, add_samples  # noqa: E402
+from .training import add_demo, add_info, add_train  # noqa: E402
 
 __all__ = ["main", "build_parser", "error_line", "EXPECTED_ERRORS", "DEFAULT_GOMP_SPINCOUNT"]
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(
+    parser = OneLineParser(
         prog="udf", description="UnDepthflow for teaching: optical flow, stereo depth and ego-motion.")
     parser.add_argument("--version", action="version", version=f"udf {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
@@ -41,8 +43,8 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-_COMMANDS = [_add_info, _add_demo, _add_render, _add_train, _add_evaluate, _add_predict,
-             _add_export, _add_samples]
+_COMMANDS = [add_info, add_demo, add_render, add_train, add_config, add_evaluate, add_predict,
+             add_export, add_samples]
 
 
 def main(argv: Sequence[str] | None = None) -> int:

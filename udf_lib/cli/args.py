@@ -13,7 +13,7 @@ MAX_SEED = 2 ** 32 - 1
 MAX_SIDE = 8192
 
 
-def _parse_size(text: str) -> tuple[int, int]:
+def parse_size(text: str) -> tuple[int, int]:
     try:
         w, h = (int(x) for x in text.lower().split("x"))
     except ValueError:
@@ -25,7 +25,7 @@ def _parse_size(text: str) -> tuple[int, int]:
     return w, h
 
 
-def _parse_indices(text: str) -> list[int]:
+def parse_indices(text: str) -> list[int]:
     try:
         indices = [int(x) for x in text.split(",") if x.strip()]
     except ValueError:
@@ -36,7 +36,7 @@ def _parse_indices(text: str) -> list[int]:
     return indices
 
 
-def _int_range(low: int, high: int | None = None):
+def int_range(low: int, high: int | None = None):
     """An argparse type: a whole number in ``[low, high]``."""
     def parse(text: str) -> int:
         try:
@@ -50,7 +50,7 @@ def _int_range(low: int, high: int | None = None):
     return parse
 
 
-def _minutes(text: str) -> float:
+def parse_minutes(text: str) -> float:
     """An argparse type: a finite, positive number of minutes."""
     try:
         value = float(text)
@@ -61,7 +61,7 @@ def _minutes(text: str) -> float:
     return value
 
 
-def _device(text: str) -> str:
+def parse_device(text: str) -> str:
     """An argparse type: a torch device this machine has (``cpu``, ``cuda``, ``cuda:N``,
     ``mps``)."""
     import torch
@@ -91,7 +91,7 @@ def _device(text: str) -> str:
     return text
 
 
-def _parse_world(text: str) -> dict:
+def parse_world(text: str) -> dict:
     from ..data.synthetic.config import world_overrides
 
     try:
@@ -100,7 +100,7 @@ def _parse_world(text: str) -> dict:
         raise argparse.ArgumentTypeError(str(e)) from None
 
 
-def _predictor_from_args(args: argparse.Namespace, rigid: bool = True):
+def predictor_from_args(args: argparse.Namespace, rigid: bool = True):
     from .. import evaluate
 
     if args.checkpoint is not None:
@@ -110,7 +110,7 @@ def _predictor_from_args(args: argparse.Namespace, rigid: bool = True):
     return evaluate.make_predictor(args.method or "opencv")
 
 
-def _add_method_args(p: argparse.ArgumentParser, data_required: bool = True) -> None:
+def add_method_args(p: argparse.ArgumentParser, data_required: bool = True) -> None:
     p.add_argument("--data", required=data_required, help="dataset folder in the --layout")
     p.add_argument("--layout", choices=["kitti2015", "kitti2012", "odometry"],
                    default="kitti2015",
@@ -125,24 +125,24 @@ def _add_method_args(p: argparse.ArgumentParser, data_required: bool = True) -> 
                                                       "--method)")
     p.add_argument("--no-align", action="store_true",
                    help="with --checkpoint: skip the rigid alignment (no Ego+align row)")
-    p.add_argument("--align-iterations", type=_int_range(1, 100), default=None, metavar="K",
+    p.add_argument("--align-iterations", type=int_range(1, 100), default=None, metavar="K",
                    help="with --checkpoint: how many times the rigid alignment chooses its "
-                        "region (default: the checkpoint's align_iterations; 1 is the paper)")
+                        "region (default: the checkpoint's alignment.iterations; 1 is the paper)")
     p.add_argument("--align-selection", choices=["paper", "original", "relative"],
                    default=None,
                    help="with --checkpoint: the rigid alignment's region rule (default: the "
-                        "checkpoint's align_selection; 'paper' is the paper's)")
-    p.add_argument("--size", type=_parse_size, default=None,
+                        "checkpoint's alignment.selection; 'paper' is the paper's)")
+    p.add_argument("--size", type=parse_size, default=None,
                    help="network input WxH (default: the method's, 832x256 for checkpoints, "
                         "the original resolution for the others)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
-def _size_arg(args: argparse.Namespace):
+def size_arg(args: argparse.Namespace):
     return "auto" if args.size is None else args.size
 
 
-def _need_sequence(args: argparse.Namespace) -> None:
+def need_sequence(args: argparse.Namespace) -> None:
     if args.layout == "odometry" and args.sequence is None:
         raise ValueError("--layout odometry needs --sequence SS")
 
@@ -176,7 +176,7 @@ def error_line(e: BaseException) -> str:
     return " ".join(text.split())
 
 
-class _Parser(argparse.ArgumentParser):
+class OneLineParser(argparse.ArgumentParser):
     """An ArgumentParser whose usage errors are the one line ``udf CMD: error: WHAT``."""
 
     def error(self, message: str):  # type: ignore[override]

@@ -4,7 +4,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from .args import _add_method_args, _need_sequence, _predictor_from_args, _size_arg
+from .args import add_method_args, need_sequence, predictor_from_args, size_arg
 
 
 def _cmd_predict_images(args: argparse.Namespace) -> int:
@@ -22,7 +22,7 @@ def _cmd_predict_images(args: argparse.Namespace) -> int:
     camera = predict.camera_for(size, args.calib, args.fx, args.baseline)
     if args.checkpoint is None and args.method is None:
         args.checkpoint = DATA_SAMPLES / "checkpoints" / "stage3.pt"
-    predictor = _predictor_from_args(args, rigid=camera is not None)
+    predictor = predictor_from_args(args, rigid=camera is not None)
     if args.size is not None:
         predictor.size = args.size
     summary = predict.predict_frames(predictor, pairs, args.out, camera,
@@ -42,13 +42,13 @@ def _claim_predict_folder(args: argparse.Namespace) -> None:
     """OUT of ``udf predict --data``: writable, stale temporary files removed, and the
     prediction folders (kitti2015, kitti2012) or OUT/SS.txt (odometry) free, or cleared with
     --overwrite."""
+    from ..evaluate import sequence_name
     from ..folders import check_output_folder, claim, remove_stale_temps
 
     out = check_output_folder(args.out, "--out")
     remove_stale_temps(out)
     if args.layout == "odometry":
-        seq = f"{int(args.sequence):02d}" if str(args.sequence).isdigit() else args.sequence
-        owned = [out / f"{seq}.txt"]
+        owned = [out / f"{sequence_name(args.sequence)}.txt"]
     else:
         owned = [out / "flow", out / "disp_0", out / "mask", out / "rigid_ego",
                  out / "rigid_align"]
@@ -68,22 +68,22 @@ def _cmd_predict(args: argparse.Namespace) -> int:
     if given:
         raise ValueError(f"{', '.join(given)}: only for images or a folder of frames; --data "
                          f"reads the calibration of its KITTI layout")
-    _need_sequence(args)
+    need_sequence(args)
     _claim_predict_folder(args)
-    predictor = _predictor_from_args(args)
+    predictor = predictor_from_args(args)
     progress = not args.no_progress
     if args.layout in ("kitti2015", "kitti2012"):
         n = evaluate.write_kitti_predictions(predictor, args.data, args.out, args.layout,
-                                             _size_arg(args), progress)
+                                             size_arg(args), progress)
         print(f"udf predict: {predictor.name}, {n} frames written to {args.out}")
     else:
         path = evaluate.write_odometry_predictions(predictor, args.data, args.sequence,
-                                                   args.out, _size_arg(args), progress)
+                                                   args.out, size_arg(args), progress)
         print(f"udf predict: {predictor.name}, trajectory written to {path}")
     return 0
 
 
-def _add_predict(sub: argparse._SubParsersAction) -> None:
+def add_predict(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("predict", help="flow, disparity, depth and pose of your frames, or "
                                        "predictions for a KITTI folder",
                        description="On your frames: `udf predict IMG1 IMG2` (flow), `udf predict "
@@ -105,7 +105,7 @@ def _add_predict(sub: argparse._SubParsersAction) -> None:
                         "--calib)")
     p.add_argument("--baseline", type=float, default=None,
                    help="stereo baseline in metres (with --fx)")
-    _add_method_args(p, data_required=False)
+    add_method_args(p, data_required=False)
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--overwrite", action="store_true",
                    help="replace the predictions OUT already holds (without it they are "
@@ -117,7 +117,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     from .. import evaluate
     from ..folders import check_output_file
 
-    _need_sequence(args)
+    need_sequence(args)
     if args.json is not None:
         check_output_file(args.json, "--json")
     progress = not args.no_progress
@@ -130,22 +130,22 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         else:
             results = evaluate.evaluate_odometry_file(args.data, args.sequence, args.predictions)
     else:
-        predictor = _predictor_from_args(args)
+        predictor = predictor_from_args(args)
         label = predictor.name
         if args.layout != "odometry":
             results = evaluate.evaluate_kitti(predictor, args.data, args.layout,
-                                              _size_arg(args),
+                                              size_arg(args),
                                               evaluate.EvalConfig(pooled=args.pooled),
                                               progress=progress)
         else:
             results = evaluate.evaluate_odometry(predictor, args.data, args.sequence,
-                                                 _size_arg(args), progress)
+                                                 size_arg(args), progress)
     rows12 = None
     if args.kitti2012 is not None:
         if args.layout != "kitti2015" or args.predictions is not None:
             raise ValueError("--kitti2012 goes with --layout kitti2015 and a method or "
                              "checkpoint (it fills Table 1's KITTI 2012 columns)")
-        results12 = evaluate.evaluate_kitti2012(predictor, args.kitti2012, _size_arg(args),
+        results12 = evaluate.evaluate_kitti2012(predictor, args.kitti2012, size_arg(args),
                                                 evaluate.EvalConfig(pooled=args.pooled),
                                                 progress=progress)
         rows12 = evaluate.rows_from_results(results12, label)
@@ -160,7 +160,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         print("\n".join([evaluate.format_table1({}, kitti2012=rows),
                          evaluate.format_table2(rows)]))
     else:
-        seq = f"{int(args.sequence):02d}" if str(args.sequence).isdigit() else args.sequence
+        seq = evaluate.sequence_name(args.sequence)
         by_seq = {k: {seq: v} for k, v in rows.items()}
         print("\n".join([evaluate.format_table3(by_seq, (seq,)),
                          evaluate.format_table4(by_seq, (seq,))]))
@@ -169,12 +169,12 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
-def _add_evaluate(sub: argparse._SubParsersAction) -> None:
+def add_evaluate(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("evaluate", help="score a method or a predictions folder (paper tables)",
                        description="Compute the metrics of the paper's Tables 1, 2, 5 "
                                    "(kitti2015) or 3, 4 (odometry) and print them in the "
                                    "paper's layout beside the paper's KITTI numbers.")
-    _add_method_args(p)
+    add_method_args(p)
     p.add_argument("--predictions", default=None,
                    help="score files instead of a method: a folder written by `udf predict` "
                         "(kitti2015) or a poses file OUT/SS.txt (odometry)")
@@ -209,7 +209,7 @@ def _cmd_export(args: argparse.Namespace) -> int:
     return 0
 
 
-def _add_export(sub: argparse._SubParsersAction) -> None:
+def add_export(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("export", help="write a small prediction-only copy of a checkpoint",
                        description="Copy a training checkpoint (a file or a run folder) without "
                                    "its optimizer and RNG states, with the trained networks' "

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import argparse
 
-from .args import MAX_SEED, _int_range, _parse_indices, _parse_size, _parse_world
+from .args import MAX_SEED, int_range, parse_indices, parse_size, parse_world
 
 
 def _claim_render_folder(args: argparse.Namespace) -> None:
@@ -56,29 +56,29 @@ def _cmd_render(args: argparse.Namespace) -> int:
     return 0
 
 
-def _add_render(sub: argparse._SubParsersAction) -> None:
+def add_render(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("render", help="render the synthetic world in a KITTI layout",
                        description="Render the procedural stereo world (udf_lib.data.synthetic) in "
                                    "KITTI's raw, 2015 scene-flow, 2012 stereo/flow or odometry "
                                    "layout.")
     p.add_argument("layout", choices=["raw", "kitti2015", "kitti2012", "odometry"])
     p.add_argument("out", help="output folder")
-    p.add_argument("--size", type=_parse_size, default=(416, 128), help="WxH (default 416x128)")
-    p.add_argument("--seed", type=_int_range(0, MAX_SEED), default=None,
+    p.add_argument("--size", type=parse_size, default=(416, 128), help="WxH (default 416x128)")
+    p.add_argument("--seed", type=int_range(0, MAX_SEED), default=None,
                    help="world seed (default: raw 0, kitti2015 and kitti2012 1, odometry 2)")
-    p.add_argument("--count", type=_int_range(1, 100_000), default=None,
+    p.add_argument("--count", type=int_range(1, 100_000), default=None,
                    help="frames (raw, odometry) or pairs (kitti2015, kitti2012); default 200 / "
                         "20 / 1000")
-    p.add_argument("--only", type=_parse_indices, default=None,
+    p.add_argument("--only", type=parse_indices, default=None,
                    help="render only these frame / pair indices, e.g. 0,5,9 (others skipped)")
-    p.add_argument("--drive", type=_int_range(0, 9999), default=1,
+    p.add_argument("--drive", type=int_range(0, 9999), default=1,
                    help="raw: drive number (default 1)")
-    p.add_argument("--sequence", type=_int_range(0, 99), default=0,
+    p.add_argument("--sequence", type=int_range(0, 99), default=0,
                    help="odometry: sequence number (default 0)")
     p.add_argument("--overwrite", action="store_true",
                    help="replace what this layout (and drive / sequence) already holds in OUT "
                         "(without it a used one is refused; other contents stay)")
-    p.add_argument("--world", type=_parse_world, default=None, metavar="NAME=VALUE;...",
+    p.add_argument("--world", type=parse_world, default=None, metavar="NAME=VALUE;...",
                    help="WorldConfig overrides, e.g. 'cruise_speed=1.5,2.8;texture_contrast=1.0' "
                         "(ranges as lo,hi; default: the KITTI-like defaults)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -104,7 +104,7 @@ def _cmd_samples(args: argparse.Namespace) -> int:
     return 0
 
 
-def _add_samples(sub: argparse._SubParsersAction) -> None:
+def add_samples(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("samples", help="render the parts of data_samples/ not in the repository",
                        description="data_samples/ ships the evaluation set; the training drives "
                                    "(raw/) and the odometry sequence are rendered on first use "

@@ -7,7 +7,7 @@ import platform
 import sys
 
 from .. import __version__
-from .args import MAX_SEED, _device, _int_range, _minutes
+from .args import MAX_SEED, int_range, parse_device, parse_minutes
 
 
 def _cmd_info(args: argparse.Namespace) -> int:
@@ -36,15 +36,16 @@ def _cmd_info(args: argparse.Namespace) -> int:
                              f"{yes[cpu['avx2']]}, avx512 {yes[cpu['avx512']]}"),
              ("cpu bf16 units", f"{yes[cpu['native_bf16']]} (avx512_bf16 "
                                 f"{yes[cpu['avx512_bf16']]}, amx {yes[cpu['amx']]}): "
-                                + ("bf16_stages run in bf16" if cpu["native_bf16"] else
-                                   "bf16_stages stay in float32 (emulated bf16 is slower)"))]
+                                + ("runtime.bf16_stages run in bf16" if cpu["native_bf16"] else
+                                   "runtime.bf16_stages stay in float32 (emulated bf16 is "
+                                   "slower)"))]
     width = max(len(k) for k, _ in rows)
     for key, value in rows:
         print(f"{key:<{width}}  {value}")
     return 0
 
 
-def _add_info(sub: argparse._SubParsersAction) -> None:
+def add_info(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("info", help="print versions, device, threads and the CPU's vector and "
                                     "bf16 features")
     p.set_defaults(func=_cmd_info)
@@ -63,7 +64,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
-def _add_demo(sub: argparse._SubParsersAction) -> None:
+def add_demo(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("demo", help="the main job (make demo): train briefly, evaluate, report",
                        description="Train the three stages with the tutorial recipe on a quick "
                                    "schedule (data_samples/), evaluate and write "
@@ -71,33 +72,32 @@ def _add_demo(sub: argparse._SubParsersAction) -> None:
                                    "version.")
     p.add_argument("--out", default="runs/demo", help="output folder (default runs/demo)")
     p.add_argument("--fast", action="store_true", help="the smoke version (as UDF_FAST=1)")
-    p.add_argument("--minutes", type=_minutes, default=None,
+    p.add_argument("--minutes", type=parse_minutes, default=None,
                    help="training budget in minutes (default 13)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.set_defaults(func=_cmd_demo)
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
-    from dataclasses import replace
-
     from .. import train
     from ..demo import DATA_SAMPLES
     from ..train_config import load_config
+    from .config import apply_settings
 
-    config = load_config(args.config)
+    config = apply_settings(load_config(args.config), args.set or ())
     if args.seed is not None:
-        config = replace(config, seed=args.seed)
+        config = config.set("runtime.seed", args.seed)
     if args.bf16:
-        config = replace(config, bf16=True)
+        config = config.set("runtime.bf16", True)
     if args.split is not None:
-        config = replace(config, split=args.split)
+        config = config.set("data.split", args.split)
     data = args.data or DATA_SAMPLES / "raw"
     val = None if args.no_val else (args.val or DATA_SAMPLES / "kitti2015")
     stages = train.STAGES if args.all else (args.stage,)
     seconds = None if args.minutes is None else 60.0 * args.minutes
     plan = not args.no_plan
-    if seconds is None and plan and config.stage_minutes and not args.all:
-        seconds = 60.0 * config.stage_minutes[args.stage - 1]
+    if seconds is None and plan and config.schedule.stage_minutes and not args.all:
+        seconds = 60.0 * config.schedule.stage_minutes[args.stage - 1]
     _prepare_run_folder(args, config, data, val, stages)
     if args.data is None or (args.val is None and not args.no_val):
         from ..data.samples import ensure_samples
@@ -167,7 +167,7 @@ def _prepare_run_folder(args: argparse.Namespace, config, data, val, stages) -> 
         write_run_record(out, data, val)
 
 
-def _add_train(sub: argparse._SubParsersAction) -> None:
+def add_train(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("train", help="train stage 1, 2, 3 or all (paper, Training Details)",
                        description="Unsupervised training: stage 1 PWC-Flow; stage 2 PWC-Disp "
                                    "and MotionNet with the flow frozen; stage 3 everything. "
@@ -179,6 +179,10 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--config", default="tutorial",
                    help="training preset tutorial | paper, or a JSON config file such as a "
                         "run's stage1/config.json (default tutorial)")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE",
+                   help="change one field of the config by its dotted path, e.g. "
+                        "loss.lambda_sm=5 or networks.flow.width=0.5 (repeatable; udf config "
+                        "show lists the keys)")
     p.add_argument("--data", default=None,
                    help="KITTI-raw-layout training folder (default data_samples/raw); with "
                         "--split odometry an odometry root (sequences/00 ... 08)")
@@ -200,19 +204,20 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
     again.add_argument("--overwrite", action="store_true",
                        help="replace the stages of a used OUT (without it, and without "
                             "--resume, a used stage folder is refused)")
-    p.add_argument("--device", type=_device, default=None,
+    p.add_argument("--device", type=parse_device, default=None,
                    help="cpu, cuda, cuda:1 ... (default: cuda if available)")
     p.add_argument("--bf16", action="store_true", help="bfloat16 autocast for the networks")
-    p.add_argument("--max-steps", type=_int_range(1), default=None,
+    p.add_argument("--max-steps", type=int_range(1), default=None,
                    help="stop each stage at this step (and save)")
-    p.add_argument("--minutes", type=_minutes, default=None,
+    p.add_argument("--minutes", type=parse_minutes, default=None,
                    help="training budget in minutes (--all: shared by the stages in proportion "
-                        "to the config's stage_minutes, else to their steps); the schedule is "
-                        "planned to fit it from this machine's measured step times (default: "
-                        "the config's stage_minutes, tutorial 10 per stage; paper: none)")
+                        "to the config's schedule.stage_minutes, else to their steps); the "
+                        "schedule is planned to fit it from this machine's measured step times "
+                        "(default: the config's schedule.stage_minutes, tutorial 10 per stage; "
+                        "paper: none)")
     p.add_argument("--no-plan", action="store_true",
                    help="keep the schedule's step counts; --minutes only stops the run")
-    p.add_argument("--seed", type=_int_range(0, MAX_SEED), default=None,
+    p.add_argument("--seed", type=int_range(0, MAX_SEED), default=None,
                    help="seed (default: the preset's, 0)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_train)

@@ -1,4 +1,4 @@
-"""Writers of the synthetic world in KITTI's own directory layouts (issue 3, item 3).
+"""Writers of the synthetic world in KITTI's own directory layouts.
 
 * **raw** (what the paper trains on)::
 
@@ -39,20 +39,20 @@ are always written whole -- so that a test can re-render a few files of a shippe
 """
 from __future__ import annotations
 
-import os
-import tempfile
 from dataclasses import replace
 from pathlib import Path
-from typing import Any, Iterable, Mapping, Sequence
+from typing import Any, Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 from tqdm import tqdm
 
+from ..fileio import atomic_write_text
 from . import kitti
-from .synthetic import World, WorldConfig, kitti_intrinsics, render_sample, render_stereo
+from .synthetic import (Sample, World, WorldConfig, kitti_intrinsics, render_sample,
+                        render_stereo)
 
 __all__ = ["LAYOUTS", "KITTI_FOLDERS", "owned_paths", "world_for", "kitti2015_frames",
-           "write_raw", "write_kitti2015", "write_kitti2012", "write_odometry"]
+           "PAIR_FOLDERS", "write_raw", "write_kitti2015", "write_kitti2012", "write_odometry"]
 
 LAYOUTS = ("raw", "kitti2015", "kitti2012", "odometry")
 
@@ -94,21 +94,6 @@ def world_for(seed: int, frames_needed: int,
     return world
 
 
-def _write_text(path: Path, text: str) -> None:
-    """Write a text file atomically (temporary file in the same folder, then ``os.replace``)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-        os.chmod(tmp, 0o644)      # mkstemp creates 0600; a data file is world-readable
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
 def _clock(frame: int) -> str:
     """KITTI raw timestamp of a frame at 10 Hz, starting at 12:00:00."""
     t = frame / 10.0
@@ -145,7 +130,7 @@ def write_raw(out: str | Path, seed: int = 0, count: int = 200, size: tuple[int,
                                  world.config.baseline, size)
     stamps = "".join(_clock(i) + "\n" for i in range(count))
     for cam in ("image_02", "image_03"):
-        _write_text(drive_dir / cam / "timestamps.txt", stamps)
+        atomic_write_text(drive_dir / cam / "timestamps.txt", stamps)
     for i in _progress(_indices(count, only, "frame"), f"raw {date} drive {drive}", progress):
         left, right = render_stereo(world, i, size)
         kitti.write_image(drive_dir / "image_02" / "data" / f"{i:010d}.png", left)
@@ -159,30 +144,56 @@ def kitti2015_frames(world: World, count: int) -> np.ndarray:
     return np.linspace(5, last, count).round().astype(int) if count > 1 else np.array([5])
 
 
+#: The folders of the images and the ground truth both scene-flow layouts hold, by what they
+#: hold (:data:`KITTI_FOLDERS` lists every folder).
+PAIR_FOLDERS = {
+    "kitti2015": {"left": "image_2", "right": "image_3", "disp_occ": "disp_occ_0",
+                  "disp_noc": "disp_noc_0", "flow_occ": "flow_occ", "flow_noc": "flow_noc"},
+    "kitti2012": {"left": "colored_0", "right": "colored_1", "disp_occ": "disp_occ",
+                  "disp_noc": "disp_noc", "flow_occ": "flow_occ", "flow_noc": "flow_noc"},
+}
+
+
+def _write_pairs(layout: str, out: str | Path, seed: int, count: int, size: tuple[int, int],
+                 only: Sequence[int] | None, progress: bool, world: Mapping[str, Any] | None,
+                 extras: Callable[[Path, str, Sample], None]) -> Path:
+    """Render ``count`` pairs of ``layout`` (``kitti2015``, ``kitti2012``) into ``out``: both
+    frames of both cameras, the disparity and the flow (all and non-occluded pixels) of each
+    pair; ``extras(root, name, sample)`` writes the layout's other files of a pair."""
+    world = world_for(seed, 2 * count + 10, world)   # pairs at least 2 frames apart
+    root = Path(out)
+    folder = PAIR_FOLDERS[layout]
+    frames = kitti2015_frames(world, count)
+    for i in _progress(_indices(count, only, "pair"), f"{layout} pairs", progress):
+        s = render_sample(world, int(frames[i]), size)
+        name = f"{i:06d}"
+        for cam, first, second in (("left", s.left1, s.left2), ("right", s.right1, s.right2)):
+            kitti.write_image(root / folder[cam] / f"{name}_10.png", first)
+            kitti.write_image(root / folder[cam] / f"{name}_11.png", second)
+        for region, disp_valid, flow_valid in (("occ", s.disp_occ_valid, s.flow_occ_valid),
+                                               ("noc", s.disp_noc_valid, s.flow_noc_valid)):
+            kitti.write_disparity_png(root / folder[f"disp_{region}"] / f"{name}_10.png", s.disp1,
+                                      disp_valid)
+            kitti.write_flow_png(root / folder[f"flow_{region}"] / f"{name}_10.png", s.flow,
+                                 flow_valid)
+        extras(root, name, s)
+    return root
+
+
 def write_kitti2015(out: str | Path, seed: int = 1, count: int = 20,
                     size: tuple[int, int] = (416, 128), only: Sequence[int] | None = None,
                     progress: bool = True,
                     world: Mapping[str, Any] | None = None) -> Path:
-    """Render ``count`` pairs with every ground truth in the KITTI 2015 layout (+ udf extras)."""
-    world = world_for(seed, 2 * count + 10, world)   # pairs at least 2 frames apart
-    root = Path(out)
-    frames = kitti2015_frames(world, count)
-    for i in _progress(_indices(count, only, "pair"), "kitti2015 pairs", progress):
-        s = render_sample(world, int(frames[i]), size)
-        name = f"{i:06d}"
-        for cam, first, second in (("image_2", s.left1, s.left2), ("image_3", s.right1, s.right2)):
-            kitti.write_image(root / cam / f"{name}_10.png", first)
-            kitti.write_image(root / cam / f"{name}_11.png", second)
-        kitti.write_disparity_png(root / "disp_occ_0" / f"{name}_10.png", s.disp1, s.disp_occ_valid)
-        kitti.write_disparity_png(root / "disp_noc_0" / f"{name}_10.png", s.disp1, s.disp_noc_valid)
-        kitti.write_flow_png(root / "flow_occ" / f"{name}_10.png", s.flow, s.flow_occ_valid)
-        kitti.write_flow_png(root / "flow_noc" / f"{name}_10.png", s.flow, s.flow_noc_valid)
+    """Render ``count`` pairs with every ground truth in the KITTI 2015 layout (+ udf extras:
+    ``depth/`` frame 1's depth in metres, ``pose/`` the pair's ``T12``)."""
+    def extras(root: Path, name: str, s: Sample) -> None:
         kitti.write_obj_map(root / "obj_map" / f"{name}_10.png", s.obj_map)
         kitti.write_calib_cam_to_cam(root / "calib_cam_to_cam" / f"{name}.txt", s.K, s.baseline,
                                      size)
         kitti.write_depth_npy(root / "depth" / f"{name}_10.npy", s.depth1)
         kitti.write_pose_matrix(root / "pose" / f"{name}.txt", s.T12)
-    return root
+
+    return _write_pairs("kitti2015", out, seed, count, size, only, progress, world, extras)
 
 
 def write_kitti2012(out: str | Path, seed: int = 1, count: int = 20,
@@ -191,23 +202,11 @@ def write_kitti2012(out: str | Path, seed: int = 1, count: int = 20,
                     world: Mapping[str, Any] | None = None) -> Path:
     """Render ``count`` pairs with their ground truth in the KITTI 2012 layout: the pairs of
     :func:`write_kitti2015` for the same ``seed``, ``count`` and ``size``."""
-    world = world_for(seed, 2 * count + 10, world)
-    root = Path(out)
-    frames = kitti2015_frames(world, count)
-    for i in _progress(_indices(count, only, "pair"), "kitti2012 pairs", progress):
-        s = render_sample(world, int(frames[i]), size)
-        name = f"{i:06d}"
-        for cam, first, second in (("colored_0", s.left1, s.left2),
-                                   ("colored_1", s.right1, s.right2)):
-            kitti.write_image(root / cam / f"{name}_10.png", first)
-            kitti.write_image(root / cam / f"{name}_11.png", second)
-        kitti.write_disparity_png(root / "disp_occ" / f"{name}_10.png", s.disp1, s.disp_occ_valid)
-        kitti.write_disparity_png(root / "disp_noc" / f"{name}_10.png", s.disp1, s.disp_noc_valid)
-        kitti.write_flow_png(root / "flow_occ" / f"{name}_10.png", s.flow, s.flow_occ_valid)
-        kitti.write_flow_png(root / "flow_noc" / f"{name}_10.png", s.flow, s.flow_noc_valid)
+    def extras(root: Path, name: str, s: Sample) -> None:
         kitti.write_odometry_calib(root / "calib" / f"{name}.txt", s.K, s.baseline,
                                    velo_to_cam=False)
-    return root
+
+    return _write_pairs("kitti2012", out, seed, count, size, only, progress, world, extras)
 
 
 def write_odometry(out: str | Path, seed: int = 2, count: int = 1000,
@@ -224,7 +223,7 @@ def write_odometry(out: str | Path, seed: int = 2, count: int = 1000,
                                np.linalg.inv(poses[0]) @ poses)
     kitti.write_odometry_calib(seq / "calib.txt", kitti_intrinsics(size), world.config.baseline)
     times = "".join(f"{i / 10:.6e}\n" for i in range(count))
-    _write_text(seq / "times.txt", times)
+    atomic_write_text(seq / "times.txt", times)
     for i in _progress(_indices(count, only, "frame"), f"odometry {sequence:02d}", progress):
         left, right = render_stereo(world, i, size)
         kitti.write_image(seq / "image_2" / f"{i:06d}.png", left)

@@ -25,17 +25,19 @@ import os
 import shutil
 import tempfile
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from contextlib import contextmanager
 from pathlib import Path
-from typing import Callable, Iterable
+from typing import Callable, Iterable, Iterator
 
 import cv2
 import numpy as np
 from tqdm.auto import tqdm
 
+from ..fileio import atomic_write_text
 from . import layouts
 
-__all__ = ["SAMPLES_ROOT", "PARTS", "RAW_SEEDS", "SHIPPED", "ensure_samples", "render_part",
-           "file_stats", "write_manifest", "verify_part"]
+__all__ = ["SAMPLES_ROOT", "PARTS", "RAW_SEEDS", "SHIPPED", "ensure_samples", "render_tasks",
+           "render_part", "file_stats", "write_manifest", "verify_part"]
 
 #: the repository's ``data_samples/`` folder (next to the package in an editable install)
 SAMPLES_ROOT = Path(__file__).resolve().parents[2] / "data_samples"
@@ -48,7 +50,7 @@ SHIPPED = ("kitti2015",)
 MANIFEST = "manifest.json"
 
 
-def _tasks(part: str, chunk: int = 30) -> list[tuple[str, dict, int]]:
+def render_tasks(part: str, chunk: int = 30) -> list[tuple[str, dict, int]]:
     """The render calls of a part as ``(layout writer, arguments, frames)`` of at most ``chunk``
     frames each (the README's commands, split with ``only``)."""
     def split(count: int, chunk: int = chunk, **kw) -> list[tuple[str, dict, int]]:
@@ -75,7 +77,7 @@ def render_part(part: str, out: Path, progress: bool = True, workers: int | None
     """Render one part of ``data_samples/`` into ``out`` (the README's commands), in chunks of
     frames spread over ``workers`` processes (default: one per core; they are started with
     ``spawn``, so a script that calls this needs the ``if __name__ == "__main__":`` guard)."""
-    tasks = _tasks(part)
+    tasks = render_tasks(part)
     workers = max(1, min(workers or os.cpu_count() or 1, len(tasks)))
     bar = tqdm(total=sum(n for *_, n in tasks), desc=f"data_samples/{part}", unit="frame",
                disable=not progress, dynamic_ncols=True)
@@ -129,9 +131,7 @@ def write_manifest(root: Path = SAMPLES_ROOT, parts: Iterable[str] = PARTS) -> P
     manifest = {part: {str(p.relative_to(root / part)): file_stats(p)
                        for p in _files(root / part)} for part in parts}
     path = root / MANIFEST
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(manifest, indent=0, sort_keys=True))
-    os.replace(tmp, path)
+    atomic_write_text(path, json.dumps(manifest, indent=0, sort_keys=True))
     return path
 
 
@@ -161,6 +161,42 @@ def verify_part(folder: Path, expected: dict[str, dict], part: str) -> None:
             raise ValueError(f"data_samples/{part}/{rel} differs from the manifest: {why}")
 
 
+@contextmanager
+def _rendering_lock(manifest_path: Path) -> Iterator[None]:
+    """Hold an exclusive lock on ``manifest_path`` (POSIX ``flock``; nothing where there is
+    none): two processes that need the same missing part (two test runs, a notebook and
+    ``udf train``) render it one after the other instead of deleting each other's temporary
+    folder as stale."""
+    try:
+        import fcntl
+    except ImportError:   # Windows
+        yield
+        return
+    with open(manifest_path, "rb") as f:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
+
+
+def _render_verified(part: str, root: Path, expected: dict, progress: bool,
+                     workers: int | None) -> None:
+    """Render ``part`` into a temporary folder of ``root`` (stale ones of a killed run removed),
+    verify it against ``expected`` and rename it into place."""
+    for stale in root.glob(f".{part}.*.tmp"):
+        shutil.rmtree(stale, ignore_errors=True)
+    tmp = Path(tempfile.mkdtemp(dir=root, prefix=f".{part}.", suffix=".tmp"))
+    os.chmod(tmp, 0o755)              # mkdtemp makes it private; data is world-readable
+    try:
+        render_part(part, tmp, progress=progress, workers=workers)
+        verify_part(tmp, expected, part)
+        os.replace(tmp, root / part)
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp, ignore_errors=True)
+
+
 def ensure_samples(parts: Iterable[str] = PARTS, root: Path = SAMPLES_ROOT,
                    progress: bool = True, log: Callable[[str], None] = print,
                    workers: int | None = None) -> Path:
@@ -169,7 +205,8 @@ def ensure_samples(parts: Iterable[str] = PARTS, root: Path = SAMPLES_ROOT,
 
     A part that exists is trusted (``udf samples --verify`` checks it). Without a manifest
     (a folder made by hand), the parts must exist already. ``workers``: render processes
-    (default one per core).
+    (default one per core). Processes that render at the same time wait for each other
+    (:func:`_rendering_lock`).
     """
     root = Path(root)
     manifest_path = root / MANIFEST
@@ -180,18 +217,11 @@ def ensure_samples(parts: Iterable[str] = PARTS, root: Path = SAMPLES_ROOT,
             continue
         if not manifest_path.is_file():
             raise FileNotFoundError(f"{root / part}: missing, and no {MANIFEST} to render it from")
-        expected = json.loads(manifest_path.read_text())[part]
-        log(f"udf: rendering data_samples/{part} on first use ({len(expected)} files; "
-            f"verified against {MANIFEST})")
-        for stale in root.glob(f".{part}.*.tmp"):
-            shutil.rmtree(stale, ignore_errors=True)
-        tmp = Path(tempfile.mkdtemp(dir=root, prefix=f".{part}.", suffix=".tmp"))
-        os.chmod(tmp, 0o755)              # mkdtemp makes it private; data is world-readable
-        try:
-            render_part(part, tmp, progress=progress, workers=workers)
-            verify_part(tmp, expected, part)
-            os.replace(tmp, root / part)
-        finally:
-            if tmp.exists():
-                shutil.rmtree(tmp, ignore_errors=True)
+        with _rendering_lock(manifest_path):
+            if (root / part).is_dir():    # rendered by another process while this one waited
+                continue
+            expected = json.loads(manifest_path.read_text())[part]
+            log(f"udf: rendering data_samples/{part} on first use ({len(expected)} files; "
+                f"verified against {MANIFEST})")
+            _render_verified(part, root, expected, progress, workers)
     return root

@@ -15,7 +15,7 @@ __all__ = ["RAW_SPLITS", "TRAIN_SPLITS", "KITTI2015_TRAIN_DRIVES", "ODOMETRY_TRA
 
 #: ``RawPairs(split=...)``: ``"all"`` drives, or the ``"paper"``'s (without KITTI 2015 scenes).
 RAW_SPLITS = ("all", "paper")
-#: ``TrainConfig.split`` / ``udf train --split``: the raw splits, or ``"odometry"`` (00-08).
+#: ``TrainConfig.data.split`` / ``udf train --split``: the raw splits, or ``"odometry"`` (00-08).
 TRAIN_SPLITS = RAW_SPLITS + ("odometry",)
 
 #: Raw drives holding a KITTI 2015 training frame (devkit ``train_mapping.txt``), with the

@@ -16,7 +16,7 @@ The pieces, in the order one evaluation runs through them:
    disparity, no motion, identity pose: a reference row) and :class:`FilePredictor` (predictions
    written to disk by any method, in KITTI's formats).
 2. Predictions go to the ground truth's resolution exactly as the original code did
-   (``shared/reference/metrics.md`` §1.6): :func:`flow_to_original`,
+   (``docs/metrics.md`` §1.6): :func:`flow_to_original`,
    :func:`disparity_to_original`, :func:`mask_to_original`.
 3. :func:`evaluate_kitti2015` (:func:`evaluate_kitti2012` for KITTI 2012's layout) scores every
    row with :mod:`udf_lib.metrics` and returns the fixed JSON keys (``flow.epe_all``, ...,
@@ -61,6 +61,8 @@ from .predictors import (
     ZeroPredictor,
     fill_invalid_disparity,
     load_predictor,
+    networks_predictor,
+    stack_arrays,
     make_predictor,
 )
 from .reconstruction import (
@@ -71,15 +73,21 @@ from .reconstruction import (
     ramp_share,
     reconstruction_error,
 )
-from .resize import disparity_to_original, flow_to_original, mask_to_original
+from .resize import (disparity_to_original, flow_to_original, mask_to_original,
+                     prediction_to_original)
 from .scoring import (
     EvalConfig,
+    check_rows,
+    eval_batches,
     evaluate_kitti,
     evaluate_kitti2012,
     evaluate_kitti2015,
     evaluate_odometry,
     kitti_dataset,
     odometry_scores,
+    predict_trajectories,
+    resolve_size,
+    sequence_name,
 )
 from .tables import (
     PAPER_LABEL,
@@ -119,10 +127,13 @@ __all__ = [
     "ZeroPredictor",
     "FilePredictor",
     "load_predictor",
+    "networks_predictor",
+    "stack_arrays",
     "make_predictor",
     "flow_to_original",
     "disparity_to_original",
     "mask_to_original",
+    "prediction_to_original",
     "fill_invalid_disparity",
     "EvalConfig",
     "evaluate_kitti",
@@ -131,6 +142,11 @@ __all__ = [
     "kitti_dataset",
     "odometry_scores",
     "evaluate_odometry",
+    "resolve_size",
+    "check_rows",
+    "eval_batches",
+    "sequence_name",
+    "predict_trajectories",
     "evaluate_odometry_file",
     "write_kitti_predictions",
     "write_kitti2015_predictions",

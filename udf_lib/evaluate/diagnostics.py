@@ -41,7 +41,7 @@ from torch import Tensor
 from ..warp import backward_warp
 from .predictors import PathLike, Predictor, Size
 from .resize import flow_to_original
-from .scoring import _batches, kitti_dataset
+from .scoring import eval_batches, kitti_dataset
 
 __all__ = ["GRAD_THRESHOLD", "image_gradient", "flow_diagnostics", "right_image_use",
            "disparity_diagnostics", "epe_vs_zero"]
@@ -83,7 +83,7 @@ def flow_diagnostics(predictor: Predictor, root: PathLike, size: Size | None,
     """
     dataset = kitti_dataset(root, layout, size)
     pred_mag, true_mag, grad = [], [], []
-    for batch in _batches(dataset, 1, type(dataset).collate, False, layout):
+    for batch in eval_batches(dataset, 1, type(dataset).collate, False, layout):
         rows = predictor.predict(batch)
         flow = rows[row].flow
         if flow is None:
@@ -123,7 +123,7 @@ def disparity_diagnostics(predictor: Predictor, root: PathLike, size: Size | Non
     per-image mean of :func:`right_image_use`."""
     dataset = kitti_dataset(root, layout, size)
     use = []
-    for batch in _batches(dataset, 1, type(dataset).collate, False, layout):
+    for batch in eval_batches(dataset, 1, type(dataset).collate, False, layout):
         disp = predictor.predict(batch)[row].disp
         if disp is None:
             raise ValueError(f"{predictor.name}: row {row!r} has no disparity to diagnose")

@@ -23,17 +23,18 @@ from ..data.kitti import (
     write_flow_png,
     write_odometry_poses,
 )
-from ..fileio import atomic_write_bytes
-from .predictors import AUTO, ROW_LABELS, PathLike, Prediction, Predictor, Size, _stack
-from .resize import _image_arrays
+from ..fileio import atomic_write_text, write_png
+from .predictors import (AUTO, ROW_LABELS, PathLike, Prediction, Predictor, Size,
+                         stack_arrays)
+from .resize import prediction_to_original
 from .scoring import (
-    _batches,
-    _check_rows,
-    _predict_trajectories,
-    _resolve_size,
-    _sequence_name,
+    check_rows,
+    eval_batches,
     kitti_dataset,
     odometry_scores,
+    predict_trajectories,
+    resolve_size,
+    sequence_name,
 )
 
 __all__ = ["FilePredictor", "evaluate_odometry_file", "write_kitti_predictions",
@@ -117,7 +118,7 @@ class FilePredictor(Predictor):
             pred = Prediction()
             for q in quantities:
                 arrays = [self._read(row, q, i, s) for i, s in zip(batch["frame_id"], shapes)]
-                t = _stack(arrays, f"{q} predictions")
+                t = stack_arrays(arrays, f"{q} predictions")
                 setattr(pred, q, t.permute(0, 3, 1, 2) if q == "flow" else t[:, None])
             rows[row] = pred
         return rows
@@ -133,7 +134,7 @@ def evaluate_odometry_file(root: PathLike, sequence: int | str, predictions: Pat
         FileNotFoundError: a missing file (named).
         ValueError: the two files hold different numbers of poses (both named).
     """
-    seq = _sequence_name(sequence)
+    seq = sequence_name(sequence)
     gt_path = Path(root) / "poses" / f"{seq}.txt"
     if not gt_path.is_file():
         raise DatasetError(f"{gt_path}: missing ground-truth poses")
@@ -163,23 +164,24 @@ def write_kitti_predictions(predictor: Predictor, root: PathLike, out: PathLike,
         The number of frames written.
     """
     out = Path(out)
-    dataset = kitti_dataset(root, layout, _resolve_size(size, predictor))
+    dataset = kitti_dataset(root, layout, resolve_size(size, predictor))
     n = 0
-    for batch in _batches(dataset, 1, collate_eval, progress, "predict"):
+    for batch in eval_batches(dataset, 1, collate_eval, progress, "predict"):
         rows = predictor.predict(batch)
-        _check_rows(rows, predictor)
+        check_rows(rows, predictor)
         for i, frame_id in enumerate(batch["frame_id"]):
             h, w = batch["flow_occ"][i].shape[:2]
             for row, pred in rows.items():
                 base = out / row if row else out
-                arrays = _image_arrays(pred, i, (w, h))
+                arrays = prediction_to_original(pred, i, (w, h))
                 name = f"{frame_id}_10.png"
                 if "flow" in arrays:
                     write_flow_png(base / "flow" / name, arrays["flow"])
                 if "disp" in arrays:
                     write_disparity_png(base / "disp_0" / name, arrays["disp"])
                 if "mask" in arrays:
-                    _write_mask_png(base / "mask" / name, arrays["mask"])
+                    write_png(base / "mask" / name,
+                              np.where(arrays["mask"], 255, 0).astype(np.uint8))
             n += 1
     return n
 
@@ -188,13 +190,6 @@ def write_kitti2015_predictions(predictor: Predictor, root: PathLike, out: PathL
                                 size: Size | None | str = AUTO, progress: bool = True) -> int:
     """:func:`write_kitti_predictions` for a kitti2015-layout folder."""
     return write_kitti_predictions(predictor, root, out, "kitti2015", size, progress)
-
-
-def _write_mask_png(path: Path, mask: np.ndarray) -> None:
-    ok, buf = cv2.imencode(".png", np.where(mask, 255, 0).astype(np.uint8))
-    if not ok:
-        raise OSError(f"{path}: OpenCV could not encode the mask")
-    atomic_write_bytes(path, buf.tobytes())
 
 
 def write_odometry_predictions(predictor: Predictor, root: PathLike, sequence: int | str,
@@ -207,8 +202,8 @@ def write_odometry_predictions(predictor: Predictor, root: PathLike, sequence: i
         The path of the main row's file (or of the first row's when the main row has no pose).
     """
     out = Path(out)
-    _, _, trajectories = _predict_trajectories(predictor, root, sequence, size, progress)
-    seq = _sequence_name(sequence)
+    _, _, trajectories = predict_trajectories(predictor, root, sequence, size, progress)
+    seq = sequence_name(sequence)
     paths = []
     for row, trajectory in trajectories.items():
         path = (out / row if row else out) / f"{seq}.txt"
@@ -226,4 +221,4 @@ def write_json(path: PathLike, results: Mapping[str, Any]) -> None:
             return None
         return v
     text = json.dumps(clean(results), indent=2, sort_keys=True, allow_nan=False)
-    atomic_write_bytes(Path(path), (text + "\n").encode())
+    atomic_write_text(path, text + "\n")

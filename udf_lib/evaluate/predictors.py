@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import os
 from abc import ABC, abstractmethod
-from collections.abc import Mapping, Sequence
+from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any, Union
@@ -22,18 +22,18 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
-from ..alignment import SELECTIONS, Selection, check_iterations, refine_pose
+from ..alignment import SELECTIONS, Selection, check_iterations
 from ..baselines import (FLOW_METHODS, STEREO_METHODS, opencv_disparity, opencv_flow,
                          search_range)
 from ..checkpoints import find_checkpoint, load_checkpoint, networks_from_checkpoint
-from ..consistency import PAPER_DELTA, motion_mask
 from ..data.datasets import PAPER_SIZE
-from ..geometry import disparity_to_depth, pose_vec_to_mat, rigid_flow
-from ..warp import occlusion_mask
+from ..motion_mask import PAPER_DELTA
+from ..pipeline import Figure2Plan, run_figure2
 
 __all__ = ["AUTO", "MAIN_ROW", "ROW_LABELS", "QUANTITIES", "Prediction", "Predictor",
            "ModelPredictor", "OpenCVPredictor", "GroundTruthPredictor", "ZeroPredictor",
-           "fill_invalid_disparity", "load_predictor", "make_predictor"]
+           "fill_invalid_disparity", "stack_arrays", "networks_predictor", "load_predictor",
+           "make_predictor"]
 
 
 PathLike = Union[str, os.PathLike]
@@ -178,47 +178,48 @@ class ModelPredictor(Predictor):
             outputs["rigid_align"] = frozenset({"flow", "T12", "region"})
         self.outputs = outputs
 
-    def _left_disparity(self, left: Tensor, right: Tensor) -> Tensor:
-        """``(B, 1, H, W)`` left disparity at full scale: ``PWCDisp.left_disparity`` where the
-        network has it (skips the right-image decoder), else channel 0 of its output."""
-        alone = getattr(self.disp_net, "left_disparity", None)
-        return alone(left, right)[0] if alone is not None else self.disp_net(left, right)[0][:, :1]
+    def _plan(self, batch: Mapping[str, Any]) -> Figure2Plan:
+        """What this predictor computes of Figure 2 for ``batch``: every network it has, both
+        flows and the camera rows only with all three networks and a camera."""
+        full = (self.flow_net is not None and self.disp_net is not None
+                and self.pose_net is not None and self.rigid)
+        flows = "both" if full else "forward" if self.flow_net is not None else "none"
+        return Figure2Plan(flows=flows, disparities="left" if self.disp_net is not None
+                           else "none", depth2=self.align, pose=self.pose_net is not None,
+                           align=self.align, selection=self.selection,
+                           iterations=self.iterations)
 
     @torch.no_grad()
     def predict(self, batch: Mapping[str, Any]) -> dict[str, Prediction]:
-        L1 = batch["L1"].to(self.device)
-        L2 = batch["L2"].to(self.device) if "L2" in batch else None
-        main = Prediction()
+        """The rows of :class:`ModelPredictor` from :func:`udf_lib.pipeline.run_figure2`."""
+        keys = ("L1", "R1", "L2", "R2", "K", "baseline") if self.rigid else ("L1", "R1", "L2",
+                                                                            "R2")
+        inputs = {k: batch[k].to(self.device) for k in keys if k in batch}
+        out = run_figure2(_Nets(self.flow_net, self.disp_net, self.pose_net), inputs,
+                          self._plan(batch))
+        main = Prediction(flow=out.flow12[0] if out.flow12 is not None else None,
+                          disp=out.disp1[0] if out.disp1 is not None else None, T12=out.T12)
         rows = {MAIN_ROW: main}
-        if self.flow_net is not None:
-            main.flow = self.flow_net(L1, L2)[0]
-        if self.disp_net is not None:
-            main.disp = self._left_disparity(L1, batch["R1"].to(self.device))
-        if self.pose_net is not None:
-            main.T12 = pose_vec_to_mat(self.pose_net(L1, L2).float())
-        if main.disp is None or main.T12 is None or not self.rigid:
+        if out.depth1 is None or out.T12 is None or not self.rigid:
             return rows
-        K = batch["K"].to(self.device, torch.float32)
-        baseline = batch["baseline"].to(self.device, torch.float32)
-        fx = K[:, 0, 0]
-        depth1 = disparity_to_depth(main.disp, fx, baseline)
-        T_ego = main.T12
-        rows["rigid_ego"] = Prediction(flow=rigid_flow(depth1, T_ego, K), T12=T_ego)
-        if main.flow is None:
+        rows["rigid_ego"] = Prediction(flow=out.rigid_flow(), T12=out.T12)
+        if out.flow12 is None:
             return rows
-        visible = occlusion_mask(self.flow_net(L2, L1)[0])
-        flow_rig = rows["rigid_ego"].flow
         if self.align:
-            depth2 = disparity_to_depth(self._left_disparity(L2, batch["R2"].to(self.device)),
-                                        fx, baseline)
-            T_ref, region = refine_pose(depth1, depth2, T_ego, K, main.flow, visible,
-                                        selection=self.selection,
-                                        iterations=self.iterations)
-            flow_rig = rigid_flow(depth1, T_ref, K)
-            rows["rigid_align"] = Prediction(flow=flow_rig, T12=T_ref, region=region)
-            main.T12 = T_ref
-        main.mask = motion_mask(main.flow, flow_rig, visible, self.delta)
+            rows["rigid_align"] = Prediction(flow=out.rigid_flow(refined=True),
+                                             T12=out.T12_refined, region=out.region)
+            main.T12 = out.T12_refined
+        main.mask = out.motion_mask(self.delta)
         return rows
+
+
+@dataclass(frozen=True)
+class _Nets:
+    """The predictor's networks as :func:`udf_lib.pipeline.run_figure2` takes them."""
+
+    flow: nn.Module | None
+    disp: nn.Module | None
+    pose: nn.Module | None
 
 
 def _to_hwc_image(img: Tensor) -> np.ndarray:
@@ -318,7 +319,7 @@ class OpenCVPredictor(Predictor):
         return {MAIN_ROW: pred}
 
 
-def _stack(arrays: Sequence[np.ndarray | None], what: str) -> Tensor | None:
+def stack_arrays(arrays: Sequence[np.ndarray | None], what: str) -> Tensor | None:
     """Stack per-image numpy arrays into a batch tensor (None if any is missing)."""
     if any(a is None for a in arrays):
         return None
@@ -343,11 +344,11 @@ class GroundTruthPredictor(Predictor):
     def predict(self, batch: Mapping[str, Any]) -> dict[str, Prediction]:
         pred = Prediction()
         if "flow_occ" in batch:
-            pred.flow = _stack(batch["flow_occ"], "flow_occ").permute(0, 3, 1, 2)
-            pred.disp = _stack(batch["disp_occ"], "disp_occ")[:, None]
+            pred.flow = stack_arrays(batch["flow_occ"], "flow_occ").permute(0, 3, 1, 2)
+            pred.disp = stack_arrays(batch["disp_occ"], "disp_occ")[:, None]
             obj = batch.get("obj_map")
             if obj is not None and all(o is not None for o in obj):
-                pred.mask = (_stack(obj, "obj_map") > 0).float()[:, None]
+                pred.mask = (stack_arrays(obj, "obj_map") > 0).float()[:, None]
         T = batch.get("T12")
         if isinstance(T, Tensor):
             pred.T12 = T.to(torch.float64)
@@ -371,6 +372,34 @@ class ZeroPredictor(Predictor):
                                      T12=torch.eye(4, dtype=torch.float64).expand(b, 4, 4))}
 
 
+def networks_predictor(nets: Any, trained: Collection[str], config: Any, *, align: bool = True,
+                       rigid: bool = True, device: torch.device | str | None = None,
+                       name: str = "udf", iterations: int | None = None,
+                       selection: Selection | None = None) -> ModelPredictor:
+    """The :class:`ModelPredictor` of a training config's networks: the one factory of
+    evaluation (:func:`load_predictor`) and validation (:func:`udf_lib.train.validation.validate`).
+
+    Networks that flow only (``trained == {"flow"}``, stage 1) predict flow alone; otherwise all
+    three, with the rigid alignment where ``align`` and ``rigid``. The motion threshold, the
+    alignment's region rule and rounds and the input size are the config's (``iterations`` and
+    ``selection`` replace the last two where given).
+
+    Args:
+        nets: ``flow``, ``disp``, ``pose`` networks (:class:`udf_lib.models.Networks`).
+        trained: the names of the networks trained so far.
+        config: the run's :class:`udf_lib.train_config.TrainConfig`.
+    """
+    if set(trained) == {"flow"}:
+        return ModelPredictor(flow_net=nets.flow, size=config.data.size,
+                              delta=config.loss.delta, device=device, name=name)
+    return ModelPredictor(nets.flow, nets.disp, nets.pose, align=align and rigid,
+                          delta=config.loss.delta,
+                          selection=config.alignment.selection if selection is None
+                          else selection, size=config.data.size, device=device, name=name,
+                          rigid=rigid, iterations=config.alignment.iterations
+                          if iterations is None else iterations)
+
+
 def load_predictor(checkpoint: PathLike, align: bool = True,
                    device: torch.device | str | None = None, rigid: bool = True,
                    iterations: int | None = None,
@@ -382,10 +411,9 @@ def load_predictor(checkpoint: PathLike, align: bool = True,
     gives its most advanced stage's ``best.pt`` (:func:`udf_lib.checkpoints.find_checkpoint`). A
     stage-1 checkpoint predicts flow only (its disparity and pose networks are untrained); later
     stages give all three networks, with the rigid alignment when ``align`` (and ``rigid``: see
-    :class:`ModelPredictor`; ``rigid=False`` for images without calibration). The input size is
-    the config's ``size``. ``iterations`` and ``selection`` replace the checkpoint's
-    ``align_iterations`` and ``align_selection`` for this evaluation (``None``: the
-    checkpoint's).
+    :class:`ModelPredictor`; ``rigid=False`` for images without calibration). The predictor is
+    :func:`networks_predictor` of the checkpoint's config (``iterations`` and ``selection``
+    replace its alignment settings for this evaluation; ``None``: the checkpoint's).
 
     Raises:
         FileNotFoundError: no checkpoint at ``checkpoint``.
@@ -399,16 +427,9 @@ def load_predictor(checkpoint: PathLike, align: bool = True,
     nets, config = networks_from_checkpoint(ckpt)
     if device is not None:
         nets.to(device)
-    name = f"udf {config.name} stage {ckpt['stage']}"
-    if set(ckpt["trained"]) == {"flow"}:
-        return ModelPredictor(flow_net=nets.flow, size=config.size, delta=config.loss.delta,
-                              name=name)
-    return ModelPredictor(nets.flow, nets.disp, nets.pose, align=align and rigid,
-                          delta=config.loss.delta,
-                          selection=config.align_selection if selection is None else selection,
-                          size=config.size, name=name, rigid=rigid,
-                          iterations=config.align_iterations if iterations is None
-                          else iterations)
+    return networks_predictor(nets, ckpt["trained"], config, align=align, rigid=rigid,
+                              name=f"udf {config.name} stage {ckpt['stage']}",
+                              iterations=iterations, selection=selection)
 
 
 def make_predictor(method: str) -> Predictor:

@@ -46,7 +46,7 @@ def _check_image_pair(target: Tensor, source: Tensor) -> None:
 
 def disparity_flow(disp_left: Tensor) -> Tensor:
     """``(B, 1, H, W)`` left disparity (pixels, ``>= 0``) -> ``(B, 2, H, W)`` flow ``(-d_L, 0)``
-    from the left image to the right one (conventions.md: ``d = u_left - u_right``)."""
+    from the left image to the right one (docs/conventions.md: ``d = u_left - u_right``)."""
     if disp_left.dim() != 4 or disp_left.shape[1] != 1:
         raise ValueError(f"disp_left must be (B, 1, H, W), got {tuple(disp_left.shape)}")
     return torch.cat([-disp_left, torch.zeros_like(disp_left)], 1)

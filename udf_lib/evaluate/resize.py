@@ -1,22 +1,16 @@
 """Predictions at the ground truth's resolution, exactly as the original code resizes them
-(``shared/reference/metrics.md`` §1.6): flow and disparity scaled by the size ratio, then
+(``docs/metrics.md`` §1.6): flow and disparity scaled by the size ratio, then
 bilinear ``cv2.resize``; the motion mask resized bilinearly and thresholded at 0.5."""
 from __future__ import annotations
-
-from collections.abc import Sequence
 
 import cv2
 import numpy as np
 
+from ..data.datasets.common import check_size
 from .predictors import Prediction, Size
 
-__all__ = ["flow_to_original", "disparity_to_original", "mask_to_original"]
-
-
-def _check_size(size: Sequence[int]) -> Size:
-    if len(size) != 2 or not all(int(s) == s and s > 0 for s in size):
-        raise ValueError(f"size must be (W, H) with positive integers, got {tuple(size)}")
-    return int(size[0]), int(size[1])
+__all__ = ["flow_to_original", "disparity_to_original", "mask_to_original",
+           "prediction_to_original"]
 
 
 def flow_to_original(flow: np.ndarray, size: Size) -> np.ndarray:
@@ -31,7 +25,7 @@ def flow_to_original(flow: np.ndarray, size: Size) -> np.ndarray:
     Returns:
         ``(H, W, 2)`` float32 flow in pixels of ``H x W``.
     """
-    W, H = _check_size(size)
+    W, H = check_size(size)
     flow = np.asarray(flow, dtype=np.float32)
     if flow.ndim != 3 or flow.shape[2] != 2:
         raise ValueError(f"flow must have shape (h, w, 2), got {flow.shape}")
@@ -49,7 +43,7 @@ def disparity_to_original(disp: np.ndarray, size: Size) -> np.ndarray:
     Returns:
         ``(H, W)`` float32 disparity in pixels of the GT resolution.
     """
-    W, H = _check_size(size)
+    W, H = check_size(size)
     disp = np.asarray(disp, dtype=np.float32)
     if disp.ndim != 2:
         raise ValueError(f"disp must have shape (h, w), got {disp.shape}")
@@ -67,7 +61,7 @@ def mask_to_original(mask: np.ndarray, size: Size) -> np.ndarray:
     Returns:
         ``(H, W)`` bool, True = moving.
     """
-    W, H = _check_size(size)
+    W, H = check_size(size)
     mask = np.asarray(mask, dtype=np.float32)
     if mask.ndim != 2:
         raise ValueError(f"mask must have shape (h, w), got {mask.shape}")
@@ -84,8 +78,10 @@ def _region_to_original(region: np.ndarray, size: Size) -> np.ndarray:
     return region > 0
 
 
-def _image_arrays(pred: Prediction, i: int, size: Size) -> dict[str, np.ndarray]:
-    """Image ``i`` of a batch prediction at the GT size ``(W, H)`` (numpy, HWC)."""
+def prediction_to_original(pred: Prediction, i: int, size: Size) -> dict[str, np.ndarray]:
+    """Image ``i`` of a batch prediction at the GT size ``(W, H)``: numpy ``flow`` ``(H, W, 2)``
+    and ``disp`` ``(H, W)`` in pixels of that size, ``mask`` and ``region`` ``(H, W)`` bool; only
+    the quantities the prediction holds."""
     out: dict[str, np.ndarray] = {}
     if pred.flow is not None:
         out["flow"] = flow_to_original(pred.flow[i].detach().cpu().permute(1, 2, 0).numpy(), size)

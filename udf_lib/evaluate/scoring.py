@@ -24,6 +24,7 @@ from ..data.datasets import (
     OdometrySequence,
     collate_eval,
 )
+from ..data.datasets.common import check_size
 from ..metrics import (
     KITTI_FOCAL_BY_WIDTH,
     UDF_BASELINE,
@@ -42,10 +43,11 @@ from ..metrics import (
     segmentation_scores,
 )
 from .predictors import AUTO, PathLike, Prediction, Predictor, Size
-from .resize import _check_size, _image_arrays
+from .resize import prediction_to_original
 
 __all__ = ["EvalConfig", "evaluate_kitti", "evaluate_kitti2015", "evaluate_kitti2012",
-           "kitti_dataset", "odometry_scores", "evaluate_odometry"]
+           "kitti_dataset", "odometry_scores", "evaluate_odometry", "resolve_size", "check_rows",
+           "eval_batches", "sequence_name", "predict_trajectories"]
 
 
 # --------------------------------------------------------------------------------------------
@@ -135,13 +137,17 @@ def _aggregate(per_image: Sequence[Mapping[str, Ratio | float]], pooled: bool
     return {k: out[k] for k in keys}
 
 
-def _resolve_size(size: Size | None | str, predictor: Predictor) -> Size | None:
+def resolve_size(size: Size | None | str, predictor: Predictor) -> Size | None:
+    """The network input size ``(W, H)`` of an evaluation: the predictor's for ``AUTO``, None
+    (the original resolution) for None, else ``size`` checked."""
     if size == AUTO:
         return predictor.size
-    return None if size is None else _check_size(size)  # type: ignore[arg-type]
+    return None if size is None else check_size(size)  # type: ignore[arg-type]
 
 
-def _check_rows(rows: Mapping[str, Prediction], predictor: Predictor) -> None:
+def check_rows(rows: Mapping[str, Prediction], predictor: Predictor) -> None:
+    """A ValueError unless every row of a prediction carries only what ``predictor.outputs``
+    declares for that row."""
     for row, pred in rows.items():
         allowed = predictor.outputs.get(row)
         if allowed is None or not pred.present() <= allowed:
@@ -149,8 +155,9 @@ def _check_rows(rows: Mapping[str, Prediction], predictor: Predictor) -> None:
                              f"but the predictor declares {dict(predictor.outputs)}")
 
 
-def _batches(dataset: Any, batch_size: int, collate: Any, progress: bool, what: str
-             ) -> Iterable[Mapping[str, Any]]:
+def eval_batches(dataset: Any, batch_size: int, collate: Any, progress: bool, what: str
+                 ) -> Iterable[Mapping[str, Any]]:
+    """The batches of ``dataset`` in order, with a progress bar ``what`` when ``progress``."""
     loader = DataLoader(dataset, batch_size=batch_size, shuffle=False, collate_fn=collate)
     return tqdm(loader, desc=what, unit="batch", disable=not progress)
 
@@ -200,19 +207,19 @@ def evaluate_kitti(predictor: Predictor, root: PathLike, layout: str = "kitti201
     Returns:
         ``{key: float}`` (NaN where a metric has no pixel, e.g. ``epe_move`` without movers).
     """
-    dataset = kitti_dataset(root, layout, _resolve_size(size, predictor))
+    dataset = kitti_dataset(root, layout, resolve_size(size, predictor))
     per_row: dict[str, list[dict[str, Ratio | float]]] = {}
     seconds, n_images = 0.0, 0
-    for batch in _batches(dataset, batch_size, collate_eval, progress, layout):
+    for batch in eval_batches(dataset, batch_size, collate_eval, progress, layout):
         start = time.perf_counter()
         rows = predictor.predict(batch)
         seconds += time.perf_counter() - start
-        _check_rows(rows, predictor)
+        check_rows(rows, predictor)
         for i, frame_id in enumerate(batch["frame_id"]):
             gt = _kitti_gt(batch, i)
             h, w = gt["flow_occ"].shape[:2]
             for row, pred in rows.items():
-                scores = _score_image(_image_arrays(pred, i, (w, h)), gt, config)
+                scores = _score_image(prediction_to_original(pred, i, (w, h)), gt, config)
                 per_row.setdefault(row, []).append(scores)
             n_images += 1
     results: dict[str, float] = {}
@@ -270,20 +277,22 @@ def odometry_scores(gt_poses: np.ndarray, pred_poses: np.ndarray, first: int = 9
     return {f"odometry.{k}": v for k, v in out.items()}
 
 
-def _sequence_name(sequence: int | str) -> str:
+def sequence_name(sequence: int | str) -> str:
+    """An odometry sequence's two-digit name (``9`` -> ``"09"``); a name that is not a number
+    stays as it is."""
     return f"{int(sequence):02d}" if str(sequence).isdigit() else str(sequence)
 
 
-def _predict_trajectories(predictor: Predictor, root: PathLike, sequence: int | str,
-                          size: Size | None | str, progress: bool
+def predict_trajectories(predictor: Predictor, root: PathLike, sequence: int | str,
+                         size: Size | None | str, progress: bool
                           ) -> tuple[OdometrySequence, int, dict[str, np.ndarray]]:
     """Chained camera-to-world trajectories of every row with a pose, from the first frame."""
-    dataset = OdometrySequence(root, sequence, _resolve_size(size, predictor))
+    dataset = OdometrySequence(root, sequence, resolve_size(size, predictor))
     rel: dict[str, list[np.ndarray]] = {}
     indices: list[int] = []
-    for batch in _batches(dataset, 1, None, progress, f"odometry {dataset.sequence}"):
+    for batch in eval_batches(dataset, 1, None, progress, f"odometry {dataset.sequence}"):
         rows = predictor.predict(batch)
-        _check_rows(rows, predictor)
+        check_rows(rows, predictor)
         indices += [int(i) for i in batch["index"]]
         for row, pred in rows.items():
             if pred.T12 is not None:
@@ -326,7 +335,7 @@ def evaluate_odometry(predictor: Predictor, root: PathLike, sequence: int | str,
     Raises:
         DatasetError: no ground-truth pose file, or a gap in the frames.
     """
-    dataset, start, trajectories = _predict_trajectories(predictor, root, sequence, size,
+    dataset, start, trajectories = predict_trajectories(predictor, root, sequence, size,
                                                          progress)
     if dataset.poses is None:
         raise DatasetError(f"{Path(root) / 'poses' / (dataset.sequence + '.txt')}: missing "

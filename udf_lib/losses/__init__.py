@@ -17,7 +17,7 @@ Totals, summed (not averaged) over the pyramid scales as in the original code:
 * :func:`stage2_loss`: ``lambda_st l_st + lambda_rig l_rig^1`` with ``M1 = 0`` (PWC-Disp and
   MotionNet);
 * :func:`stage3_loss`: ``l_opt-ph + lambda_sm l_opt-sm + lambda_st l_st + lambda_rig l_rig +
-  lambda_con l_con`` (everything; optionally ``+ lambda_move l_opt-ph^M``, not in the paper).
+  lambda_con l_con`` (everything).
 
 Inputs over scales are lists, finest first: scale ``s`` has size ``(H / 2^s, W / 2^s)``; flows
 and disparities are in pixels of their own scale, intrinsics are those of that scale
@@ -32,21 +32,19 @@ selects all of the code's choices.
 
 The package: :mod:`~udf_lib.losses.config` (weights), :mod:`~udf_lib.losses.pyramids`,
 :mod:`~udf_lib.losses.photometric` (SSIM, ``Psi``, census), :mod:`~udf_lib.losses.terms`
-(smoothness, stereo, rigid, consistency), :mod:`~udf_lib.losses.gates` (the depth and
-consistency gates) and
-:mod:`~udf_lib.losses.stages` (the totals).
+(smoothness, stereo, rigid, consistency), :mod:`~udf_lib.losses.gates` (the depth gate,
+not in the paper) and :mod:`~udf_lib.losses.totals` (the totals).
 """
 from __future__ import annotations
 
-from .config import (CHARBONNIER_EPS, CHARBONNIER_EXPONENT, CONSISTENCY_GATES, EPS,
+from .config import (CHARBONNIER_EPS, CHARBONNIER_EXPONENT, EPS,
                      ORIGINAL_SMOOTH_FLOW_SCALE, SSIM_C1, SSIM_C2, LossConfig)
 from .pyramids import depth_pyramid, image_pyramid, intrinsics_pyramid
 from .photometric import (CENSUS_RADIUS, box_mean3, census_distance, census_loss,
                           census_transform, dssim, masked_mean, photometric_loss, ssim)
 from .terms import charbonnier, consistency_loss, rigid_loss, smoothness_loss, stereo_loss
-from .gates import (POSE_GATE_MARGIN, gate_gradient, pose_beats_identity, pose_rivals_flow,
-                    rigid_beats_flow)
-from .stages import stage1_loss, stage2_loss, stage3_loss
+from .gates import POSE_GATE_MARGIN, gate_gradient, pose_rivals_flow
+from .totals import stage1_loss, stage2_loss, stage3_loss
 
 __all__ = [
     "EPS",
@@ -56,7 +54,6 @@ __all__ = [
     "CHARBONNIER_EXPONENT",
     "CHARBONNIER_EPS",
     "LossConfig",
-    "CONSISTENCY_GATES",
     "image_pyramid",
     "intrinsics_pyramid",
     "depth_pyramid",
@@ -74,9 +71,7 @@ __all__ = [
     "stage2_loss",
     "stage3_loss",
     "POSE_GATE_MARGIN",
-    "pose_beats_identity",
     "pose_rivals_flow",
-    "rigid_beats_flow",
     "gate_gradient",
     "CENSUS_RADIUS",
     "census_transform",

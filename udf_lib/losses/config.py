@@ -7,7 +7,7 @@ from typing import Literal, Union
 
 from torch import Tensor
 
-from ..consistency import PAPER_DELTA, ORIGINAL_DELTA, VISIBLE_THRESHOLD
+from ..motion_mask import PAPER_DELTA, ORIGINAL_DELTA, VISIBLE_THRESHOLD
 
 
 #: Floor of every normaliser ``sum(mask)``.
@@ -23,8 +23,6 @@ CHARBONNIER_EXPONENT = 0.45
 CHARBONNIER_EPS = 1e-3
 
 Style = Literal["paper", "original"]
-#: The choices of ``TrainConfig.consistency_gate`` (:func:`udf_lib.losses.stage3_loss`).
-CONSISTENCY_GATES = ("none", "rigid_beats_flow", "rigid_beats_flow_else_smooth")
 Scalar = Union[float, Tensor]
 
 
@@ -57,12 +55,6 @@ class LossConfig:
         rig1_depth_gradient: in stage 3, let ``l_rig^1`` (MotionNet pose) also train the depth.
             The paper says ``l_rig^1`` is there to supervise MotionNet; the code stops the depth
             gradient in it (``False``, the default). In stage 2 it always trains both.
-        lambda_move: weight of ``l_opt-ph^M = Psi(L1, L~1, O1 M1)`` in stage 3, the optical
-            flow's photometric error averaged over the moving region alone. Not in the paper
-            (0, the default, is the paper's loss): ``l_opt-ph`` averages over all visible pixels,
-            so moving objects (a few percent of them) steer the flow little, while the motion
-            mask of claim 6 can be no better than the flow on them. ``lambda_move = 1`` gives
-            the moving region the weight it would have if it filled the image.
     """
 
     lambda_sm: float = 10.0
@@ -80,7 +72,6 @@ class LossConfig:
     consistency_penalty: Literal["l1", "charbonnier"] = "l1"
     stereo_scale_weights: Style = "paper"
     rig1_depth_gradient: bool = False
-    lambda_move: float = 0.0
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -98,7 +89,7 @@ class LossConfig:
 
     @classmethod
     def original(cls) -> "LossConfig":
-        """Every choice of the original TensorFlow code (``original_code_notes.md`` section 5)."""
+        """Every choice of the original TensorFlow code (``docs/original_code_notes.md`` section 5)."""
         return cls(delta=ORIGINAL_DELTA, photometric="original",
                    smooth_flow_scale=ORIGINAL_SMOOTH_FLOW_SCALE,
                    consistency_penalty="charbonnier", stereo_scale_weights="original")

@@ -59,12 +59,14 @@ def depth_pyramid(disparities: Sequence[Tensor], intrinsics: Sequence[Tensor],
     Returns:
         List of ``(B, 1, h, w)`` depths in metres.
     """
-    _check_lists(disparities=disparities, intrinsics=intrinsics)
+    check_scales(disparities=disparities, intrinsics=intrinsics)
     return [disparity_to_depth(d[:, :1], K[:, 0, 0], baseline)
             for d, K in zip(disparities, intrinsics)]
 
 
-def _check_lists(**lists: Sequence[Tensor]) -> int:
+def check_scales(**lists: Sequence[Tensor]) -> int:
+    """The common length of per-scale lists (named by their keyword); ValueError when one is
+    empty or they differ."""
     lengths = {name: len(v) for name, v in lists.items()}
     n = next(iter(lengths.values()))
     if n == 0 or any(k != n for k in lengths.values()):

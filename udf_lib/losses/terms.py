@@ -10,7 +10,7 @@ from torch import Tensor
 from ..warp import backward_warp, occlusion_mask
 from .config import CHARBONNIER_EPS, CHARBONNIER_EXPONENT, LossConfig, Style
 from .photometric import masked_mean, photometric_loss
-from .pyramids import _check_lists
+from .pyramids import check_scales
 
 
 def smoothness_loss(field: Tensor, image: Tensor, mask: Tensor | None = None, beta: float = 10.0,
@@ -84,7 +84,7 @@ def stereo_loss(left: Sequence[Tensor], right: Sequence[Tensor], disparities: Se
         ``l_st = image + stereo_smooth_weight * smooth + stereo_lr_weight * lr``, summed over the
         scales, and the terms ``{"st_image", "st_smooth", "st_lr"}`` (unweighted).
     """
-    n = _check_lists(left=left, right=right, disparities=disparities)
+    n = check_scales(left=left, right=right, disparities=disparities)
     image_term = smooth_term = lr_term = 0.0
     for s, (img_l, img_r, disp) in enumerate(zip(left, right, disparities)):
         if disp.dim() != 4 or disp.shape[1] != 2 or disp.shape[-2:] != img_l.shape[-2:]:

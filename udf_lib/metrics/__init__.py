@@ -1,6 +1,6 @@
 """Every metric of the paper's tables, as pure functions: arrays in, floats out.
 
-The definitions follow ``shared/reference/metrics.md`` (read from the original UnDepthflow
+The definitions follow ``docs/metrics.md`` (read from the original UnDepthflow
 evaluation code, "UDF", which produced the paper's numbers; where the KITTI devkit differs, the
 devkit's choice is an option):
 
@@ -11,7 +11,8 @@ devkit's choice is an option):
   :func:`disparity_to_depth_for_eval`;
 * Table 3, odometry ATE on 5-frame snippets (§5.1): :func:`snippet_ate`,
   :func:`ate_over_snippets` (trajectories from :func:`chain_relative_poses`);
-* Table 4, KITTI odometry t_err / r_err (§5.2): :func:`kitti_odometry_errors`;
+* Table 4, KITTI odometry t_err / r_err (§5.2): :func:`kitti_odometry_errors` (each segment's
+  error pose: :func:`pose_errors`);
 * Table 5, motion segmentation (§6): :func:`segmentation_scores`;
 * the region-R statistic of the paper's "Rigid Alignment" section:
   :func:`moving_fraction_in_region`.
@@ -48,8 +49,8 @@ from .depth import (disparity_error_ratios, disparity_errors, disparity_outliers
                     UDF_DEPTH, MD1_KITTI_DEPTH, EIGEN_DEPTH, kitti_focal_from_width,
                     disparity_to_depth_for_eval, crop_mask, depth_errors)
 from .odometry import (relative_poses, chain_relative_poses, trajectory_snippets, snippet_ate,
-                       ate_over_snippets, kitti_odometry_errors, rotation_log, rotation_exp,
-                       rotation_error_vectors, rotation_error_stats)
+                       ate_over_snippets, kitti_odometry_errors, pose_errors, rotation_log,
+                       rotation_exp, rotation_error_vectors, rotation_error_stats)
 from .segmentation import (segmentation_scores, moving_fraction_in_region_ratio,
                            moving_fraction_in_region)
 
@@ -83,6 +84,7 @@ __all__ = [
     "snippet_ate",
     "ate_over_snippets",
     "kitti_odometry_errors",
+    "pose_errors",
     "rotation_log",
     "rotation_exp",
     "rotation_error_vectors",

@@ -88,5 +88,6 @@ def prefix_keys(prefix: str, values: Mapping[str, float]) -> dict[str, float]:
     return {f"{prefix}.{k}": v for k, v in values.items()}
 
 
-def _values(ratios: Mapping[str, Ratio]) -> dict[str, float]:
+def ratio_values(ratios: Mapping[str, Ratio]) -> dict[str, float]:
+    """The value of each :class:`Ratio` (numerator over denominator), as floats."""
     return {k: float(r.value()) for k, r in ratios.items()}

@@ -9,7 +9,7 @@ import numpy as np
 import torch
 
 
-#: The fixed JSON keys of the evaluation (issue 7, item 5). Fractions are fractions (Fl-all and
+#: The fixed JSON keys of the evaluation. Fractions are fractions (Fl-all and
 #: D1-all in [0, 1]); EPE and ATE in pixels / metres; ``odometry.t_err`` in percent and
 #: ``odometry.r_err`` in degrees per 100 m. Where several rows are evaluated, each key gets a
 #: row prefix (``rigid_align.flow.epe_static``).
@@ -27,7 +27,7 @@ METRIC_KEYS: tuple[str, ...] = (
 FL_PIXELS = 3.0
 FL_RELATIVE = 0.05
 #: Stereo baseline (m) that UDF (and monodepth) use to turn disparity into depth; the true KITTI
-#: baseline is about 0.5327 m (metrics.md §1.4, §4.2).
+#: baseline is about 0.5327 m (docs/metrics.md §1.4, §4.2).
 UDF_BASELINE = 0.54
 #: UDF's focal length (px) by KITTI image width; depth evaluation does not read the calibration.
 KITTI_FOCAL_BY_WIDTH: Mapping[int, float] = {1242: 721.5377, 1241: 718.856, 1224: 707.0493,
@@ -38,7 +38,7 @@ ODOMETRY_LENGTHS: tuple[float, ...] = (100.0, 200.0, 300.0, 400.0, 500.0, 600.0,
 ArrayLike = Union[np.ndarray, torch.Tensor]
 
 
-def _array(x: ArrayLike, name: str) -> np.ndarray:
+def as_float64(x: ArrayLike, name: str) -> np.ndarray:
     """``x`` as a float64 numpy array (torch tensors are detached and moved to the CPU)."""
     if isinstance(x, torch.Tensor):
         x = x.detach().cpu().numpy()
@@ -51,9 +51,9 @@ def _array(x: ArrayLike, name: str) -> np.ndarray:
     return x.astype(np.float64)
 
 
-def _image(x: ArrayLike, name: str, shape: tuple[int, ...] | None = None) -> np.ndarray:
+def as_map(x: ArrayLike, name: str, shape: tuple[int, ...] | None = None) -> np.ndarray:
     """An ``(H, W)`` float64 map, checked against ``shape`` when given."""
-    a = _array(x, name)
+    a = as_float64(x, name)
     if a.ndim != 2:
         raise ValueError(f"{name} must have shape (H, W), got {a.shape}")
     if shape is not None and a.shape != shape:
@@ -61,22 +61,23 @@ def _image(x: ArrayLike, name: str, shape: tuple[int, ...] | None = None) -> np.
     return a
 
 
-def _mask(x: ArrayLike, name: str, shape: tuple[int, ...]) -> np.ndarray:
+def as_mask(x: ArrayLike, name: str, shape: tuple[int, ...]) -> np.ndarray:
     """An ``(H, W)`` boolean mask: booleans as they are, numbers as ``value > 0``."""
-    return _image(x, name, shape) > 0
+    return as_map(x, name, shape) > 0
 
 
-def _flow(x: ArrayLike, name: str) -> np.ndarray:
-    a = _array(x, name)
+def as_flow(x: ArrayLike, name: str) -> np.ndarray:
+    """An ``(H, W, 2)`` float64 flow (u, v in pixels)."""
+    a = as_float64(x, name)
     if a.ndim != 3 or a.shape[2] != 2:
         raise ValueError(f"{name} must have shape (H, W, 2) (u, v in pixels), got {a.shape}; "
                          f"a (1, 2, H, W) network flow is flow[0].permute(1, 2, 0)")
     return a
 
 
-def _poses(x: ArrayLike, name: str) -> np.ndarray:
+def as_poses(x: ArrayLike, name: str) -> np.ndarray:
     """``(N, 4, 4)`` poses from ``(N, 4, 4)`` or ``(N, 3, 4)`` (KITTI's 3x4 rows)."""
-    a = _array(x, name)
+    a = as_float64(x, name)
     if a.ndim != 3 or a.shape[1:] not in ((4, 4), (3, 4)):
         raise ValueError(f"{name} must have shape (N, 4, 4) or (N, 3, 4), got {a.shape}")
     if a.shape[1] == 3:

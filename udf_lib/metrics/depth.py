@@ -1,4 +1,4 @@
-"""Disparity (D1-all) and depth errors of Table 2 (``metrics.md`` sections 3 and 4), and the
+"""Disparity (D1-all) and depth errors of Table 2 (``docs/metrics.md`` sections 3 and 4), and the
 protocols that turn a disparity into an evaluated depth."""
 from __future__ import annotations
 
@@ -8,9 +8,9 @@ from typing import Literal
 
 import numpy as np
 
-from .aggregation import Ratio, _values
+from .aggregation import Ratio, ratio_values
 from .conventions import (ArrayLike, FL_PIXELS, FL_RELATIVE, KITTI_FOCAL_BY_WIDTH, UDF_BASELINE,
-                          _image, _mask)
+                          as_map, as_mask)
 
 
 def disparity_outliers(pred: ArrayLike, gt: ArrayLike, strict: bool = False) -> np.ndarray:
@@ -19,8 +19,8 @@ def disparity_outliers(pred: ArrayLike, gt: ArrayLike, strict: bool = False) -> 
     :func:`disparity_errors`). A NaN or infinite prediction is an outlier. Pixels without
     ground truth (``gt <= 0``) get the 3 px test alone; :func:`disparity_errors` leaves them
     out."""
-    gt_a = _image(gt, "gt")
-    pred_a = _image(pred, "pred", gt_a.shape)
+    gt_a = as_map(gt, "gt")
+    pred_a = as_map(pred, "pred", gt_a.shape)
     err = np.abs(pred_a - gt_a)
     rel = err / np.where(gt_a > 0, gt_a, 1.0)
     # written so that a non-finite prediction is bad (a NaN fails every comparison)
@@ -33,9 +33,9 @@ def disparity_error_ratios(pred: ArrayLike, gt: ArrayLike, valid_noc: ArrayLike 
                            moving: ArrayLike | None = None, strict: bool = False
                            ) -> dict[str, Ratio]:
     """Disparity errors of one image as :class:`Ratio` (see :func:`disparity_errors`)."""
-    gt_a = _image(gt, "gt")
+    gt_a = as_map(gt, "gt")
     shape = gt_a.shape
-    pred_a = _image(pred, "pred", shape)
+    pred_a = as_map(pred, "pred", shape)
     valid = gt_a > 0
     err = np.abs(pred_a - gt_a)
     bad = disparity_outliers(pred_a, gt_a, strict)
@@ -45,11 +45,11 @@ def disparity_error_ratios(pred: ArrayLike, gt: ArrayLike, valid_noc: ArrayLike 
 
     out = {"epe": Ratio(float(err[valid].sum()), float(valid.sum())), "d1_all": rate(valid)}
     if valid_noc is not None:
-        noc = _mask(valid_noc, "valid_noc", shape)
+        noc = as_mask(valid_noc, "valid_noc", shape)
         out["d1_noc"] = rate(valid & noc)
         out["d1_occ"] = rate(valid & ~noc)
     if moving is not None:
-        mv = _mask(moving, "moving", shape)
+        mv = as_mask(moving, "moving", shape)
         out["d1_move"] = rate(valid & mv)
         out["d1_static"] = rate(valid & ~mv)
     return out
@@ -57,7 +57,7 @@ def disparity_error_ratios(pred: ArrayLike, gt: ArrayLike, valid_noc: ArrayLike 
 
 def disparity_errors(pred: ArrayLike, gt: ArrayLike, valid_noc: ArrayLike | None = None,
                      moving: ArrayLike | None = None, strict: bool = False) -> dict[str, float]:
-    """Disparity errors of one image, as UDF's ``eval_disp_avg`` (metrics.md §3).
+    """Disparity errors of one image, as UDF's ``eval_disp_avg`` (docs/metrics.md §3).
 
     With ``err = |pred - gt|`` (pixels) on ``valid = gt > 0``, a pixel is bad (a D1 outlier)
     when ``err >= 3`` **and** ``err / gt >= 0.05`` (UDF / monodepth: ``>=``; ``strict=True``
@@ -83,12 +83,12 @@ def disparity_errors(pred: ArrayLike, gt: ArrayLike, valid_noc: ArrayLike | None
     Returns:
         ``{"epe", "d1_all", ["d1_noc", "d1_occ"], ["d1_move", "d1_static"]}`` as floats.
     """
-    return _values(disparity_error_ratios(pred, gt, valid_noc, moving, strict))
+    return ratio_values(disparity_error_ratios(pred, gt, valid_noc, moving, strict))
 
 
 @dataclass(frozen=True)
 class DepthProtocol:
-    """How depth is capped, masked, cropped and scaled before the errors (metrics.md §4).
+    """How depth is capped, masked, cropped and scaled before the errors (docs/metrics.md §4).
 
     Attributes:
         min_depth, max_depth: the cap in metres, ``[1e-3, 80]``.
@@ -157,15 +157,15 @@ def disparity_to_depth_for_eval(disp: ArrayLike, fx: float, baseline: float = UD
     Returns:
         ``(H, W)`` float64 depth in metres.
     """
-    d = _image(disp, "disp")
+    d = as_map(disp, "disp")
     if valid is not None:
-        d = d + (1.0 - _mask(valid, "valid", d.shape))
+        d = d + (1.0 - as_mask(valid, "valid", d.shape))
     with np.errstate(divide="ignore"):
         return fx * baseline / d
 
 
 def crop_mask(h: int, w: int, crop: Literal["garg", "eigen"]) -> np.ndarray:
-    """``(h, w)`` boolean mask of the Garg or Eigen evaluation crop (metrics.md §4.4).
+    """``(h, w)`` boolean mask of the Garg or Eigen evaluation crop (docs/metrics.md §4.4).
 
     Garg: rows ``[int(0.40810811 h), int(0.99189189 h))``; Eigen: rows
     ``[int(0.3324324 h), int(0.91351351 h))``; both: cols ``[int(0.03594771 w),
@@ -182,7 +182,7 @@ def crop_mask(h: int, w: int, crop: Literal["garg", "eigen"]) -> np.ndarray:
 
 def depth_errors(pred: ArrayLike, gt: ArrayLike, valid: ArrayLike | None = None,
                  protocol: DepthProtocol = UDF_DEPTH) -> dict[str, float]:
-    """Depth errors of one image (metrics.md §4.1), under ``protocol`` (default: the paper's).
+    """Depth errors of one image (docs/metrics.md §4.1), under ``protocol`` (default: the paper's).
 
     On the evaluated pixels, with g the GT and p the predicted depth (metres) after the
     protocol's cap:
@@ -205,9 +205,9 @@ def depth_errors(pred: ArrayLike, gt: ArrayLike, valid: ArrayLike | None = None,
         ``{"abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3"}`` as floats; all NaN when
         no pixel is evaluated.
     """
-    g = _image(gt, "gt")
-    p = _image(pred, "pred", g.shape)
-    m = _mask(valid, "valid", g.shape) if valid is not None else np.isfinite(g) & (g > 0)
+    g = as_map(gt, "gt")
+    p = as_map(pred, "pred", g.shape)
+    m = as_mask(valid, "valid", g.shape) if valid is not None else np.isfinite(g) & (g > 0)
     lo, hi = protocol.min_depth, protocol.max_depth
     if protocol.gt_out_of_range == "clamp":
         g = np.clip(g, lo, hi)

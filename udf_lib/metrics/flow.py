@@ -1,24 +1,24 @@
-"""Optical flow errors of Table 1 (``metrics.md`` section 2): EPE over all, non-occluded,
+"""Optical flow errors of Table 1 (``docs/metrics.md`` section 2): EPE over all, non-occluded,
 occluded, moving and static pixels, and Fl-all."""
 from __future__ import annotations
 
 import numpy as np
 
-from .aggregation import Ratio, _values
-from .conventions import ArrayLike, FL_PIXELS, FL_RELATIVE, _flow, _mask
+from .aggregation import Ratio, ratio_values
+from .conventions import ArrayLike, FL_PIXELS, FL_RELATIVE, as_flow, as_mask
 
 
 def flow_error_ratios(pred: ArrayLike, gt: ArrayLike, valid_occ: ArrayLike, valid_noc: ArrayLike,
                       moving: ArrayLike | None = None) -> dict[str, Ratio]:
     """Optical-flow errors of one image as :class:`Ratio` (see :func:`flow_errors`)."""
-    gt_a = _flow(gt, "gt")
-    pred_a = _flow(pred, "pred")
+    gt_a = as_flow(gt, "gt")
+    pred_a = as_flow(pred, "pred")
     if pred_a.shape != gt_a.shape:
         raise ValueError(f"pred has shape {pred_a.shape}, gt has {gt_a.shape}: resize the "
                          f"prediction to the ground truth's resolution first")
     shape = gt_a.shape[:2]
-    all_ = _mask(valid_occ, "valid_occ", shape)
-    noc = _mask(valid_noc, "valid_noc", shape)
+    all_ = as_mask(valid_occ, "valid_occ", shape)
+    noc = as_mask(valid_noc, "valid_noc", shape)
     occ = all_ & ~noc
     epe = np.linalg.norm(pred_a - gt_a, axis=2)
     gt_mag = np.maximum(np.linalg.norm(gt_a, axis=2), 1e-10)
@@ -34,7 +34,7 @@ def flow_error_ratios(pred: ArrayLike, gt: ArrayLike, valid_occ: ArrayLike, vali
     out = {"epe_all": mean_epe(all_), "epe_noc": mean_epe(noc), "epe_occ": mean_epe(occ, 1.0),
            "fl_all": rate(all_)}
     if moving is not None:
-        mv = _mask(moving, "moving", shape)
+        mv = as_mask(moving, "moving", shape)
         out.update(epe_move=mean_epe(all_ & mv), epe_static=mean_epe(all_ & ~mv),
                    fl_move=rate(all_ & mv), fl_static=rate(all_ & ~mv))
     return out
@@ -42,7 +42,7 @@ def flow_error_ratios(pred: ArrayLike, gt: ArrayLike, valid_occ: ArrayLike, vali
 
 def flow_errors(pred: ArrayLike, gt: ArrayLike, valid_occ: ArrayLike, valid_noc: ArrayLike,
                 moving: ArrayLike | None = None) -> dict[str, float]:
-    """Optical-flow errors of one image, as UDF's ``eval_flow_avg`` (metrics.md §2).
+    """Optical-flow errors of one image, as UDF's ``eval_flow_avg`` (docs/metrics.md §2).
 
     With ``e(p) = ||pred(p) - gt(p)||`` (pixels), ``A = valid_occ`` (KITTI's "occ" GT, every
     labelled pixel), ``N = valid_noc``, ``O = A and not N`` and ``Mv = moving``:
@@ -68,7 +68,7 @@ def flow_errors(pred: ArrayLike, gt: ArrayLike, valid_occ: ArrayLike, valid_noc:
         ``{"epe_all", "epe_noc", "epe_occ", "fl_all"}`` and, with ``moving``,
         ``{"epe_move", "epe_static", "fl_move", "fl_static"}``, as floats.
     """
-    return _values(flow_error_ratios(pred, gt, valid_occ, valid_noc, moving))
+    return ratio_values(flow_error_ratios(pred, gt, valid_occ, valid_noc, moving))
 
 
 def signed_length_error(flow: np.ndarray, truth: np.ndarray) -> np.ndarray:

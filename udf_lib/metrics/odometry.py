@@ -1,7 +1,7 @@
-"""Odometry errors of Tables 3 and 4 (``metrics.md`` section 5): the ATE of 5-frame snippets and
-KITTI's t_err / r_err over 100-800 m segments; and the rotation's log and exp maps, with which a
-pose's rotation error splits into a bias that accumulates and a jitter that cancels
-(:func:`rotation_error_vectors`)."""
+"""Odometry errors of Tables 3 and 4 (``docs/metrics.md`` section 5): the ATE of 5-frame snippets and
+KITTI's t_err / r_err over 100-800 m segments; the error of one pose against another
+(:func:`pose_errors`); and the rotation's log and exp maps, with which a pose's rotation error
+splits into a bias that accumulates and a jitter that cancels (:func:`rotation_error_vectors`)."""
 from __future__ import annotations
 
 import math
@@ -9,7 +9,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from .conventions import ArrayLike, ODOMETRY_LENGTHS, _array, _poses
+from .conventions import ArrayLike, ODOMETRY_LENGTHS, as_float64, as_poses
 
 
 def relative_poses(poses: ArrayLike) -> np.ndarray:
@@ -23,7 +23,7 @@ def relative_poses(poses: ArrayLike) -> np.ndarray:
         ``(N-1, 4, 4)``; ``T_{i,i+1}`` maps camera-i coordinates to camera-(i+1) coordinates
         (the project's ``T12``, what MotionNet predicts).
     """
-    P = _poses(poses, "poses")
+    P = as_poses(poses, "poses")
     return np.linalg.inv(P[1:]) @ P[:-1]
 
 
@@ -38,7 +38,7 @@ def chain_relative_poses(rel: ArrayLike) -> np.ndarray:
     Returns:
         ``(N, 4, 4)`` camera-to-world poses.
     """
-    T = _poses(rel, "rel")
+    T = as_poses(rel, "rel")
     out = np.empty((T.shape[0] + 1, 4, 4))
     out[0] = np.eye(4)
     inv = np.linalg.inv(T)
@@ -60,7 +60,7 @@ def trajectory_snippets(poses: ArrayLike, length: int = 5) -> np.ndarray:
     Returns:
         ``(N - length + 1, length, 3)`` positions in metres.
     """
-    P = _poses(poses, "poses")
+    P = as_poses(poses, "poses")
     if length < 2 or P.shape[0] < length:
         raise ValueError(f"need length >= 2 and at least length={length} poses, got {P.shape[0]}")
     n = P.shape[0] - length + 1
@@ -72,7 +72,7 @@ def trajectory_snippets(poses: ArrayLike, length: int = 5) -> np.ndarray:
 
 
 def snippet_ate(gt_xyz: ArrayLike, pred_xyz: ArrayLike) -> float:
-    """Absolute trajectory error of one snippet with its least-squares scale (metrics.md §5.1).
+    """Absolute trajectory error of one snippet with its least-squares scale (docs/metrics.md §5.1).
 
     ``pred += gt[0] - pred[0]``; ``s = sum(gt . pred) / sum(pred . pred)``;
     ``ATE = sqrt(sum_j ||s pred_j - gt_j||^2) / N``. As SfMLearner and UDF, the root of the
@@ -84,8 +84,8 @@ def snippet_ate(gt_xyz: ArrayLike, pred_xyz: ArrayLike) -> float:
     Returns:
         The ATE in metres.
     """
-    g = _array(gt_xyz, "gt_xyz")
-    p = _array(pred_xyz, "pred_xyz")
+    g = as_float64(gt_xyz, "gt_xyz")
+    p = as_float64(pred_xyz, "pred_xyz")
     if g.ndim != 2 or g.shape[1] != 3 or p.shape != g.shape:
         raise ValueError(f"gt_xyz and pred_xyz must both have shape (N, 3), "
                          f"got {g.shape}, {p.shape}")
@@ -126,7 +126,7 @@ def ate_over_snippets(gt_poses: ArrayLike, pred_poses: ArrayLike, length: int = 
 def kitti_odometry_errors(gt_poses: ArrayLike, pred_poses: ArrayLike, first: int = 9,
                           step: int = 10, lengths: Sequence[float] = ODOMETRY_LENGTHS
                           ) -> dict[str, float]:
-    """Table 4's KITTI odometry errors t_err (%) and r_err (deg / 100 m), metrics.md §5.2.
+    """Table 4's KITTI odometry errors t_err (%) and r_err (deg / 100 m), docs/metrics.md §5.2.
 
     ``dist[k]`` is the cumulative GT path length. For every start frame ``f`` in
     ``first, first + step, ...`` and every length L, the segment ends at the first frame ``l``
@@ -148,8 +148,8 @@ def kitti_odometry_errors(gt_poses: ArrayLike, pred_poses: ArrayLike, first: int
         ``{"t_err", "r_err"}``; NaN when no segment fits (a trajectory shorter than the
         smallest length). Computed in float64 (the devkit uses float32).
     """
-    G = _poses(gt_poses, "gt_poses")
-    P = _poses(pred_poses, "pred_poses")
+    G = as_poses(gt_poses, "gt_poses")
+    P = as_poses(pred_poses, "pred_poses")
     if G.shape != P.shape:
         raise ValueError(f"gt_poses has {G.shape[0]} poses, pred_poses {P.shape[0]}")
     if first < 0 or step < 1:
@@ -167,12 +167,29 @@ def kitti_odometry_errors(gt_poses: ArrayLike, pred_poses: ArrayLike, first: int
         return {"t_err": math.nan, "r_err": math.nan}
     delta_gt = np.linalg.inv(G[f]) @ G[last]
     delta_pred = np.linalg.inv(P[f]) @ P[last]
-    E = np.linalg.inv(delta_pred) @ delta_gt
-    cos = np.clip((np.trace(E[:, :3, :3], axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0)
-    r = np.arccos(cos)
-    t = np.linalg.norm(E[:, :3, 3], axis=1)
+    t, r = pose_errors(delta_gt, delta_pred)
     return {"t_err": float(100.0 * np.mean(t / seg)),
             "r_err": float(100.0 * np.degrees(np.mean(r / seg)))}
+
+
+def pose_errors(T: ArrayLike, T_ref: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+    """The translation and rotation errors of poses ``T`` against ``T_ref``: of each error pose
+    ``E = T_ref^-1 T``, the length ``||t_E||`` (the poses' unit: metres) and the angle
+    ``arccos((tr R_E - 1) / 2)`` (radians, the cosine clipped to [-1, 1]). ``E`` and ``E^-1``
+    have the same length and angle: the order of the two poses changes only the last bits.
+
+    Args:
+        T, T_ref: ``(N, 4, 4)`` or ``(N, 3, 4)`` poses, numpy or torch (computed in float64).
+
+    Returns:
+        ``(N,)`` translation errors and ``(N,)`` rotation angles.
+    """
+    A, B = as_poses(T, "T"), as_poses(T_ref, "T_ref")
+    if A.shape != B.shape:
+        raise ValueError(f"T and T_ref must have one shape, got {A.shape} and {B.shape}")
+    E = np.linalg.inv(B) @ A
+    cos = np.clip((np.trace(E[:, :3, :3], axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0)
+    return np.linalg.norm(E[:, :3, 3], axis=1), np.arccos(cos)
 
 
 def rotation_log(R: np.ndarray) -> np.ndarray:
@@ -211,7 +228,7 @@ def rotation_error_vectors(gt_rel: ArrayLike, rel: ArrayLike) -> np.ndarray:
         gt_rel, rel: ``(N, 4, 4)`` or ``(N, 3, 4)`` true and predicted frame-to-frame poses
             (:func:`relative_poses`).
     """
-    g, p = _poses(gt_rel, "gt_rel"), _poses(rel, "rel")
+    g, p = as_poses(gt_rel, "gt_rel"), as_poses(rel, "rel")
     if g.shape != p.shape:
         raise ValueError(f"gt_rel and rel must have one shape, got {g.shape} and {p.shape}")
     return rotation_log(np.transpose(g[:, :3, :3], (0, 2, 1)) @ p[:, :3, :3])

@@ -1,11 +1,11 @@
-"""Motion segmentation scores of Table 5 (``metrics.md`` section 6) and the region-R statistic of
+"""Motion segmentation scores of Table 5 (``docs/metrics.md`` section 6) and the region-R statistic of
 the paper's "Rigid Alignment" section."""
 from __future__ import annotations
 
 import numpy as np
 
 from .aggregation import Ratio
-from .conventions import ArrayLike, _image, _mask
+from .conventions import ArrayLike, as_map, as_mask
 
 
 def segmentation_scores(pred: ArrayLike, gt: ArrayLike) -> dict[str, float]:
@@ -33,8 +33,8 @@ def segmentation_scores(pred: ArrayLike, gt: ArrayLike) -> dict[str, float]:
     Returns:
         ``{"pixel_acc", "mean_acc", "mean_iou", "fw_iou"}`` as floats in [0, 1].
     """
-    g = _image(gt, "gt") > 0
-    p = _image(pred, "pred", g.shape) >= 0.5
+    g = as_map(gt, "gt") > 0
+    p = as_map(pred, "pred", g.shape) >= 0.5
     correct, total, accs, ious, fw = 0.0, 0.0, [], 0.0, 0.0
     for c in (False, True):
         t_c = float(np.sum(g == c))
@@ -54,8 +54,8 @@ def segmentation_scores(pred: ArrayLike, gt: ArrayLike) -> dict[str, float]:
 
 def moving_fraction_in_region_ratio(region: ArrayLike, moving: ArrayLike) -> Ratio:
     """:func:`moving_fraction_in_region` as a :class:`Ratio` ``|R and Mv| / |Mv|``."""
-    r = _image(region, "region") > 0
-    mv = _mask(moving, "moving", r.shape)
+    r = as_map(region, "region") > 0
+    mv = as_mask(moving, "moving", r.shape)
     return Ratio(float(np.sum(r & mv)), float(np.sum(mv)))
 
 

@@ -38,7 +38,9 @@ from .motion_net import MotionNet
 from .pwc import count_parameters, output_sizes
 from .pwc_disp import PWCDisp, disparity_flows, normalised_disparity
 from .pwc_flow import PWCFlow
+from .networks import TRAINED, Networks, build_networks
 
 __all__ = ["PWCFlow", "PWCDisp", "MotionNet", "PWCConfig", "PWCFlowConfig", "PWCDispConfig",
            "MotionNetConfig", "PRESETS", "cost_volume", "cost_volume_1d", "cost_volume_reference",
-           "count_parameters", "output_sizes", "disparity_flows", "normalised_disparity"]
+           "count_parameters", "output_sizes", "disparity_flows", "normalised_disparity",
+           "TRAINED", "Networks", "build_networks"]

@@ -1,6 +1,6 @@
 """Configurations of the three networks, with the presets ``paper`` and ``tutorial``.
 
-``paper`` is exactly the original code's network (``original_code_notes.md`` §1; the paper itself
+``paper`` is exactly the original code's network (``docs/original_code_notes.md`` §1; the paper itself
 only says "follows PWC-Net"). ``tutorial`` keeps the same architecture but is small enough to train
 on a 2-core laptop CPU at 416 x 128 (half the paper's resolution):
 

@@ -1,5 +1,5 @@
 """MotionNet: the relative camera pose ``T12`` of two consecutive frames (paper "MotionNet",
-SfMLearner-like with more layers; original ``nets/pose_net.py``, ``original_code_notes.md`` §1.8).
+SfMLearner-like with more layers; original ``nets/pose_net.py``, ``docs/original_code_notes.md`` §1.8).
 
 Seven blocks of two convs (stride 2, then 1; kernels 7, 5, 3, ...) with ReLU, a linear 1x1 conv to
 6 channels and a spatial mean. The output ``(tx, ty, tz, s rx, s ry, s rz)`` with ``s = 0.01``

@@ -1,7 +1,7 @@
 """The PWC machinery shared by PWC-Flow and PWC-Disp: pyramid, warping, cost volume.
 
 Sun et al. (2018) PWC-Net, in the variant of the original UnDepthflow code
-(``original_code_notes.md`` §1.1-1.6):
+(``docs/original_code_notes.md`` §1.1-1.6):
 
 * :class:`FeaturePyramid`: per level two 3x3 convs (stride 2, then 1), leaky ReLU 0.1;
 * :class:`Decoder`: five 3x3 convs, each on the outputs of the two convs before it, then a linear

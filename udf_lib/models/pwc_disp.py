@@ -1,5 +1,5 @@
 """PWC-Disp: stereo disparity from a rectified pair (paper "PWC-Disp"; original
-``nets/pwc_disp.py``, ``original_code_notes.md`` §1.7).
+``nets/pwc_disp.py``, ``docs/original_code_notes.md`` §1.7).
 
 The PWC machinery of :mod:`.pwc` with three changes (paper §"Network Architecture"): the cost
 volume searches horizontally only (radius 4, 9 channels); only the horizontal flow is predicted
@@ -8,7 +8,7 @@ after the context net. Two decoder stacks share one feature pyramid: left -> rig
 a left pixel's match lies to its left in the right image) and right -> left (flow ``>= 0``).
 
 Units: disparities are returned in **pixels of their scale**, ``d_L = -flow_x(L -> R)`` and
-``d_R = flow_x(R -> L)``, both ``>= 0`` (conventions.md: ``d = u_left - u_right``). The paper's
+``d_R = flow_x(R -> L)``, both ``>= 0`` (docs/conventions.md: ``d = u_left - u_right``). The paper's
 normalised disparity is ``d / W`` with ``W`` the width of the same scale
 (:func:`normalised_disparity`); it is resolution independent, and the original adds ``1e-6`` to it.
 
@@ -117,7 +117,7 @@ def _copy_decoder(dst: nn.Module, src: nn.Module, cv_rows: slice, feat: int, fir
 
 def init_from_flow(disp_net: "PWCDisp", flow_net: nn.Module) -> None:
     """Start ``disp_net`` as the stereo restriction of a trained PWC-Flow ``flow_net`` of the
-    same preset (udf's ``TrainConfig.disp_pyramid_init = "flow_net"``; not in the paper or the
+    same preset (udf's ``options.disp_from_flow = true``; not in the paper or the
     original code): the feature pyramid is copied; every decoder and the context network of
     both directions are copied too, keeping only the weights that PWC-Disp's inputs and outputs
     have: the cost volume's middle row (the ``dy = 0`` offsets of the flow's ``(2r+1)^2``), the

@@ -12,7 +12,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import cv2
 import numpy as np
 import torch
 from tqdm.auto import tqdm
@@ -21,7 +20,7 @@ from ..data.datasets import resize_image
 from ..data.kitti import StereoCalib, write_disparity_png, write_flow_png, write_odometry_poses
 from ..evaluate.predictors import Predictor
 from ..evaluate.resize import disparity_to_original, flow_to_original, mask_to_original
-from ..fileio import atomic_write_bytes
+from ..fileio import write_png
 from ..geometry import disparity_to_depth
 from ..metrics import chain_relative_poses
 from ..viz import depth_to_color, disparity_to_color, flow_to_color
@@ -88,19 +87,11 @@ def pair_batch(pair: FramePair, camera: StereoCalib | None, size: tuple[int, int
     return batch
 
 
-def _write_png8(path: Path, array: np.ndarray) -> None:
-    """A PNG at :data:`PNG_COMPRESSION` (``array``: BGR / grey, 8 or 16 bit)."""
-    ok, buf = cv2.imencode(".png", array, [cv2.IMWRITE_PNG_COMPRESSION, PNG_COMPRESSION])
-    if not ok:
-        raise OSError(f"{path}: OpenCV could not encode the PNG")
-    atomic_write_bytes(path, buf.tobytes())
-
-
 def _write_depth_png(path: Path, depth: np.ndarray) -> None:
     """KITTI depth-benchmark PNG: uint16, ``metres * 256``, 0 = no depth."""
     ok = np.isfinite(depth) & (depth > 0)
     value = np.where(ok, np.round(np.clip(depth, 0.0, MAX_DEPTH_PNG) * 256.0), 0)
-    _write_png8(path, value.astype(np.uint16))
+    write_png(path, value.astype(np.uint16), PNG_COMPRESSION)
 
 
 def _write_pair(stage: Path, name: str, rows: dict, camera: StereoCalib | None,
@@ -111,20 +102,20 @@ def _write_pair(stage: Path, name: str, rows: dict, camera: StereoCalib | None,
     if main.flow is not None:
         flow = flow_to_original(main.flow[0].detach().cpu().permute(1, 2, 0).numpy(), size)
         write_flow_png(stage / "flow" / png, flow, compression=PNG_COMPRESSION)
-        _write_png8(stage / "flow_color" / png, flow_to_color(flow)[:, :, ::-1])
+        write_png(stage / "flow_color" / png, flow_to_color(flow)[:, :, ::-1], PNG_COMPRESSION)
     if main.disp is not None:
         disp = np.maximum(disparity_to_original(main.disp[0, 0].detach().cpu().numpy(), size), 0)
         write_disparity_png(stage / "disp_0" / png, disp, compression=PNG_COMPRESSION)
-        _write_png8(stage / "disp_color" / png, disparity_to_color(disp)[:, :, ::-1])
+        write_png(stage / "disp_color" / png, disparity_to_color(disp)[:, :, ::-1], PNG_COMPRESSION)
         if camera is not None:
             depth = disparity_to_depth(torch.from_numpy(disp)[None, None], camera.fx,
                                        camera.baseline)[0, 0].numpy()
             _write_depth_png(stage / "depth" / png, np.where(disp > 0, depth, 0.0))
             colour = depth_to_color(depth, invalid=disp <= 0)
-            _write_png8(stage / "depth_color" / png, colour[:, :, ::-1])
+            write_png(stage / "depth_color" / png, colour[:, :, ::-1], PNG_COMPRESSION)
     if main.mask is not None:
         mask = mask_to_original(main.mask[0, 0].detach().cpu().numpy(), size)
-        _write_png8(stage / "mask" / png, np.where(mask, 255, 0).astype(np.uint8))
+        write_png(stage / "mask" / png, np.where(mask, 255, 0).astype(np.uint8), PNG_COMPRESSION)
 
 
 def _install(stage: Path, out: Path) -> None:

@@ -30,22 +30,25 @@ The package, in the order of a step's journey:
 * :mod:`~udf_lib.train.objective`: the loss of one step (Figure 2) and what each stage trains;
 * :mod:`~udf_lib.train.step`: the optimizer step, the data order, the RNG state;
 * :mod:`~udf_lib.train.validation`: validation metrics, the ``best.pt`` score, diagnostics;
-* :mod:`~udf_lib.train.records`: checkpoint contents, CSV logs, TensorBoard;
+* :mod:`~udf_lib.train.records`: checkpoint contents, CSV logs (and their reader,
+  :func:`read_log`), TensorBoard;
 * :mod:`~udf_lib.train.distributed`: ``torchrun`` processes;
 * :mod:`~udf_lib.train.planning`: a stage planned to a time budget;
-* :mod:`~udf_lib.train.stages`: :func:`run_stage` and :func:`run_all`.
+* :mod:`~udf_lib.train.start`: where a stage starts (resumed, from the previous stage, fresh);
+* :mod:`~udf_lib.train.loop`: :func:`run_stage` and :func:`run_all`.
 """
 from __future__ import annotations
 
-from ..checkpoints import (CHECKPOINT_FORMAT, CheckpointError, Networks, build_networks,
-                           find_checkpoint, load_checkpoint, networks_from_checkpoint,
-                           save_checkpoint)
+from ..checkpoints import (CHECKPOINT_FORMAT, CheckpointError, find_checkpoint, load_checkpoint,
+                           networks_from_checkpoint, save_checkpoint)
+from ..models.networks import Networks, build_networks
 from ..train_config import STAGES
 from .distributed import Distributed, init_distributed, shutdown_distributed
+from .loop import NonFiniteLossError, StageResult, run_all, run_stage
 from .objective import (StageObjective, compute_stage_loss, native_bf16, set_trainable,
                         trainable_networks)
 from .planning import measure_stage, plan_stage
-from .stages import NonFiniteLossError, StageResult, run_all, run_stage
+from .records import read_log
 from .step import (StepResult, load_batch, make_optimizer, rng_state, set_rng_state,
                    stream_items, train_step)
 from .validation import diagnosis_line, validate, validation_score
@@ -84,4 +87,5 @@ __all__ = [
     "plan_stage",
     "native_bf16",
     "diagnosis_line",
+    "read_log",
 ]

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import torch
 import torch.distributed as dist
 
-__all__ = ["Distributed", "init_distributed", "shutdown_distributed"]
+__all__ = ["Distributed", "init_distributed", "shutdown_distributed", "broadcast_flag", "barrier"]
 
 
 @dataclass(frozen=True)
@@ -56,7 +56,8 @@ def shutdown_distributed() -> None:
         dist.destroy_process_group()
 
 
-def _broadcast_flag(flag: bool, env: Distributed) -> bool:
+def broadcast_flag(flag: bool, env: Distributed) -> bool:
+    """Rank 0's ``flag``, in every process (``flag`` itself when not distributed)."""
     if not env.enabled:
         return flag
     t = torch.tensor([1.0 if flag else 0.0])
@@ -64,6 +65,7 @@ def _broadcast_flag(flag: bool, env: Distributed) -> bool:
     return bool(t.item() > 0)
 
 
-def _barrier(env: Distributed) -> None:
+def barrier(env: Distributed) -> None:
+    """Wait until every process of the job gets here (nothing when not distributed)."""
     if env.enabled:
         dist.barrier()

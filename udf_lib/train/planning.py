@@ -13,7 +13,7 @@ import numpy as np
 import torch
 
 from .. import budget
-from ..checkpoints import Networks
+from ..models.networks import Networks
 from ..data.datasets import training_pairs
 from ..train_config import TrainConfig
 from .objective import StageObjective, set_trainable
@@ -35,7 +35,7 @@ def measure_stage(nets: Networks, stage: int, config: TrainConfig, data: PathLik
     the data order and the random state of the run are left as they were."""
     state = rng_state()
     trial = copy.deepcopy(nets).to(device).train()
-    if config.channels_last:
+    if config.runtime.channels_last:
         trial.to(memory_format=torch.channels_last)
     try:
         params = set_trainable(trial, stage)
@@ -46,18 +46,18 @@ def measure_stage(nets: Networks, stage: int, config: TrainConfig, data: PathLik
             key = budget.phase_key(phase)
             if not n or key in times:
                 continue
-            dataset = training_pairs(data, config.split, (phase.width, phase.height),
-                                     augment=config.augment, seed=config.seed,
-                                     time_swap=stage in config.time_swap_stages,
-                                     photometric=config.photometric_augment)
-            items = stream_items(len(dataset), config.seed + 1, stage, 0,
+            dataset = training_pairs(data, config.data.split, (phase.width, phase.height),
+                                     augment=config.data.augment, seed=config.runtime.seed,
+                                     time_swap=stage in config.data.time_swap_stages,
+                                     photometric=config.options.photometric_augment)
+            items = stream_items(len(dataset), config.runtime.seed + 1, stage, 0,
                                  phase.batch_size * (steps + 1))
             seconds = []
             for k in range(steps + 1):
                 chosen = items[k * phase.batch_size:(k + 1) * phase.batch_size]
                 load_batch(dataset, chosen, device)   # decoded once: the steady state, where
                 t0 = time.monotonic()                 # the dataset's cache holds every frame
-                batch = load_batch(dataset, chosen, device, config.channels_last)
+                batch = load_batch(dataset, chosen, device, config.runtime.channels_last)
                 train_step(objective, optimizer, batch, config.stage(stage).lr_at(0))
                 seconds.append(time.monotonic() - t0)
             times[key] = float(np.median(seconds[1:]))

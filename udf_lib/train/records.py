@@ -1,24 +1,37 @@
-"""What a stage writes as it runs: the checkpoint dictionary, the CSV logs (``log.csv``,
-``val.csv``) that a resumed run continues without duplicate steps, and TensorBoard events.
+"""What a stage writes as it runs, and the one reader of its logs: the checkpoint dictionary
+(:func:`checkpoint_dict`); the CSV logs ``log.csv`` and ``val.csv``, which a resumed run
+continues without duplicate steps, TensorBoard events and the progress bar
+(:class:`StageLog`); :func:`read_log` reads the logs back (the demo's report, the notebooks,
+the experiments and the benchmarks).
 """
 from __future__ import annotations
 
 import csv
 import io
+import os
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Mapping, Union
 
 import torch
+from tqdm.auto import tqdm
 
-from ..checkpoints import CHECKPOINT_FORMAT, TRAINED, Networks
+from ..checkpoints import CHECKPOINT_FORMAT
+from ..models.networks import TRAINED, Networks
 from ..fileio import atomic_write_bytes
-from ..train_config import TrainConfig, config_to_dict
+from ..train_config import Phase, TrainConfig, config_to_dict
 from .step import rng_state
 
+__all__ = ["checkpoint_dict", "StageLog", "read_log"]
 
-def _checkpoint(nets: Networks, optimizer: torch.optim.Optimizer, config: TrainConfig,
-                stage: int, step: int, position: int, best: dict[str, Any],
-                nonfinite: int, elapsed: float, finished: bool) -> dict[str, Any]:
+PathLike = Union[str, os.PathLike]
+
+
+def checkpoint_dict(nets: Networks, optimizer: torch.optim.Optimizer, config: TrainConfig,
+                    stage: int, step: int, position: int, best: dict[str, Any],
+                    nonfinite: int, elapsed: float, finished: bool) -> dict[str, Any]:
+    """The checkpoint of a stage at ``step`` (``position``: items of the data stream consumed,
+    ``nonfinite``: skipped steps, ``elapsed``: training seconds), as plain tensors and values
+    for :func:`~udf_lib.checkpoints.save_checkpoint`."""
     return {
         "format": CHECKPOINT_FORMAT,
         "stage": stage,
@@ -36,6 +49,29 @@ def _checkpoint(nets: Networks, optimizer: torch.optim.Optimizer, config: TrainC
     }
 
 
+def _read_rows(path: PathLike) -> tuple[list[str], list[dict[str, str]]]:
+    """The column names and the rows of a CSV log as written (strings, ``""`` in a column the
+    row left empty); ``([], [])`` where there is no file."""
+    if not os.path.exists(path):
+        return [], []
+    with open(path, newline="") as f:
+        reader = csv.DictReader(f)
+        rows = list(reader)
+        return list(reader.fieldnames or ()), rows
+
+
+def read_log(path: PathLike) -> list[dict[str, float]]:
+    """Every row of a stage's CSV log as a dict of floats, without the columns the row left
+    empty; ``[]`` where there is no file.
+
+    ``log.csv`` has a row per step: ``step``, ``epoch``, ``samples`` (items of the data stream
+    so far), ``lr``, ``width`` and ``height`` (px), ``batch``, ``step_s`` and ``elapsed_s``
+    (seconds), ``skipped`` (1: a non-finite loss) and every loss term of the stage;
+    ``val.csv`` a row per validation: ``step`` and the metrics
+    (:func:`~udf_lib.train.validation.validate`)."""
+    return [{k: float(v) for k, v in row.items() if v != ""} for row in _read_rows(path)[1]]
+
+
 class _CsvLog:
     """A CSV file with one row per call; the header comes from the first row's keys. Opening an
     existing log keeps only the rows with ``step <= keep_until`` (rewritten atomically), so a
@@ -45,10 +81,9 @@ class _CsvLog:
         self.path = path
         self.fields: list[str] | None = None
         if path.exists():
-            with open(path, newline="") as f:
-                reader = csv.DictReader(f)
-                self.fields = reader.fieldnames and list(reader.fieldnames)
-                rows = [r for r in reader if int(r["step"]) <= keep_until]
+            fields, rows = _read_rows(path)
+            self.fields = fields or None
+            rows = [r for r in rows if int(r["step"]) <= keep_until]
             buf = io.StringIO()
             if self.fields:
                 writer = csv.DictWriter(buf, self.fields)
@@ -58,6 +93,8 @@ class _CsvLog:
         self._file = open(path, "a", newline="")
 
     def write(self, row: Mapping[str, Any]) -> None:
+        """Append ``row`` (flushed at once); a key the header lacks is dropped, a column the
+        row lacks is left empty."""
         if self.fields is None:
             self.fields = list(row)
             csv.DictWriter(self._file, self.fields).writeheader()
@@ -66,6 +103,7 @@ class _CsvLog:
         self._file.flush()
 
     def close(self) -> None:
+        """Close the file."""
         self._file.close()
 
 
@@ -76,3 +114,60 @@ def _tensorboard(folder: Path) -> Any:
     except ImportError:
         return None
     return SummaryWriter(str(folder / "tensorboard"))
+
+
+class StageLog:
+    """What a stage shows and writes as it trains (where ``main``, rank 0; the other processes
+    write nothing): ``log.csv`` (a row per step), ``val.csv`` (a row per validation, where the
+    stage ``validates``), TensorBoard scalars where it is installed, the progress bar
+    (``progress``) and messages. A resumed run (from ``step``) keeps the rows up to ``step``."""
+
+    def __init__(self, folder: Path, stage: int, steps: int, step: int, main: bool,
+                 validates: bool, progress: bool) -> None:
+        self.main = main
+        self.train = _CsvLog(folder / "log.csv", step) if main else None
+        self.val = _CsvLog(folder / "val.csv", step) if main and validates else None
+        self.board = _tensorboard(folder) if main else None
+        self.bar = tqdm(total=steps, initial=step, desc=f"stage {stage}", unit="step",
+                        disable=not (progress and main), dynamic_ncols=True)
+
+    def write(self, message: str) -> None:
+        """A message beside the progress bar (rank 0)."""
+        if self.main:
+            self.bar.write(message)
+
+    def step(self, row: Mapping[str, Any], terms: Mapping[str, float], phase: Phase,
+             seconds: float) -> None:
+        """A step's ``log.csv`` row (its ``step`` among the keys), its loss ``terms`` as
+        scalars, and the bar (the loss, ``phase``'s size, samples per second of the step's
+        ``seconds``)."""
+        if not self.main:
+            return
+        self.train.write(row)
+        self.scalars("train", terms, row["step"])
+        self.bar.set_postfix(loss=f"{terms.get('total', float('nan')):.4f}",
+                             px=f"{phase.width}x{phase.height}",
+                             samples_s=f"{phase.batch_size / max(seconds, 1e-9):.1f}")
+        self.bar.update(1)
+
+    def validation(self, step: int, metrics: Mapping[str, float]) -> None:
+        """A validation's ``val.csv`` row and scalars."""
+        self.val.write({"step": step, **metrics})
+        self.scalars("val", metrics, step)
+
+    def scalars(self, group: str, values: Mapping[str, float], step: int) -> None:
+        """``group/name`` TensorBoard scalars at ``step`` (where TensorBoard is installed)."""
+        if self.board is not None:
+            for k, v in values.items():
+                self.board.add_scalar(f"{group}/{k}", v, step)
+
+    def set_total(self, steps: int) -> None:
+        """The schedule's new length (a re-plan), on the bar."""
+        self.bar.total = steps
+
+    def close(self) -> None:
+        """Close the bar and the files."""
+        self.bar.close()
+        for handle in (self.train, self.val, self.board):
+            if handle is not None:
+                handle.close()

@@ -1,6 +1,6 @@
 """One optimizer step (:func:`train_step`), the order of the training data
-(:func:`stream_items`, :func:`load_batch`) and the random state a resumed run restores
-(:func:`rng_state`, :func:`set_rng_state`).
+(:func:`stream_items`, :func:`load_batch`, a stage's batches: :class:`StageBatches`) and the
+random state a resumed run restores (:func:`rng_state`, :func:`set_rng_state`).
 
 Data order: step ``k`` of a stage takes the next ``batch_size`` items of an endless stream whose
 epoch ``e`` is a permutation of the dataset seeded by ``(seed, stage, e)``; the position in the
@@ -8,19 +8,24 @@ stream is saved, so a resumed run sees exactly the batches the uninterrupted run
 """
 from __future__ import annotations
 
+import os
 import random
 from dataclasses import dataclass
-from typing import Any, Mapping, Sequence
+from typing import Any, Mapping, Sequence, Union
 
 import numpy as np
 import torch
 import torch.distributed as dist
 from torch import Tensor, nn
 
-from ..data.datasets import RawPairs
+from ..data.datasets import RawPairs, training_pairs
+from ..train_config import Phase, TrainConfig
+from .distributed import Distributed
 
 __all__ = ["make_optimizer", "StepResult", "train_step", "stream_items", "load_batch",
-           "rng_state", "set_rng_state"]
+           "StageBatches", "rng_state", "set_rng_state"]
+
+PathLike = Union[str, os.PathLike]
 
 
 def make_optimizer(params: Sequence[nn.Parameter], lr: float) -> torch.optim.Adam:
@@ -66,7 +71,8 @@ def train_step(objective: nn.Module, optimizer: torch.optim.Optimizer,
     # A finite loss can still give a non-finite gradient (a bf16 overflow in the backward
     # pass): an Adam step would then write Inf/NaN into the weights silently. Skip it too.
     grads = [p.grad for g in optimizer.param_groups for p in g["params"] if p.grad is not None]
-    grad_ok = torch.stack([torch.isfinite(x).all() for x in grads]).all() if grads else torch.tensor(True)
+    grad_ok = (torch.stack([torch.isfinite(x).all() for x in grads]).all() if grads
+               else torch.tensor(True))
     if not _all_finite(torch.where(grad_ok, 0.0, float("nan")), distributed):
         optimizer.zero_grad(set_to_none=True)
         return StepResult(values, skipped=True)
@@ -106,6 +112,37 @@ def load_batch(dataset: RawPairs, items: Sequence[tuple[int, int]],
         for k in ("L1", "R1", "L2", "R2"):
             batch[k] = batch[k].contiguous(memory_format=torch.channels_last)
     return batch
+
+
+class StageBatches:
+    """The training data of stage ``stage``: one dataset of the folder ``data`` per curriculum
+    size (kept, with its cache of decoded frames), and this process's share of each batch of
+    the seeded stream (every ``world_size``-th item from its ``rank``)."""
+
+    def __init__(self, data: PathLike, stage: int, config: TrainConfig, env: Distributed
+                 ) -> None:
+        self.data, self.stage, self.config, self.env = data, stage, config, env
+        self.datasets: dict[tuple[int, int], RawPairs] = {}
+
+    def batch(self, phase: Phase, position: int) -> tuple[RawPairs, dict[str, Tensor]]:
+        """The dataset of ``phase``'s size, and this process's items of the
+        ``phase.batch_size`` items of the stream from ``position`` on, as a batch on its
+        device (:func:`load_batch`: ``L1, R1, L2, R2`` ``(B / world_size, 3, H, W)``, ...)."""
+        config, env = self.config, self.env
+        if phase.batch_size % env.world_size:
+            raise ValueError(f"batch size {phase.batch_size} of stage {self.stage} is not "
+                             f"divisible by the {env.world_size} processes")
+        size = (phase.width, phase.height)
+        if size not in self.datasets:
+            self.datasets[size] = training_pairs(
+                self.data, config.data.split, size, augment=config.data.augment,
+                seed=config.runtime.seed, time_swap=self.stage in config.data.time_swap_stages,
+                photometric=config.options.photometric_augment)
+        dataset = self.datasets[size]
+        items = stream_items(len(dataset), config.runtime.seed, self.stage, position,
+                             phase.batch_size)
+        return dataset, load_batch(dataset, items[env.rank::env.world_size], env.device,
+                                   config.runtime.channels_last)
 
 
 def rng_state() -> dict[str, Any]:

@@ -5,21 +5,18 @@ from __future__ import annotations
 
 import math
 import os
-from pathlib import Path
 from typing import Any, Mapping, Union
 
-import cv2
 import numpy as np
 import torch
 
-from ..checkpoints import Networks
-from ..evaluate import ModelPredictor, ZeroPredictor, evaluate_kitti2015
+from ..models.networks import TRAINED, Networks
+from ..evaluate import ModelPredictor, ZeroPredictor, evaluate_kitti2015, networks_predictor
 from ..evaluate.diagnostics import disparity_diagnostics, epe_vs_zero, flow_diagnostics
-from ..fileio import atomic_write_bytes
 from ..train_config import VAL_METRICS, TrainConfig
 from ..viz import disparity_to_color, flow_to_color, mask_overlay, to_numpy_image
 
-__all__ = ["validation_score", "DIAGNOSED_STAGES", "DISP_DIAGNOSED_STAGES", "zero_flow_metrics",
+__all__ = ["validation_score", "stage_predictor", "DIAGNOSED_STAGES", "DISP_DIAGNOSED_STAGES", "zero_flow_metrics",
            "validate", "diagnosis_line", "validation_picture"]
 
 PathLike = Union[str, os.PathLike]
@@ -32,14 +29,13 @@ def validation_score(stage: int, metrics: Mapping[str, float]) -> float:
     return score if math.isfinite(score) else math.inf
 
 
-def _predictor(nets: Networks, stage: int, config: TrainConfig,
-               device: torch.device) -> ModelPredictor:
-    if stage == 1:
-        return ModelPredictor(flow_net=nets.flow, size=config.size, device=device,
-                              delta=config.loss.delta, name=f"stage {stage}")
-    return ModelPredictor(nets.flow, nets.disp, nets.pose, align=stage == 3,
-                          delta=config.loss.delta, selection=config.align_selection,
-                          size=config.size, device=device, name=f"stage {stage}")
+def stage_predictor(nets: Networks, stage: int, config: TrainConfig,
+                    device: torch.device) -> ModelPredictor:
+    """The predictor that validates stage ``stage``: :func:`udf_lib.evaluate.networks_predictor`
+    of the networks trained so far, with the rigid alignment in stage 3 (as evaluation runs
+    it)."""
+    return networks_predictor(nets, set().union(*(TRAINED[s] for s in range(1, stage + 1))),
+                              config, align=stage == 3, device=device, name=f"stage {stage}")
 
 
 #: Stages whose validation adds the learning diagnostics (the stages that train the flow).
@@ -49,15 +45,15 @@ DISP_DIAGNOSED_STAGES = (2, 3)
 
 
 def zero_flow_metrics(val_root: PathLike, config: TrainConfig) -> dict[str, float]:
-    """The metrics of zero flow (and zero disparity) on ``val_root`` at ``config.size``: the
+    """The metrics of zero flow (and zero disparity) on ``val_root`` at ``config.data.size``: the
     reference of :func:`validate`'s ``flow.epe_noc_vs_zero``."""
-    return evaluate_kitti2015(ZeroPredictor(), val_root, size=config.size, progress=False)
+    return evaluate_kitti2015(ZeroPredictor(), val_root, size=config.data.size, progress=False)
 
 
 def validate(nets: Networks, stage: int, config: TrainConfig, val_root: PathLike,
              device: torch.device, zero: Mapping[str, float] | None = None
              ) -> dict[str, float]:
-    """Every KITTI 2015 metric of the stage's networks on ``val_root`` at ``config.size``
+    """Every KITTI 2015 metric of the stage's networks on ``val_root`` at ``config.data.size``
     (:func:`~udf_lib.evaluate.evaluate_kitti2015`), plus ``score``
     (:func:`validation_score`). The networks are back in training mode afterwards.
 
@@ -65,16 +61,16 @@ def validate(nets: Networks, stage: int, config: TrainConfig, val_root: PathLike
     of :mod:`udf_lib.evaluate.diagnostics`: ``flow.mag_pred``, ``flow.mag_true``,
     ``flow.grad_fraction`` and, given ``zero`` (:func:`zero_flow_metrics`),
     ``flow.epe_noc_vs_zero``."""
-    predictor = _predictor(nets, stage, config, device)
-    metrics = evaluate_kitti2015(predictor, val_root, size=config.size, progress=False)
+    predictor = stage_predictor(nets, stage, config, device)
+    metrics = evaluate_kitti2015(predictor, val_root, size=config.data.size, progress=False)
     if stage in DIAGNOSED_STAGES:
-        metrics.update(flow_diagnostics(predictor, val_root, config.size))
+        metrics.update(flow_diagnostics(predictor, val_root, config.data.size))
         if zero is not None:
             metrics["flow.epe_noc_vs_zero"] = epe_vs_zero(metrics, zero)
     if stage in DISP_DIAGNOSED_STAGES and nets.disp is not None:
-        disp_only = ModelPredictor(disp_net=nets.disp, size=config.size, device=device,
+        disp_only = ModelPredictor(disp_net=nets.disp, size=config.data.size, device=device,
                                    name=f"stage {stage} disparity")
-        metrics.update(disparity_diagnostics(disp_only, val_root, config.size))
+        metrics.update(disparity_diagnostics(disp_only, val_root, config.data.size))
     nets.train()
     metrics["score"] = validation_score(stage, metrics)
     return metrics
@@ -106,7 +102,7 @@ def validation_picture(nets: Networks, stage: int, config: TrainConfig,
     """A 2 x 2 uint8 RGB picture of validation pair ``sample`` (a collated
     :class:`Kitti2015Eval` batch of one): ``L1``, the flow, the left disparity and the motion
     mask over ``L1`` (grey where the stage predicts no such thing yet)."""
-    rows = _predictor(nets, stage, config, device).predict(sample)
+    rows = stage_predictor(nets, stage, config, device).predict(sample)
     nets.train()
     main = rows[""]
     image = to_numpy_image(sample["L1"][0])
@@ -116,10 +112,3 @@ def validation_picture(nets: Networks, stage: int, config: TrainConfig,
     mask = (mask_overlay(image, main.mask[0, 0].cpu(), (255, 0, 0))
             if main.mask is not None else _grey(h, w))
     return np.concatenate([np.concatenate([image, flow], 1), np.concatenate([disp, mask], 1)], 0)
-
-
-def _write_png(path: Path, rgb: np.ndarray) -> None:
-    ok, data = cv2.imencode(".png", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
-    if not ok:
-        raise RuntimeError(f"{path}: PNG encoding failed")
-    atomic_write_bytes(path, data.tobytes())

@@ -11,20 +11,20 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from ..alignment import ALIGN_FRACTION, refine_pose
-from ..consistency import PAPER_DELTA, motion_mask
-from ..geometry import rigid_flow
+from ..alignment import ALIGN_FRACTION
+from ..motion_mask import PAPER_DELTA, motion_mask
 from ..losses import LossConfig, stage3_loss
-from ..metrics import flow_errors, moving_fraction_in_region, segmentation_scores
+from ..pipeline import align as pipeline_align
+from ..metrics import flow_errors, moving_fraction_in_region, pose_errors, segmentation_scores
 from .explorer_inputs import ExplorerInputs
 
 
 #: The loss terms of stage 3 in the total, with the setting that weighs each (``None``: 1).
-_WEIGHTED_TERMS = (("opt_ph", None), ("opt_sm", "lambda_sm"), ("st", "lambda_st"),
-                   ("rig", "lambda_rig"), ("con", "lambda_con"))
+WEIGHTED_TERMS = (("opt_ph", None), ("opt_sm", "lambda_sm"), ("st", "lambda_st"),
+                  ("rig", "lambda_rig"), ("con", "lambda_con"))
 #: The flows whose errors the explorer shows, and their titles.
-_FLOW_TITLES = {"optical": "F_opt", "rigid": "F_rig (initial pose)",
-                "rigid_refined": "F_rig' (refined pose)"}
+FLOW_TITLES = {"optical": "F_opt", "rigid": "F_rig (initial pose)",
+               "rigid_refined": "F_rig' (refined pose)"}
 
 
 @dataclass(frozen=True)
@@ -113,14 +113,8 @@ class ExplorerResult:
     total: float
 
 
-def _pose_error(T: Tensor, T_gt: Tensor) -> tuple[float, float]:
-    """Translation error (m) and rotation angle (degrees) of ``T`` against ``T_gt``."""
-    E = torch.linalg.inv(T_gt[0].double()) @ T[0].double()
-    cos = ((torch.trace(E[:3, :3]) - 1) / 2).clamp(-1.0, 1.0)
-    return float(E[:3, 3].norm()), math.degrees(float(torch.acos(cos)))
-
-
-def _hwc(flow: Tensor) -> np.ndarray:
+def flow_hwc(flow: Tensor) -> np.ndarray:
+    """``(1, 2, H, W)`` flow as ``(H, W, 2)`` numpy (KITTI's layout)."""
     return flow[0].permute(1, 2, 0).numpy()
 
 
@@ -128,27 +122,28 @@ def _hwc(flow: Tensor) -> np.ndarray:
 def align(inputs: ExplorerInputs, fraction: float = ALIGN_FRACTION) -> Alignment:
     """The rigid alignment and the flows' errors for one region fraction.
 
-    ``T'12, R = refine_pose(D1, D2, T12, K, F_opt, O1, fraction)`` (Eq. 3-4);
+    ``T'12, R`` of the rigid alignment module with that fraction (:func:`udf_lib.pipeline.align`,
+    Eq. 3-4);
     ``F_rig = rigid_flow(D1, T12)``, ``F_rig' = rigid_flow(D1, T'12)`` (Eq. 5); end-point errors
     of the three flows and the moving-car pixels inside ``R`` (:mod:`udf_lib.metrics`).
     """
-    depth1, K0, flow = inputs.depth1[0], inputs.K[0], inputs.flow12[0]
-    T_ref, region = refine_pose(depth1, inputs.depth2, inputs.T12, K0, flow, inputs.visible1[0],
-                                fraction=fraction)
-    flows = {"optical": flow, "rigid": rigid_flow(depth1, inputs.T12, K0),
-             "rigid_refined": rigid_flow(depth1, T_ref, K0)}
+    aligned = pipeline_align(inputs.figure, fraction=fraction)
+    T_ref, region = aligned.T12_refined, aligned.region
+    flows = {"optical": aligned.flow12[0], "rigid": aligned.rigid_flow(),
+             "rigid_refined": aligned.rigid_flow(refined=True)}
     epe, metrics = {}, {}
     for name, f in flows.items():
-        e = np.linalg.norm(_hwc(f) - inputs.gt_flow, axis=2)
+        e = np.linalg.norm(flow_hwc(f) - inputs.gt_flow, axis=2)
         epe[name] = np.where(inputs.gt_valid_occ, e, np.nan)
-        metrics[name] = flow_errors(_hwc(f), inputs.gt_flow, inputs.gt_valid_occ,
+        metrics[name] = flow_errors(flow_hwc(f), inputs.gt_flow, inputs.gt_valid_occ,
                                     inputs.gt_valid_noc, inputs.gt_moving)
+    errors = {"initial": pose_errors(inputs.figure.T12[:1], inputs.gt_T12[:1]),
+              "refined": pose_errors(T_ref[:1], inputs.gt_T12[:1])}
     return Alignment(
         fraction=float(fraction), T12_refined=T_ref, region=region, flows=flows, epe=epe,
         flow_metrics=metrics,
         moving_in_region=moving_fraction_in_region(region[0, 0], inputs.gt_moving),
-        pose_errors={"initial": _pose_error(inputs.T12, inputs.gt_T12),
-                     "refined": _pose_error(T_ref, inputs.gt_T12)})
+        pose_errors={k: (float(t[0]), math.degrees(float(r[0]))) for k, (t, r) in errors.items()})
 
 
 @torch.no_grad()
@@ -157,9 +152,10 @@ def loss_terms(inputs: ExplorerInputs, alignment: Alignment, settings: ExplorerS
     """The unweighted terms of :func:`udf_lib.losses.stage3_loss` over all scales (its dict
     without ``total``), with the refined pose of ``alignment`` and ``delta``, ``alpha``, ``beta``
     of ``settings``; the loss weights do not change them."""
-    _, terms = stage3_loss(inputs.left1, inputs.right1, inputs.left2, inputs.flow12,
-                           inputs.disp1, inputs.depth1, inputs.K, inputs.T12,
-                           alignment.T12_refined, inputs.visible1, settings.loss_config())
+    f = inputs.figure
+    _, terms = stage3_loss(inputs.left1, inputs.right1, inputs.left2, f.flow12, f.disp1,
+                           f.depth1, f.K, f.T12, alignment.T12_refined, f.visible1,
+                           settings.loss_config())
     return {k: float(v) for k, v in terms.items() if k != "total"}
 
 
@@ -185,10 +181,10 @@ def explore(inputs: ExplorerInputs, settings: ExplorerSettings = ExplorerSetting
         raise ValueError(f"alignment was computed for fraction {alignment.fraction}, the "
                          f"settings have {settings.fraction}")
     terms = dict(loss_terms(inputs, alignment, settings) if terms is None else terms)
-    motion = motion_mask(inputs.flow12[0], alignment.flows["rigid_refined"], inputs.visible1[0],
-                         settings.delta)
+    motion = motion_mask(inputs.figure.flow12[0], alignment.flows["rigid_refined"],
+                         inputs.figure.visible1[0], settings.delta)
     weighted = {k: terms[k] * (1.0 if w is None else float(getattr(settings, w)))
-                for k, w in _WEIGHTED_TERMS}
+                for k, w in WEIGHTED_TERMS}
     return ExplorerResult(settings=settings, alignment=alignment, motion=motion,
                           mask_scores=segmentation_scores(motion[0, 0], inputs.gt_moving),
                           terms=terms, weighted=weighted, total=sum(weighted.values()))
@@ -198,5 +194,5 @@ def format_terms(result: ExplorerResult) -> str:
     """One line: the stage-3 total and each weighted term (``weight x value``)."""
     s = result.settings
     parts = [f"{1.0 if w is None else getattr(s, w):g} x {k} {result.terms[k]:.4f}"
-             for k, w in _WEIGHTED_TERMS]
+             for k, w in WEIGHTED_TERMS]
     return f"stage-3 loss {result.total:.4f} = " + " + ".join(parts)

@@ -6,8 +6,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .explorer import (Alignment, ExplorerResult, ExplorerSettings, _FLOW_TITLES, _WEIGHTED_TERMS,
-                       _hwc, align, explore, format_terms, loss_terms)
+from .explorer import (FLOW_TITLES, WEIGHTED_TERMS, Alignment, ExplorerResult, ExplorerSettings,
+                       align, explore, flow_hwc, format_terms, loss_terms)
 from .explorer_inputs import EXPLORER_PAIR, ExplorerCache, ExplorerInputs
 
 
@@ -62,14 +62,14 @@ def explorer_figure(inputs: ExplorerInputs, result: ExplorerResult,
         (mask_overlay(cars, al.region[0, 0], (40, 90, 255), 0.55),
          f"region R: {100 * s.fraction:.0f} % of the visible points\n"
          f"moving-car pixels in R: {100 * al.moving_in_region:.1f} %"),
-        (flow_to_color(_hwc(al.flows["rigid_refined"]), max_flow),
+        (flow_to_color(flow_hwc(al.flows["rigid_refined"]), max_flow),
          f"F_rig' (refined pose)\npose error {100 * t_err:.1f} cm, {r_err:.2f}°"),
     ]
     for name in ("optical", "rigid", "rigid_refined"):
         m = al.flow_metrics[name]
         img = error_to_color(np.nan_to_num(al.epe[name]), max_error)
         img[~valid] = 128
-        panels.append((img, f"EPE {_FLOW_TITLES[name]}\nstatic {m['epe_static']:.2f} px, "
+        panels.append((img, f"EPE {FLOW_TITLES[name]}\nstatic {m['epe_static']:.2f} px, "
                             f"moving {m['epe_move']:.2f} px"))
     mosaic, anchors = _mosaic([p for p, _ in panels], 3)
     fig = plt.figure(figsize=(13.0, 5.4))
@@ -79,10 +79,10 @@ def explorer_figure(inputs: ExplorerInputs, result: ExplorerResult,
     for (x, y), (_, title) in zip(anchors, panels):
         ax.text(x, y, title, ha="center", va="bottom", fontsize=9)
     ax = fig.add_axes((0.07, 0.06, 0.9, 0.22))
-    names = [k for k, _ in _WEIGHTED_TERMS]
+    names = [k for k, _ in WEIGHTED_TERMS]
     values = [result.weighted[k] for k in names]
     bars = ax.barh(names, values, color="#4c72b0")
-    for bar, (k, w) in zip(bars, _WEIGHTED_TERMS):
+    for bar, (k, w) in zip(bars, WEIGHTED_TERMS):
         weight = 1.0 if w is None else getattr(s, w)
         ax.text(bar.get_width(), bar.get_y() + bar.get_height() / 2,
                 f" {weight:g} x {result.terms[k]:.4f}", va="center", fontsize=8)

@@ -4,8 +4,9 @@ imperfect in a controlled way."""
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any, Mapping
 
 import numpy as np
@@ -17,9 +18,9 @@ from ..data.datasets import Kitti2015Eval
 from ..data.layouts import kitti2015_frames, world_for
 from ..data.synthetic import render_sample
 from ..evaluate import ModelPredictor, load_predictor
-from ..geometry import depth_to_disparity, disparity_to_depth, pose_vec_to_mat
+from ..geometry import depth_to_disparity, pose_vec_to_mat
 from ..losses import depth_pyramid, image_pyramid, intrinsics_pyramid
-from ..warp import occlusion_mask
+from ..pipeline import Figure2, Figure2Plan, run_figure2
 from .samples import PathLike, find_data_samples
 
 
@@ -87,13 +88,10 @@ class ExplorerInputs:
         source: where the estimates come from (a checkpoint, or the noisy ground truth).
         frame_id: the pair's id in ``data_samples/kitti2015`` (e.g. ``"000004"``).
         left1, right1, left2: image pyramids ``(1, 3, h, w)``.
-        flow12: optical flow ``F_opt`` per scale ``(1, 2, h, w)``.
-        visible1: ``O1`` per scale ``(1, 1, h, w)``, in ``[0, 1]``.
-        disp1: left and right disparities of ``(L1, R1)`` per scale ``(1, 2, h, w)``.
-        depth1: depth of ``L1`` per scale ``(1, 1, h, w)``, metres.
-        depth2: depth of ``L2`` at scale 0 ``(1, 1, H, W)``, metres.
-        K: intrinsics per scale ``(1, 3, 3)``.
-        T12: initial pose ``(1, 4, 4)`` (MotionNet, or the perturbed ground truth).
+        figure: the pipeline's outputs (:class:`udf_lib.pipeline.Figure2`, before the
+            alignment): ``flow12``, ``flow21`` and ``visible1`` (``O1``), ``disp1`` (left and
+            right disparities of ``(L1, R1)``), ``depth1`` per scale, ``depth2`` at scale 0,
+            ``K`` per scale and ``T12`` (MotionNet, or the perturbed ground truth).
         gt_flow: ``(H, W, 2)`` ground-truth ``F12`` (numpy, KITTI layout).
         gt_valid_occ, gt_valid_noc, gt_moving: ``(H, W)`` bool: ``flow_occ`` / ``flow_noc``
             valid, ``obj_map > 0``.
@@ -105,13 +103,7 @@ class ExplorerInputs:
     left1: list[Tensor]
     right1: list[Tensor]
     left2: list[Tensor]
-    flow12: list[Tensor]
-    visible1: list[Tensor]
-    disp1: list[Tensor]
-    depth1: list[Tensor]
-    depth2: Tensor
-    K: list[Tensor]
-    T12: Tensor
+    figure: Figure2
     gt_flow: np.ndarray
     gt_valid_occ: np.ndarray
     gt_valid_noc: np.ndarray
@@ -119,7 +111,7 @@ class ExplorerInputs:
     gt_T12: Tensor
 
 
-def find_checkpoint(samples: PathLike | None = None) -> Path | None:
+def find_shipped_checkpoint(samples: PathLike | None = None) -> Path | None:
     """The first of :data:`CHECKPOINT_NAMES` in ``<data_samples>/checkpoints/``, or None.
 
     Args:
@@ -243,59 +235,61 @@ def noisy_ground_truth_inputs(item: Mapping[str, Any], depth2: np.ndarray,
     K = intrinsics_pyramid(K0, n_scales)
     offset = torch.tensor([noise.pose_offset], dtype=torch.float32)
     gt = _ground_truth(item)
+    figure = Figure2(K=K, baseline=baseline, flow12=_scale_pyramid(flow, n_scales, values=True),
+                     visible1=_scale_pyramid(_hw(item["flow_noc_valid"]), n_scales, values=False),
+                     disp1=disp, depth1=depth_pyramid(disp, K, baseline),
+                     depth2=spoil(_hw(depth2)), T12=pose_vec_to_mat(offset) @ gt["gt_T12"])
     return ExplorerInputs(
         source=f"ground truth with {noise.describe()}",
         frame_id=str(item["frame_id"]),
         left1=image_pyramid(item["L1"], n_scales), right1=image_pyramid(item["R1"], n_scales),
-        left2=image_pyramid(item["L2"], n_scales),
-        flow12=_scale_pyramid(flow, n_scales, values=True),
-        visible1=_scale_pyramid(_hw(item["flow_noc_valid"]), n_scales, values=False),
-        disp1=disp, depth1=depth_pyramid(disp, K, baseline), depth2=spoil(_hw(depth2)), K=K,
-        T12=pose_vec_to_mat(offset) @ gt["gt_T12"], **gt)
+        left2=image_pyramid(item["L2"], n_scales), figure=figure, **gt)
+
+
+#: What the explorer computes of Figure 2 (:func:`udf_lib.pipeline.run_figure2`): everything
+#: before the rigid alignment, which its sliders re-run.
+EXPLORER_PLAN = Figure2Plan(flows="both", disparities="both", depth2=True, pose=True)
 
 
 @torch.no_grad()
-def network_inputs(predictor: ModelPredictor, item: Mapping[str, Any], source: str,
-                   n_scales: int = EXPLORER_SCALES) -> ExplorerInputs:
-    """The three networks' outputs on a pair, as training computes them (``udf_lib.train``):
-    ``F12`` and ``F21`` from PWC-Flow, ``O1 = occlusion_mask(F21)``, the disparities of
-    ``(L1, R1)`` and ``(L2, R2)`` from PWC-Disp, ``T12`` from MotionNet.
+def network_inputs(predictor: ModelPredictor, item: Mapping[str, Any], source: str
+                   ) -> ExplorerInputs:
+    """The three networks' outputs on a pair: Figure 2 up to the rigid alignment
+    (:data:`EXPLORER_PLAN`), on CPU.
 
     Args:
         predictor: a :class:`~udf_lib.evaluate.ModelPredictor` with all three networks
             (:func:`udf_lib.evaluate.load_predictor`).
         item: :func:`load_pair`'s output.
         source: the label of the estimates (e.g. the checkpoint's path).
-        n_scales: pyramid scales (the networks return 4).
     """
     nets = (predictor.flow_net, predictor.disp_net, predictor.pose_net)
     if any(n is None for n in nets):
         raise ValueError("the explorer needs a predictor with flow, disparity and pose networks")
-    flow_net, disp_net, pose_net = nets
-    device = predictor.device
-    L1, R1, L2, R2 = (item[k].to(device) for k in ("L1", "R1", "L2", "R2"))
-    K0, baseline = item["K"], item["baseline"]
-    flow12 = [f.float().cpu() for f in flow_net(L1, L2)][:n_scales]
-    flow21 = [f.float().cpu() for f in flow_net(L2, L1)][:n_scales]
-    disp1 = [d.float().cpu() for d in disp_net(L1, R1)][:n_scales]
-    disp2 = disp_net(L2, R2)[0][:, :1].float().cpu()
-    T12 = pose_vec_to_mat(pose_net(L1, L2).float().cpu())
-    K = intrinsics_pyramid(K0, n_scales)
+    batch = {k: item[k].to(predictor.device) for k in ("L1", "R1", "L2", "R2", "K", "baseline")}
+    figure = run_figure2(SimpleNamespace(flow=nets[0], disp=nets[1], pose=nets[2]), batch,
+                         EXPLORER_PLAN)
+    n = len(figure.flow12)
     return ExplorerInputs(
         source=source, frame_id=str(item["frame_id"]),
-        left1=image_pyramid(item["L1"], n_scales), right1=image_pyramid(item["R1"], n_scales),
-        left2=image_pyramid(item["L2"], n_scales), flow12=flow12,
-        visible1=[occlusion_mask(f) for f in flow21], disp1=disp1,
-        depth1=depth_pyramid(disp1, K, baseline),
-        depth2=disparity_to_depth(disp2, K0[:, 0, 0], baseline), K=K, T12=T12,
-        **_ground_truth(item))
+        left1=image_pyramid(item["L1"], n), right1=image_pyramid(item["R1"], n),
+        left2=image_pyramid(item["L2"], n), figure=_to_cpu(figure), **_ground_truth(item))
+
+
+def _to_cpu(figure: Figure2) -> Figure2:
+    """``figure`` with every tensor on the CPU."""
+    def cpu(x):
+        if isinstance(x, list):
+            return [t.cpu() for t in x]
+        return x.cpu() if isinstance(x, Tensor) else x
+    return Figure2(**{f.name: cpu(getattr(figure, f.name)) for f in fields(figure)})
 
 
 class ExplorerCache:
     """The expensive inputs of every pair of ``data_samples/kitti2015``, computed on first use.
 
-    With a checkpoint (``checkpoint="auto"``: :func:`find_checkpoint`) the networks give the
-    estimates (:func:`network_inputs`, loaded by :func:`udf_lib.evaluate.load_predictor`);
+    With a checkpoint (``checkpoint="auto"``: :func:`find_shipped_checkpoint`) the networks give
+    the estimates (:func:`network_inputs`, loaded by :func:`udf_lib.evaluate.load_predictor`);
     without one the explorer says so and uses the noisy ground truth
     (:func:`noisy_ground_truth_inputs`).
 
@@ -314,7 +308,7 @@ class ExplorerCache:
         self.predictor: ModelPredictor | None = None
         self._inputs: dict[int, ExplorerInputs] = {}
         self._count = len(Kitti2015Eval(self.root, size=None))
-        path = find_checkpoint(self.samples) if checkpoint == "auto" else checkpoint
+        path = find_shipped_checkpoint(self.samples) if checkpoint == "auto" else checkpoint
         if path is None:
             self.message = (f"no checkpoint ({' or '.join(CHECKPOINT_NAMES)}) in "
                             f"{self.samples / 'checkpoints'}")

@@ -58,7 +58,7 @@ def _map(x: np.ndarray, dtype: torch.dtype) -> Tensor:
 
 
 def sample_tensors(sample: Sample, dtype: torch.dtype = torch.float32) -> dict[str, Tensor]:
-    """A rendered sample as batch-of-one tensors (``conventions.md`` layouts).
+    """A rendered sample as batch-of-one tensors (``docs/conventions.md`` layouts).
 
     Returns a dict with
 

@@ -4,6 +4,8 @@ See :mod:`udf_lib.data.datasets` for the layouts.
 """
 from __future__ import annotations
 
+import math
+import numbers
 import os
 from pathlib import Path
 from typing import Sequence, Union
@@ -17,7 +19,9 @@ from udf_lib.data.kitti import KittiFormatError, StereoCalib, read_image
 from udf_lib.geometry import scale_intrinsics
 
 __all__ = ["PAPER_SIZE", "IMAGE_KEYS", "DatasetError", "resize_image", "load_image",
-           "mirror_intrinsics", "PathLike", "Size"]
+           "mirror_intrinsics", "PathLike", "Size", "require_dir", "require_file", "list_names",
+           "require_files", "frame_number", "consecutive_pairs", "check_size", "ImageCache",
+           "load_four_images", "stereo_tensors"]
 
 PathLike = Union[str, os.PathLike]
 Size = tuple[int, int]
@@ -81,7 +85,7 @@ def mirror_intrinsics(K: Tensor, width: int) -> Tensor:
 
     A mirrored image is what a camera sees of the mirrored world ``x' = -x``; its intrinsics are
     ``K' = M K F`` with ``M = [[-1, 0, W-1], [0, 1, 0], [0, 0, 1]]`` and ``F = diag(-1, 1, 1)``:
-    ``c_x' = W - 1 - c_x`` (on the integer pixel grid of ``conventions.md``), the skew changes
+    ``c_x' = W - 1 - c_x`` (on the integer pixel grid of ``docs/conventions.md``), the skew changes
     sign, ``f_x, f_y, c_y`` are unchanged.
 
     Args:
@@ -102,27 +106,29 @@ def mirror_intrinsics(K: Tensor, width: int) -> Tensor:
 # Listing and checking folders
 
 
-def _require_dir(folder: Path, what: str) -> Path:
+def require_dir(folder: Path, what: str) -> Path:
+    """``folder``, or a :class:`DatasetError` naming it and ``what`` it should hold."""
     if not folder.is_dir():
         raise DatasetError(f"{folder}: missing folder ({what})")
     return folder
 
 
-def _require_file(path: Path, what: str) -> Path:
+def require_file(path: Path, what: str) -> Path:
+    """``path``, or a :class:`DatasetError` naming it and ``what`` it should be."""
     if not path.is_file():
         raise DatasetError(f"{path}: missing file ({what})")
     return path
 
 
-def _list_names(folder: Path, suffix: str, what: str) -> list[str]:
+def list_names(folder: Path, suffix: str, what: str) -> list[str]:
     """Sorted names of the files in ``folder`` that end in ``suffix``."""
-    _require_dir(folder, what)
+    require_dir(folder, what)
     return sorted(e.name for e in os.scandir(folder) if e.is_file() and e.name.endswith(suffix))
 
 
-def _require_files(folder: Path, names: Sequence[str], why: str) -> None:
+def require_files(folder: Path, names: Sequence[str], why: str) -> None:
     """Every name in ``names`` must exist in ``folder`` (checked with one directory listing)."""
-    _require_dir(folder, why)
+    require_dir(folder, why)
     present = set(os.listdir(folder))
     missing = [n for n in names if n not in present]
     if missing:
@@ -130,24 +136,31 @@ def _require_files(folder: Path, names: Sequence[str], why: str) -> None:
         raise DatasetError(f"{folder / missing[0]}: missing file{more}; {why}")
 
 
-def _frame_number(name: str, folder: Path) -> int:
+def frame_number(name: str, folder: Path) -> int:
+    """The number of a frame file ``NNNN.png`` of ``folder``, or a :class:`DatasetError`."""
     stem = name.split(".")[0]
     if not stem.isdigit():
         raise DatasetError(f"{folder / name}: frame names must be numbers like 0000000000.png")
     return int(stem)
 
 
-def _consecutive_pairs(names: Sequence[str], folder: Path) -> list[tuple[str, str]]:
+def consecutive_pairs(names: Sequence[str], folder: Path) -> list[tuple[str, str]]:
     """``(frame i, frame i+1)`` name pairs of a sorted frame list; gaps break the chain."""
-    by_number = {_frame_number(n, folder): n for n in names}
+    by_number = {frame_number(n, folder): n for n in names}
     return [(by_number[i], by_number[i + 1]) for i in sorted(by_number) if i + 1 in by_number]
 
 
-def _check_size(size: Size | None) -> Size | None:
+def check_size(size: Sequence[int] | None) -> Size | None:
+    """An image size ``(W, H)`` in pixels as two ints (None stays None).
+
+    Raises:
+        ValueError: not two positive whole numbers (``416.0`` counts as one).
+    """
     if size is None:
         return None
-    if len(size) != 2 or not all(isinstance(s, (int, np.integer)) and s > 0 for s in size):
-        raise ValueError(f"size must be (W, H) with positive integers, got {size}")
+    if len(size) != 2 or not all(isinstance(s, numbers.Real) and math.isfinite(s) and s > 0
+                                 and int(s) == s for s in size):
+        raise ValueError(f"size must be (W, H) with positive integers, got {tuple(size)}")
     return int(size[0]), int(size[1])
 
 
@@ -184,7 +197,7 @@ class ImageCache:
         return image, original
 
 
-def _load_four(paths: Sequence[str], size: Size | None, cache: ImageCache | None = None
+def load_four_images(paths: Sequence[str], size: Size | None, cache: ImageCache | None = None
                ) -> tuple[dict[str, Tensor], Size]:
     """The images ``L1, R1, L2, R2`` at ``size`` and their common original size (W0, H0)."""
     sample: dict[str, Tensor] = {}
@@ -199,7 +212,7 @@ def _load_four(paths: Sequence[str], size: Size | None, cache: ImageCache | None
     return sample, original
 
 
-def _stereo_tensors(calib: StereoCalib, original: Size, size: Size | None, image: str,
+def stereo_tensors(calib: StereoCalib, original: Size, size: Size | None, image: str,
                     calib_file: PathLike | None = None) -> dict[str, Tensor]:
     """``K`` at ``size`` and the baseline of images of the file size ``original`` (W0, H0).
 

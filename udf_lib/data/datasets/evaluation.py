@@ -13,10 +13,10 @@ import torch
 from torch import Tensor
 from torch.utils.data import Dataset
 
-from udf_lib.data.datasets.common import (PAPER_SIZE, DatasetError, PathLike, Size, _check_size,
-                                          _consecutive_pairs, _frame_number, _list_names,
-                                          _load_four, _require_dir, _require_file,
-                                          _require_files, _stereo_tensors)
+from udf_lib.data.datasets.common import (PAPER_SIZE, DatasetError, PathLike, Size, check_size,
+                                          consecutive_pairs, frame_number, list_names,
+                                          load_four_images, require_dir, require_file,
+                                          require_files, stereo_tensors)
 from udf_lib.data.kitti import (KittiFormatError, StereoCalib, read_calib_cam_to_cam,
                                 read_depth_npy, read_disparity_png, read_flow_png, read_obj_map,
                                 read_odometry_calib, read_odometry_poses, read_odometry_times,
@@ -91,26 +91,26 @@ class Kitti2015Eval(Dataset):
 
     def __init__(self, root: PathLike, size: Size | None = PAPER_SIZE) -> None:
         self.root = Path(root)
-        self.size = _check_size(size)
-        _require_dir(self.root, f"{self.LAYOUT} dataset root")
+        self.size = check_size(size)
+        require_dir(self.root, f"{self.LAYOUT} dataset root")
         left = self.root / self.IMAGE_FOLDERS[0]
-        names = _list_names(left, "_10.png", "left images")
+        names = list_names(left, "_10.png", "left images")
         #: Frame ids, e.g. ``"000000"``, in order.
         self.frame_ids = [n[: -len("_10.png")] for n in names]
         if not self.frame_ids:
             raise DatasetError(f"{left}: no NNNNNN_10.png frames")
         why = f"required for every frame NNNNNN_10.png of {left}"
-        _require_files(left, [f"{i}_11.png" for i in self.frame_ids], why)
-        _require_files(self.root / self.IMAGE_FOLDERS[1],
+        require_files(left, [f"{i}_11.png" for i in self.frame_ids], why)
+        require_files(self.root / self.IMAGE_FOLDERS[1],
                        [f"{i}_{t}.png" for i in self.frame_ids for t in ("10", "11")], why)
         for folder, suffix in self.REQUIRED.values():
-            _require_files(self.root / folder, [i + suffix for i in self.frame_ids], why)
+            require_files(self.root / folder, [i + suffix for i in self.frame_ids], why)
         #: Optional ground truth present in this folder (item keys among obj_map, depth, T12).
         self.optional = [key for key, (folder, _) in self.OPTIONAL.items()
                          if (self.root / folder).is_dir()]
         for key in self.optional:
             folder, suffix = self.OPTIONAL[key]
-            _require_files(self.root / folder, [i + suffix for i in self.frame_ids],
+            require_files(self.root / folder, [i + suffix for i in self.frame_ids],
                            f"{folder}/ exists, so every frame of {left} needs its file")
 
     def __len__(self) -> int:
@@ -125,10 +125,10 @@ class Kitti2015Eval(Dataset):
         paths = [str(self.root / folder / f"{i}_{t}.png")
                  for t in ("10", "11") for folder in self.IMAGE_FOLDERS]
         sample: dict[str, Any] = {}
-        images, original = _load_four(paths, self.size)
+        images, original = load_four_images(paths, self.size)
         sample.update(images)
         calib = self.read_calib(self._path("calib", i))
-        sample.update(_stereo_tensors(calib, original, self.size, paths[0],
+        sample.update(stereo_tensors(calib, original, self.size, paths[0],
                                       self._path("calib", i)))
         sample["K_orig"] = np.array(calib.K)
         sample["flow_occ"], sample["flow_occ_valid"] = read_flow_png(self._path("flow_occ", i))
@@ -230,20 +230,20 @@ class OdometrySequence(Dataset):
                  size: Size | None = PAPER_SIZE) -> None:
         self.root = Path(root)
         self.sequence = f"{int(sequence):02d}" if str(sequence).isdigit() else str(sequence)
-        self.size = _check_size(size)
-        folder = _require_dir(self.root / "sequences" / self.sequence,
+        self.size = check_size(size)
+        folder = require_dir(self.root / "sequences" / self.sequence,
                               f"odometry sequence {self.sequence}")
-        self.calib = read_odometry_calib(_require_file(folder / "calib.txt", "calibration"))
+        self.calib = read_odometry_calib(require_file(folder / "calib.txt", "calibration"))
         left, right = folder / "image_2", folder / "image_3"
-        names = _list_names(left, ".png", "left images")
-        _require_files(right, names, f"every frame of {left} needs its right frame")
-        self._pairs = _consecutive_pairs(names, left)
+        names = list_names(left, ".png", "left images")
+        require_files(right, names, f"every frame of {left} needs its right frame")
+        self._pairs = consecutive_pairs(names, left)
         self._left, self._right = str(left), str(right)
         if not self._pairs:
             raise DatasetError(f"{left}: no two consecutive frames")
         pose_path = self.root / "poses" / f"{self.sequence}.txt"
         self.poses = read_odometry_poses(pose_path) if pose_path.is_file() else None
-        last = max(_frame_number(b, left) for _, b in self._pairs)
+        last = max(frame_number(b, left) for _, b in self._pairs)
         if self.poses is not None and len(self.poses) <= last:
             raise DatasetError(f"{pose_path}: {len(self.poses)} poses, but frame {last} exists")
         times_path = folder / "times.txt"
@@ -258,8 +258,8 @@ class OdometrySequence(Dataset):
         a, b = self._pairs[index]
         paths = [os.path.join(folder, name) for name in (a, b)
                  for folder in (self._left, self._right)]
-        sample, original = _load_four(paths, self.size)
-        sample.update(_stereo_tensors(self.calib, original, self.size, paths[0]))
+        sample, original = load_four_images(paths, self.size)
+        sample.update(stereo_tensors(self.calib, original, self.size, paths[0]))
         i = int(a.split(".")[0])
         sample["index"] = torch.tensor(i, dtype=torch.int64)
         if self.poses is not None:

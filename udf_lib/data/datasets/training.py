@@ -15,10 +15,9 @@ from torch.utils.data import Dataset
 
 from udf_lib.data.augment import photometric_augment
 from udf_lib.data.datasets.common import (PAPER_SIZE, DatasetError, ImageCache, PathLike, Size,
-                                          _check_size,
-                                          _consecutive_pairs, _list_names, _load_four,
-                                          _require_dir, _require_file, _require_files,
-                                          _stereo_tensors, mirror_intrinsics)
+                                          check_size, consecutive_pairs, list_names,
+                                          load_four_images, mirror_intrinsics, require_dir,
+                                          require_file, require_files, stereo_tensors)
 from udf_lib.data.kitti import StereoCalib, read_calib_cam_to_cam, read_odometry_calib
 from udf_lib.data.splits import ODOMETRY_TRAIN_SEQUENCES, RAW_SPLITS, excluded_by_split
 
@@ -127,7 +126,7 @@ class RawPairs(Dataset):
         if split not in RAW_SPLITS:
             raise ValueError(f"unknown raw split {split!r}; expected one of {RAW_SPLITS}")
         self.root = Path(root)
-        self.size = _check_size(size)
+        self.size = check_size(size)
         self.augment = augment
         self.photometric = photometric
         self.time_swap = time_swap
@@ -141,7 +140,7 @@ class RawPairs(Dataset):
         self.pairs: list[tuple[tuple[str, str, str, str], int]] = []
         #: Drive folders of ``root`` that the split leaves out.
         self.excluded: list[str] = []
-        _require_dir(self.root, "raw dataset root")
+        require_dir(self.root, "raw dataset root")
         self._find_pairs()
 
     def _find_pairs(self) -> None:
@@ -153,7 +152,7 @@ class RawPairs(Dataset):
             self.excluded += [d.name for d in drives if d not in kept]
             if not kept:
                 continue
-            calib_path = _require_file(date / "calib_cam_to_cam.txt", f"calibration of {date.name}")
+            calib_path = require_file(date / "calib_cam_to_cam.txt", f"calibration of {date.name}")
             self.calibs.append(read_calib_cam_to_cam(calib_path))
             for drive in kept:
                 drives_found += 1
@@ -169,9 +168,9 @@ class RawPairs(Dataset):
 
     def _add_folder(self, left: Path, right: Path, calib_index: int) -> None:
         """The consecutive pairs of one drive (or sequence): left and right image folders."""
-        names = _list_names(left, ".png", "left images")
-        _require_files(right, names, f"every frame of {left} needs its right frame")
-        for a, b in _consecutive_pairs(names, left):
+        names = list_names(left, ".png", "left images")
+        require_files(right, names, f"every frame of {left} needs its right frame")
+        for a, b in consecutive_pairs(names, left):
             paths = (str(left / a), str(right / a), str(left / b), str(right / b))
             self.pairs.append((paths, calib_index))
 
@@ -187,8 +186,8 @@ class RawPairs(Dataset):
     def __getitem__(self, index: int) -> dict[str, Tensor]:
         index = range(len(self.pairs))[index]  # negative indices as lists do; IndexError past end
         paths, calib_index = self.pairs[index]
-        sample, original = _load_four(paths, self.size, self.cache)
-        sample.update(_stereo_tensors(self.calibs[calib_index], original, self.size, paths[0]))
+        sample, original = load_four_images(paths, self.size, self.cache)
+        sample.update(stereo_tensors(self.calibs[calib_index], original, self.size, paths[0]))
         mirrored = time_swapped = False
         rng = np.random.default_rng((self.seed, self.epoch, index)) \
             if self.augment or self.photometric else None
@@ -228,8 +227,8 @@ class OdometryPairs(RawPairs):
 
     def _find_pairs(self) -> None:
         for seq in self.sequences:
-            folder = _require_dir(self.root / "sequences" / seq, f"odometry sequence {seq}")
-            calib = _require_file(folder / "calib.txt", f"calibration of sequence {seq}")
+            folder = require_dir(self.root / "sequences" / seq, f"odometry sequence {seq}")
+            calib = require_file(folder / "calib.txt", f"calibration of sequence {seq}")
             self.calibs.append(read_odometry_calib(calib))
             self._add_folder(folder / "image_2", folder / "image_3", len(self.calibs) - 1)
         if not self.pairs:

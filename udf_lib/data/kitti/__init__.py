@@ -1,6 +1,6 @@
 """KITTI file formats, read and written exactly as the KITTI devkits do.
 
-Formats (``shared/reference/metrics.md`` section 1, ``conventions.md``):
+Formats (``docs/metrics.md`` section 1, ``docs/conventions.md``):
 
 * **Colour image**: 8-bit, 3-channel PNG; returned as RGB ``(H, W, 3)`` uint8.
 * **Flow PNG** (``flow_occ/``, ``flow_noc/``): 16-bit, 3 channels, channel order R, G, B =

@@ -8,7 +8,7 @@ from typing import Union
 import cv2
 import numpy as np
 
-from ...fileio import atomic_write_bytes
+from ...fileio import write_png
 
 
 PathLike = Union[str, os.PathLike]
@@ -19,6 +19,9 @@ FLOW_OFFSET = 32768.0
 FLOW_SCALE = 64.0
 #: Disparity PNG resolution: 256 codes per pixel of disparity.
 DISP_SCALE = 256.0
+#: zlib level of the PNGs written here: the slowest, smallest encoding (about half the size of
+#: OpenCV's default on the rendered world); the pixels are identical at any level.
+PNG_LEVEL = 9
 #: Position of the colour cameras 02/03 relative to the grey cameras 00/01 along x (metres) in the
 #: calibration files written here; KITTI's colour cameras sit about 6 cm left of the grey ones.
 COLOUR_CAMERA_OFFSET = -0.06
@@ -28,33 +31,34 @@ class KittiFormatError(ValueError):
     """A file that exists but does not hold what its KITTI format requires."""
 
 
-def _write_png(path: PathLike, array: np.ndarray, compression: int = 9) -> None:
-    # Level 9 (default): the slowest, smallest encoding (about half the size of OpenCV's default
-    # level 1 on the rendered world); the pixels are identical at any level.
-    ok, buf = cv2.imencode(".png", array, [cv2.IMWRITE_PNG_COMPRESSION, int(compression)])
-    if not ok:
-        raise OSError(f"{path}: OpenCV could not encode a PNG from an array of shape "
-                      f"{array.shape} and dtype {array.dtype}")
-    atomic_write_bytes(path, buf.tobytes())
+def _kind(bits: int, channels: int) -> str:
+    return f"{bits}-bit with {channels} channel{'s' if channels != 1 else ''}"
 
 
-def _read_png(path: PathLike) -> np.ndarray:
-    """Read an image file unchanged (bit depth and channels kept; OpenCV's BGR order)."""
+def _read_png(path: PathLike, what: str, dtype: type, channels: tuple[int, ...]) -> np.ndarray:
+    """Read an image file unchanged (bit depth and channels kept; OpenCV's BGR order): ``(H, W)``
+    for one channel, ``(H, W, C)`` otherwise.
+
+    Raises:
+        FileNotFoundError: no file at ``path``.
+        KittiFormatError: not a readable image, or not of ``dtype`` with one of ``channels``
+            channels (the message says ``what`` must be ``dtype`` with ``channels[0]``).
+    """
     if not os.path.isfile(path):
         raise FileNotFoundError(f"{path}: no such file")
     array = cv2.imread(os.fspath(path), cv2.IMREAD_UNCHANGED)
     if array is None:
         raise KittiFormatError(f"{path}: not a readable image file")
+    got = 1 if array.ndim == 2 else array.shape[2]
+    if array.dtype != dtype or got not in channels:
+        bits = np.dtype(dtype).itemsize * 8
+        raise KittiFormatError(f"{path}: {what} must be {_kind(bits, channels[0])}, got "
+                               f"{_kind(array.dtype.itemsize * 8, got)}")
     return array
 
 
-def _describe(array: np.ndarray) -> str:
-    channels = 1 if array.ndim == 2 else array.shape[2]
-    bits = array.dtype.itemsize * 8
-    return f"{bits}-bit with {channels} channel{'s' if channels != 1 else ''}"
-
-
-def _check_hw(array: np.ndarray, name: str, ndim: int, channels: int | None = None) -> None:
+def check_hw(array: np.ndarray, name: str, ndim: int, channels: int | None = None) -> None:
+    """A ValueError unless ``array`` is ``(H, W)`` (``ndim`` 2) or ``(H, W, channels)``."""
     if array.ndim != ndim or (channels is not None and array.shape[-1] != channels):
         shape = "(H, W)" if ndim == 2 else f"(H, W, {channels})"
         raise ValueError(f"{name} must have shape {shape}, got {array.shape}")
@@ -79,10 +83,7 @@ def read_image(path: PathLike) -> np.ndarray:
         FileNotFoundError: no file at ``path``.
         KittiFormatError: not an 8-bit image with 3 or 4 channels.
     """
-    bgr = _read_png(path)
-    if bgr.dtype != np.uint8 or bgr.ndim != 3 or bgr.shape[2] not in (3, 4):
-        raise KittiFormatError(f"{path}: a colour image must be 8-bit with 3 channels, "
-                               f"got {_describe(bgr)}")
+    bgr = _read_png(path, "a colour image", np.uint8, (3, 4))
     return np.ascontiguousarray(bgr[:, :, 2::-1])
 
 
@@ -94,7 +95,7 @@ def write_image(path: PathLike, rgb: np.ndarray) -> None:
             ``round(255 x)``; values outside ``[0, 1]`` or non-finite raise ``ValueError``).
     """
     rgb = np.asarray(rgb)
-    _check_hw(rgb, "rgb", 3, 3)
+    check_hw(rgb, "rgb", 3, 3)
     if np.issubdtype(rgb.dtype, np.floating):
         if not np.all((rgb >= 0.0) & (rgb <= 1.0)):
             raise ValueError(f"{path}: a float image must lie in [0, 1] (clip it first), got "
@@ -102,7 +103,7 @@ def write_image(path: PathLike, rgb: np.ndarray) -> None:
         rgb = np.round(rgb * 255.0).astype(np.uint8)
     elif rgb.dtype != np.uint8:
         raise ValueError(f"{path}: rgb must be uint8 or float in [0, 1], got {rgb.dtype}")
-    _write_png(path, np.ascontiguousarray(rgb[:, :, ::-1]))
+    write_png(path, np.ascontiguousarray(rgb[:, :, ::-1]), PNG_LEVEL)
 
 
 def read_flow_png(path: PathLike) -> tuple[np.ndarray, np.ndarray]:
@@ -115,10 +116,7 @@ def read_flow_png(path: PathLike) -> tuple[np.ndarray, np.ndarray]:
     Raises:
         KittiFormatError: not a 16-bit, 3-channel PNG.
     """
-    bgr = _read_png(path)
-    if bgr.dtype != np.uint16 or bgr.ndim != 3 or bgr.shape[2] != 3:
-        raise KittiFormatError(f"{path}: a KITTI flow PNG must be 16-bit with 3 channels, "
-                               f"got {_describe(bgr)}")
+    bgr = _read_png(path, "a KITTI flow PNG", np.uint16, (3,))
     valid = bgr[:, :, 0] > 0
     uv = (bgr[:, :, 2:0:-1].astype(np.float32) - np.float32(FLOW_OFFSET)) / np.float32(FLOW_SCALE)
     uv[~valid] = 0.0
@@ -126,7 +124,7 @@ def read_flow_png(path: PathLike) -> tuple[np.ndarray, np.ndarray]:
 
 
 def write_flow_png(path: PathLike, flow: np.ndarray, valid: np.ndarray | None = None,
-                   compression: int = 9) -> None:
+                   compression: int = PNG_LEVEL) -> None:
     """Write a KITTI flow PNG exactly as the devkit's ``writeFlowField``.
 
     Valid pixels get ``U = uint16(clamp(64 u + 2^15, 0, 65535))`` computed in float32 with
@@ -146,7 +144,7 @@ def write_flow_png(path: PathLike, flow: np.ndarray, valid: np.ndarray | None = 
         ValueError: wrong shapes, or a non-finite flow at a valid pixel.
     """
     flow = np.asarray(flow)
-    _check_hw(flow, "flow", 3, 2)
+    check_hw(flow, "flow", 3, 2)
     valid = _valid_mask(valid, flow.shape[:2])
     uv = flow.astype(np.float32)
     if not np.all(np.isfinite(uv[valid])):
@@ -158,7 +156,7 @@ def write_flow_png(path: PathLike, flow: np.ndarray, valid: np.ndarray | None = 
     bgr[:, :, 0] = valid
     bgr[:, :, 1] = codes[:, :, 1].astype(np.uint16)
     bgr[:, :, 2] = codes[:, :, 0].astype(np.uint16)
-    _write_png(path, bgr, compression)
+    write_png(path, bgr, compression)
 
 
 def read_disparity_png(path: PathLike) -> tuple[np.ndarray, np.ndarray]:
@@ -171,15 +169,12 @@ def read_disparity_png(path: PathLike) -> tuple[np.ndarray, np.ndarray]:
     Raises:
         KittiFormatError: not a 16-bit, 1-channel PNG.
     """
-    raw = _read_png(path)
-    if raw.dtype != np.uint16 or raw.ndim != 2:
-        raise KittiFormatError(f"{path}: a KITTI disparity PNG must be 16-bit with 1 channel, "
-                               f"got {_describe(raw)}")
+    raw = _read_png(path, "a KITTI disparity PNG", np.uint16, (1,))
     return raw.astype(np.float32) / np.float32(DISP_SCALE), raw > 0
 
 
 def write_disparity_png(path: PathLike, disp: np.ndarray, valid: np.ndarray | None = None,
-                        compression: int = 9) -> None:
+                        compression: int = PNG_LEVEL) -> None:
     """Write a KITTI disparity PNG exactly as the devkit's ``writeDisparityMap``.
 
     Valid pixels get ``uint16(max(256 d, 1))`` (truncation; a valid pixel never becomes 0;
@@ -195,7 +190,7 @@ def write_disparity_png(path: PathLike, disp: np.ndarray, valid: np.ndarray | No
         ValueError: wrong shapes, or a non-finite disparity at a valid pixel.
     """
     disp = np.asarray(disp)
-    _check_hw(disp, "disp", 2)
+    check_hw(disp, "disp", 2)
     valid = _valid_mask(valid, disp.shape)
     # The devkit multiplies its float32 map by the double 256.0.
     d = disp.astype(np.float32).astype(np.float64)
@@ -203,7 +198,7 @@ def write_disparity_png(path: PathLike, disp: np.ndarray, valid: np.ndarray | No
         raise ValueError(f"{path}: disparity is not finite at some valid pixels")
     codes = np.clip(np.maximum(d * DISP_SCALE, 1.0), 0.0, 65535.0)
     codes[~valid] = 0.0
-    _write_png(path, codes.astype(np.uint16), compression)
+    write_png(path, codes.astype(np.uint16), compression)
 
 
 def read_obj_map(path: PathLike) -> np.ndarray:
@@ -212,19 +207,15 @@ def read_obj_map(path: PathLike) -> np.ndarray:
     Raises:
         KittiFormatError: not an 8-bit, 1-channel PNG.
     """
-    raw = _read_png(path)
-    if raw.dtype != np.uint8 or raw.ndim != 2:
-        raise KittiFormatError(f"{path}: a KITTI obj_map must be 8-bit with 1 channel, "
-                               f"got {_describe(raw)}")
-    return raw
+    return _read_png(path, "a KITTI obj_map", np.uint8, (1,))
 
 
 def write_obj_map(path: PathLike, obj: np.ndarray) -> None:
     """Write an object map, ``(H, W)`` integers in ``0..255`` (or bool), as an 8-bit PNG."""
     obj = np.asarray(obj)
-    _check_hw(obj, "obj", 2)
+    check_hw(obj, "obj", 2)
     if obj.dtype != bool and not np.issubdtype(obj.dtype, np.integer):
         raise ValueError(f"{path}: obj must hold integers, got {obj.dtype}")
     if obj.size and (obj.min() < 0 or obj.max() > 255):
         raise ValueError(f"{path}: obj values must lie in 0..255, got [{obj.min()}, {obj.max()}]")
-    _write_png(path, obj.astype(np.uint8))
+    write_png(path, obj.astype(np.uint8), PNG_LEVEL)

@@ -8,7 +8,7 @@ import os
 import numpy as np
 
 from ...fileio import atomic_write_bytes
-from .png import KittiFormatError, PathLike, _check_hw
+from .png import KittiFormatError, PathLike, check_hw
 
 
 def _check_rigid(R: np.ndarray, where: str, tolerance: float) -> None:
@@ -132,7 +132,7 @@ def read_depth_npy(path: PathLike) -> np.ndarray:
 def write_depth_npy(path: PathLike, depth: np.ndarray) -> None:
     """Write an ``(H, W)`` depth map in metres as float32 ``.npy``."""
     depth = np.asarray(depth)
-    _check_hw(depth, "depth", 2)
+    check_hw(depth, "depth", 2)
     buf = io.BytesIO()
     np.save(buf, depth.astype(np.float32), allow_pickle=False)
     atomic_write_bytes(path, buf.getvalue())

@@ -23,7 +23,7 @@ apart from how it is *rendered* (as in Kubric); one module per concept, every pa
 Why texture everywhere: a network (or any matcher) can only match what varies. Where a surface
 is flat, the flow and disparity are decided by the smoothness prior and the world's layout, not
 by the images (the aperture problem). KITTI has about 10 % flat pixels at 416 x 128; so has this
-world (``python ../shared/tools/world_stats.py data_samples/kitti2015`` in the repository).
+world (:func:`udf_lib.data.look.look_statistics`; ``data_samples/README.md``).
 
 Coordinates: world frame = KITTI's camera convention at the start of the drive (x right,
 y *down*, z forward); the ground is ``y = camera_height``; camera poses are camera-to-world

@@ -212,76 +212,117 @@ class Layout:
         return float(x), float(z), float(psi)
 
     def _draw_static(self, rng: np.random.Generator) -> Prims:
-        cfg, g, b = self.config, self.ground_y, Builder()
-        s_lo, s_hi = -150.0, cfg.length + 200.0
-        walk = self.walk_edge
+        """The static primitives: on each side of the road (left, then right) the buildings,
+        the trees, the hedges, the poles and the parked cars, drawn from ``rng`` in that
+        order, along ``s`` from -150 m to 200 m beyond the drive's end."""
+        b = Builder()
+        span = (-150.0, self.config.length + 200.0)
         for side in (-1.0, 1.0):
-            s = s_lo + rng.uniform(0, 10)
-            while s < s_hi:                                   # buildings
-                length = rng.uniform(8.0, 22.0)
-                mid = s + length / 2
-                if self.near_intersection(mid, length / 2 + 6.0):
-                    s += 4.0
-                    continue
-                city = self.in_city(mid)
-                if not city and rng.uniform() < 0.5:               # open land: sparse houses
-                    s += length + rng.uniform(10.0, 40.0)
-                    continue
-                if city:
-                    depth, height = rng.uniform(8.0, 14.0), rng.choice([rng.uniform(6, 11),
-                                                                       rng.uniform(10, 20)])
-                    setback = walk + rng.uniform(0.1, 1.5)
-                else:
-                    length, depth, height = min(length, 12.0), rng.uniform(7, 10), rng.uniform(4, 7)
-                    setback = walk + rng.uniform(3.0, 14.0)
-                kind = int(rng.choice(3, p=(0.35, 0.4, 0.25)))
-                colour = _FACADES[kind][rng.integers(len(_FACADES[kind]))] * rng.uniform(0.85, 1.1)
-                x, z, psi = self.place(mid, side * (setback + depth / 2))
-                b.add(BOX, (x, g - height / 2, z), psi, (depth / 2, height / 2, length / 2),
-                      BUILDING, np.clip(colour, 0, 1),
-                      (rng.uniform(2.0, 3.4), rng.integers(0, 4), kind, rng.uniform(0, 1000)))
-                s += length + rng.uniform(*cfg.building_gap) + (0.0 if city else 15.0)
-            for row, spacing in ((walk - 1.0, (6.0, 18.0)), (walk + 6.0, (5.0, 14.0))):
-                s = s_lo + rng.uniform(0, 20)
-                while s < s_hi:                               # trees: street row, back row
-                    back = row > walk
-                    if not self.near_intersection(s, 7.0) and not (back and self.in_city(s)):
-                        x, z, psi = self.place(s, side * (row + rng.uniform(-0.3, 0.3)
-                                                          + back * rng.uniform(0, 8)))
-                        trunk_h, r = rng.uniform(2.4, 4.0), rng.uniform(1.6, 3.2)
-                        b.add(BOX, (x, g - trunk_h / 2, z), psi, (0.15, trunk_h / 2, 0.15),
-                              TRUNK, (0.36, 0.27, 0.18))
-                        green = np.array([rng.uniform(0.16, 0.3), rng.uniform(0.3, 0.46),
-                                          rng.uniform(0.08, 0.18)])
-                        b.add(SPHERE, (x, g - trunk_h - 0.8 * r, z), 0.0, (r, r, r), CROWN,
-                              green)
-                    s += rng.uniform(*spacing)
-            s = s_lo + rng.uniform(0, 15)
-            while s < s_hi:                                   # hedges in open land
-                length = rng.uniform(4.0, 15.0)
-                if not self.in_city(s) and not self.near_intersection(s + length / 2,
-                                                                      length / 2 + 5.0):
-                    x, z, psi = self.place(s + length / 2, side * (walk + 0.8))
-                    h = rng.uniform(0.8, 1.8)
-                    green = np.array([rng.uniform(0.14, 0.26), rng.uniform(0.28, 0.42),
-                                      rng.uniform(0.08, 0.16)])
-                    b.add(BOX, (x, g - h / 2, z), psi, (0.5, h / 2, length / 2), HEDGE, green)
-                s += length + rng.uniform(2.0, 12.0)
-            s = s_lo + rng.uniform(0, 30)
-            while s < s_hi:                                   # poles
-                if not self.near_intersection(s, 6.0):
-                    x, z, psi = self.place(s, side * (self.kerb_edge + 0.4))
-                    h = rng.uniform(5.5, 8.0)
-                    b.add(BOX, (x, g - h / 2, z), psi, (0.08, h / 2, 0.08), POLE,
-                          (0.5, 0.52, 0.55))
-                s += rng.uniform(18.0, 40.0)
-            s = s_lo + rng.uniform(0, 10)
-            while s < s_hi:                                   # parked cars
-                busy = cfg.parked_density[0] if self.in_city(s) else cfg.parked_density[1]
-                if rng.uniform() < busy and not self.near_intersection(s, 8.0):
-                    x, z, psi = self.place(s, side * (self.road_edge + 1.05))
-                    yaw = psi + (np.pi if rng.uniform() < 0.5 else 0.0)
-                    car_parts(b, x, z, yaw, g, car_colour(rng), length=rng.uniform(3.8, 4.8),
-                              plate=rng.uniform(0, 1000))
-                s += rng.uniform(5.4, 7.2)
+            self._add_buildings(b, rng, side, span)
+            self._add_trees(b, rng, side, span)
+            self._add_hedges(b, rng, side, span)
+            self._add_poles(b, rng, side, span)
+            self._add_parked_cars(b, rng, side, span)
         return b.build(first_gid=2)
+
+    def _add_buildings(self, b: Builder, rng: np.random.Generator, side: float,
+                       span: tuple[float, float]) -> None:
+        """Buildings along one side (``side`` -1 left, +1 right; ``span``: the range of
+        ``s``): continuous rows in city zones, sparse houses set back in open land, none at
+        cross streets."""
+        cfg, g, walk = self.config, self.ground_y, self.walk_edge
+        s_lo, s_hi = span
+        s = s_lo + rng.uniform(0, 10)
+        while s < s_hi:
+            length = rng.uniform(8.0, 22.0)
+            mid = s + length / 2
+            if self.near_intersection(mid, length / 2 + 6.0):
+                s += 4.0
+                continue
+            city = self.in_city(mid)
+            if not city and rng.uniform() < 0.5:               # open land: sparse houses
+                s += length + rng.uniform(10.0, 40.0)
+                continue
+            if city:
+                depth, height = rng.uniform(8.0, 14.0), rng.choice([rng.uniform(6, 11),
+                                                                   rng.uniform(10, 20)])
+                setback = walk + rng.uniform(0.1, 1.5)
+            else:
+                length, depth, height = min(length, 12.0), rng.uniform(7, 10), rng.uniform(4, 7)
+                setback = walk + rng.uniform(3.0, 14.0)
+            kind = int(rng.choice(3, p=(0.35, 0.4, 0.25)))
+            colour = _FACADES[kind][rng.integers(len(_FACADES[kind]))] * rng.uniform(0.85, 1.1)
+            x, z, psi = self.place(mid, side * (setback + depth / 2))
+            b.add(BOX, (x, g - height / 2, z), psi, (depth / 2, height / 2, length / 2),
+                  BUILDING, np.clip(colour, 0, 1),
+                  (rng.uniform(2.0, 3.4), rng.integers(0, 4), kind, rng.uniform(0, 1000)))
+            s += length + rng.uniform(*cfg.building_gap) + (0.0 if city else 15.0)
+
+    def _add_trees(self, b: Builder, rng: np.random.Generator, side: float,
+                   span: tuple[float, float]) -> None:
+        """Trees (a trunk box and a crown sphere) along one side: a street row at the
+        sidewalk's edge and, outside city zones, a back row 6-14 m beyond it."""
+        g, walk = self.ground_y, self.walk_edge
+        s_lo, s_hi = span
+        for row, spacing in ((walk - 1.0, (6.0, 18.0)), (walk + 6.0, (5.0, 14.0))):
+            s = s_lo + rng.uniform(0, 20)
+            while s < s_hi:
+                back = row > walk
+                if not self.near_intersection(s, 7.0) and not (back and self.in_city(s)):
+                    x, z, psi = self.place(s, side * (row + rng.uniform(-0.3, 0.3)
+                                                      + back * rng.uniform(0, 8)))
+                    trunk_h, r = rng.uniform(2.4, 4.0), rng.uniform(1.6, 3.2)
+                    b.add(BOX, (x, g - trunk_h / 2, z), psi, (0.15, trunk_h / 2, 0.15),
+                          TRUNK, (0.36, 0.27, 0.18))
+                    green = np.array([rng.uniform(0.16, 0.3), rng.uniform(0.3, 0.46),
+                                      rng.uniform(0.08, 0.18)])
+                    b.add(SPHERE, (x, g - trunk_h - 0.8 * r, z), 0.0, (r, r, r), CROWN,
+                          green)
+                s += rng.uniform(*spacing)
+
+    def _add_hedges(self, b: Builder, rng: np.random.Generator, side: float,
+                    span: tuple[float, float]) -> None:
+        """Hedges (0.8-1.8 m high) behind the sidewalk of one side, in open land only."""
+        g, walk = self.ground_y, self.walk_edge
+        s_lo, s_hi = span
+        s = s_lo + rng.uniform(0, 15)
+        while s < s_hi:
+            length = rng.uniform(4.0, 15.0)
+            if not self.in_city(s) and not self.near_intersection(s + length / 2,
+                                                                  length / 2 + 5.0):
+                x, z, psi = self.place(s + length / 2, side * (walk + 0.8))
+                h = rng.uniform(0.8, 1.8)
+                green = np.array([rng.uniform(0.14, 0.26), rng.uniform(0.28, 0.42),
+                                  rng.uniform(0.08, 0.16)])
+                b.add(BOX, (x, g - h / 2, z), psi, (0.5, h / 2, length / 2), HEDGE, green)
+            s += length + rng.uniform(2.0, 12.0)
+
+    def _add_poles(self, b: Builder, rng: np.random.Generator, side: float,
+                   span: tuple[float, float]) -> None:
+        """Poles (5.5-8 m high, every 18-40 m) beside the kerb of one side."""
+        g = self.ground_y
+        s_lo, s_hi = span
+        s = s_lo + rng.uniform(0, 30)
+        while s < s_hi:
+            if not self.near_intersection(s, 6.0):
+                x, z, psi = self.place(s, side * (self.kerb_edge + 0.4))
+                h = rng.uniform(5.5, 8.0)
+                b.add(BOX, (x, g - h / 2, z), psi, (0.08, h / 2, 0.08), POLE,
+                      (0.5, 0.52, 0.55))
+            s += rng.uniform(18.0, 40.0)
+
+    def _add_parked_cars(self, b: Builder, rng: np.random.Generator, side: float,
+                         span: tuple[float, float]) -> None:
+        """Parked cars in the parking strip of one side, either way round, denser in city
+        zones (``parked_density``), none at cross streets."""
+        cfg, g = self.config, self.ground_y
+        s_lo, s_hi = span
+        s = s_lo + rng.uniform(0, 10)
+        while s < s_hi:
+            busy = cfg.parked_density[0] if self.in_city(s) else cfg.parked_density[1]
+            if rng.uniform() < busy and not self.near_intersection(s, 8.0):
+                x, z, psi = self.place(s, side * (self.road_edge + 1.05))
+                yaw = psi + (np.pi if rng.uniform() < 0.5 else 0.0)
+                car_parts(b, x, z, yaw, g, car_colour(rng), length=rng.uniform(3.8, 4.8),
+                          plate=rng.uniform(0, 1000))
+            s += rng.uniform(5.4, 7.2)

@@ -46,24 +46,58 @@ _F = np.float32
 _CHUNK = 16384
 
 
-def _shade(world: World, prims: Prims, origin: np.ndarray, rays: Rays, K: np.ndarray,
-           t: np.ndarray, idx: np.ndarray, sun_test) -> tuple[np.ndarray, np.ndarray]:
-    """Linear radiance ``(3,) + t.shape`` float32 of the first hits (lit, shadowed, hazy), and
-    whether each hit sees the sun. ``sun_test(need)`` returns that visibility (``t.shape``,
-    bool) for the hits where ``need`` (surfaces facing the sun) is true."""
-    cfg, light = world.config, world.light
-    sun = light.sun.astype(_F)
-    shape = t.shape
-    t, idx = t.ravel(), idx.ravel()
-    dx, dy, dz = rays.dx.ravel(), rays.dy.ravel(), rays.dz.ravel()
-    norm_d = np.sqrt(rays.d2.ravel())
-    pix_angle = 1.0 / K[0, 0]
-    # surfaces: hit in the primitive's frame, face, world normal, cosines to the sun and the ray
-    m = np.flatnonzero(idx >= 0)
-    k = idx[m]
+@dataclass
+class _Flat:
+    """A block of rays, flattened to ``(N,)`` arrays: the ray parameter ``t`` of the first hit
+    and what it hit (``idx``: a primitive >= 0, ``GROUND`` or ``BACKDROP``), the ray direction
+    ``(dx, dy, dz)`` in world axes and its norm, and one pixel's angle (rad, ``1 / fx``)."""
+
+    t: np.ndarray
+    idx: np.ndarray
+    dx: np.ndarray
+    dy: np.ndarray
+    dz: np.ndarray
+    norm_d: np.ndarray
+    pix_angle: float
+
+    @classmethod
+    def of(cls, rays: Rays, K: np.ndarray, t: np.ndarray, idx: np.ndarray) -> "_Flat":
+        return cls(t.ravel(), idx.ravel(), rays.dx.ravel(), rays.dy.ravel(), rays.dz.ravel(),
+                   np.sqrt(rays.d2.ravel()), 1.0 / K[0, 0])
+
+
+@dataclass
+class _Hits:
+    """The rays of a block that hit a primitive: their flat indices ``m`` ``(M,)`` and
+    primitives ``k``; the hit ``(lx, ly, lz)`` in the primitive's frame (m, float32), its half
+    sizes ``half`` ``(M, 3)`` and a sphere's radius ``r``; the face (0, 1, 2: across the local
+    x, y, z axis) and its side ``sign``; the world normal ``(nx, ny, nz)`` and its cosine to
+    the sun."""
+
+    m: np.ndarray
+    k: np.ndarray
+    lx: np.ndarray
+    ly: np.ndarray
+    lz: np.ndarray
+    half: np.ndarray
+    r: np.ndarray
+    face: np.ndarray
+    sign: np.ndarray
+    nx: np.ndarray
+    ny: np.ndarray
+    nz: np.ndarray
+    cos_sun: np.ndarray
+
+
+def _surface_hits(prims: Prims, origin: np.ndarray, flat: _Flat, sun: np.ndarray) -> _Hits:
+    """The hits on primitives in their primitive's frame: face, world normal, cosine to the
+    ``sun`` (unit vector, float32)."""
+    m = np.flatnonzero(flat.idx >= 0)
+    k = flat.idx[m]
     rel = (prims.centre - origin)[k].astype(_F)
-    tm = t[m]
-    vx, vy, vz = tm * dx[m] - rel[:, 0], tm * dy[m] - rel[:, 1], tm * dz[m] - rel[:, 2]
+    tm = flat.t[m]
+    vx, vy, vz = (tm * flat.dx[m] - rel[:, 0], tm * flat.dy[m] - rel[:, 1],
+                  tm * flat.dz[m] - rel[:, 2])
     cs, sn = np.cos(prims.yaw[k]).astype(_F), np.sin(prims.yaw[k]).astype(_F)
     lx, ly, lz = vx * cs - vz * sn, vy, vx * sn + vz * cs
     half = prims.half[k].astype(_F)
@@ -80,43 +114,90 @@ def _shade(world: World, prims: Prims, origin: np.ndarray, rays: Rays, K: np.nda
     ny = np.where(sphere, vy / r, ny)
     nz = np.where(sphere, vz / r, nz)
     cos_sun = nx * sun[0] + ny * sun[1] + nz * sun[2]
-    need = idx == GROUND
-    need[m] = cos_sun > 0
-    lit_map = sun_test(need.reshape(shape)) if cfg.shadows else np.ones(shape, bool)
-    lit = lit_map.ravel().astype(_F)
-    out = np.zeros((3, t.size), _F)
+    return _Hits(m, k, lx, ly, lz, half, r, face, sign, nx, ny, nz, cos_sun)
+
+
+def _haze(world: World, origin: np.ndarray, flat: _Flat
+          ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The hits that fade into the backdrop (flat indices ``(H,)``; the backdrop itself among
+    them), their haze weights in ``(0, 1]`` and the backdrop's linear radiance ``(3, H)``
+    there."""
+    cfg, t, dx, dy, dz = world.config, flat.t, flat.dx, flat.dy, flat.dz
     dist = t * np.sqrt(dx * dx + dz * dz)
     haze = np.clip((dist - cfg.haze_start) / (cfg.draw_distance - cfg.haze_start), 0, 1)
-    haze[idx == BACKDROP] = 1.0
+    haze[flat.idx == BACKDROP] = 1.0
     hazy = np.flatnonzero(haze > 0)
     th = t[hazy].astype(np.float64)
     back = to_linear(backdrop_colour(world, origin[0] + th * dx[hazy], origin[1] + th * dy[hazy],
                                      origin[2] + th * dz[hazy],
-                                     footprint(t[hazy] * norm_d[hazy], 1.0, pix_angle)), cfg.gamma)
-    g = np.flatnonzero(idx == GROUND)
-    tg = t[g].astype(np.float64)
-    rho = footprint(t[g] * norm_d[g], dy[g] / norm_d[g], pix_angle)
-    albedo = ground_albedo(world, origin[0] + tg * dx[g], origin[2] + tg * dz[g], rho)
-    out[:, g] = to_linear(albedo, cfg.gamma) * irradiance(light, np.full(g.size, -sun[1]),
-                                                          lit[g])
-    cos_inc = (nx * dx[m] + ny * dy[m] + nz * dz[m]) / norm_d[m]
-    rho = footprint(tm * norm_d[m], cos_inc, pix_angle)
-    la = np.where(face == 0, lz, lx)
-    lb = np.where(face == 1, lz, half[:, 1] - ly)
+                                     footprint(t[hazy] * flat.norm_d[hazy], 1.0, flat.pix_angle)),
+                     cfg.gamma)
+    return hazy, haze[hazy], back
+
+
+def _ground_radiance(world: World, origin: np.ndarray, flat: _Flat, g: np.ndarray,
+                     sun: np.ndarray, lit: np.ndarray) -> np.ndarray:
+    """Linear radiance ``(3, G)`` of the ground hits ``g`` (flat indices), lit by the ``sun``
+    where ``lit`` (``(G,)`` float32, 1 or 0) and by the sky."""
+    tg = flat.t[g].astype(np.float64)
+    rho = footprint(flat.t[g] * flat.norm_d[g], flat.dy[g] / flat.norm_d[g], flat.pix_angle)
+    albedo = ground_albedo(world, origin[0] + tg * flat.dx[g], origin[2] + tg * flat.dz[g], rho)
+    return to_linear(albedo, world.config.gamma) * irradiance(world.light,
+                                                               np.full(g.size, -sun[1]), lit)
+
+
+def _surface_albedo(world: World, prims: Prims, hits: _Hits, rho: np.ndarray) -> np.ndarray:
+    """Albedo ``(3, M)`` float32 (display values) of the primitive hits, by material, texture
+    pre-filtered by the pixel footprint ``rho`` (m)."""
+    k, face = hits.k, hits.face
+    la = np.where(face == 0, hits.lz, hits.lx)
+    lb = np.where(face == 1, hits.lz, hits.half[:, 1] - hits.ly)
     albedo = np.empty((3, k.size), _F)
     mats = prims.mat[k]
     for mat in np.unique(mats):
         sel = np.flatnonzero(mats == mat)
         ks = k[sel]
         if mat == CROWN:
-            albedo[:, sel] = crown_albedo(world, lx[sel], ly[sel], lz[sel], r[sel],
-                                          prims.colour[ks], rho[sel])
+            albedo[:, sel] = crown_albedo(world, hits.lx[sel], hits.ly[sel], hits.lz[sel],
+                                          hits.r[sel], prims.colour[ks], rho[sel])
         else:
-            albedo[:, sel] = box_albedo(world, int(mat), la[sel], lb[sel], face[sel], sign[sel],
-                                        lx[sel], lz[sel], half[sel], prims.colour[ks],
-                                        prims.param[ks], prims.gid[ks], rho[sel])
-    out[:, m] = to_linear(np.clip(albedo, 0, 1), cfg.gamma) * irradiance(light, cos_sun, lit[m])
-    hz = haze[hazy]
+            albedo[:, sel] = box_albedo(world, int(mat), la[sel], lb[sel], face[sel],
+                                        hits.sign[sel], hits.lx[sel], hits.lz[sel],
+                                        hits.half[sel], prims.colour[ks], prims.param[ks],
+                                        prims.gid[ks], rho[sel])
+    return albedo
+
+
+def _surface_radiance(world: World, prims: Prims, flat: _Flat, hits: _Hits, lit: np.ndarray
+                      ) -> np.ndarray:
+    """Linear radiance ``(3, M)`` of the primitive hits, lit by the sun where ``lit`` (``(M,)``
+    float32, 1 or 0) and by the sky."""
+    m = hits.m
+    cos_inc = (hits.nx * flat.dx[m] + hits.ny * flat.dy[m] + hits.nz * flat.dz[m]) / flat.norm_d[m]
+    rho = footprint(flat.t[m] * flat.norm_d[m], cos_inc, flat.pix_angle)
+    albedo = _surface_albedo(world, prims, hits, rho)
+    return to_linear(np.clip(albedo, 0, 1), world.config.gamma) * irradiance(world.light,
+                                                                              hits.cos_sun, lit)
+
+
+def _shade(world: World, prims: Prims, origin: np.ndarray, rays: Rays, K: np.ndarray,
+           t: np.ndarray, idx: np.ndarray, sun_test) -> tuple[np.ndarray, np.ndarray]:
+    """Linear radiance ``(3,) + t.shape`` float32 of the first hits (lit, shadowed, hazy), and
+    whether each hit sees the sun. ``sun_test(need)`` returns that visibility (``t.shape``,
+    bool) for the hits where ``need`` (surfaces facing the sun) is true."""
+    shape = t.shape
+    sun = world.light.sun.astype(_F)
+    flat = _Flat.of(rays, K, t, idx)
+    hits = _surface_hits(prims, origin, flat, sun)
+    need = flat.idx == GROUND
+    need[hits.m] = hits.cos_sun > 0
+    lit_map = sun_test(need.reshape(shape)) if world.config.shadows else np.ones(shape, bool)
+    lit = lit_map.ravel().astype(_F)
+    out = np.zeros((3, flat.t.size), _F)
+    hazy, hz, back = _haze(world, origin, flat)
+    g = np.flatnonzero(flat.idx == GROUND)
+    out[:, g] = _ground_radiance(world, origin, flat, g, sun, lit[g])
+    out[:, hits.m] = _surface_radiance(world, prims, flat, hits, lit[hits.m])
     out[:, hazy] = out[:, hazy] * (1 - hz) + back * hz
     return out.reshape((3,) + shape), lit_map
 

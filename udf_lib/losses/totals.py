@@ -6,13 +6,12 @@ from typing import Sequence
 
 from torch import Tensor
 
-from ..consistency import motion_mask
+from ..motion_mask import motion_mask
 from ..geometry import rigid_flow
 from ..warp import backward_warp
-from .config import CONSISTENCY_GATES, LossConfig
-from .gates import rigid_beats_flow
+from .config import LossConfig
 from .photometric import photometric_loss
-from .pyramids import _check_lists
+from .pyramids import check_scales
 from .terms import consistency_loss, rigid_loss, smoothness_loss, stereo_loss
 
 
@@ -39,7 +38,7 @@ def stage1_loss(left1: Sequence[Tensor], left2: Sequence[Tensor], flow12: Sequen
     Returns:
         ``(total, {"opt_ph", "opt_sm", "total"})``, terms unweighted.
     """
-    _check_lists(left1=left1, left2=left2, flow12=flow12, visible1=visible1)
+    check_scales(left1=left1, left2=left2, flow12=flow12, visible1=visible1)
     opt_ph = opt_sm = 0.0
     for img1, img2, flow, vis in zip(left1, left2, flow12, visible1):
         opt_ph = opt_ph + _flow_photometric(img1, img2, flow, vis, config)
@@ -68,7 +67,7 @@ def stage2_loss(left1: Sequence[Tensor], right1: Sequence[Tensor], left2: Sequen
     Returns:
         ``(total, {"st", "st_image", "st_smooth", "st_lr", "rig1", "total"})``, terms unweighted.
     """
-    _check_lists(left1=left1, right1=right1, left2=left2, disp1=disp1, depth1=depth1, K=K,
+    check_scales(left1=left1, right1=right1, left2=left2, disp1=disp1, depth1=depth1, K=K,
                  visible1=visible1)
     st, st_terms = stereo_loss(left1, right1, disp1, config)
     rig1 = 0.0
@@ -82,11 +81,10 @@ def stage2_loss(left1: Sequence[Tensor], right1: Sequence[Tensor], left2: Sequen
 def stage3_loss(left1: Sequence[Tensor], right1: Sequence[Tensor], left2: Sequence[Tensor],
                 flow12: Sequence[Tensor], disp1: Sequence[Tensor], depth1: Sequence[Tensor],
                 K: Sequence[Tensor], T12: Tensor, T12_refined: Tensor,
-                visible1: Sequence[Tensor], config: LossConfig = LossConfig(),
-                consistency_gate: str = "none") -> tuple[Tensor, dict[str, Tensor]]:
+                visible1: Sequence[Tensor], config: LossConfig = LossConfig()
+                ) -> tuple[Tensor, dict[str, Tensor]]:
     """Stage 3 (everything): ``l_opt-ph + lambda_sm l_opt-sm + lambda_st l_st + lambda_rig l_rig +
-    lambda_con l_con`` (``+ lambda_move l_opt-ph^M`` where ``config.lambda_move > 0``), summed
-    over scales.
+    lambda_con l_con``, summed over scales.
 
     At scale ``s``: ``F_rig' = F_rig(D1, SG(T'12))`` (gradient to the depth only), ``F_rig =
     F_rig(D1, T12)`` (to the pose; the depth is detached unless
@@ -104,61 +102,32 @@ def stage3_loss(left1: Sequence[Tensor], right1: Sequence[Tensor], left2: Sequen
         T12: ``(B, 4, 4)`` MotionNet pose; T12_refined: ``(B, 4, 4)`` :func:`refine_pose` output.
         visible1: per scale ``O1``.
         config: weights and variants.
-        consistency_gate: ``TrainConfig.consistency_gate`` (not in the paper): ``"none"`` (the
-            paper: ``l_con`` on every sample); ``"rigid_beats_flow"``: ``l_con`` counts only for
-            the samples where :func:`~udf_lib.losses.rigid_beats_flow` holds at the finest
-            scale (``F_rig'`` and ``M1`` of scale 0, the gate then applied at every scale;
-            logged as ``"con_gate"``, the open share); ``"rigid_beats_flow_else_smooth"``: the
-            same, and the samples it closes keep stage 1's flow smoothness on the whole image
-            instead of on ``M1`` alone.
 
     Returns:
         ``(total, {"opt_ph", "opt_sm", "st", "st_image", "st_smooth", "st_lr", "rig1", "rig2",
-        "rig", "con", "total"})``, terms unweighted; with ``config.lambda_move > 0`` also
-        ``"opt_ph_move"`` (``l_opt-ph^M``, added to the total with that weight).
+        "rig", "con", "total"})``, terms unweighted.
     """
-    _check_lists(left1=left1, right1=right1, left2=left2, flow12=flow12, disp1=disp1,
+    check_scales(left1=left1, right1=right1, left2=left2, flow12=flow12, disp1=disp1,
                  depth1=depth1, K=K, visible1=visible1)
     st, st_terms = stereo_loss(left1, right1, disp1, config)
-    if consistency_gate not in CONSISTENCY_GATES:
-        raise ValueError(f"consistency_gate must be one of {CONSISTENCY_GATES}, got "
-                         f"{consistency_gate!r}")
     T_ref = T12_refined.detach()
-    open_ = gate = None
-    opt_ph = opt_sm = rig1 = rig2 = con = opt_ph_move = 0.0
+    opt_ph = opt_sm = rig1 = rig2 = con = 0.0
     for s, (img1, img2, flow, depth, Ks, vis) in enumerate(
             zip(left1, left2, flow12, depth1, K, visible1)):
         flow_rig_ref = rigid_flow(depth, T_ref, Ks)
         depth_pose = depth if config.rig1_depth_gradient else depth.detach()
         flow_rig = rigid_flow(depth_pose, T12, Ks)
         moving = motion_mask(flow, flow_rig_ref, vis, config.delta, s, config.visible_threshold)
-        recon = backward_warp(img2, flow)[0]
-        opt_ph = opt_ph + photometric_loss(img1, recon, vis, config.alpha, config.photometric)
-        if config.lambda_move:
-            opt_ph_move = opt_ph_move + photometric_loss(img1, recon, vis * moving, config.alpha,
-                                                         config.photometric)
-        if s == 0 and consistency_gate != "none":
-            open_ = rigid_beats_flow(img1, img2, flow_rig_ref.detach(), flow.detach(),
-                                     vis * (1.0 - moving))
-            gate = open_.to(flow.dtype).view(-1, 1, 1, 1)
-        excluded = moving if gate is None else 1.0 - (1.0 - moving) * gate
-        smoothed = excluded if consistency_gate == "rigid_beats_flow_else_smooth" else moving
-        opt_sm = opt_sm + config.smooth_flow_scale * smoothness_loss(flow, img1, smoothed,
+        opt_ph = opt_ph + _flow_photometric(img1, img2, flow, vis, config)
+        opt_sm = opt_sm + config.smooth_flow_scale * smoothness_loss(flow, img1, moving,
                                                                      config.beta)
         rig1 = rig1 + rigid_loss(img1, img2, flow_rig, vis, moving, config.alpha,
                                  config.photometric)
         rig2 = rig2 + rigid_loss(img1, img2, flow_rig_ref, vis, moving, config.alpha,
                                  config.photometric)
-        con = con + consistency_loss(flow, flow_rig_ref, excluded, config.consistency_penalty)
+        con = con + consistency_loss(flow, flow_rig_ref, moving, config.consistency_penalty)
     rig = rig1 + rig2
     total = (opt_ph + config.lambda_sm * opt_sm + config.lambda_st * st
              + config.lambda_rig * rig + config.lambda_con * con)
-    terms = {"opt_ph": opt_ph, "opt_sm": opt_sm, "st": st, **st_terms, "rig1": rig1,
-             "rig2": rig2, "rig": rig, "con": con}
-    if open_ is not None:
-        terms["con_gate"] = open_.float().mean()
-    if config.lambda_move:
-        total = total + config.lambda_move * opt_ph_move
-        terms["opt_ph_move"] = opt_ph_move
-    terms["total"] = total
-    return total, terms
+    return total, {"opt_ph": opt_ph, "opt_sm": opt_sm, "st": st, **st_terms, "rig1": rig1,
+                   "rig2": rig2, "rig": rig, "con": con, "total": total}

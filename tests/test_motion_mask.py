@@ -1,10 +1,10 @@
-"""Tests of udf_lib.consistency: the motion mask M1."""
+"""Tests of udf_lib.motion_mask: the motion mask M1."""
 from __future__ import annotations
 
 import pytest
 import torch
 
-from udf_lib.consistency import ORIGINAL_DELTA, PAPER_DELTA, VISIBLE_THRESHOLD, motion_mask
+from udf_lib.motion_mask import ORIGINAL_DELTA, PAPER_DELTA, VISIBLE_THRESHOLD, motion_mask
 from udf_lib.geometry import rigid_flow
 
 from test_alignment import _scene, needs_renderer, rendered_batch

@@ -9,7 +9,7 @@ Pixels occluded in frame 2 are never moving (the optical flow is unreliable ther
 threshold ``delta`` is in pixels of the full training resolution; at pyramid scale ``s`` (image
 size divided by ``2^s``) it becomes ``delta / 2^s``, as in the original code.
 
-Paper versus original code (``shared/reference/original_code_notes.md`` section 4): the paper
+Paper versus original code (``docs/original_code_notes.md`` section 4): the paper
 uses ``delta = 3`` (:data:`PAPER_DELTA`, the default); the code's ``--flow_diff_threshold``
 defaults to 4 (:data:`ORIGINAL_DELTA`). The code calls a pixel occluded when ``O1 < 0.5``
 (:data:`VISIBLE_THRESHOLD`, the default here) and marks it moving when the difference is
@@ -25,7 +25,7 @@ __all__ = ["PAPER_DELTA", "ORIGINAL_DELTA", "VISIBLE_THRESHOLD", "motion_mask"]
 
 #: Flow-difference threshold of the paper, pixels at full training resolution.
 PAPER_DELTA = 3.0
-#: The original code's default ``--flow_diff_threshold`` (3.0 before commit ca73b88).
+#: The original code's default ``--flow_diff_threshold`` (its first release used the paper's 3.0).
 ORIGINAL_DELTA = 4.0
 #: A pixel is visible (non-occluded) when ``O1 >= 0.5`` (the original code's threshold).
 VISIBLE_THRESHOLD = 0.5
