@@ -3,7 +3,7 @@
 Every code cell tagged ``solution`` (cell metadata ``tags``) is emptied: its source is replaced
 by a short hint (the cell's ``hint`` metadata if present, else its first comment line) and a
 placeholder. Everything else, including the check cells that follow, is kept, so a student knows
-when the exercise is solved. Run ``make exercises``; ``tests/test_exercises.py`` checks that the
+when the exercise is solved. Run ``make exercises``; ``tests/notebooks/test_exercises.py`` checks that the
 copies are current.
 """
 from __future__ import annotations

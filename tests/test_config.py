@@ -338,3 +338,13 @@ def test_udf_config_show_with_an_unknown_key_is_exit_2_and_one_line(capsys):
     err = capsys.readouterr().err.strip()
     assert "\n" not in err and err.startswith("udf config: error: unknown configuration key "
                                               "'nonsense'; valid keys: ")
+
+
+def test_udf_config_show_into_a_reader_that_stops_early_ends_quietly():
+    """`udf config show tutorial | true`: a reader gone before the output is written (a closed
+    pipe) is no error: exit 0, nothing on stderr."""
+    import subprocess
+    import sys
+    shell = f"{sys.executable} -m udf_lib.cli config show tutorial | true; exit ${{PIPESTATUS[0]}}"
+    done = subprocess.run(["bash", "-c", shell], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0 and done.stderr == ""

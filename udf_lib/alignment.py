@@ -21,8 +21,8 @@ Where the original code differs (``docs/original_code_notes.md`` section 3):
   below the 25th percentile over *all* pixels (nearest rank, as TF's
   ``percentile(..., interpolation='nearest')``) - ``selection="original"``. When fewer than a
   quarter of the pixels are visible that region contains occluded pixels.
-* ``selection="relative"`` (not in the paper or the code; an option for the claim-5 study of
-  issue "Results on the KITTI-like world"): the paper's rule, with the points ranked by their
+* ``selection="relative"`` (not in the paper or the code; an option for the study of claim 5 in
+  RESULTS.md): the paper's rule, with the points ranked by their
   distance relative to their depth, ``||Q^1 - Q~1|| / Z^1`` (``Z^1`` the depth of ``Q^1`` in
   camera 2). Stereo depth errors grow with the distance (one pixel of disparity is ``Z^2 / (fx
   B)`` metres), so an absolute ranking fills ``R`` with near points, among them nearby cars
@@ -177,7 +177,7 @@ def rigid_align(q_hat: Tensor, q_tilde: Tensor, valid: Tensor, fraction: float =
             :data:`RELATIVE_MAX_DEPTH`, and Eq. 3 weighted by ``1 / Z^2``).
         iterations: how many times ``R`` and ``dT`` are chosen. 1 is the paper: ``R`` ranked
             with the MotionNet pose. With ``k > 1`` (not in the paper or the code; the lever for
-            claims 2, 4 and 5 of issue "Results on the KITTI-like world") ``R`` is chosen again
+            claims 2, 4 and 5 of RESULTS.md) ``R`` is chosen again
             on the points moved by the transform found so far, ``Q^1 <- dT Q^1``, and the
             result is the product ``dT_k ... dT_1``, as in ICP: a wrong MotionNet rotation moves
             far static points by metres and pushes them out of ``R``, a refined pose lets them

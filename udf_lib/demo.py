@@ -31,7 +31,7 @@ __all__ = ["DATA_SAMPLES", "DEMO_TRAIN_SECONDS", "fast_mode", "demo_config", "de
 PathLike = Union[str, os.PathLike]
 #: The shipped rendered world (``data_samples/README.md``).
 DATA_SAMPLES = SAMPLES_ROOT
-#: The whole demo's target time (the issue's 15 minutes on 2 cores, with half a minute to spare;
+#: The whole demo's target time (the README's 15 minutes on 2 cores, with half a minute to spare;
 #: with 14 minutes the demo took 12.9 minutes on a 2-core AVX2 machine:
 #: the evaluation needs 24 s of its 75 s reserve).
 DEMO_TOTAL_SECONDS = 14.5 * 60.0

@@ -55,6 +55,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     try:
         return int(args.func(args) or 0)
+    except BrokenPipeError:   # the reader of the output went away (``udf config show | head``)
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
     except EXPECTED_ERRORS as e:
         print(f"udf {args.command}: error: {error_line(e)}", file=sys.stderr)
         return 2

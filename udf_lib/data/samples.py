@@ -11,7 +11,7 @@ and verified or absent.
 
 Verification is by content statistics, not bytes: numpy's transcendental functions differ in
 their last bits between CPUs (AVX2, AVX-512), which can move a quantised value by one step
-(``tests/test_data_samples.py``). Per file the manifest stores, for a PNG or ``.npy`` map, its
+(``tests/data/test_data_samples.py``). Per file the manifest stores, for a PNG or ``.npy`` map, its
 shape, dtype, mean, standard deviation and the means of its four quadrants; for a text file the
 count, sum and absolute sum of its numbers. A file passes within ``0.5`` units of the stored
 value (8-bit levels, 1/64 px of a flow, 1/256 px of a disparity; ``1e-5`` relative for ``.npy``

@@ -1,5 +1,5 @@
-"""Is a run learning? Three figures that say why a flow network is not (issue "Learning in class
-time"), computed on a scene-flow folder with ground truth (the validation set of ``udf train``).
+"""Is a run learning? Three figures that say why a flow network is not, computed on a
+scene-flow folder with ground truth (the validation set of ``udf train``).
 
 * ``flow.epe_noc_vs_zero``: the flow's EPE-noc divided by zero flow's. Zero flow's EPE-noc is the
   mean true flow magnitude on the non-occluded pixels, so 1.0 means "no better than predicting

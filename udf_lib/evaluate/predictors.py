@@ -436,7 +436,7 @@ def make_predictor(method: str) -> Predictor:
     """A predictor by name, as the CLI's ``--method`` takes it.
 
     * ``gt``: :class:`GroundTruthPredictor`; ``zero``: :class:`ZeroPredictor`;
-    * ``opencv``: DIS medium + SGBM (the issue's baseline pair);
+    * ``opencv``: DIS medium + SGBM (the baseline pair of the tables);
     * a flow method (``dis_medium``, ``dis_fast``, ``dis_ultrafast``, ``farneback``), a stereo
       method (``sgbm``, ``sgbm_3way``, ``bm``), or ``FLOW+STEREO`` such as ``dis_fast+bm``.
     """

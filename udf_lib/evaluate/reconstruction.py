@@ -1,6 +1,6 @@
-"""What can be measured on frames without ground truth (issue "Results on the KITTI-like world
-and on real frames", item 4): how well a flow or a disparity explains the images, whether the
-two disparities of a stereo pair agree, and whether a disparity is only the world's layout.
+"""What can be measured on frames without ground truth: how well a flow or a disparity explains
+the images, whether the two disparities of a stereo pair agree, and whether a disparity is only
+the world's layout.
 
 * :func:`reconstruction_error`: the photometric error of reconstructing ``target`` from
   ``source`` by a flow (paper Eq. 2, :func:`~udf_lib.warp.backward_warp`): the census distance

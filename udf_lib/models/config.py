@@ -11,7 +11,7 @@ on a 2-core laptop CPU at 416 x 128 (half the paper's resolution):
 * two changes that make it start learning within a few hundred steps instead of thousands:
   He initialisation (``weight_init='kaiming'``) and centred features in the cost volume
   (``centre_features``). Each alone was not enough: in the supervised smoke test of
-  ``tests/test_models.py`` neither learned anything in 300 steps, both together did.
+  ``tests/models/test_models.py`` neither learned anything in 300 steps, both together did.
 
 The measured sizes and speeds are in :mod:`udf_lib.models`.
 """

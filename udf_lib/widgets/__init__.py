@@ -1,7 +1,7 @@
 """Small pure helpers shared by the course notebooks (``notebooks/``).
 
 Every figure or widget of a notebook wraps a plain function; the ones that several notebooks need
-live here so that they are tested without a browser (``tests/test_widgets.py``):
+live here so that they are tested without a browser (``tests/widgets/test_widgets.py``):
 
 * :func:`find_data_samples`: the shipped ``data_samples/`` folder, found from the notebook's
   working directory (``notebooks/`` under nbval and JupyterLab) or from the package location.

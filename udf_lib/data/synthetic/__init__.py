@@ -32,7 +32,7 @@ y *down*, z forward); the ground is ``y = camera_height``; camera poses are came
 Determinism: a world is drawn from ``numpy.random.default_rng(seed)`` once; rendering is numpy
 arithmetic (and noise from generators seeded by world, frame and camera), so the same seed and
 size give the same images on the same platform, and the same to one quantisation step on any
-(``tests/test_data_samples.py`` states the tolerance).
+(``tests/data/test_data_samples.py`` states the tolerance).
 """
 from __future__ import annotations
 

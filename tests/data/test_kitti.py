@@ -323,7 +323,7 @@ def test_odometry_calib_round_trip(tmp_path: Path) -> None:
 
 #: The five raw calibration files of the dates of KITTI raw, as KITTI ships them, in the shared
 #: folder beside the repository (absent in a user's clone: the test then skips).
-REAL_RAW_CALIB = Path(__file__).resolve().parents[2] / "shared" / "real_kitti" / "raw_calib"
+REAL_RAW_CALIB = Path(__file__).resolve().parents[3] / "shared" / "real_kitti" / "raw_calib"
 #: Image size of each date (S_rect_02), the variety one training set must take.
 RAW_DATE_SIZES = {"2011_09_26": (1242, 375), "2011_09_28": (1224, 370),
                   "2011_09_29": (1238, 374), "2011_09_30": (1226, 370),

@@ -416,7 +416,7 @@ def test_normalize_features_reaches_each_pwc_network_and_old_checkpoints_stay_of
     flow_only = build_networks(config.set("networks.disp.normalize_features", False))
     assert flow_only.flow.config.normalize_features
     assert not flow_only.disp.config.normalize_features
-    shipped = Path(__file__).resolve().parents[1] / "data_samples" / "checkpoints" / "stage1.pt"
+    shipped = Path(__file__).resolve().parents[2] / "data_samples" / "checkpoints" / "stage1.pt"
     d = dict(load_checkpoint(shipped)["config"])           # a flat config of an older run
     assert d.pop("normalize_features") is True
     assert config_from_dict({**d, "normalize_features": True}).networks.flow.normalize_features

@@ -360,7 +360,7 @@ def test_paper_split_leaves_out_the_kitti2015_drives(tmp_path: Path) -> None:
         RawPairs(tmp_path / "only", split="paper")
 
 
-SHARED_MAPPING = (Path(__file__).resolve().parents[2] / "shared" / "reference"
+SHARED_MAPPING = (Path(__file__).resolve().parents[3] / "shared" / "reference"
                   / "kitti2015_train_mapping.txt")
 
 

@@ -15,7 +15,7 @@ import pytest
 from udf_lib.config_paths import leaves
 from udf_lib.train_config import config_to_dict, load_config
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def _make_configs():

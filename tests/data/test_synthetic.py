@@ -368,5 +368,5 @@ def test_raw_and_odometry_layouts(tmp_path):
     with pytest.raises(SystemExit):
         main(["render", "raw", str(tmp_path / "bad"), "--size", "96by32"])
     assert main(["render", "raw", str(tmp_path / "bad"), "--count", "3", "--only", "5",
-                 "--no-progress"]) == 2      # one error line (tests/test_cli.py), nothing written
+                 "--no-progress"]) == 2      # one error line (tests/cli/test_cli.py), nothing written
     assert not (tmp_path / "bad").exists()

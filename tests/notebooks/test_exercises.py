@@ -3,7 +3,7 @@ import importlib.util
 import json
 from pathlib import Path
 
-NB = Path(__file__).resolve().parents[1] / "notebooks"
+NB = Path(__file__).resolve().parents[2] / "notebooks"
 spec = importlib.util.spec_from_file_location("make_exercises", NB / "make_exercises.py")
 mx = importlib.util.module_from_spec(spec)
 spec.loader.exec_module(mx)

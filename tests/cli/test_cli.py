@@ -170,7 +170,7 @@ def test_output_paths_that_cannot_be_written_are_one_line(tmp_path, capsys, k15)
     to raise an OSError subclass with a traceback."""
     a_file = tmp_path / "a_file"
     a_file.write_text("x")
-    stage1 = Path(__file__).resolve().parents[1] / "data_samples" / "checkpoints" / "stage1.pt"
+    stage1 = Path(__file__).resolve().parents[2] / "data_samples" / "checkpoints" / "stage1.pt"
     cases = [
         (["render", "raw", str(a_file), "--count", "2"], "render",
          "OUT {}: an existing file, not a folder".format(a_file)),
@@ -303,7 +303,7 @@ def test_train_never_mixes_two_runs_in_one_folder(tmp_path, capsys):
 def test_export_does_not_replace_its_own_source(tmp_path, capsys):
     run = tmp_path / "run" / "stage1"
     run.mkdir(parents=True)
-    stage1 = Path(__file__).resolve().parents[1] / "data_samples" / "checkpoints" / "stage1.pt"
+    stage1 = Path(__file__).resolve().parents[2] / "data_samples" / "checkpoints" / "stage1.pt"
     (run / "last.pt").write_bytes(stage1.read_bytes())
     before = (run / "last.pt").read_bytes()
     assert main(["export", str(tmp_path / "run"), str(run / "last.pt")]) == 2

@@ -12,7 +12,7 @@ from udf_lib.data import kitti
 from udf_lib.data.look import REAL_KITTI, look_statistics
 from udf_lib.data.synthetic import make_world, render_stereo
 
-REFERENCE = Path(__file__).resolve().parents[2] / "shared" / "tools" / "world_stats.py"
+REFERENCE = Path(__file__).resolve().parents[3] / "shared" / "tools" / "world_stats.py"
 
 
 def test_flat_and_noisy_images():

@@ -34,7 +34,7 @@ import pytest
 from udf_lib.cli import main
 from udf_lib.data import samples as data_samples
 
-SAMPLES = Path(__file__).resolve().parents[1] / "data_samples"
+SAMPLES = Path(__file__).resolve().parents[2] / "data_samples"
 
 
 @pytest.fixture(scope="module", autouse=True)
