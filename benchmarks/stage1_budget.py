@@ -23,7 +23,6 @@ best EPE-noc <= half of zero flow's (6.79 / 2 = 3.39 on the shipped set).
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import os
 import subprocess
@@ -35,6 +34,7 @@ from typing import Any, Callable
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from udf_lib.train import read_log  # noqa: E402
 from udf_lib.train_config import Phase, TrainConfig, config_to_dict  # noqa: E402
 
 #: EPE-noc of zero flow on data_samples/kitti2015
@@ -130,8 +130,7 @@ def table(out: Path, names: list[str]) -> str:
         path = out / name / "stage1" / "val.csv"
         if not path.is_file():
             continue
-        with open(path, newline="") as f:
-            curve = [(int(r["step"]), float(r["flow.epe_noc"])) for r in csv.DictReader(f)]
+        curve = [(int(r["step"]), r["flow.epe_noc"]) for r in read_log(path)]
         curves[name] = curve
         steps_seen.update(s for s, _ in curve if s % 500 == 0)
     cols = sorted(steps_seen)

@@ -35,7 +35,6 @@ answer is known (float32; ``benchmarks/train_step.py``), so it refuses.
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import os
 import subprocess
@@ -47,6 +46,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from udf_lib.machine import cpu_description  # noqa: E402
+from udf_lib.train import read_log  # noqa: E402
 from udf_lib.train_config import VAL_METRICS, config_to_dict, load_config  # noqa: E402
 
 #: ``name -> (WorldConfig overrides as ``udf render --world`` text, training seeds, held-out
@@ -123,11 +123,7 @@ def look(out: Path, name: str) -> dict[str, float]:
 
 
 def read_val(folder: Path) -> list[dict[str, float]]:
-    path = folder / "val.csv"
-    if not path.exists():
-        return []
-    with open(path, newline="") as f:
-        return [{k: float(v) for k, v in r.items() if v != ""} for r in csv.DictReader(f)]
+    return read_log(folder / "val.csv")
 
 
 def train_command(out: Path, name: str, stage: int, recipe: str, minutes: float,
