@@ -207,7 +207,8 @@ class OptionsConfig:
             error on the moving region alone, stage 3.
         rigid_depth_gate: the rigid terms move the depth only for the samples whose rigid flow
             reconstructs frame 1 within 10 % of the optical flow
-            (:func:`udf_lib.losses.pose_rivals_flow`), stages 2 and 3; logged as ``depth_gate``.
+            (:func:`udf_lib.train.options.pose_rivals_flow`), stages 2 and 3; logged as
+            ``depth_gate``.
         disp_from_flow: stage 2 starts PWC-Disp as the stage-1 PWC-Flow restricted to
             horizontal matching (:func:`udf_lib.models.pwc_disp.init_from_flow`); the paper
             starts it at random.

@@ -198,15 +198,15 @@ def test_the_rigid_depth_gate_changes_gradients_not_values(stage, criterion, ope
                                                            monkeypatch):
     """With ``options.rigid_depth_gate`` the loss is the same number. Random networks: the
     random flow explains even less than a random pose, so the measured criterion
-    (:func:`udf_lib.losses.pose_rivals_flow`) is open for every sample and every gradient is the
-    ungated one; with the criterion closed for every sample (replaced here) the depth gets the
+    (:func:`udf_lib.train.options.pose_rivals_flow`) is open for every sample and every gradient
+    is the ungated one; with the criterion closed for every sample (replaced here) the depth gets the
     stereo term's gradient only, which differs from the ungated gradient. MotionNet's gradient
     is the same either way. (Which one explains less is a property of these random networks:
     the tutorial ones without the feature normalisation; with it, the seed-4 flow explains one
     of the two pairs better than the pose.)"""
-    from udf_lib import losses
+    from udf_lib.train import options
     if criterion == "closed":
-        monkeypatch.setattr(losses, "pose_rivals_flow",
+        monkeypatch.setattr(options, "pose_rivals_flow",
                             lambda left1, *args: torch.zeros(left1.shape[0], dtype=torch.bool))
     config = tiny_config(settings={"options.rigid_depth_gate": False, **NO_FEATURE_NORM})
     gated = config.set("options.rigid_depth_gate", True)

@@ -32,8 +32,7 @@ selects all of the code's choices.
 
 The package: :mod:`~udf_lib.losses.config` (weights), :mod:`~udf_lib.losses.pyramids`,
 :mod:`~udf_lib.losses.photometric` (SSIM, ``Psi``, census), :mod:`~udf_lib.losses.terms`
-(smoothness, stereo, rigid, consistency), :mod:`~udf_lib.losses.gates` (the depth gate,
-not in the paper) and :mod:`~udf_lib.losses.totals` (the totals).
+(smoothness, stereo, rigid, consistency) and :mod:`~udf_lib.losses.totals` (the totals).
 """
 from __future__ import annotations
 
@@ -43,7 +42,6 @@ from .pyramids import depth_pyramid, image_pyramid, intrinsics_pyramid
 from .photometric import (CENSUS_RADIUS, box_mean3, census_distance, census_loss,
                           census_transform, dssim, masked_mean, photometric_loss, ssim)
 from .terms import charbonnier, consistency_loss, rigid_loss, smoothness_loss, stereo_loss
-from .gates import POSE_GATE_MARGIN, gate_gradient, pose_rivals_flow
 from .totals import stage1_loss, stage2_loss, stage3_loss
 
 __all__ = [
@@ -70,9 +68,6 @@ __all__ = [
     "stage1_loss",
     "stage2_loss",
     "stage3_loss",
-    "POSE_GATE_MARGIN",
-    "pose_rivals_flow",
-    "gate_gradient",
     "CENSUS_RADIUS",
     "census_transform",
     "census_loss",

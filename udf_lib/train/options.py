@@ -10,7 +10,7 @@
 * ``lambda_move``: ``l_opt-ph^M = Psi(L1, L~1, O1 M1)``, the flow's photometric
   error on the moving region alone, stage 3.
 * ``rigid_depth_gate``: the rigid terms move the depth only for the samples whose rigid flow
-  reconstructs frame 1 nearly as well as the optical flow (:func:`udf_lib.losses.pose_rivals_flow`),
+  reconstructs frame 1 nearly as well as the optical flow (:func:`pose_rivals_flow`),
   stages 2 and 3.
 
 What each was measured to do is in ``benchmarks/README.md``, "Options tried and what they did".
@@ -31,8 +31,8 @@ from ..pipeline import Figure2
 from ..train_config import TrainConfig
 from ..warp import backward_warp, occlusion_mask
 
-__all__ = ["ImagePyramids", "census_term", "stereo_census_term", "depth_gate",
-           "add_option_terms"]
+__all__ = ["ImagePyramids", "census_term", "stereo_census_term", "POSE_GATE_MARGIN",
+           "pose_rivals_flow", "gate_gradient", "depth_gate", "add_option_terms"]
 
 
 @dataclass
@@ -51,7 +51,7 @@ class ImagePyramids:
 
 
 def census_term(img1: Sequence[Tensor], img2: Sequence[Tensor], flows: Sequence[Tensor],
-            visible: Sequence[Tensor]) -> Tensor:
+                visible: Sequence[Tensor]) -> Tensor:
     """Sum over the scales of :func:`~udf_lib.losses.census_loss` of ``img1`` against ``img2``
     warped by ``flows``; scales smaller than the census window (tiny test images) are left out."""
     total = torch.zeros((), device=img1[0].device)
@@ -93,19 +93,67 @@ def _moving_photometric(img: ImagePyramids, out: Figure2, depth1: Sequence[Tenso
     return total
 
 
+#: The margin of the depth gate: how much worse than the optical flow the rigid flow may
+#: reconstruct frame 1 (:func:`pose_rivals_flow`: at most 10 % higher photometric error).
+POSE_GATE_MARGIN = 0.1
+
+
+def _reconstruction_l1(left1: Tensor, left2: Tensor, flow: Tensor, visible1: Tensor) -> Tensor:
+    """``(B,)`` per-sample ``mean |L1 - warp(L2, F)| O1`` (no gradient)."""
+    recon = backward_warp(left2, flow)[0]
+    weight = visible1.expand_as(left1)
+    den = weight.sum(dim=(1, 2, 3)).clamp(min=losses.EPS)
+    return ((recon - left1).abs() * weight).sum(dim=(1, 2, 3)) / den
+
+
+def pose_rivals_flow(left1: Tensor, left2: Tensor, depth1: Tensor, T12: Tensor, K: Tensor,
+                     flow12: Tensor, visible1: Tensor, margin: float = POSE_GATE_MARGIN) -> Tensor:
+    """Per sample: does the rigid flow of ``(D1, T12)`` reconstruct ``L1`` from ``L2`` nearly as
+    well as the optical flow does? ``mean |L1 - warp(L2, F_rig)| O1 < (1 + margin) mean |L1 -
+    warp(L2, F_opt)| O1``.
+
+    The criterion of ``options.rigid_depth_gate``: the optical flow (trained in stage 1)
+    is the measured yardstick of how well a motion can explain the pair. The rigid flow reaches
+    it only when the pose and the depth are both nearly right (static scenes; moving objects
+    keep it a little above), so the rigid term moves the depth only to refine a solution that
+    already fits, never to make a wrong pose fit. No gradient.
+
+    Args:
+        left1, left2: ``(B, 3, H, W)`` frames 1 and 2.
+        depth1: ``(B, 1, H, W)`` depth of ``L1`` (metres); T12: ``(B, 4, 4)``; K: ``(B, 3, 3)``.
+        flow12: ``(B, 2, H, W)`` the optical flow ``F12`` (pixels).
+        visible1: ``(B, 1, H, W)`` ``O1``.
+        margin: the allowed relative excess over the optical flow's error.
+
+    Returns:
+        ``(B,)`` bool.
+    """
+    with torch.no_grad():
+        rigid_err = _reconstruction_l1(left1, left2, rigid_flow(depth1, T12, K), visible1)
+        flow_err = _reconstruction_l1(left1, left2, flow12, visible1)
+        return rigid_err < (1.0 + margin) * flow_err
+
+
+def gate_gradient(xs: Sequence[Tensor], gate: Tensor) -> list[Tensor]:
+    """``xs`` with their values unchanged and their gradient kept only for the samples where
+    ``gate`` ``(B,)`` is true (``g x + (1 - g) SG(x)``)."""
+    g = gate.to(xs[0].dtype).view(-1, *([1] * (xs[0].dim() - 1)))
+    return [g * x + (1.0 - g) * x.detach() for x in xs]
+
+
 def depth_gate(config: TrainConfig, img: ImagePyramids, out: Figure2, pose: Tensor
                ) -> tuple[list[Tensor], dict[str, Tensor]]:
     """``out.depth1`` for the rigid terms: unchanged (the paper), or with
     ``config.options.rigid_depth_gate`` its gradient kept only for the samples where the rigid
-    flow of ``pose`` (MotionNet's in stage 2, the refined one in stage 3) rivals the optical flow at the
-    finest scale (:func:`~udf_lib.losses.pose_rivals_flow`, no gradient). Returns the depths and
+    flow of ``pose`` (MotionNet's in stage 2, the refined one in stage 3) rivals the optical
+    flow at the finest scale (:func:`pose_rivals_flow`, no gradient). Returns the depths and
     ``{"depth_gate": open share}`` (empty without the gate)."""
     if not config.options.rigid_depth_gate:
         return out.depth1, {}
-    gate = losses.pose_rivals_flow(img.left1[0], img.left2[0], out.depth1[0].detach(),
+    gate = pose_rivals_flow(img.left1[0], img.left2[0], out.depth1[0].detach(),
                                    pose.detach(), out.K[0], out.flow12[0].detach(),
                                    out.visible1[0])
-    return losses.gate_gradient(out.depth1, gate), {"depth_gate": gate.float().mean()}
+    return gate_gradient(out.depth1, gate), {"depth_gate": gate.float().mean()}
 
 
 def _backward_flow(img: ImagePyramids, out: Figure2, cfg: losses.LossConfig
