@@ -66,12 +66,11 @@ def build(hint: Any, value: Any, path: str = "") -> Any:
         options = typing.get_args(hint)
         if value is None and type(None) in options:
             return None
-        errors = []
         for option in (o for o in options if o is not type(None)):
             try:
                 return build(option, value, path)
-            except ConfigError as e:
-                errors.append(e)
+            except ConfigError:
+                continue
         raise ConfigError(f"{where}: expected {_type_name(hint)}, got {value!r}")
     if origin is tuple:
         if not isinstance(value, (list, tuple)):

@@ -32,8 +32,8 @@ from ..pipeline import Figure2Plan, run_figure2
 
 __all__ = ["AUTO", "MAIN_ROW", "ROW_LABELS", "QUANTITIES", "Prediction", "Predictor",
            "ModelPredictor", "OpenCVPredictor", "GroundTruthPredictor", "ZeroPredictor",
-           "fill_invalid_disparity", "stack_arrays", "networks_predictor", "load_predictor",
-           "make_predictor"]
+           "PredictorNetworks", "fill_invalid_disparity", "stack_arrays", "networks_predictor",
+           "load_predictor", "make_predictor"]
 
 
 PathLike = Union[str, os.PathLike]
@@ -138,6 +138,9 @@ class ModelPredictor(Predictor):
             mask: they read ``K`` and ``baseline`` of the batch); False predicts only the main
             row's flow, disparity and MotionNet pose, for images without calibration.
 
+    Its ``networks`` (:class:`PredictorNetworks`) are what it runs Figure 2 with
+    (:func:`udf_lib.pipeline.run_figure2`).
+
     A batch needs ``L1``; ``L2`` only with ``flow_net`` or ``pose_net``, ``R1`` / ``R2`` only
     with ``disp_net``, and ``K`` / ``baseline`` only for the rows that need the camera.
     """
@@ -155,6 +158,7 @@ class ModelPredictor(Predictor):
                              "rigid=True")
         self.flow_net, self.disp_net, self.pose_net = (_as_eval(flow_net), _as_eval(disp_net),
                                                        _as_eval(pose_net))
+        self.networks = PredictorNetworks(self.flow_net, self.disp_net, self.pose_net)
         if selection not in SELECTIONS:
             raise ValueError(f"selection must be one of {SELECTIONS}, got {selection!r}")
         self.align, self.delta, self.selection = align, float(delta), selection
@@ -195,7 +199,7 @@ class ModelPredictor(Predictor):
         keys = ("L1", "R1", "L2", "R2", "K", "baseline") if self.rigid else ("L1", "R1", "L2",
                                                                             "R2")
         inputs = {k: batch[k].to(self.device) for k in keys if k in batch}
-        out = run_figure2(_Nets(self.flow_net, self.disp_net, self.pose_net), inputs,
+        out = run_figure2(self.networks, inputs,
                           self._plan(batch))
         main = Prediction(flow=out.flow12[0] if out.flow12 is not None else None,
                           disp=out.disp1[0] if out.disp1 is not None else None, T12=out.T12)
@@ -214,8 +218,9 @@ class ModelPredictor(Predictor):
 
 
 @dataclass(frozen=True)
-class _Nets:
-    """The predictor's networks as :func:`udf_lib.pipeline.run_figure2` takes them."""
+class PredictorNetworks:
+    """A predictor's networks as :func:`udf_lib.pipeline.run_figure2` takes them (None: not
+    there)."""
 
     flow: nn.Module | None
     disp: nn.Module | None

@@ -84,7 +84,7 @@ def stage1_objective(nets: Networks, batch: Batch, config: TrainConfig) -> tuple
     """Stage 1, PWC-Flow alone: ``l_opt-ph + lambda_sm l_opt-sm`` of ``F12``, masked by ``O1``
     from ``F21`` (:func:`udf_lib.losses.stage1_loss`)."""
     out = run_figure2(nets, batch, stage_plan(1, config, batch["L1"].device))
-    img = ImagePyramids.of(batch)
+    img = ImagePyramids.of(batch, right=False)
     total, terms = losses.stage1_loss(img.left1, img.left2, out.flow12, out.visible1,
                                       config.loss)
     return add_option_terms(1, total, terms, out, img, None, config)

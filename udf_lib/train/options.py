@@ -44,10 +44,10 @@ class ImagePyramids:
     left2: list[Tensor]
 
     @classmethod
-    def of(cls, batch) -> "ImagePyramids":
-        """The pyramids of ``L1``, ``R1`` (where the batch has it) and ``L2``."""
-        right = losses.image_pyramid(batch["R1"]) if "R1" in batch else []
-        return cls(losses.image_pyramid(batch["L1"]), right, losses.image_pyramid(batch["L2"]))
+    def of(cls, batch, right: bool = True) -> "ImagePyramids":
+        """The pyramids of ``L1``, ``R1`` (only where ``right``: the stereo terms) and ``L2``."""
+        right1 = losses.image_pyramid(batch["R1"]) if right else []
+        return cls(losses.image_pyramid(batch["L1"]), right1, losses.image_pyramid(batch["L2"]))
 
 
 def census_term(img1: Sequence[Tensor], img2: Sequence[Tensor], flows: Sequence[Tensor],

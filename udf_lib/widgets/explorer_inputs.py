@@ -6,7 +6,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, fields
 from pathlib import Path
-from types import SimpleNamespace
 from typing import Any, Mapping
 
 import numpy as np
@@ -267,8 +266,7 @@ def network_inputs(predictor: ModelPredictor, item: Mapping[str, Any], source: s
     if any(n is None for n in nets):
         raise ValueError("the explorer needs a predictor with flow, disparity and pose networks")
     batch = {k: item[k].to(predictor.device) for k in ("L1", "R1", "L2", "R2", "K", "baseline")}
-    figure = run_figure2(SimpleNamespace(flow=nets[0], disp=nets[1], pose=nets[2]), batch,
-                         EXPLORER_PLAN)
+    figure = run_figure2(predictor.networks, batch, EXPLORER_PLAN)
     n = len(figure.flow12)
     return ExplorerInputs(
         source=source, frame_id=str(item["frame_id"]),
