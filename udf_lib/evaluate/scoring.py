@@ -42,7 +42,7 @@ from ..metrics import (
     moving_fraction_in_region_ratio,
     segmentation_scores,
 )
-from .predictors import AUTO, PathLike, Prediction, Predictor, Size
+from .predictors import AUTO, MAIN_ROW, PathLike, Prediction, Predictor, Size
 from .resize import prediction_to_original
 
 __all__ = ["EvalConfig", "evaluate_kitti", "evaluate_kitti2015", "evaluate_kitti2012",
@@ -172,7 +172,8 @@ def _kitti_gt(batch: Mapping[str, Any], i: int) -> dict[str, Any]:
 
 def evaluate_kitti(predictor: Predictor, root: PathLike, layout: str = "kitti2015",
                    size: Size | None | str = AUTO, config: EvalConfig = EvalConfig(),
-                   batch_size: int = 1, progress: bool = True) -> dict[str, float]:
+                   batch_size: int = 1, progress: bool = True,
+                   per_image: list[dict[str, Any]] | None = None) -> dict[str, float]:
     """Tables 1, 2 and 5 on a folder in a scene-flow layout, ``"kitti2015"`` or ``"kitti2012"``
     (:data:`~udf_lib.data.datasets.KITTI_EVAL_LAYOUTS`; KITTI's own data or a rendered set).
 
@@ -203,6 +204,8 @@ def evaluate_kitti(predictor: Predictor, root: PathLike, layout: str = "kitti201
         batch_size: images per predictor call (1 for real KITTI at original size, whose
             image sizes differ).
         progress: show a tqdm progress bar.
+        per_image: where given, each image's main-row values are appended to it, as
+            ``{"frame_id": ..., key: float}`` (to see which pairs a method makes worse).
 
     Returns:
         ``{key: float}`` (NaN where a metric has no pixel, e.g. ``epe_move`` without movers).
@@ -221,12 +224,14 @@ def evaluate_kitti(predictor: Predictor, root: PathLike, layout: str = "kitti201
             for row, pred in rows.items():
                 scores = _score_image(prediction_to_original(pred, i, (w, h)), gt, config)
                 per_row.setdefault(row, []).append(scores)
+                if per_image is not None and row == MAIN_ROW:
+                    per_image.append({"frame_id": frame_id, **aggregate_images([scores])})
             n_images += 1
     results: dict[str, float] = {}
-    for row, per_image in per_row.items():
-        if per_image and per_image[0]:
+    for row, images in per_row.items():
+        if images and images[0]:
             prefix = f"{row}." if row else ""
-            results.update({prefix + k: v for k, v in _aggregate(per_image, config.pooled).items()})
+            results.update({prefix + k: v for k, v in _aggregate(images, config.pooled).items()})
     results["time.per_frame_s"] = seconds / max(n_images, 1)
     return results
 

@@ -27,7 +27,7 @@ from ..viz import depth_to_color, disparity_to_color, flow_to_color
 from .camera import restrict_predictor
 from .frames import FramePair, PathLike, PredictInputError, check_frames, read_frame
 
-__all__ = ["OUTPUT_ENTRIES", "Summary", "pair_batch", "predict_frames"]
+__all__ = ["OUTPUT_ENTRIES", "Summary", "pair_batch", "predict_frames", "install_folder"]
 
 #: What :func:`predict_frames` writes under ``OUT`` (and what ``overwrite`` replaces).
 OUTPUT_ENTRIES = ("flow", "flow_color", "disp_0", "disp_color", "depth", "depth_color", "mask",
@@ -118,13 +118,14 @@ def _write_pair(stage: Path, name: str, rows: dict, camera: StereoCalib | None,
         write_png(stage / "mask" / png, np.where(mask, 255, 0).astype(np.uint8), PNG_COMPRESSION)
 
 
-def _install(stage: Path, out: Path) -> None:
+def install_folder(stage: Path, out: Path) -> None:
     """Move the finished ``stage`` folder to ``out``, or its entries into an existing ``out``
-    (an empty one, or with ``overwrite`` one whose :data:`OUTPUT_ENTRIES` are replaced)."""
+    (an empty one, or with ``overwrite`` one whose entries of the same names -- and every one of
+    :data:`OUTPUT_ENTRIES` -- are replaced)."""
     if not out.exists():
         os.replace(stage, out)
         return
-    for entry in OUTPUT_ENTRIES:
+    for entry in sorted(set(OUTPUT_ENTRIES) | {p.name for p in stage.iterdir()}):
         old = out / entry
         if old.is_dir():
             shutil.rmtree(old)
@@ -186,7 +187,7 @@ def predict_frames(predictor: Predictor, pairs: Sequence[FramePair], out: PathLi
             write_odometry_poses(stage / "poses.txt", chain_relative_poses(np.stack(poses)))
         outputs = sorted(p.name for p in stage.iterdir())
         os.chmod(stage, 0o755)
-        _install(stage, out)
+        install_folder(stage, out)
     except BaseException:
         shutil.rmtree(stage, ignore_errors=True)
         raise

@@ -7,6 +7,8 @@ beyond the paper that the config turns on (:mod:`udf_lib.train.options`):
 * **stage 1** (PWC-Flow): ``l_opt-ph + lambda_sm l_opt-sm`` on ``F12``, ``O1`` from ``F21``.
 * **stage 2** (PWC-Disp, MotionNet; flow frozen): ``lambda_st l_st + lambda_rig l_rig^1`` with
   ``M1 = 0``, depth ``D1 = B fx / d``, pose ``T12``.
+* **stereo** (PWC-Disp alone, one stereo pair: ``udf adapt LEFT --right RIGHT``): stage 2's
+  stereo term ``lambda_st l_st`` without the rigid one, which needs a second frame.
 * **stage 3** (everything): ``l_opt-ph + lambda_sm l_opt-sm + lambda_st l_st + lambda_rig l_rig +
   lambda_con l_con`` with the refined pose ``T'12`` and the motion mask ``M1``.
 
@@ -25,10 +27,11 @@ from .. import losses
 from ..models.networks import TRAINED, Networks
 from ..pipeline import STAGE_PLANS, Figure2Plan, run_figure2
 from ..train_config import STAGES, TrainConfig
-from .options import ImagePyramids, add_option_terms, depth_gate
+from .options import ImagePyramids, add_option_terms, depth_gate, stereo_census_term
 
 __all__ = ["trainable_networks", "set_trainable", "native_bf16", "stage_plan",
-           "stage1_objective", "stage2_objective", "stage3_objective", "compute_stage_loss",
+           "stage1_objective", "stage2_objective", "stage3_objective", "STEREO_PLAN",
+           "stereo_objective", "compute_stage_loss",
            "StageObjective"]
 
 Batch = Mapping[str, Tensor]
@@ -114,6 +117,30 @@ def stage3_objective(nets: Networks, batch: Batch, config: TrainConfig) -> tuple
                                       config.loss)
     terms.update(gate)
     return add_option_terms(3, total, terms, out, img, depth1, config)
+
+
+#: What :func:`stereo_objective` computes of Figure 2: both disparities of ``(L1, R1)``.
+STEREO_PLAN = Figure2Plan(flows="none", disparities="both", pose=False,
+                          trainable=frozenset({"disp"}))
+
+
+def stereo_objective(nets: Networks, batch: Batch, config: TrainConfig) -> tuple[Tensor, Terms]:
+    """PWC-Disp on one stereo pair ``(L1, R1)``: ``lambda_st l_st``, stage 2's stereo term
+    (:func:`udf_lib.losses.stereo_loss`: reconstruction, smoothness, left-right consistency),
+    plus ``options.stereo_census_weight`` times its census term where set. ``batch`` needs
+    only ``L1`` and ``R1``."""
+    plan = replace(STEREO_PLAN, bf16=config.uses_bf16(2, native_bf16(batch["L1"].device)))
+    out = run_figure2(nets, batch, plan)
+    img = ImagePyramids(losses.image_pyramid(batch["L1"]), losses.image_pyramid(batch["R1"]), [])
+    st, terms = losses.stereo_loss(img.left1, img.right1, out.disp1, config.loss)
+    total = config.loss.lambda_st * st
+    terms = {"st": st, **terms}
+    if config.options.stereo_census_weight > 0:
+        census = stereo_census_term(img, out.disp1)
+        total = total + config.options.stereo_census_weight * census
+        terms["st_census"] = census
+    terms["total"] = total
+    return total, terms
 
 
 #: Each stage's objective ``(nets, batch, config) -> (total, terms)``.

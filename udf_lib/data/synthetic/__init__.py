@@ -14,7 +14,7 @@ apart from how it is *rendered* (as in Kubric); one module per concept, every pa
 ``light``          the drive's sun and sky, Lambertian shading
 ``raycast``        first hits of camera rays; shadow rays towards the sun
 ``camera``         KITTI intrinsics; the sensor (exposure, vignetting, blur, stereo gains,
-                   gamma, noise), which touches the images only
+                   gamma, noise, saturation), which touches the images only
 ``world``          :class:`World`: the seeded drive (everything random is drawn there)
 ``render``         views, :func:`render_sample` (a stereo pair + ground truth),
                    :func:`render_stereo`

@@ -13,6 +13,10 @@ The sensor turns linear radiance ``L`` ``(H, W, 3)`` into a display image, in th
 4. the response ``display = L ** (1 / gamma)``, clipped to [0, 1] (bright surfaces saturate);
 5. sensor noise, Gaussian with ``sigma^2 = read^2 + shot * display``, drawn from a generator
    seeded by (world seed, frame, camera), so that every render of a frame is the same.
+6. the colour saturation ``display = grey + saturation * (rgb - grey)``, ``grey`` the luminance
+   (Rec. 601 weights 0.299, 0.587, 0.114), then the clip to [0, 1]: as a camera's colour
+   processing, it acts on the noisy values, so ``saturation = 0`` gives R = G = B exactly and
+   oversaturating amplifies the chroma noise too (skipped at the default 1: same bits as before).
 
 None of this touches the ground truth: it is computed from the geometry alone.
 """
@@ -25,7 +29,7 @@ import numpy as np
 from .config import WorldConfig
 
 __all__ = ["KITTI_FULL_SIZE", "KITTI_FX", "KITTI_CX", "KITTI_CY", "IDEAL_CAMERA",
-           "kitti_intrinsics", "check_size", "Sensor", "draw_sensor", "develop"]
+           "LUMA_WEIGHTS", "kitti_intrinsics", "check_size", "Sensor", "draw_sensor", "develop"]
 
 #: KITTI's rectified intrinsics at the full 1242 x 375 resolution (most raw drives).
 KITTI_FULL_SIZE = (1242, 375)
@@ -35,6 +39,8 @@ KITTI_FX, KITTI_CX, KITTI_CY = 721.5377, 609.5593, 172.854
 #: (``make_world(seed, **IDEAL_CAMERA)``); the default camera is KITTI-like.
 IDEAL_CAMERA = dict(noise_read=0.0, noise_shot=0.0, stereo_gain=0.0, stereo_white_balance=0.0,
                     vignetting=0.0, blur_sigma=0.0)
+#: Rec. 601 luminance weights of R, G, B: the grey of the saturation step
+LUMA_WEIGHTS = np.array([0.299, 0.587, 0.114], np.float32)
 
 
 def check_size(size: tuple[int, int]) -> tuple[int, int]:
@@ -84,7 +90,7 @@ def _blur(img: np.ndarray, sigma: float) -> np.ndarray:
 def develop(cfg: WorldConfig, sensor: Sensor, radiance: np.ndarray, camera: int, frame: int
             ) -> np.ndarray:
     """The display image ``(H, W, 3)`` float32 in [0, 1] of linear ``radiance`` ``(H, W, 3)``
-    seen by ``camera`` (0 left, 1 right) at ``frame`` (module docstring, steps 1-5)."""
+    seen by ``camera`` (0 left, 1 right) at ``frame`` (module docstring, steps 1-6)."""
     h, w = radiance.shape[:2]
     v, u = np.mgrid[0:h, 0:w].astype(np.float32)
     r2 = 0.5 * (((u - 0.5 * (w - 1)) / (0.5 * w)) ** 2 + ((v - 0.5 * (h - 1)) / (0.5 * h)) ** 2)
@@ -96,4 +102,7 @@ def develop(cfg: WorldConfig, sensor: Sensor, radiance: np.ndarray, camera: int,
         rng = np.random.default_rng([cfg.seed, frame, camera, 7])
         sigma = np.sqrt(cfg.noise_read ** 2 + cfg.noise_shot * img)
         img = img + sigma * rng.standard_normal(img.shape, dtype=np.float32)
+    if cfg.saturation != 1.0:   # after the noise: colour processing acts on the noisy values
+        grey = img @ LUMA_WEIGHTS
+        img = grey[..., None] + np.float32(cfg.saturation) * (img - grey[..., None])
     return np.clip(img, 0.0, 1.0).astype(np.float32)

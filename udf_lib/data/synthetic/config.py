@@ -65,6 +65,9 @@ class WorldConfig:
     Camera model (images only):
         exposure: range of a drive's exposure factor (1 = a sunlit ground at full scale).
         gamma: the camera's response, ``display = linear ** (1 / gamma)``.
+        saturation: colour saturation of the images, ``display = grey + saturation * (rgb -
+            grey)`` with ``grey`` the pixel's luminance (Rec. 601: 0.299 R + 0.587 G + 0.114 B),
+            clipped to [0, 1]: 0 gives grey cameras (R = G = B), above 1 oversaturates.
         vignetting: relative fall-off at the image corners (``1 - v r^2``, ``r = 1`` there).
         blur_sigma: optical blur (Gaussian sigma) in pixels of a 1242-wide image; scaled with the
             output width.
@@ -106,6 +109,7 @@ class WorldConfig:
     shadows: bool = True
     exposure: tuple[float, float] = (1.2, 1.7)
     gamma: float = 2.2
+    saturation: float = 1.0
     vignetting: float = 0.25
     blur_sigma: float = 0.8
     noise_read: float = 0.006
@@ -144,6 +148,10 @@ class WorldConfig:
                      "stereo_white_balance", "traffic_spacing"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"WorldConfig.{name} must be >= 0, got {getattr(self, name)}")
+        if isinstance(self.saturation, bool) or not isinstance(self.saturation, (int, float)) \
+                or not 0.0 <= self.saturation <= 3.0:      # NaN and inf fail too
+            raise ValueError("WorldConfig.saturation must be a number in [0, 3], got "
+                             f"{self.saturation!r}")
         _check_range("parked_density", tuple(sorted(self.parked_density)), 0.0, 1.0)
 
 

@@ -1,0 +1,239 @@
+"""Adapting the networks to the user's frames (:func:`adapt_networks`): the paper's unsupervised
+losses, the ones the frames allow (:func:`adapt_objective`), on those frames, under the
+:class:`~udf_lib.adapt.guard.Guard`.
+
+What the frames allow, with what the checkpoint has trained:
+
+=============================== =========================================== ===================
+frames                          terms                                       networks adapted
+=============================== =========================================== ===================
+two frames                      stage 1: ``l_opt-ph + lambda_sm l_opt-sm``  PWC-Flow
+one stereo pair                 the stereo term ``lambda_st l_st``          PWC-Disp
+two stereo pairs, no camera     stage 1 + the stereo term                   PWC-Flow, PWC-Disp
+two stereo pairs with a camera  stage 3: every term of the paper            all three
+=============================== =========================================== ===================
+
+Each step takes ``batch_size`` pairs at random, applies the paper's augmentation (the stereo
+mirror swap and the time-order swap, each with p = 0.5) and takes one Adam step
+(:func:`udf_lib.train.train_step`). Every ``guard_every`` steps, and after the last, the guard
+scores the networks on the unaugmented guard pairs; at the end each part keeps its best weights.
+"""
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+from torch import Tensor, nn
+from tqdm.auto import tqdm
+
+from ..data.datasets import mirror_intrinsics
+from ..models.networks import Networks
+from ..train import make_optimizer, train_step
+from ..train.objective import stage1_objective, stage3_objective, stereo_objective
+from ..train_config import TrainConfig
+from .guard import PARTS, Guard
+
+__all__ = ["AdaptConfig", "AdaptRecord", "adapt_objective", "augment", "adapt_networks"]
+
+Batch = Mapping[str, Tensor]
+
+
+@dataclass(frozen=True)
+class AdaptConfig:
+    """How long and how fast ``udf adapt`` trains.
+
+    Attributes:
+        seconds: wall-clock budget of the steps (the guard's checks included); None: no limit.
+        steps: number of steps; None: as many as ``seconds`` allows. One of the two is needed.
+        lr: Adam's learning rate (constant).
+        batch_size: pairs per step (drawn with replacement from the inputs).
+        augment: the paper's mirror and time-order swaps.
+        guard_every: steps between two checks of the guard.
+        guard_pairs: how many input pairs (spread over the inputs) the guard scores.
+        seed: seed of the draws and the augmentation.
+    """
+
+    seconds: float | None = 60.0
+    steps: int | None = None
+    lr: float = 5e-5
+    batch_size: int = 1
+    augment: bool = True
+    guard_every: int = 5
+    guard_pairs: int = 4
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.seconds is None and self.steps is None:
+            raise ValueError("AdaptConfig: give seconds or steps")
+        if self.seconds is not None and not self.seconds > 0:
+            raise ValueError(f"AdaptConfig.seconds must be > 0, got {self.seconds}")
+        for name in ("steps", "batch_size", "guard_every", "guard_pairs"):
+            value = getattr(self, name)
+            if value is not None and (int(value) != value or value < 1):
+                raise ValueError(f"AdaptConfig.{name} must be a whole number >= 1, got {value}")
+        if not self.lr > 0:
+            raise ValueError(f"AdaptConfig.lr must be > 0, got {self.lr}")
+
+
+@dataclass
+class AdaptRecord:
+    """What :func:`adapt_networks` did.
+
+    Attributes:
+        objective: the terms' name (``"stage 1"``, ``"stereo"``, ``"stage 1 + stereo"``,
+            ``"stage 3"``); networks: the networks adapted.
+        steps, seconds: steps taken and their wall time.
+        losses: ``{"step", "total", ...terms}`` of every step.
+        guard: the guard's checks ``{"step", "flow", "disp"}``; kept: per part the step whose
+            weights it kept (0: the original); start, best: per part the guard scores.
+    """
+
+    objective: str
+    networks: tuple[str, ...]
+    steps: int = 0
+    seconds: float = 0.0
+    losses: list[dict[str, float]] = field(default_factory=list)
+    guard: list[dict[str, float]] = field(default_factory=list)
+    kept: dict[str, int] = field(default_factory=dict)
+    start: dict[str, float] = field(default_factory=dict)
+    best: dict[str, float] = field(default_factory=dict)
+
+
+def adapt_objective(batch: Batch, trained: Sequence[str]) -> tuple[str, tuple[str, ...]]:
+    """The terms the frames of ``batch`` allow and the networks they adapt (module docstring).
+
+    Args:
+        batch: ``L1`` and any of ``L2``, ``R1``, ``R2``, ``K`` + ``baseline``.
+        trained: the networks the checkpoint has trained (a stage-1 checkpoint: flow only).
+
+    Raises:
+        ValueError: nothing to adapt (one image, or a stereo pair for a flow-only checkpoint).
+    """
+    motion, stereo = "L2" in batch, "R1" in batch
+    flow = motion and "flow" in trained
+    disp = stereo and "disp" in trained
+    if flow and disp and "R2" in batch and "K" in batch and "pose" in trained:
+        return "stage 3", ("flow", "disp", "pose")
+    if flow and disp and "R2" in batch:
+        return "stage 1 + stereo", ("flow", "disp")
+    if flow:
+        return "stage 1", ("flow",)
+    if disp:
+        return "stereo", ("disp",)
+    raise ValueError("nothing to adapt: the frames and the checkpoint allow no loss (two frames "
+                     "adapt PWC-Flow, a stereo pair PWC-Disp of a stage-2 or stage-3 checkpoint)")
+
+
+def _loss(nets: Networks, batch: Batch, config: TrainConfig, objective: str
+          ) -> tuple[Tensor, dict[str, Tensor]]:
+    if objective == "stage 3":
+        return stage3_objective(nets, batch, config)
+    if objective == "stereo":
+        return stereo_objective(nets, batch, config)
+    total, terms = stage1_objective(nets, batch, config)
+    if objective == "stage 1 + stereo":
+        st_total, st_terms = stereo_objective(nets, batch, config)
+        total = total + st_total
+        terms = {**terms, **{k: v for k, v in st_terms.items() if k != "total"}, "total": total}
+    return total, terms
+
+
+class _Objective(nn.Module):
+    """``forward(batch) -> (total, terms)`` of :func:`_loss`, for :func:`train_step`."""
+
+    def __init__(self, nets: Networks, config: TrainConfig, objective: str) -> None:
+        super().__init__()
+        self.nets, self.config, self.objective = nets, config, objective
+
+    def forward(self, batch: Batch) -> tuple[Tensor, dict[str, Tensor]]:
+        return _loss(self.nets, batch, self.config, self.objective)
+
+
+def augment(batch: Batch, rng: np.random.Generator) -> dict[str, Tensor]:
+    """The paper's augmentation of whatever ``batch`` holds, each with p = 0.5: the mirror swap
+    (every image flipped; with right images left and right swap, so that disparities stay
+    positive; ``K`` mirrored) and, with a second frame, the time-order swap."""
+    out = dict(batch)
+    if rng.random() < 0.5:
+        width = batch["L1"].shape[-1]
+        for t in ("1", "2"):
+            left, right = batch.get(f"L{t}"), batch.get(f"R{t}")
+            if right is not None:
+                out[f"L{t}"], out[f"R{t}"] = right.flip(-1), left.flip(-1)
+            elif left is not None:
+                out[f"L{t}"] = left.flip(-1)
+        if "K" in batch:
+            out["K"] = mirror_intrinsics(batch["K"], width)
+    if "L2" in out and rng.random() < 0.5:
+        out["L1"], out["L2"] = out["L2"], out["L1"]
+        if "R2" in out:
+            out["R1"], out["R2"] = out["R2"], out["R1"]
+    return out
+
+
+def _stack(batches: Sequence[Batch]) -> dict[str, Tensor]:
+    return {k: torch.cat([b[k] for b in batches]) for k in batches[0]}
+
+
+def _spread(n: int, k: int) -> list[int]:
+    """``min(n, k)`` indices spread evenly over ``range(n)``."""
+    return sorted(set(np.linspace(0, n - 1, min(n, k)).round().astype(int).tolist()))
+
+
+def adapt_networks(nets: Networks, config: TrainConfig, pairs: Sequence[Batch],
+                   trained: Sequence[str], cfg: AdaptConfig = AdaptConfig(),
+                   progress: bool = True) -> AdaptRecord:
+    """Fine-tune ``nets`` in place on ``pairs`` (module docstring); returns the record.
+
+    Args:
+        nets: the three networks, float32 (those not adapted are left untouched).
+        config: the checkpoint's config: loss weights, options, alignment.
+        pairs: batches of one pair each, ``(1, 3, H, W)`` images at the networks' size, ``K``
+            ``(1, 3, 3)`` scaled to it, ``baseline`` ``(1,)``; all with the same keys.
+        trained: the networks the checkpoint has trained.
+        cfg: budget, learning rate and guard.
+    """
+    objective, names = adapt_objective(pairs[0], trained)
+    record = AdaptRecord(objective, names)
+    guard = Guard([pairs[i] for i in _spread(len(pairs), cfg.guard_pairs)],
+                  [p for p in PARTS if any(n in names for n in PARTS[p])])
+    guard.begin(nets)
+    params = []
+    for name in ("flow", "disp", "pose"):
+        for p in getattr(nets, name).parameters():
+            p.requires_grad_(name in names)
+            if name in names:
+                params.append(p)
+    optimizer = make_optimizer(params, cfg.lr)
+    module = _Objective(nets, config, objective)
+    rng = np.random.default_rng(cfg.seed)
+    start = time.perf_counter()
+    total = cfg.steps if cfg.steps is not None else None
+    bar = tqdm(total=total, desc=f"adapt ({objective})", unit="step", disable=not progress)
+    while True:
+        elapsed = time.perf_counter() - start
+        if (cfg.steps is not None and record.steps >= cfg.steps) or \
+                (cfg.seconds is not None and elapsed >= cfg.seconds):
+            break
+        chosen = [pairs[i] for i in rng.integers(0, len(pairs), cfg.batch_size)]
+        batch = _stack([augment(b, rng) if cfg.augment else b for b in chosen])
+        result = train_step(module, optimizer, batch, cfg.lr)
+        record.steps += 1
+        record.losses.append({"step": record.steps, **result.terms})
+        if record.steps % cfg.guard_every == 0:
+            guard.check(nets, record.steps)
+        bar.update(1)
+        bar.set_postfix(loss=f"{result.terms.get('total', float('nan')):.4f}")
+    bar.close()
+    if record.steps % cfg.guard_every:
+        guard.check(nets, record.steps)
+    guard.restore(nets)
+    for p in params:
+        p.requires_grad_(False)
+    record.seconds = time.perf_counter() - start
+    record.guard, record.kept = guard.history, guard.kept
+    record.start, record.best = guard.start, guard.best
+    return record
