@@ -3,8 +3,8 @@
 ``udf --version``; ``udf info`` (versions, device, threads). Each sub-command is registered by
 an ``add_<name>(subparsers)`` function that sets ``func`` on its parser: :mod:`.training`
 (``info``, ``demo``, ``train``), :mod:`.config` (``config show``, ``config diff``),
-:mod:`.rendering` (``render``, ``samples``), :mod:`.inference`
-(``predict``, ``evaluate``, ``export``); :mod:`.args` holds the argument checks and
+:mod:`.rendering` (``render``, ``samples``), :mod:`.inference` (``predict``, ``evaluate``,
+``export``), :mod:`.adapting` (``adapt``); :mod:`.args` holds the argument checks and
 :func:`error_line`, the one line every expected error becomes.
 """
 from __future__ import annotations
@@ -24,6 +24,7 @@ if "OMP_WAIT_POLICY" not in os.environ:
     os.environ.setdefault("GOMP_SPINCOUNT", DEFAULT_GOMP_SPINCOUNT)
 
 from .. import __version__  # noqa: E402  (after the environment, before any torch import)
+from .adapting import add_adapt  # noqa: E402
 from .args import EXPECTED_ERRORS, OneLineParser, error_line  # noqa: E402
 from .config import add_config  # noqa: E402
 from .inference import add_evaluate, add_export, add_predict  # noqa: E402
@@ -44,7 +45,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 _COMMANDS = [add_info, add_demo, add_render, add_train, add_config, add_evaluate, add_predict,
-             add_export, add_samples]
+             add_adapt, add_export, add_samples]
 
 
 def main(argv: Sequence[str] | None = None) -> int:
