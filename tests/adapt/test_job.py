@@ -78,3 +78,25 @@ def test_a_full_output_folder_is_refused_before_any_step(tmp_path, capsys):
                  "--no-progress"]) == 2
     assert "not an empty folder" in capsys.readouterr().err
     assert sorted(p.name for p in out.iterdir()) == ["mine.txt"]
+
+
+def test_a_side_by_side_video_adapts_every_network_and_predicts_every_pair(tmp_path, capsys):
+    drive = DATA_SAMPLES / "raw" / "2011_09_26" / "2011_09_26_drive_0001_sync"
+    video = tmp_path / "drive.avi"
+    writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"MJPG"), 10.0, (2 * 416, 128))
+    for name in ("0000000000.png", "0000000001.png", "0000000002.png"):
+        left = cv2.imread(str(drive / "image_02" / "data" / name))
+        right = cv2.imread(str(drive / "image_03" / "data" / name))
+        writer.write(np.concatenate([left, right], axis=1))
+    writer.release()
+    out = tmp_path / "out"
+    assert main(["adapt", str(video), "--side-by-side", "--calib",
+                 str(drive.parent / "calib_cam_to_cam.txt"), "--steps", "1", "--out", str(out),
+                 "--no-progress"]) == 0
+    text = capsys.readouterr().out
+    assert "2 pair(s) (two stereo pairs, with a camera)" in text
+    assert "stage 3 terms on flow, disp, pose; 1 steps" in text
+    assert sorted(p.name for p in (out / "flow").iterdir()) == ["0000000000.png",
+                                                                 "0000000001.png"]
+    assert len((out / "poses.txt").read_text().splitlines()) == 3
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]   # scratch removed

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import time
+from pathlib import Path
 
 from .args import int_range
 
@@ -31,13 +32,21 @@ def _positive_float(text: str) -> float:
 def _cmd_adapt(args: argparse.Namespace) -> int:
     import torch
 
-    from .. import adapt, predict
-    from ..demo import DATA_SAMPLES
+    from .. import predict
 
     start = time.perf_counter()
     if args.threads is not None:
         torch.set_num_threads(args.threads)
-    pairs = predict.frame_pairs(args.inputs, args.right)
+    scratch = Path(args.out).resolve().parent
+    with predict.input_pairs(args.inputs, args.right, args.side_by_side, scratch,
+                             not args.no_progress) as pairs:
+        return _adapt(args, pairs, start)
+
+
+def _adapt(args: argparse.Namespace, pairs, start: float) -> int:
+    from .. import adapt, predict
+    from ..demo import DATA_SAMPLES
+
     size = predict.check_frames(pairs[:1], progress=False)
     camera = predict.camera_for(size, args.calib, args.fx, args.baseline)
     checkpoint = args.checkpoint or DATA_SAMPLES / "checkpoints" / "stage3.pt"
@@ -75,7 +84,7 @@ def add_adapt(sub: argparse._SubParsersAction) -> None:
         "adapt", help="fine-tune on your own frames without labels, then predict them",
         description="`udf adapt IMG1 IMG2 [--right R1 R2] [--calib F | --fx F --baseline B] "
                     "[--checkpoint CK] [--seconds S] --out OUT`, `udf adapt LEFT --right RIGHT "
-                    "...` for one stereo pair, or `udf adapt FOLDER [--right FOLDER]`: train "
+                    "...` for one stereo pair, or `udf adapt FOLDER [--right FOLDER]` or videos (`udf adapt LEFT.mp4 --right RIGHT.mp4`, `udf adapt SBS.mp4 --side-by-side`): train "
                     "the checkpoint (default: the shipped Full model) on these frames with the "
                     "paper's unsupervised losses they allow -- stage 1 for two frames, the "
                     "stereo term for a stereo pair, stage 3 for two stereo pairs with a camera "
@@ -83,10 +92,14 @@ def add_adapt(sub: argparse._SubParsersAction) -> None:
                     "write what `udf predict` writes, plus OUT/adapt/ (checkpoint.pt, loss.csv, "
                     "guard.csv, loss.png, before_after/).")
     p.add_argument("inputs", nargs="+",
-                   help="two images (frames 1 and 2), one image (with --right R1), or one "
-                        "folder of consecutive frames")
+                   help="two images (frames 1 and 2), one image (with --right R1), one folder "
+                        "of consecutive frames, or a video (a folder with left.<ext> and "
+                        "right.<ext> videos too)")
     p.add_argument("--right", nargs="+", default=None,
-                   help="the right images: one or two files, or a folder with the same names")
+                   help="the right images: one or two files, a folder with the same names, or "
+                        "the right video")
+    p.add_argument("--side-by-side", action="store_true",
+                   help="the video holds both cameras: left half left, right half right")
     p.add_argument("--calib", default=None,
                    help="KITTI calibration of the images (calib_cam_to_cam.txt or calib.txt)")
     p.add_argument("--fx", type=float, default=None,

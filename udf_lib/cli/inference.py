@@ -17,17 +17,19 @@ def _cmd_predict_images(args: argparse.Namespace) -> int:
     start = time.perf_counter()
     if args.data is not None:
         raise ValueError("give images / a folder of frames or --data, not both")
-    pairs = predict.frame_pairs(args.inputs, args.right)
-    size = predict.check_frames(pairs[:1], progress=False)
-    camera = predict.camera_for(size, args.calib, args.fx, args.baseline)
-    if args.checkpoint is None and args.method is None:
-        args.checkpoint = DATA_SAMPLES / "checkpoints" / "stage3.pt"
-    predictor = predictor_from_args(args, rigid=camera is not None)
-    if args.size is not None:
-        predictor.size = args.size
-    summary = predict.predict_frames(predictor, pairs, args.out, camera,
-                                     overwrite=getattr(args, "overwrite", False),
-                                     progress=not args.no_progress)
+    scratch = Path(args.out).resolve().parent
+    with predict.input_pairs(args.inputs, args.right, args.side_by_side, scratch,
+                             not args.no_progress) as pairs:
+        size = predict.check_frames(pairs[:1], progress=False)
+        camera = predict.camera_for(size, args.calib, args.fx, args.baseline)
+        if args.checkpoint is None and args.method is None:
+            args.checkpoint = DATA_SAMPLES / "checkpoints" / "stage3.pt"
+        predictor = predictor_from_args(args, rigid=camera is not None)
+        if args.size is not None:
+            predictor.size = args.size
+        summary = predict.predict_frames(predictor, pairs, args.out, camera,
+                                         overwrite=getattr(args, "overwrite", False),
+                                         progress=not args.no_progress)
     w, h = summary.size
     seconds = time.perf_counter() - start
     print(f"udf predict: {predictor.name}, {summary.pairs} pair(s) of {w}x{h} images -> "
@@ -64,7 +66,7 @@ def _cmd_predict(args: argparse.Namespace) -> int:
         raise ValueError("give two images, two stereo pairs (IMG1 IMG2 --right R1 R2), a "
                          "folder of frames, or --data FOLDER in a KITTI --layout")
     given = [f"--{k}" for k in ("right", "calib", "fx", "baseline")
-             if getattr(args, k) is not None]
+             if getattr(args, k) is not None] + (["--side-by-side"] if args.side_by_side else [])
     if given:
         raise ValueError(f"{', '.join(given)}: only for images or a folder of frames; --data "
                          f"reads the calibration of its KITTI layout")
@@ -94,9 +96,13 @@ def add_predict(sub: argparse._SubParsersAction) -> None:
                                    "(--data): OUT/flow/, OUT/disp_0/, OUT/mask/ (kitti2015, "
                                    "kitti2012) or OUT/SS.txt (odometry) from any method.")
     p.add_argument("inputs", nargs="*", default=[],
-                   help="two images (frames 1 and 2) or one folder of consecutive frames")
+                   help="two images (frames 1 and 2), one folder of consecutive frames, or a "
+                        "video (a folder with left.<ext> and right.<ext> videos too)")
     p.add_argument("--right", nargs="+", default=None,
-                   help="the right images: two files, or a folder with the same file names")
+                   help="the right images: two files, a folder with the same file names, or "
+                        "the right video")
+    p.add_argument("--side-by-side", action="store_true",
+                   help="the video holds both cameras: left half left, right half right")
     p.add_argument("--calib", default=None,
                    help="KITTI calibration of the images: calib_cam_to_cam.txt (P_rect_02/03) "
                         "or calib.txt (P2/P3)")

@@ -9,7 +9,10 @@
 * a folder of consecutive frames (sorted by name), optionally ``--right FOLDER`` with the same
   file names: every consecutive pair, and the chained trajectory. A KITTI raw drive folder
   (``image_02/data``, ``image_03/data``) or odometry sequence (``image_2``, ``image_3``) is
-  recognised as such; its ``velodyne_points``/``oxts`` folders are ignored.
+  recognised as such; its ``velodyne_points``/``oxts`` folders are ignored;
+* videos (:func:`input_pairs`): a left and a right video, one side-by-side video
+  (``--side-by-side``), or a folder holding ``left.<ext>`` and ``right.<ext>``: every
+  consecutive pair of their frames, named ``0000000000`` on.
 
 Images may be PNG or JPEG, 8-bit colour (or grey), of any size: each is resized to the network's
 input size (:attr:`~udf_lib.evaluate.predictors.Predictor.size`) and every prediction back to the
@@ -36,9 +39,9 @@ from __future__ import annotations
 
 from .camera import camera_for, restrict_predictor
 from .frames import (IMAGE_SUFFIXES, FramePair, PredictInputError, check_frames, frame_pairs,
-                     read_frame)
+                     input_pairs, read_frame)
 from .output import OUTPUT_ENTRIES, Summary, pair_batch, predict_frames
 
 __all__ = ["IMAGE_SUFFIXES", "OUTPUT_ENTRIES", "PredictInputError", "FramePair", "Summary",
-           "frame_pairs", "read_frame", "check_frames", "camera_for", "restrict_predictor",
-           "pair_batch", "predict_frames"]
+           "frame_pairs", "input_pairs", "read_frame", "check_frames", "camera_for",
+           "restrict_predictor", "pair_batch", "predict_frames"]

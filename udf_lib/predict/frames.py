@@ -7,8 +7,11 @@ and :func:`check_frames` reads them all once, before anything is written. A bad 
 """
 from __future__ import annotations
 
+import contextlib
 import os
-from collections.abc import Sequence
+import shutil
+import tempfile
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Union
@@ -17,8 +20,8 @@ import cv2
 import numpy as np
 from tqdm.auto import tqdm
 
-__all__ = ["IMAGE_SUFFIXES", "PredictInputError", "FramePair", "frame_pairs", "read_frame",
-           "check_frames"]
+__all__ = ["IMAGE_SUFFIXES", "PredictInputError", "FramePair", "frame_pairs", "input_pairs",
+           "read_frame", "check_frames"]
 
 PathLike = Union[str, os.PathLike]
 #: File name endings read as images (case-insensitive).
@@ -138,6 +141,53 @@ def frame_pairs(inputs: Sequence[PathLike], right: Sequence[PathLike] | None = N
                                 + ", ".join(str(p) for p in rights))
     r1, r2 = rights if rights is not None else (None, None)
     return [FramePair(paths[0].stem, paths[0], paths[1], r1, r2)]
+
+
+def _videos(inputs: Sequence[Path], right: Sequence[Path] | None, side_by_side: bool
+            ) -> tuple[Path, Path | None] | None:
+    """``(left video, right video or None)`` where the inputs are videos, else None."""
+    from ..data.videos import is_video, video_pair_in
+
+    if len(inputs) == 1 and inputs[0].is_dir() and not side_by_side and right is None:
+        return video_pair_in(inputs[0])
+    if len(inputs) == 1 and is_video(inputs[0]):
+        if right is not None and len(right) != 1:
+            raise PredictInputError(f"{inputs[0]}: a left video takes one right video "
+                                    f"(--right RIGHT_VIDEO)")
+        return inputs[0], (right[0] if right is not None else None)
+    if side_by_side:
+        raise PredictInputError(f"--side-by-side: {inputs[0]} is not a video file")
+    return None
+
+
+@contextlib.contextmanager
+def input_pairs(inputs: Sequence[PathLike], right: Sequence[PathLike] | None = None,
+                side_by_side: bool = False, scratch: PathLike = ".", progress: bool = True
+                ) -> Iterator[list[FramePair]]:
+    """:func:`frame_pairs`, and for videos (a left and a right video, one side-by-side video
+    with ``side_by_side``, or a folder holding ``left.<ext>`` and ``right.<ext>``) the pairs of
+    their frames, decoded (:func:`udf_lib.data.videos.extract_stereo_video`) into a temporary
+    folder under ``scratch`` that is removed on leaving the ``with`` block.
+
+    Raises:
+        PredictInputError, udf_lib.data.videos.VideoError: a bad input (named).
+    """
+    from ..data.videos import extract_stereo_video
+
+    paths = [Path(p) for p in inputs]
+    rights = None if right is None else [Path(p) for p in right]
+    videos = _videos(paths, rights, side_by_side) if paths and paths[0].exists() else None
+    if videos is None:
+        yield frame_pairs(paths, rights)
+        return
+    Path(scratch).mkdir(parents=True, exist_ok=True)
+    work = Path(tempfile.mkdtemp(dir=scratch, prefix=".udf-video-"))
+    try:
+        folder = extract_stereo_video(work / "frames", videos[0], videos[1],
+                                      side_by_side=videos[1] is None, progress=progress)
+        yield frame_pairs([folder / "left"], [folder / "right"])
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
 
 
 # --------------------------------------------------------------------------------------------
