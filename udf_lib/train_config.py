@@ -27,6 +27,7 @@ older runs and of the shipped checkpoints are read too (:mod:`udf_lib.config_upg
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any, Mapping, Optional
@@ -71,16 +72,25 @@ class DataConfig:
         split: the training frames of the data folder
             (:func:`udf_lib.data.datasets.training_pairs`): ``"all"`` drives, ``"paper"``
             without the raw drives that hold a KITTI 2015 training frame, ``"odometry"``
-            sequences 00-08.
+            sequences 00-08, ``"frames"`` every consecutive pair of a plain folder of stereo
+            frames (the user's own, or a video's; ``udf train`` picks it for such a folder).
         augment: the paper's left-right mirror swap and time-order swap, each with p = 0.5.
         time_swap_stages: the stages whose augmentation includes the time-order swap (paper:
             all).
+        calib: split ``"frames"``: the camera's KITTI calibration file (``calib_cam_to_cam.txt``
+            or ``calib.txt``, at the frames' resolution; an absolute path), or None.
+        fx: split ``"frames"``: instead of ``calib``, the focal length in pixels of the frames
+            (principal point at the image centre), with ``baseline``; or None.
+        baseline: the stereo baseline in metres, with ``fx``; or None.
     """
 
     size: tuple[int, int]
     split: str = "all"
     augment: bool = True
     time_swap_stages: tuple[int, ...] = (1, 2, 3)
+    calib: Optional[str] = None
+    fx: Optional[float] = None
+    baseline: Optional[float] = None
 
     def __post_init__(self) -> None:
         w, h = self.size
@@ -91,6 +101,17 @@ class DataConfig:
                            _stages(self.time_swap_stages, "data.time_swap_stages"))
         if self.split not in TRAIN_SPLITS:
             raise ValueError(f"data.split must be one of {TRAIN_SPLITS}, got {self.split!r}")
+        if self.calib is not None and not str(self.calib).strip():
+            raise ValueError("data.calib must be a calibration file or null, got ''")
+        for name in ("fx", "baseline"):
+            value = getattr(self, name)
+            if value is not None and not (math.isfinite(value) and value > 0):
+                raise ValueError(f"data.{name} must be a positive number or null, got {value!r}")
+
+    def camera(self) -> dict[str, Any]:
+        """``calib``, ``fx``, ``baseline`` as keyword arguments of
+        :func:`udf_lib.data.datasets.training_pairs`."""
+        return {"calib": self.calib, "fx": self.fx, "baseline": self.baseline}
 
 
 @dataclass(frozen=True)

@@ -7,6 +7,7 @@ import platform
 import sys
 
 from .. import __version__
+from ..data.splits import TRAIN_SPLITS
 from .args import MAX_SEED, int_range, parse_device, parse_minutes
 
 
@@ -91,6 +92,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
         config = config.set("runtime.bf16", True)
     if args.split is not None:
         config = config.set("data.split", args.split)
+    config, source = _own_data(args, config)
     data = args.data or DATA_SAMPLES / "raw"
     val = None if args.no_val else (args.val or DATA_SAMPLES / "kitti2015")
     stages = train.STAGES if args.all else (args.stage,)
@@ -99,6 +101,8 @@ def _cmd_train(args: argparse.Namespace) -> int:
     if seconds is None and plan and config.schedule.stage_minutes and not args.all:
         seconds = 60.0 * config.schedule.stage_minutes[args.stage - 1]
     _prepare_run_folder(args, config, data, val, stages)
+    if source is not None:
+        data = _frames_to_train_on(args, source)
     if args.data is None or (args.val is None and not args.no_val):
         from ..data.samples import ensure_samples
         ensure_samples(("raw", "kitti2015"), DATA_SAMPLES)   # the drives: rendered on first use
@@ -118,6 +122,110 @@ def _cmd_train(args: argparse.Namespace) -> int:
     finally:
         train.shutdown_distributed()
     return 0
+
+
+#: The flags of training on one's own frames or videos (not for a KITTI layout).
+_OWN_DATA_FLAGS = ("right", "side_by_side", "calib", "fx", "baseline")
+
+
+def _flag(name: str) -> str:
+    return "--" + name.replace("_", "-")
+
+
+def _recorded_camera(out) -> dict | None:
+    """``data.calib``, ``data.fx``, ``data.baseline`` of the first stage config in the run
+    folder ``out`` that has a camera, or None."""
+    import json as _json
+    from pathlib import Path
+
+    for s in (1, 2, 3):
+        path = Path(out) / f"stage{s}" / "config.json"
+        try:
+            data = _json.loads(path.read_text(encoding="utf-8"))["data"]
+        except (OSError, ValueError, KeyError, TypeError):
+            continue
+        camera = {k: data.get(k) for k in ("calib", "fx", "baseline")} \
+            if isinstance(data, dict) else {}
+        if any(v is not None for v in camera.values()):
+            return camera
+    return None
+
+
+def _own_data(args: argparse.Namespace, config):
+    """``(config, source)``: the training input ``--data`` (:func:`udf_lib.data.sources.
+    training_source`) and the config with its split and camera. The user's own frames or
+    videos train on split ``"frames"`` with the camera of ``--calib`` / ``--fx --baseline``,
+    else the config's, else the one a stage of ``--out`` recorded; a KITTI layout refuses
+    those flags. Everything is checked before anything is written
+    (:func:`udf_lib.data.sources.check_training_source`); ``source`` is None for the default
+    data."""
+    from dataclasses import replace
+    from pathlib import Path
+
+    from ..data.datasets.frames import no_camera_error
+    from ..data.sources import check_training_source, training_source
+
+    given = [_flag(n) for n in _OWN_DATA_FLAGS if getattr(args, n) not in (None, False)]
+    if args.data is None:
+        if given or config.data.split == "frames":
+            raise ValueError(f"{given[0] if given else 'split frames'}: for your own frames or "
+                             f"videos; give them with --data")
+        return config, None
+    source = training_source(args.data, args.right, args.side_by_side)
+    if not source.own:
+        if config.data.split == "frames":
+            raise ValueError(f"{args.data}: a KITTI layout, but the split is 'frames' (for your "
+                             f"own frames or videos); give --split all, paper or odometry")
+        camera = [f for f in ("--calib", "--fx", "--baseline") if f in given]
+        if camera:
+            raise ValueError(f"{camera[0]}: {args.data} is a KITTI layout, which has its own "
+                             f"calibration; --calib / --fx / --baseline are for your own frames "
+                             f"or videos")
+        check_training_source(source, **config.data.camera())    # a camera in the config
+        return config, source
+    if args.split not in (None, "frames"):
+        raise ValueError(f"--split {args.split}: for a KITTI layout; {args.data} is your own "
+                         f"{'video' if source.kind == 'video' else 'frames'} (split 'frames')")
+    if args.calib is not None or args.fx is not None or args.baseline is not None:
+        camera = {"calib": None if args.calib is None else str(Path(args.calib).resolve()),
+                  "fx": args.fx, "baseline": args.baseline}
+    elif any(v is not None for v in config.data.camera().values()):
+        camera = config.data.camera()
+    else:
+        camera = _recorded_camera(args.out)
+        if camera is None:
+            raise no_camera_error(args.data)
+        if os.environ.get("RANK", "0") == "0":
+            print(f"udf train: the camera of {args.data}: {_describe(camera)} (as {args.out} "
+                  f"recorded it)")
+    check_training_source(source, **camera)
+    data = replace(config.data, split="frames", **camera)
+    return replace(config, data=data), source
+
+
+def _describe(camera: dict) -> str:
+    if camera.get("calib") is not None:
+        return f"--calib {camera['calib']}"
+    return f"--fx {camera['fx']} --baseline {camera['baseline']}"
+
+
+def _frames_to_train_on(args: argparse.Namespace, source):
+    """The folder to train on: ``--data`` itself, or for a video ``OUT/frames`` (decoded by
+    rank 0 on first use, reused afterwards: :func:`udf_lib.data.sources.training_frames`; the
+    other ranks wait for it)."""
+    import time
+    from pathlib import Path
+
+    from ..data.sources import training_frames
+    from ..data.videos import SOURCE_RECORD
+
+    frames = Path(args.out) / "frames"
+    if source.kind != "video" or os.environ.get("RANK", "0") == "0":
+        return training_frames(source, frames, progress=not args.no_progress,
+                               replace=args.overwrite)
+    while not (frames / SOURCE_RECORD).is_file():    # rank 0 is decoding (torchrun ends
+        time.sleep(1.0)                              # every rank if it fails)
+    return frames
 
 
 def _as_planned(out, config, stages):
@@ -167,6 +275,25 @@ def _prepare_run_folder(args: argparse.Namespace, config, data, val, stages) -> 
         write_run_record(out, data, val)
 
 
+def _add_own_data_args(p: argparse.ArgumentParser) -> None:
+    """``udf train``'s flags for one's own frames and videos."""
+    p.add_argument("--right", default=None, metavar="PATH",
+                   help="with --data LEFT_VIDEO: the right camera's video (same size and "
+                        "frame count)")
+    p.add_argument("--side-by-side", action="store_true",
+                   help="--data is one side-by-side stereo video: its left half is the left "
+                        "camera, its right half the right camera")
+    p.add_argument("--calib", default=None, metavar="FILE",
+                   help="the camera of your own frames or video: a KITTI calib_cam_to_cam.txt "
+                        "(P_rect_02/03) or calib.txt (P2/P3) at the images' resolution "
+                        "(recorded in the run's config)")
+    p.add_argument("--fx", type=float, default=None, metavar="PX",
+                   help="instead of --calib: the focal length in pixels of your images "
+                        "(principal point at the image centre), with --baseline")
+    p.add_argument("--baseline", type=float, default=None, metavar="M",
+                   help="with --fx: the distance between the two cameras in metres")
+
+
 def add_train(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("train", help="train stage 1, 2, 3 or all (paper, Training Details)",
                        description="Unsupervised training: stage 1 PWC-Flow; stage 2 PWC-Disp "
@@ -184,12 +311,20 @@ def add_train(sub: argparse._SubParsersAction) -> None:
                         "loss.lambda_sm=5 or networks.flow.width=0.5 (repeatable; udf config "
                         "show lists the keys)")
     p.add_argument("--data", default=None,
-                   help="KITTI-raw-layout training folder (default data_samples/raw); with "
-                        "--split odometry an odometry root (sequences/00 ... 08)")
-    p.add_argument("--split", choices=["all", "paper", "odometry"], default=None,
+                   help="training data (default data_samples/raw): a KITTI raw folder "
+                        "(DATE/DATE_drive_NNNN_sync/image_02/data), with --split odometry an "
+                        "odometry root (sequences/00 ... 08); or your own: a plain folder of "
+                        "stereo frames (left/ and right/, or image_02/ and image_03/, PNG or "
+                        "JPEG of any size, the same names in both), a video (with --right or "
+                        "--side-by-side; decoded once into OUT/frames) or a folder holding "
+                        "left.<ext> and right.<ext> videos; your own need --calib or --fx "
+                        "with --baseline")
+    _add_own_data_args(p)
+    p.add_argument("--split", choices=list(TRAIN_SPLITS), default=None,
                    help="training frames: all drives of --data; paper: without the raw drives "
                         "of the KITTI 2015 training frames (the paper preset's default); "
-                        "odometry: sequences 00-08 (default: the preset's)")
+                        "odometry: sequences 00-08; frames: every consecutive pair of your own "
+                        "frames (chosen by itself for them; default: the preset's)")
     p.add_argument("--val", default=None,
                    help="KITTI-2015-layout validation folder (default data_samples/kitti2015)")
     p.add_argument("--no-val", action="store_true", help="no validation (no best.pt)")

@@ -7,6 +7,7 @@
   has no raw source: 142 of the 200 have one), reduced to its distinct drives.
 * **odometry**: training on sequences 00-08 (:data:`ODOMETRY_TRAIN_SEQUENCES`), the paper's
   Tables 3 and 4 on 09 and 10 (:data:`ODOMETRY_TEST_SEQUENCES`).
+* **frames** (not the paper's): all the frames of a plain folder (the user's own).
 """
 from __future__ import annotations
 
@@ -15,8 +16,10 @@ __all__ = ["RAW_SPLITS", "TRAIN_SPLITS", "KITTI2015_TRAIN_DRIVES", "ODOMETRY_TRA
 
 #: ``RawPairs(split=...)``: ``"all"`` drives, or the ``"paper"``'s (without KITTI 2015 scenes).
 RAW_SPLITS = ("all", "paper")
-#: ``TrainConfig.data.split`` / ``udf train --split``: the raw splits, or ``"odometry"`` (00-08).
-TRAIN_SPLITS = RAW_SPLITS + ("odometry",)
+#: ``TrainConfig.data.split`` / ``udf train --split``: the raw splits, ``"odometry"`` (00-08), or
+#: ``"frames"``: every consecutive pair of a plain folder of stereo frames (the user's own frames
+#: or video, :class:`~udf_lib.data.datasets.FramePairs`).
+TRAIN_SPLITS = RAW_SPLITS + ("odometry", "frames")
 
 #: Raw drives holding a KITTI 2015 training frame (devkit ``train_mapping.txt``), with the
 #: number of those frames each holds.

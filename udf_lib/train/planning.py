@@ -49,7 +49,8 @@ def measure_stage(nets: Networks, stage: int, config: TrainConfig, data: PathLik
             dataset = training_pairs(data, config.data.split, (phase.width, phase.height),
                                      augment=config.data.augment, seed=config.runtime.seed,
                                      time_swap=stage in config.data.time_swap_stages,
-                                     photometric=config.options.photometric_augment)
+                                     photometric=config.options.photometric_augment,
+                                     **config.data.camera())
             items = stream_items(len(dataset), config.runtime.seed + 1, stage, 0,
                                  phase.batch_size * (steps + 1))
             seconds = []

@@ -36,13 +36,24 @@ Layouts (``DATE`` like ``2011_09_26``, ``NNNN`` a drive number, frame names are 
       ROOT/sequences/SS/image_2/000000.png, image_3/000000.png, calib.txt, times.txt
       ROOT/poses/SS.txt                       optional ground truth, camera-to-world
 
+* **frames** (training on the user's own frames, :class:`FramePairs`, ``split="frames"``; any
+  names in name order, PNG or JPEG, 8-bit colour, one size; the camera is given apart, a
+  calibration file or ``fx`` and a baseline, :mod:`udf_lib.data.camera`)::
+
+      ROOT/left/NAME.png, ROOT/right/NAME.png       the same names in both
+      ROOT/image_02/[data/]NAME.png, ROOT/image_03/[data/]NAME.png
+
+  A stereo video (a left and a right one, or one side by side) is decoded into such a folder
+  first (:func:`udf_lib.data.videos.extract_stereo_video`).
+
 Images come out as float32 ``(3, H, W)`` RGB tensors in ``[0, 1]`` at the network size
 ``size = (W, H)`` (``cv2.INTER_AREA`` when shrinking, ``cv2.INTER_LINEAR`` when enlarging);
 ``K`` is scaled to that size as :func:`udf_lib.geometry.scale_intrinsics` does
 (``fx, cx`` times ``W / W0``; ``fy, cy`` times ``H / H0``).
 
-Construction checks the layout by listing folders (no image is read): a missing folder,
-calibration file or partner frame raises :class:`DatasetError` naming it. Datasets hold only
+Construction checks the layout by listing folders (no image is read; :class:`FramePairs` reads
+its first frame for the images' size): a missing folder, calibration file or partner frame
+raises :class:`DatasetError` naming it. Datasets hold only
 paths and small arrays, so they work with ``DataLoader(num_workers > 0)``.
 """
 from __future__ import annotations
@@ -53,6 +64,7 @@ from udf_lib.data.datasets.evaluation import (KITTI_EVAL_LAYOUTS, Kitti2012Eval,
                                               OdometrySequence, collate_eval)
 from udf_lib.data.datasets.training import (OdometryPairs, RawPairs, stereo_mirror_swap,
                                             time_order_swap, training_pairs)
+from udf_lib.data.datasets.frames import FramePairs, frame_folders, is_kitti_training_layout
 
 __all__ = [
     "PAPER_SIZE",
@@ -64,6 +76,9 @@ __all__ = [
     "time_order_swap",
     "RawPairs",
     "OdometryPairs",
+    "FramePairs",
+    "frame_folders",
+    "is_kitti_training_layout",
     "training_pairs",
     "Kitti2015Eval",
     "Kitti2012Eval",

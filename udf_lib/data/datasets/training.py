@@ -117,6 +117,9 @@ class RawPairs(Dataset):
             right frame for a left one, or no pair of consecutive frames at all.
     """
 
+    #: What :attr:`root` is, for the message of a missing one.
+    _root_what = "raw dataset root"
+
     def __init__(self, root: PathLike, size: Size | None = PAPER_SIZE, augment: bool = False,
                  seed: int = 0, mirror_cx: bool = True, time_swap: bool = True,
                  split: str = "all", photometric: bool = False,
@@ -140,7 +143,7 @@ class RawPairs(Dataset):
         self.pairs: list[tuple[tuple[str, str, str, str], int]] = []
         #: Drive folders of ``root`` that the split leaves out.
         self.excluded: list[str] = []
-        require_dir(self.root, "raw dataset root")
+        require_dir(self.root, self._root_what)
         self._find_pairs()
 
     def _find_pairs(self) -> None:
@@ -183,11 +186,16 @@ class RawPairs(Dataset):
     def __len__(self) -> int:
         return len(self.pairs)
 
+    def _stereo(self, calib_index: int, original: Size, image: str) -> dict[str, Tensor]:
+        """``K`` at :attr:`size` and the baseline of an item whose files are ``original``
+        (W0, H0) pixels (:func:`~udf_lib.data.datasets.common.stereo_tensors`)."""
+        return stereo_tensors(self.calibs[calib_index], original, self.size, image)
+
     def __getitem__(self, index: int) -> dict[str, Tensor]:
         index = range(len(self.pairs))[index]  # negative indices as lists do; IndexError past end
         paths, calib_index = self.pairs[index]
         sample, original = load_four_images(paths, self.size, self.cache)
-        sample.update(stereo_tensors(self.calibs[calib_index], original, self.size, paths[0]))
+        sample.update(self._stereo(calib_index, original, paths[0]))
         mirrored = time_swapped = False
         rng = np.random.default_rng((self.seed, self.epoch, index)) \
             if self.augment or self.photometric else None
@@ -237,11 +245,28 @@ class OdometryPairs(RawPairs):
 
 
 def training_pairs(root: PathLike, split: str = "all", size: Size | None = PAPER_SIZE,
-                   **kwargs: Any) -> RawPairs:
+                   calib: PathLike | None = None, fx: float | None = None,
+                   baseline: float | None = None, **kwargs: Any) -> RawPairs:
     """The training set of ``split`` (:data:`~udf_lib.data.splits.TRAIN_SPLITS`): ``"all"`` /
-    ``"paper"`` (:class:`RawPairs` of a raw-layout ``root``) or ``"odometry"``
-    (:class:`OdometryPairs` of sequences 00-08 of an odometry ``root``). ``kwargs`` go to the
-    Dataset (``augment``, ``seed``, ``mirror_cx``, ``time_swap``, ``photometric``)."""
+    ``"paper"`` (:class:`RawPairs` of a raw-layout ``root``), ``"odometry"``
+    (:class:`OdometryPairs` of sequences 00-08 of an odometry ``root``) or ``"frames"``
+    (:class:`~udf_lib.data.datasets.frames.FramePairs` of a plain folder of stereo frames, with
+    the camera ``calib`` or ``fx`` pixels and ``baseline`` metres). ``kwargs`` go to the
+    Dataset (``augment``, ``seed``, ``mirror_cx``, ``time_swap``, ``photometric``).
+
+    Raises:
+        DatasetError: what the Dataset refuses, or a camera given for a KITTI layout (which
+            has its own calibration).
+        ValueError: an unknown split.
+    """
+    if split == "frames":
+        from udf_lib.data.datasets.frames import FramePairs
+
+        return FramePairs(root, size, calib=calib, fx=fx, baseline=baseline, **kwargs)
+    if calib is not None or fx is not None or baseline is not None:
+        raise DatasetError(f"{root}: split {split!r} reads a KITTI layout, which has its own "
+                           f"calibration; a camera (calib, fx, baseline) is for "
+                           f"split 'frames' (a plain folder of frames or a video)")
     if split == "odometry":
         return OdometryPairs(root, size, **kwargs)
     return RawPairs(root, size, split=split, **kwargs)
