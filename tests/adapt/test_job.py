@@ -100,3 +100,15 @@ def test_a_side_by_side_video_adapts_every_network_and_predicts_every_pair(tmp_p
                                                                  "0000000001.png"]
     assert len((out / "poses.txt").read_text().splitlines()) == 3
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]   # scratch removed
+
+
+def test_adapting_at_another_size_records_it_in_the_checkpoint(tmp_path, capsys):
+    out = tmp_path / "out"
+    assert main(["adapt", str(LEFT), "--right", str(RIGHT), "--size", "208x64", "--steps", "1",
+                 "--out", str(out), "--no-progress"]) == 0
+    text = capsys.readouterr().out
+    assert "1 steps in" in text and "on 208x64" in text
+    assert load_checkpoint(out / "adapt" / "checkpoint.pt")["config"]["data"]["size"] == [208, 64]
+    assert main(["adapt", str(LEFT), "--right", str(RIGHT), "--size", "210x64", "--steps", "1",
+                 "--out", str(tmp_path / "odd"), "--no-progress"]) == 2
+    assert "multiples of 8" in capsys.readouterr().err

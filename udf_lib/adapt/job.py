@@ -34,6 +34,7 @@ from ..fileio import atomic_write_text, write_png
 from ..predict import (FramePair, PredictInputError, check_frames, pair_batch, predict_frames,
                        restrict_predictor)
 from ..predict.output import install_folder
+from ..train_config import config_from_dict, config_to_dict
 from ..viz import disparity_to_color, flow_to_color
 from .loop import AdaptConfig, AdaptRecord, adapt_networks
 
@@ -139,11 +140,15 @@ def loss_picture(record: AdaptRecord, path: Path) -> None:
     write_png(path, image)
 
 
-def _checkpoint(ckpt: dict, nets, record: AdaptRecord, source: Path, pairs: int) -> dict:
-    """The adapted checkpoint: the source's entries with the adapted networks (float32)."""
-    out = {k: ckpt[k] for k in ("stage", "step", "finished", "trained", "config", "best",
+def _checkpoint(ckpt: dict, nets, record: AdaptRecord, source: Path, pairs: int,
+                size: tuple[int, int]) -> dict:
+    """The adapted checkpoint: the source's entries with the adapted networks (float32) and
+    the networks' input ``size`` as its ``data.size`` (what it predicts at)."""
+    out = {k: ckpt[k] for k in ("stage", "step", "finished", "trained", "best",
                                 "nonfinite", "elapsed_s") if k in ckpt}
+    config = config_from_dict(ckpt["config"]).set("data.size", [int(size[0]), int(size[1])])
     out.update(format=CHECKPOINT_FORMAT, exported=True, source=str(source),
+               config=config_to_dict(config),
                models={n: {k: v.detach().cpu().clone() for k, v in
                            getattr(nets, n).state_dict().items()}
                        for n in ("flow", "disp", "pose")},
@@ -159,8 +164,9 @@ def _write_extras(folder: Path, ckpt: dict, nets, before_nets, record: AdaptReco
                   camera: StereoCalib | None) -> None:
     """``adapt/``: the checkpoint, the loss and guard logs, the loss picture, before / after."""
     folder.mkdir(parents=True)
+    size = tuple(batches[0]["L1"].shape[-1:-3:-1])
     save_checkpoint(folder / "checkpoint.pt", _checkpoint(ckpt, nets, record, source,
-                                                          len(batches)))
+                                                          len(batches), size))
     atomic_write_text(folder / "loss.csv", _csv(record.losses))
     atomic_write_text(folder / "guard.csv", _csv(record.guard))
     loss_picture(record, folder / "loss.png")
@@ -170,6 +176,7 @@ def _write_extras(folder: Path, ckpt: dict, nets, before_nets, record: AdaptReco
     before, after = (restrict_predictor(networks_predictor(n, ckpt["trained"], config,
                                                            rigid=rigid), stereo, rigid, motion)
                      for n in (before_nets, nets))
+    before.size = after.size = size
     for pair, batch in zip(pairs[:PICTURES], batches):
         picture = before_after_picture(batch, before.predict(batch)[""],
                                        after.predict(batch)[""])
@@ -178,7 +185,8 @@ def _write_extras(folder: Path, ckpt: dict, nets, before_nets, record: AdaptReco
 
 def adapt_frames(checkpoint: str | os.PathLike, pairs: Sequence[FramePair], out: str | os.PathLike,
                  camera: StereoCalib | None = None, cfg: AdaptConfig = AdaptConfig(),
-                 overwrite: bool = False, progress: bool = True) -> AdaptSummary:
+                 overwrite: bool = False, progress: bool = True,
+                 size: tuple[int, int] | None = None) -> AdaptSummary:
     """Adapt ``checkpoint`` to ``pairs`` (:func:`~udf_lib.adapt.loop.adapt_networks`), predict
     every pair with the adapted networks (:func:`udf_lib.predict.predict_frames`: the same files
     as ``udf predict``) and write ``OUT/adapt/`` (module docstring).
@@ -189,6 +197,8 @@ def adapt_frames(checkpoint: str | os.PathLike, pairs: Sequence[FramePair], out:
         out: output folder; new or empty unless ``overwrite``.
         camera: the images' camera (:func:`udf_lib.predict.camera_for`), or None.
         cfg: the adaptation's budget and settings.
+        size: the networks' input ``(W, H)`` while adapting and predicting, multiples of 8
+            (None: the checkpoint's ``data.size``, 416 x 128 for the tutorial preset).
 
     Raises:
         PredictInputError: a bad input (named), before any step is taken.
@@ -200,15 +210,21 @@ def adapt_frames(checkpoint: str | os.PathLike, pairs: Sequence[FramePair], out:
                                 f"folder, empty it, or pass --overwrite")
     if not pairs:
         raise PredictInputError("no frame pairs to adapt on")
+    if size is not None and (size[0] % 8 or size[1] % 8):
+        raise PredictInputError(f"--size {size[0]}x{size[1]}: adapting needs multiples of 8 "
+                                f"(the losses' image pyramid), e.g. "
+                                f"{round(size[0] / 8) * 8}x{round(size[1] / 8) * 8}")
     source = find_checkpoint(checkpoint)
     ckpt = load_checkpoint(source)
     nets, config = networks_from_checkpoint(ckpt)
     before_nets = copy.deepcopy(nets)
     original = check_frames(pairs, progress)
-    chosen, batches = _batches(pairs, camera, config.data.size, original)
+    network_size = tuple(size) if size is not None else tuple(config.data.size)
+    chosen, batches = _batches(pairs, camera, network_size, original)
     record = adapt_networks(nets, config, batches, ckpt["trained"], cfg, progress)
     predictor = networks_predictor(nets, ckpt["trained"], config, rigid=camera is not None,
                                    name=f"udf {config.name} stage {ckpt['stage']} adapted")
+    predictor.size = network_size
     out.parent.mkdir(parents=True, exist_ok=True)
     stage = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.partial-"))
     try:
@@ -219,4 +235,4 @@ def adapt_frames(checkpoint: str | os.PathLike, pairs: Sequence[FramePair], out:
         install_folder(stage / "out", out)
     finally:
         shutil.rmtree(stage, ignore_errors=True)
-    return AdaptSummary(record, summary.pairs, original, config.data.size, summary.notes)
+    return AdaptSummary(record, summary.pairs, original, network_size, summary.notes)

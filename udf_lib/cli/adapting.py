@@ -6,7 +6,7 @@ import argparse
 import time
 from pathlib import Path
 
-from .args import int_range
+from .args import int_range, parse_size
 
 
 def _positive_seconds(text: str) -> float:
@@ -61,7 +61,8 @@ def _adapt(args: argparse.Namespace, pairs, start: float) -> int:
           f"every {cfg.guard_every} steps on {min(len(pairs), cfg.guard_pairs)} pair(s)",
           flush=True)
     summary = adapt.adapt_frames(checkpoint, pairs, args.out, camera, cfg,
-                                 overwrite=args.overwrite, progress=not args.no_progress)
+                                 overwrite=args.overwrite, progress=not args.no_progress,
+                                 size=args.size)
     rec = summary.record
     kept = ", ".join(f"{part} from step {step}" + (" (the original: no step improved it)"
                                                    if step == 0 else "")
@@ -116,6 +117,9 @@ def add_adapt(sub: argparse._SubParsersAction) -> None:
                    help="Adam's learning rate (default 5e-5)")
     p.add_argument("--batch-size", type=int_range(1, 64), default=1,
                    help="pairs per step (default 1)")
+    p.add_argument("--size", type=parse_size, default=None,
+                   help="network input WxH while adapting and predicting, multiples of 8 "
+                        "(default the checkpoint's, 416x128 for the shipped models)")
     p.add_argument("--seed", type=int_range(0, 2 ** 32 - 1), default=0,
                    help="seed of the pairs drawn and the augmentation")
     p.add_argument("--threads", type=int_range(1, 256), default=None,
