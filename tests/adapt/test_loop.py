@@ -91,3 +91,14 @@ def test_the_same_frame_twice_adapts_towards_zero_flow(shipped):
     assert [g["step"] for g in record.guard] == [0, 3, 6]
     assert len(record.losses) == 6 and np.isfinite([r["total"] for r in record.losses]).all()
     assert not any(p.requires_grad for p in nets.parameters())
+
+
+def test_the_disparity_network_learns_at_its_own_rate(shipped):
+    from udf_lib.adapt.loop import _optimizer
+
+    nets, _ = networks_from_checkpoint(shipped)
+    optimizer = _optimizer(nets, ALL, AdaptConfig(lr=1e-5, disp_lr=3e-4))
+    rates = [g["lr"] for g in optimizer.param_groups]
+    assert rates == [1e-5, 3e-4, 1e-5]
+    assert sum(len(g["params"]) for g in optimizer.param_groups) == \
+        len(list(nets.parameters()))

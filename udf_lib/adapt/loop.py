@@ -48,7 +48,11 @@ class AdaptConfig:
     Attributes:
         seconds: wall-clock budget of the steps (the guard's checks included); None: no limit.
         steps: number of steps; None: as many as ``seconds`` allows. One of the two is needed.
-        lr: Adam's learning rate (constant).
+        lr: Adam's learning rate (constant) of PWC-Flow and MotionNet.
+        disp_lr: PWC-Disp's (None: ``lr``). On four rendered grey-camera pairs, 30 stage-3
+            steps lowered D1-all most at 2e-4 (0.142 -> 0.134; 5e-5: 0.143) and flow EPE most
+            at 5e-5 (14.3 -> 13.0 px; 2e-4: 13.4); ``benchmarks/adapt.py`` scores the defaults
+            on other pairs and worlds.
         batch_size: pairs per step (drawn with replacement from the inputs).
         augment: the paper's mirror and time-order swaps.
         guard_every: steps between two checks of the guard.
@@ -59,6 +63,7 @@ class AdaptConfig:
     seconds: float | None = 60.0
     steps: int | None = None
     lr: float = 5e-5
+    disp_lr: float | None = 2e-4
     batch_size: int = 1
     augment: bool = True
     guard_every: int = 5
@@ -74,8 +79,10 @@ class AdaptConfig:
             value = getattr(self, name)
             if value is not None and (int(value) != value or value < 1):
                 raise ValueError(f"AdaptConfig.{name} must be a whole number >= 1, got {value}")
-        if not self.lr > 0:
-            raise ValueError(f"AdaptConfig.lr must be > 0, got {self.lr}")
+        for name in ("lr", "disp_lr"):
+            value = getattr(self, name)
+            if value is not None and not (0 < value < float("inf")):
+                raise ValueError(f"AdaptConfig.{name} must be > 0, got {value}")
 
 
 @dataclass
@@ -183,6 +190,19 @@ def _spread(n: int, k: int) -> list[int]:
     return sorted(set(np.linspace(0, n - 1, min(n, k)).round().astype(int).tolist()))
 
 
+def _optimizer(nets: Networks, names: Sequence[str], cfg: AdaptConfig) -> torch.optim.Adam:
+    """Adam (:func:`udf_lib.train.make_optimizer`) with one parameter group per network
+    adapted: PWC-Disp at ``cfg.disp_lr``, the others at ``cfg.lr``."""
+    groups = [{"params": list(getattr(nets, n).parameters()),
+               "lr": cfg.disp_lr if n == "disp" and cfg.disp_lr is not None else cfg.lr}
+              for n in names]
+    optimizer = make_optimizer(groups[0]["params"], groups[0]["lr"])
+    optimizer.param_groups[0]["lr"] = groups[0]["lr"]
+    for group in groups[1:]:
+        optimizer.add_param_group(group)
+    return optimizer
+
+
 def adapt_networks(nets: Networks, config: TrainConfig, pairs: Sequence[Batch],
                    trained: Sequence[str], cfg: AdaptConfig = AdaptConfig(),
                    progress: bool = True) -> AdaptRecord:
@@ -207,7 +227,7 @@ def adapt_networks(nets: Networks, config: TrainConfig, pairs: Sequence[Batch],
             p.requires_grad_(name in names)
             if name in names:
                 params.append(p)
-    optimizer = make_optimizer(params, cfg.lr)
+    optimizer = _optimizer(nets, names, cfg)
     module = _Objective(nets, config, objective)
     rng = np.random.default_rng(cfg.seed)
     start = time.perf_counter()
@@ -220,7 +240,7 @@ def adapt_networks(nets: Networks, config: TrainConfig, pairs: Sequence[Batch],
             break
         chosen = [pairs[i] for i in rng.integers(0, len(pairs), cfg.batch_size)]
         batch = _stack([augment(b, rng) if cfg.augment else b for b in chosen])
-        result = train_step(module, optimizer, batch, cfg.lr)
+        result = train_step(module, optimizer, batch, None)
         record.steps += 1
         record.losses.append({"step": record.steps, **result.terms})
         if record.steps % cfg.guard_every == 0:

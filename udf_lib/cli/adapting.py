@@ -51,13 +51,14 @@ def _adapt(args: argparse.Namespace, pairs, start: float) -> int:
     camera = predict.camera_for(size, args.calib, args.fx, args.baseline)
     checkpoint = args.checkpoint or DATA_SAMPLES / "checkpoints" / "stage3.pt"
     cfg = adapt.AdaptConfig(seconds=None if args.steps is not None else args.seconds,
-                            steps=args.steps, lr=args.lr, batch_size=args.batch_size,
+                            steps=args.steps, lr=args.lr, disp_lr=args.disp_lr,
+                            batch_size=args.batch_size,
                             seed=args.seed)
     kind = ("two stereo pairs" if pairs[0].stereo and pairs[0].motion else
             "one stereo pair" if pairs[0].stereo else "two frames")
     budget = f"{cfg.steps} steps" if cfg.steps is not None else f"{cfg.seconds:g} s"
     print(f"udf adapt: {len(pairs)} pair(s) ({kind}{', with a camera' if camera else ''}) from "
-          f"{checkpoint}; Adam lr {cfg.lr:g}, batch {cfg.batch_size}, {budget}, the guard "
+          f"{checkpoint}; Adam lr {cfg.lr:g} (PWC-Disp {cfg.disp_lr or cfg.lr:g}), batch {cfg.batch_size}, {budget}, the guard "
           f"every {cfg.guard_every} steps on {min(len(pairs), cfg.guard_pairs)} pair(s)",
           flush=True)
     summary = adapt.adapt_frames(checkpoint, pairs, args.out, camera, cfg,
@@ -114,7 +115,9 @@ def add_adapt(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--steps", type=int_range(1), default=None,
                    help="take this many steps instead of a time budget")
     p.add_argument("--lr", type=_positive_float, default=5e-5,
-                   help="Adam's learning rate (default 5e-5)")
+                   help="Adam's learning rate of PWC-Flow and MotionNet (default 5e-5)")
+    p.add_argument("--disp-lr", type=_positive_float, default=2e-4,
+                   help="Adam's learning rate of PWC-Disp (default 2e-4)")
     p.add_argument("--batch-size", type=int_range(1, 64), default=1,
                    help="pairs per step (default 1)")
     p.add_argument("--size", type=parse_size, default=None,

@@ -354,7 +354,9 @@ def run_stage(stage: int, config: TrainConfig, data: PathLike, val: PathLike | N
         data: training folder: KITTI raw layout (:class:`~udf_lib.data.datasets.RawPairs`;
             ``config.data.split`` ``"all"`` or ``"paper"``) or, with ``config.data.split ==
             "odometry"``, the odometry layout (:class:`~udf_lib.data.datasets.OdometryPairs`,
-            00-08).
+            00-08), or with ``"frames"`` a plain folder of stereo frames (``left/``, ``right/``;
+            :class:`~udf_lib.data.datasets.FramePairs`, the camera ``config.data.calib`` or
+            ``fx`` and ``baseline``).
         val: KITTI-2015-layout validation folder, or None (no validation: ``best.pt`` is not
             written and the next stage starts from ``last.pt``).
         out: the run folder.

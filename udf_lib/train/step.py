@@ -51,7 +51,8 @@ def _all_finite(total: Tensor, distributed: bool) -> bool:
 
 
 def train_step(objective: nn.Module, optimizer: torch.optim.Optimizer,
-               batch: Mapping[str, Tensor], lr: float, distributed: bool = False) -> StepResult:
+               batch: Mapping[str, Tensor], lr: float | None, distributed: bool = False
+               ) -> StepResult:
     """One optimizer step: loss, backward, Adam update at learning rate ``lr``.
 
     ``objective(batch) -> (total, terms)`` is a :class:`StageObjective`, possibly wrapped in
@@ -59,8 +60,9 @@ def train_step(objective: nn.Module, optimizer: torch.optim.Optimizer,
     process, so that all skip together). A non-finite loss skips the backward pass and the
     update; a non-finite gradient skips the update.
     """
-    for group in optimizer.param_groups:
-        group["lr"] = lr
+    if lr is not None:        # None: each parameter group keeps its own rate
+        for group in optimizer.param_groups:
+            group["lr"] = lr
     optimizer.zero_grad(set_to_none=True)
     total, terms = objective(batch)
     values = {k: float(v.detach()) if isinstance(v, Tensor) else float(v)
