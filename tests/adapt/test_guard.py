@@ -80,7 +80,7 @@ def test_the_guard_keeps_improvements_and_restores_them(pair):
     assert guard.kept["flow"] == 5
     guard.restore(nets)
     assert torch.equal(nets.flow.u, torch.tensor([-SHIFT, 0.0]))
-    assert float(nets.disp.d) == 0.0                      # never improved: the original
+    assert float(nets.disp.d.detach()) == 0.0             # never improved: the original
     assert [h["step"] for h in guard.history] == [0, 5, 10]
 
 
