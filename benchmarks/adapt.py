@@ -22,6 +22,10 @@ has three consecutive frames ``PREFIX_0, _1, _2``.
     python benchmarks/adapt.py                              # every world, 60 s per pair
     python benchmarks/adapt.py --worlds grey_fast --pairs 4 --seconds 30
     python benchmarks/adapt.py --real REAL_FRAMES_DIR       # also the real-frame rows
+    python benchmarks/adapt.py --worlds "" --real DIR       # the real-frame rows alone
+
+Results accumulate in ``OUT/results.json`` (a world or the real rows measured again replace
+their entry).
     python benchmarks/adapt.py --table-only                 # re-print from OUT/results.json
     python benchmarks/adapt.py --timing                     # seconds per step, three sizes
 """
@@ -151,9 +155,20 @@ def same_frame_twice(ckpt: dict, image: Path, cfg: AdaptConfig) -> tuple[float, 
 
 
 def world_rows(out: Path, name: str, ckpt: dict, cfg: AdaptConfig) -> dict:
-    pairs, video = render(out, name)
+    pairs, _ = render(out, name)
     result = {"unadapted": score(networks_predictor(*_nets(ckpt)), pairs),
               "OpenCV": score(make_predictor("opencv"), pairs)}
+    result["adapted on the video"] = video_row(out, name)
+    per_pair = Adapting(ckpt, cfg)
+    result["adapted on each pair"] = score(per_pair, pairs)
+    result["adapted on each pair"]["adapt"] = per_pair.records
+    result["same frame twice"] = same_frame_twice(ckpt, pairs / "image_2" / "000000_10.png", cfg)
+    return result
+
+
+def video_row(out: Path, name: str) -> dict:
+    """``udf adapt`` on the world's video, the adapted checkpoint scored on the held-out pairs."""
+    pairs, video = render(out, name)
     adapted = out / name / "video_adapted"
     budget = ["--steps", str(ARGS.video_steps)] if ARGS.video_steps else \
         ["--seconds", str(ARGS.video_seconds)]
@@ -163,13 +178,9 @@ def world_rows(out: Path, name: str, ckpt: dict, cfg: AdaptConfig) -> dict:
               "--no-progress"), end="")
     video_s = time.perf_counter() - start
     video_ckpt = load_checkpoint(adapted / "adapt" / "checkpoint.pt")
-    result["adapted on the video"] = score(networks_predictor(*_nets(video_ckpt)), pairs)
-    result["adapted on the video"]["adapt"] = {**video_ckpt["adapted"], "wall_s": video_s}
-    per_pair = Adapting(ckpt, cfg)
-    result["adapted on each pair"] = score(per_pair, pairs)
-    result["adapted on each pair"]["adapt"] = per_pair.records
-    result["same frame twice"] = same_frame_twice(ckpt, pairs / "image_2" / "000000_10.png", cfg)
-    return result
+    row = score(networks_predictor(*_nets(video_ckpt)), pairs)
+    row["adapt"] = {**video_ckpt["adapted"], "wall_s": video_s}
+    return row
 
 
 def _nets(ckpt: dict):
@@ -326,6 +337,8 @@ def main() -> None:
     p.add_argument("--lr", type=float, default=AdaptConfig().lr)
     p.add_argument("--real", type=Path, default=None, help="a folder of real frames")
     p.add_argument("--table-only", action="store_true")
+    p.add_argument("--video-only", action="store_true",
+                   help="measure the video rows again (the other rows kept from results.json)")
     p.add_argument("--timing", action="store_true",
                    help="only the seconds per step of each input kind at three sizes")
     ARGS = p.parse_args()
@@ -346,11 +359,14 @@ def main() -> None:
     ARGS.out.mkdir(parents=True, exist_ok=True)
     cfg = AdaptConfig(seconds=None if ARGS.steps else ARGS.seconds, steps=ARGS.steps, lr=ARGS.lr)
     ckpt = load_checkpoint(SHIPPED)
-    results = {"cpu": cpu_description(), "threads": torch.get_num_threads(),
-               "budget": f"{ARGS.steps} steps" if ARGS.steps else f"{ARGS.seconds:g} s",
-               "worlds": {}}
-    for name in ARGS.worlds.split(","):
-        results["worlds"][name] = world_rows(ARGS.out, name, ckpt, cfg)
+    results = json.loads(path.read_text()) if path.is_file() else {"worlds": {}}
+    results.update(cpu=cpu_description(), threads=torch.get_num_threads(),
+                   budget=f"{ARGS.steps} steps" if ARGS.steps else f"{ARGS.seconds:g} s")
+    for name in [w for w in ARGS.worlds.split(",") if w]:     # --worlds "": real frames only
+        if ARGS.video_only and name in results["worlds"]:
+            results["worlds"][name]["adapted on the video"] = video_row(ARGS.out, name)
+        else:
+            results["worlds"][name] = world_rows(ARGS.out, name, ckpt, cfg)
         path.write_text(json.dumps(_plain(results), indent=1))
         print(format_table(results), flush=True)
     if ARGS.real is not None:

@@ -102,3 +102,15 @@ def test_the_disparity_network_learns_at_its_own_rate(shipped):
     assert rates == [1e-5, 3e-4, 1e-5]
     assert sum(len(g["params"]) for g in optimizer.param_groups) == \
         len(list(nets.parameters()))
+
+
+def test_the_guard_watches_held_out_pairs_of_a_video():
+    from udf_lib.adapt import guard_split
+
+    pairs = [{"i": i} for i in range(12)]
+    watched, trained = guard_split(pairs, 4)
+    assert [p["i"] for p in watched] == [0, 4, 7, 11]
+    assert [p["i"] for p in trained] == [1, 2, 3, 5, 6, 8, 9, 10]
+    few = pairs[:5]                            # too few to hold any out: all are trained on
+    watched, trained = guard_split(few, 4)
+    assert [p["i"] for p in watched] == [0, 1, 3, 4] and trained == few

@@ -17,6 +17,8 @@ Each step takes ``batch_size`` pairs at random, applies the paper's augmentation
 mirror swap and the time-order swap, each with p = 0.5) and takes one Adam step
 (:func:`udf_lib.train.train_step`). Every ``guard_every`` steps, and after the last, the guard
 scores the networks on the unaugmented guard pairs; at the end each part keeps its best weights.
+On a video or a folder the guard's pairs are held out of the training draws
+(:func:`guard_split`); on a pair or two it watches the pairs trained on.
 """
 from __future__ import annotations
 
@@ -36,7 +38,8 @@ from ..train.objective import stage1_objective, stage3_objective, stereo_objecti
 from ..train_config import TrainConfig
 from .guard import PARTS, Guard
 
-__all__ = ["AdaptConfig", "AdaptRecord", "adapt_objective", "augment", "adapt_networks"]
+__all__ = ["AdaptConfig", "AdaptRecord", "adapt_objective", "augment", "guard_split",
+           "adapt_networks"]
 
 Batch = Mapping[str, Tensor]
 
@@ -190,6 +193,20 @@ def _spread(n: int, k: int) -> list[int]:
     return sorted(set(np.linspace(0, n - 1, min(n, k)).round().astype(int).tolist()))
 
 
+def guard_split(pairs: Sequence[Batch], guard_pairs: int
+                ) -> tuple[list[Batch], list[Batch]]:
+    """``(the guard's pairs, the pairs to train on)``. With at least ``3 * guard_pairs`` pairs
+    (a video, a folder) the guard watches ``guard_pairs`` of them, spread over the input, that
+    are left out of the training draws: its scores then say whether adapting generalises along
+    the video. With fewer (a pair or two: test-time training) it watches them all, and they are
+    trained on."""
+    watched = _spread(len(pairs), guard_pairs)
+    if len(pairs) < 3 * guard_pairs:
+        return [pairs[i] for i in watched], list(pairs)
+    return ([pairs[i] for i in watched],
+            [p for i, p in enumerate(pairs) if i not in set(watched)])
+
+
 def _optimizer(nets: Networks, names: Sequence[str], cfg: AdaptConfig) -> torch.optim.Adam:
     """Adam (:func:`udf_lib.train.make_optimizer`) with one parameter group per network
     adapted: PWC-Disp at ``cfg.disp_lr``, the others at ``cfg.lr``."""
@@ -218,8 +235,8 @@ def adapt_networks(nets: Networks, config: TrainConfig, pairs: Sequence[Batch],
     """
     objective, names = adapt_objective(pairs[0], trained)
     record = AdaptRecord(objective, names)
-    guard = Guard([pairs[i] for i in _spread(len(pairs), cfg.guard_pairs)],
-                  [p for p in PARTS if any(n in names for n in PARTS[p])])
+    watched, pairs = guard_split(pairs, cfg.guard_pairs)
+    guard = Guard(watched, [p for p in PARTS if any(n in names for n in PARTS[p])])
     guard.begin(nets)
     params = []
     for name in ("flow", "disp", "pose"):
