@@ -221,7 +221,7 @@ def real_rows(folder: Path, ckpt: dict, cfg: AdaptConfig, out: Path) -> dict:
         for name in scored:
             link = scratch / name
             if not link.exists():
-                link.symlink_to(folder / name)
+                link.symlink_to((folder / name).resolve())
         measured = real_frames.measure(scratch, [SHIPPED, target / "adapt" / "checkpoint.pt"])
         kind = "flow" if label.startswith("flow") else "stereo"
         rows[label] = real_frames._mean_rows(measured[kind])

@@ -493,3 +493,33 @@ def test_recipe_scripts_refuse_an_unknown_argument(script):
     assert proc.stderr.strip().splitlines() == [
         f"{script}: error: unknown argument '--bogus' (expected nothing or "
         f"{'--render-only' if script == 'full_cpu.sh' else '--analyses-only'})"]
+
+
+def test_the_adapt_benchmark_counts_the_pairs_adapting_made_worse():
+    """benchmarks/adapt.py: a pair counts as made worse when its adapted EPE or D1-all is above
+    the unadapted one; equal is not worse."""
+    spec = importlib.util.spec_from_file_location("adapt_bench", ROOT / "benchmarks" / "adapt.py")
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+
+    def row(pairs):
+        mean = {k: sum(p[k] for p in pairs) / len(pairs) for k in bench.KEYS}
+        return {"mean": mean, "pairs": pairs}
+
+    def pair(epe, d1):
+        return {"flow.epe_all": epe, "flow.fl_all": 0.1, "disp.d1_all": d1}
+
+    world = {"unadapted": row([pair(2.0, 0.1), pair(3.0, 0.2)]),
+             "OpenCV": row([pair(4.0, 0.3), pair(4.0, 0.3)]),
+             "adapted on the video": {**row([pair(2.5, 0.1), pair(3.0, 0.1)]),
+                                      "adapt": {"pairs": 9, "steps": 4, "seconds": 8.0}},
+             "adapted on each pair": {**row([pair(1.0, 0.3), pair(2.0, 0.3)]),
+                                      "adapt": [{"steps": 2, "seconds": 1.0,
+                                                 "kept": {"flow": 2, "disp": 0}}] * 2},
+             "same frame twice": [0.5, 0.1]}
+    text = bench.format_table({"cpu": {"model": "x", "torch_capability": "AVX2",
+                                       "native_bf16": False}, "threads": 2, "budget": "2 steps",
+                               "worlds": {"w": world}})
+    assert "| w | adapted on the video | 2.75 | 10.0 % | 10.0 % | 1 / 0 of 2 |" in text
+    assert "| w | adapted on each pair | 1.50 | 10.0 % | 30.0 % | 0 / 2 of 2 |" in text
+    assert "0.50 -> 0.10 px" in text

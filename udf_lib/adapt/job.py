@@ -36,7 +36,7 @@ from ..predict import (FramePair, PredictInputError, check_frames, pair_batch, p
 from ..predict.output import install_folder
 from ..train_config import config_from_dict, config_to_dict
 from ..viz import disparity_to_color, flow_to_color
-from .loop import AdaptConfig, AdaptRecord, adapt_networks
+from .loop import AdaptConfig, AdaptRecord, adapt_networks, spread
 
 __all__ = ["ADAPT_FOLDER", "AdaptSummary", "adapt_frames", "MAX_PAIRS", "PICTURES"]
 
@@ -60,14 +60,10 @@ class AdaptSummary:
     notes: list[str]
 
 
-def _spread(n: int, k: int) -> list[int]:
-    return sorted(set(np.linspace(0, n - 1, min(n, k)).round().astype(int).tolist()))
-
-
 def _batches(pairs: Sequence[FramePair], camera: StereoCalib | None, size: tuple[int, int],
              original: tuple[int, int]) -> tuple[list[FramePair], list[dict[str, torch.Tensor]]]:
     """The pairs to adapt on (at most :data:`MAX_PAIRS`, spread) and their one-pair batches."""
-    chosen = [pairs[i] for i in _spread(len(pairs), MAX_PAIRS)]
+    chosen = [pairs[i] for i in spread(len(pairs), MAX_PAIRS)]
     return chosen, [pair_batch(pair, camera, size, original) for pair in chosen]
 
 
@@ -159,7 +155,7 @@ def _checkpoint(ckpt: dict, nets, record: AdaptRecord, source: Path, pairs: int,
     return out
 
 
-def _write_extras(folder: Path, ckpt: dict, nets, before_nets, record: AdaptRecord,
+def _write_extras(folder: Path, ckpt: dict, config, nets, before_nets, record: AdaptRecord,
                   batches: list[dict], pairs: Sequence[FramePair], source: Path,
                   camera: StereoCalib | None) -> None:
     """``adapt/``: the checkpoint, the loss and guard logs, the loss picture, before / after."""
@@ -170,7 +166,6 @@ def _write_extras(folder: Path, ckpt: dict, nets, before_nets, record: AdaptReco
     atomic_write_text(folder / "loss.csv", _csv(record.losses))
     atomic_write_text(folder / "guard.csv", _csv(record.guard))
     loss_picture(record, folder / "loss.png")
-    config = networks_from_checkpoint(ckpt)[1]
     rigid = camera is not None
     stereo, motion = pairs[0].stereo, pairs[0].motion
     before, after = (restrict_predictor(networks_predictor(n, ckpt["trained"], config,
@@ -229,7 +224,7 @@ def adapt_frames(checkpoint: str | os.PathLike, pairs: Sequence[FramePair], out:
     stage = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.partial-"))
     try:
         summary = predict_frames(predictor, pairs, stage / "out", camera, progress=progress)
-        _write_extras(stage / "out" / ADAPT_FOLDER, ckpt, nets, before_nets, record,
+        _write_extras(stage / "out" / ADAPT_FOLDER, ckpt, config, nets, before_nets, record,
                       batches, chosen, source, camera)
         os.chmod(stage / "out", 0o755)
         install_folder(stage / "out", out)

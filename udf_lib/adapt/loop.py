@@ -188,7 +188,7 @@ def _stack(batches: Sequence[Batch]) -> dict[str, Tensor]:
     return {k: torch.cat([b[k] for b in batches]) for k in batches[0]}
 
 
-def _spread(n: int, k: int) -> list[int]:
+def spread(n: int, k: int) -> list[int]:
     """``min(n, k)`` indices spread evenly over ``range(n)``."""
     return sorted(set(np.linspace(0, n - 1, min(n, k)).round().astype(int).tolist()))
 
@@ -200,7 +200,7 @@ def guard_split(pairs: Sequence[Batch], guard_pairs: int
     are left out of the training draws: its scores then say whether adapting generalises along
     the video. With fewer (a pair or two: test-time training) it watches them all, and they are
     trained on."""
-    watched = _spread(len(pairs), guard_pairs)
+    watched = spread(len(pairs), guard_pairs)
     if len(pairs) < 3 * guard_pairs:
         return [pairs[i] for i in watched], list(pairs)
     return ([pairs[i] for i in watched],

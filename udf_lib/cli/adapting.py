@@ -9,24 +9,17 @@ from pathlib import Path
 from .args import int_range, parse_size
 
 
-def _positive_seconds(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a number of seconds, got {text!r}") from None
-    if not (value > 0 and value < float("inf")):
-        raise argparse.ArgumentTypeError(f"must be a finite number of seconds > 0, got {text!r}")
-    return value
-
-
-def _positive_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
-    if not (value > 0 and value < float("inf")):
-        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text!r}")
-    return value
+def _positive(what: str):
+    """An argparse type: a finite number > 0 (``what`` names it in the message)."""
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be {what}, got {text!r}") from None
+        if not (0 < value < float("inf")):
+            raise argparse.ArgumentTypeError(f"must be a finite {what} > 0, got {text!r}")
+        return value
+    return parse
 
 
 def _cmd_adapt(args: argparse.Namespace) -> int:
@@ -110,13 +103,13 @@ def add_adapt(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--checkpoint", default=None,
                    help="the checkpoint to start from (default the shipped "
                         "data_samples/checkpoints/stage3.pt)")
-    p.add_argument("--seconds", type=_positive_seconds, default=60.0,
+    p.add_argument("--seconds", type=_positive("number of seconds"), default=60.0,
                    help="time for the adaptation steps (default 60)")
     p.add_argument("--steps", type=int_range(1), default=None,
                    help="take this many steps instead of a time budget")
-    p.add_argument("--lr", type=_positive_float, default=5e-5,
+    p.add_argument("--lr", type=_positive("number"), default=5e-5,
                    help="Adam's learning rate of PWC-Flow and MotionNet (default 5e-5)")
-    p.add_argument("--disp-lr", type=_positive_float, default=2e-4,
+    p.add_argument("--disp-lr", type=_positive("number"), default=2e-4,
                    help="Adam's learning rate of PWC-Disp (default 2e-4)")
     p.add_argument("--batch-size", type=int_range(1, 64), default=1,
                    help="pairs per step (default 1)")
