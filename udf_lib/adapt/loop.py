@@ -52,10 +52,9 @@ class AdaptConfig:
         seconds: wall-clock budget of the steps (the guard's checks included); None: no limit.
         steps: number of steps; None: as many as ``seconds`` allows. One of the two is needed.
         lr: Adam's learning rate (constant) of PWC-Flow and MotionNet.
-        disp_lr: PWC-Disp's (None: ``lr``). On four rendered grey-camera pairs, 30 stage-3
-            steps lowered D1-all most at 2e-4 (0.142 -> 0.134; 5e-5: 0.143) and flow EPE most
-            at 5e-5 (14.3 -> 13.0 px; 2e-4: 13.4); ``benchmarks/adapt.py`` scores the defaults
-            on other pairs and worlds.
+        disp_lr: PWC-Disp's (None: ``lr``). The two defaults were chosen on four pairs of
+            ``grey_fast`` (``benchmarks/adapt.py``, which scores them on other pairs and
+            worlds).
         batch_size: pairs per step (drawn with replacement from the inputs).
         augment: the paper's mirror and time-order swaps.
         guard_every: steps between two checks of the guard.
@@ -248,8 +247,7 @@ def adapt_networks(nets: Networks, config: TrainConfig, pairs: Sequence[Batch],
     module = _Objective(nets, config, objective)
     rng = np.random.default_rng(cfg.seed)
     start = time.perf_counter()
-    total = cfg.steps if cfg.steps is not None else None
-    bar = tqdm(total=total, desc=f"adapt ({objective})", unit="step", disable=not progress)
+    bar = tqdm(total=cfg.steps, desc=f"adapt ({objective})", unit="step", disable=not progress)
     while True:
         elapsed = time.perf_counter() - start
         if (cfg.steps is not None and record.steps >= cfg.steps) or \
