@@ -52,6 +52,9 @@ def test_a_stereo_pair_adapts_the_disparity_and_writes_what_predict_writes(tmp_p
     ([str(LEFT), "--right", str(RIGHT), "--checkpoint",
       str(DATA_SAMPLES / "checkpoints" / "stage1.pt")], "nothing to adapt"),
     ([str(LEFT), "--right", str(RIGHT), "--fx", "100"], "--fx and --baseline go together"),
+    ([str(LEFT), "--right", str(RIGHT), "--set", "networks.flow.width=0.5"],
+     "udf adapt changes only the keys of loss.*, options.*, alignment.*"),
+    ([str(LEFT), "--right", str(RIGHT), "--set", "loss.lambda_smm=5"], "lambda_smm"),
 ])
 def test_bad_inputs_end_in_one_line(tmp_path, capsys, args, message):
     out = tmp_path / "out"
@@ -112,3 +115,14 @@ def test_adapting_at_another_size_records_it_in_the_checkpoint(tmp_path, capsys)
     assert main(["adapt", str(LEFT), "--right", str(RIGHT), "--size", "210x64", "--steps", "1",
                  "--out", str(tmp_path / "odd"), "--no-progress"]) == 2
     assert "multiples of 8" in capsys.readouterr().err
+
+
+def test_set_changes_the_adaptation_terms_and_the_checkpoint_records_them(tmp_path, capsys):
+    out = tmp_path / "adapted"
+    assert main(["adapt", str(LEFT), "--right", str(RIGHT), "--steps", "1", "--set",
+                 "options.stereo_census_weight=0.5", "--out", str(out), "--no-progress"]) == 0
+    with open(out / "adapt" / "loss.csv") as f:
+        row = next(csv.DictReader(f))
+    assert float(row["st_census"]) > 0                     # the census term was trained on
+    ckpt = load_checkpoint(out / "adapt" / "checkpoint.pt")
+    assert ckpt["config"]["options"]["stereo_census_weight"] == 0.5

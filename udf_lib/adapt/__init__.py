@@ -22,9 +22,11 @@ weights are kept) and :mod:`.job` (the command's inputs and outputs).
 from __future__ import annotations
 
 from .guard import PARTS, Guard, flow_score, stereo_score
-from .job import ADAPT_FOLDER, AdaptSummary, adapt_frames, before_after_picture
+from .job import (ADAPT_FOLDER, ADAPT_GROUPS, AdaptSummary, adapt_frames, adapted_config,
+                  before_after_picture)
 from .loop import AdaptConfig, AdaptRecord, adapt_networks, adapt_objective, augment, guard_split
 
-__all__ = ["PARTS", "Guard", "flow_score", "stereo_score", "ADAPT_FOLDER", "AdaptSummary",
-           "adapt_frames", "before_after_picture", "AdaptConfig", "AdaptRecord",
-           "adapt_networks", "adapt_objective", "augment", "guard_split"]
+__all__ = ["PARTS", "Guard", "flow_score", "stereo_score", "ADAPT_FOLDER", "ADAPT_GROUPS",
+           "AdaptSummary", "adapt_frames", "adapted_config", "before_after_picture",
+           "AdaptConfig", "AdaptRecord", "adapt_networks", "adapt_objective", "augment",
+           "guard_split"]

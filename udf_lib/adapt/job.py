@@ -26,6 +26,7 @@ import cv2
 import numpy as np
 import torch
 
+from ..config_paths import ConfigError, parse_assignment
 from ..checkpoints import (CHECKPOINT_FORMAT, find_checkpoint, load_checkpoint,
                            networks_from_checkpoint, save_checkpoint)
 from ..data.kitti import StereoCalib
@@ -34,11 +35,11 @@ from ..fileio import atomic_write_text, write_png
 from ..predict import (FramePair, PredictInputError, check_frames, pair_batch, predict_frames,
                        restrict_predictor)
 from ..predict.output import install_folder
-from ..train_config import config_from_dict, config_to_dict
+from ..train_config import TrainConfig, config_to_dict
 from ..viz import disparity_to_color, flow_to_color
 from .loop import AdaptConfig, AdaptRecord, adapt_networks, spread
 
-__all__ = ["ADAPT_FOLDER", "AdaptSummary", "adapt_frames", "MAX_PAIRS", "PICTURES"]
+__all__ = ["ADAPT_FOLDER", "ADAPT_GROUPS", "AdaptSummary", "adapted_config", "adapt_frames", "MAX_PAIRS", "PICTURES"]
 
 #: The folder of ``OUT`` that holds what only ``udf adapt`` writes.
 ADAPT_FOLDER = "adapt"
@@ -136,13 +137,14 @@ def loss_picture(record: AdaptRecord, path: Path) -> None:
     write_png(path, image)
 
 
-def _checkpoint(ckpt: dict, nets, record: AdaptRecord, source: Path, pairs: int,
-                size: tuple[int, int]) -> dict:
-    """The adapted checkpoint: the source's entries with the adapted networks (float32) and
-    the networks' input ``size`` as its ``data.size`` (what it predicts at)."""
+def _checkpoint(ckpt: dict, config: TrainConfig, nets, record: AdaptRecord, source: Path,
+                pairs: int, size: tuple[int, int]) -> dict:
+    """The adapted checkpoint: the source's entries with the adapted networks (float32), the
+    ``config`` adapted with (``--set``), and the networks' input ``size`` as its ``data.size``
+    (what it predicts at)."""
     out = {k: ckpt[k] for k in ("stage", "step", "finished", "trained", "best",
                                 "nonfinite", "elapsed_s") if k in ckpt}
-    config = config_from_dict(ckpt["config"]).set("data.size", [int(size[0]), int(size[1])])
+    config = config.set("data.size", [int(size[0]), int(size[1])])
     out.update(format=CHECKPOINT_FORMAT, exported=True, source=str(source),
                config=config_to_dict(config),
                models={n: {k: v.detach().cpu().clone() for k, v in
@@ -161,7 +163,7 @@ def _write_extras(folder: Path, ckpt: dict, config, nets, before_nets, record: A
     """``adapt/``: the checkpoint, the loss and guard logs, the loss picture, before / after."""
     folder.mkdir(parents=True)
     size = tuple(batches[0]["L1"].shape[-1:-3:-1])
-    save_checkpoint(folder / "checkpoint.pt", _checkpoint(ckpt, nets, record, source,
+    save_checkpoint(folder / "checkpoint.pt", _checkpoint(ckpt, config, nets, record, source,
                                                           len(batches), size))
     atomic_write_text(folder / "loss.csv", _csv(record.losses))
     atomic_write_text(folder / "guard.csv", _csv(record.guard))
@@ -178,10 +180,33 @@ def _write_extras(folder: Path, ckpt: dict, config, nets, before_nets, record: A
         write_png(folder / "before_after" / f"{pair.name}.png", picture[:, :, ::-1])
 
 
+#: The config groups ``udf adapt --set`` may change: what the losses and the alignment do, not
+#: what the networks are or were trained on.
+ADAPT_GROUPS = ("loss", "options", "alignment")
+
+
+def adapted_config(config: TrainConfig, settings: Sequence[str]) -> TrainConfig:
+    """``config`` with each ``KEY=VALUE`` of ``settings`` applied, e.g.
+    ``options.stereo_census_weight=1`` (:func:`udf_lib.config_paths.parse_assignment`).
+
+    Raises:
+        ConfigError: a bad assignment, or a key outside :data:`ADAPT_GROUPS` (one line).
+    """
+    for text in settings:
+        key, value = parse_assignment(text)
+        if key.split(".")[0] not in ADAPT_GROUPS:
+            raise ConfigError(f"--set {text!r}: udf adapt changes only the keys of "
+                              f"{', '.join(g + '.*' for g in ADAPT_GROUPS)} (the networks and "
+                              f"their training data are the checkpoint's)")
+        config = config.set(key, value)
+    return config
+
+
 def adapt_frames(checkpoint: str | os.PathLike, pairs: Sequence[FramePair], out: str | os.PathLike,
                  camera: StereoCalib | None = None, cfg: AdaptConfig = AdaptConfig(),
                  overwrite: bool = False, progress: bool = True,
-                 size: tuple[int, int] | None = None) -> AdaptSummary:
+                 size: tuple[int, int] | None = None,
+                 settings: Sequence[str] = ()) -> AdaptSummary:
     """Adapt ``checkpoint`` to ``pairs`` (:func:`~udf_lib.adapt.loop.adapt_networks`), predict
     every pair with the adapted networks (:func:`udf_lib.predict.predict_frames`: the same files
     as ``udf predict``) and write ``OUT/adapt/`` (module docstring).
@@ -194,6 +219,8 @@ def adapt_frames(checkpoint: str | os.PathLike, pairs: Sequence[FramePair], out:
         cfg: the adaptation's budget and settings.
         size: the networks' input ``(W, H)`` while adapting and predicting, multiples of 8
             (None: the checkpoint's ``data.size``, 416 x 128 for the tutorial preset).
+        settings: ``KEY=VALUE`` changes of the checkpoint's loss, options and alignment for
+            the adaptation (:func:`adapted_config`); the adapted checkpoint stores them.
 
     Raises:
         PredictInputError: a bad input (named), before any step is taken.
@@ -212,6 +239,7 @@ def adapt_frames(checkpoint: str | os.PathLike, pairs: Sequence[FramePair], out:
     source = find_checkpoint(checkpoint)
     ckpt = load_checkpoint(source)
     nets, config = networks_from_checkpoint(ckpt)
+    config = adapted_config(config, settings)
     before_nets = copy.deepcopy(nets)
     original = check_frames(pairs, progress)
     network_size = tuple(size) if size is not None else tuple(config.data.size)

@@ -56,7 +56,7 @@ def _adapt(args: argparse.Namespace, pairs, start: float) -> int:
           flush=True)
     summary = adapt.adapt_frames(checkpoint, pairs, args.out, camera, cfg,
                                  overwrite=args.overwrite, progress=not args.no_progress,
-                                 size=args.size)
+                                 size=args.size, settings=args.set or ())
     rec = summary.record
     kept = ", ".join(f"{part} from step {step}" + (" (the original: no step improved it)"
                                                    if step == 0 else "")
@@ -113,6 +113,10 @@ def add_adapt(sub: argparse._SubParsersAction) -> None:
                    help="Adam's learning rate of PWC-Disp (default 2e-4)")
     p.add_argument("--batch-size", type=int_range(1, 64), default=1,
                    help="pairs per step (default 1)")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE",
+                   help="change the checkpoint's loss, options or alignment for adapting, "
+                        "e.g. options.stereo_census_weight=1 or loss.lambda_sm=5 (repeatable; "
+                        "udf config show CHECKPOINT lists the keys)")
     p.add_argument("--size", type=parse_size, default=None,
                    help="network input WxH while adapting and predicting, multiples of 8 "
                         "(default the checkpoint's, 416x128 for the shipped models)")
