@@ -2,12 +2,15 @@
 
 Every recipe is the ``tutorial`` preset with some fields of stage 1 changed, and a training
 set (:data:`DATA`: the shipped ``data_samples/raw`` -- eight 25-frame drives -- or a world
-rendered first, e.g. the single 200-frame drive the project once shipped); each runs as
+rendered first, e.g. the single 200-frame drive the project once shipped). The recipes of one
+training set are one sweep of :mod:`udf_lib.sweep` (what ``udf sweep`` runs): each recipe
 
-    udf train --stage 1 --config RECIPE.json --minutes M --data DATA --out OUT/NAME
+    udf train --stage 1 --config RECIPE.json --minutes M --data DATA --out OUT/DATA/runs/NAME
 
-in its own process, one after the other (so that every row gets the whole machine: run it on an
-idle machine, nothing else beside it -- two 2-thread jobs on 2 cores slow each other down 2-7x).
+in its own process, one after the other, so that every row gets the whole machine: run it on an
+idle machine, nothing else beside it (two 2-thread jobs on 2 cores slow each other down 2-7x).
+A recipe that finished is kept when the script runs again; each sweep also writes
+``OUT/DATA/sweep.md`` and ``sweep.png``.
 The validation of ``udf train`` (every 250 steps and at the stop, EPE-noc of
 ``data_samples/kitti2015``, 20 pairs) gives the learning curve. The time budget counts
 everything the command does (validation, checkpoints, data loading), as a class would wait for it.
@@ -18,24 +21,21 @@ best EPE-noc <= half of zero flow's (6.79 / 2 = 3.39 on the shipped set).
 
     python benchmarks/stage1_budget.py                       # all recipes, 10 minutes each
     python benchmarks/stage1_budget.py --recipes tutorial --minutes 10
-    python benchmarks/stage1_budget.py --table-only          # re-print from OUT/*/stage1/val.csv
+    python benchmarks/stage1_budget.py --table-only          # re-print from OUT/DATA/runs/
 """
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import subprocess
 import sys
-import time
 from pathlib import Path
 from typing import Any, Callable
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from udf_lib.train import read_log  # noqa: E402
-from udf_lib.train_config import Phase, TrainConfig, config_to_dict  # noqa: E402
+from udf_lib.train_config import Phase, TrainConfig  # noqa: E402
 
 #: EPE-noc of zero flow on data_samples/kitti2015
 #: (``udf evaluate --method zero --data data_samples/kitti2015``).
@@ -97,56 +97,55 @@ def data_folder(key: str, out: Path) -> Path:
     return folder
 
 
-def write_config(name: str, out: Path) -> Path:
-    _, transform, _ = recipes()[name]
-    config = transform(TrainConfig.preset("tutorial"))
-    path = out / f"{name}.json"
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(config_to_dict(config), indent=1))
-    return path
+def sweeps(names: list[str], out: Path, minutes: float):
+    """``(data key, runs, settings)`` per training set of the recipes ``names``: each a sweep
+    of :mod:`udf_lib.sweep` (one ``udf train --stage 1 --minutes M`` per recipe, its schedule
+    planned to the budget, into ``OUT/DATA/runs/NAME/``) on ``data_samples/kitti2015``."""
+    from udf_lib.sweep import SweepRun, SweepSettings
 
-
-def run(name: str, out: Path, minutes: float) -> float:
-    """Train recipe ``name`` for ``minutes`` (the run stops at the budget or at the end of its
-    schedule, whichever comes first); returns the wall time in seconds."""
-    config = write_config(name, out)
-    data = data_folder(recipes()[name][2], out)
-    folder = out / name
-    if folder.exists():
-        raise SystemExit(f"{folder} exists: remove it or use --table-only")
-    cmd = [sys.executable, "-m", "udf_lib.cli", "train", "--stage", "1", "--config", str(config),
-           "--minutes", str(minutes), "--data", str(data), "--out", str(folder)]
-    print(f"$ {' '.join(cmd)}   (load {os.getloadavg()[0]:.2f})", flush=True)
-    t0 = time.monotonic()
-    with open(out / f"{name}.log", "w") as log:
-        subprocess.run(cmd, check=True, stdout=log, stderr=subprocess.STDOUT, cwd=ROOT)
-    return time.monotonic() - t0
-
-
-def table(out: Path, names: list[str]) -> str:
-    rows, steps_seen = [], set()
-    curves = {}
+    out_of = {}
     for name in names:
-        path = out / name / "stage1" / "val.csv"
-        if not path.is_file():
+        _, transform, key = recipes()[name]
+        config = transform(TrainConfig.preset("tutorial"))
+        out_of.setdefault(key, []).append(SweepRun(name, name, (), config.runtime.seed, config))
+    return [(key, runs, SweepSettings(stage=1, data=data_folder(key, out),
+                                      val=ROOT / "data_samples" / "kitti2015", minutes=minutes))
+            for key, runs in out_of.items()]
+
+
+def run(names: list[str], out: Path, minutes: float, table_only: bool):
+    """Train the recipes not trained yet (one after the other; a finished one is kept) or, with
+    ``table_only``, read what is there; every recipe's :class:`udf_lib.sweep.RunRecord`."""
+    from udf_lib.sweep import load_records, run_sweep, write_report
+
+    records = []
+    for key, runs, settings in sweeps(names, out, minutes):
+        if table_only:
+            records += load_records(runs, settings, out / key)
             continue
-        curve = [(int(r["step"]), r["flow.epe_noc"]) for r in read_log(path)]
-        curves[name] = curve
-        steps_seen.update(s for s, _ in curve if s % 500 == 0)
-    cols = sorted(steps_seen)
-    head = ("| recipe | change | data | " + " | ".join(f"step {s}" for s in cols)
-            + " | steps done / scheduled | best EPE-noc | vs target 3.39 |")
-    rows.append(head)
-    rows.append("|" + "---|" * (len(cols) + 6))
+        print(f"{key}: {len(runs)} recipes (load {os.getloadavg()[0]:.2f})", flush=True)
+        done = run_sweep(runs, settings, out / key)
+        write_report(done, 1, {"minutes": minutes}, out / key)
+        records += done
+    return records
+
+
+def table(records) -> str:
+    """The validation EPE-noc every 500 steps, the steps done and the best score, per recipe."""
+    curves = {r.run.name: [(s, v) for s, _, v in r.summary["curve"]] for r in records
+              if r.summary.get("curve")}
+    cols = sorted({s for curve in curves.values() for s, _ in curve if s % 500 == 0})
+    head = ["recipe", "change", "data", *(f"step {s}" for s in cols), "steps done / scheduled",
+            "best EPE-noc", "vs target 3.39"]
+    rows = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for name, curve in curves.items():
-        at = dict(curve)
-        scheduled = recipes()[name][1](TrainConfig.preset("tutorial")).stage(1).steps
+        at, (what, transform, data) = dict(curve), recipes()[name]
+        scheduled = transform(TrainConfig.preset("tutorial")).stage(1).steps
         best = min(v for _, v in curve)
-        rows.append(f"| {name} | {recipes()[name][0]} | {recipes()[name][2]} | "
+        gap = "met" if best <= ZERO_EPE_NOC / 2 else f"missed by {best - ZERO_EPE_NOC / 2:.2f}"
+        rows.append(f"| {name} | {what} | {data} | "
                     + " | ".join(f"{at[s]:.2f}" if s in at else "" for s in cols)
-                    + f" | {curve[-1][0]} / {scheduled} | {best:.2f} | "
-                    + ("met" if best <= ZERO_EPE_NOC / 2 else f"missed by {best - ZERO_EPE_NOC / 2:.2f}")
-                    + " |")
+                    + f" | {curve[-1][0]} / {scheduled} | {best:.2f} | {gap} |")
     return "\n".join(rows)
 
 
@@ -167,11 +166,7 @@ def main() -> None:
     unknown = [n for n in names if n not in known]
     if unknown:
         raise SystemExit(f"unknown recipes {unknown}; --list shows them")
-    if not args.table_only:
-        for name in names:
-            wall = run(name, args.out, args.minutes)
-            print(f"  {name}: {wall / 60:.1f} min", flush=True)
-    print(table(args.out, names))
+    print(table(run(names, args.out, args.minutes, args.table_only)))
 
 
 if __name__ == "__main__":

@@ -49,3 +49,25 @@ def test_write_png_stores_the_pixels_exactly(tmp_path: Path, compression) -> Non
         fileio.write_png(tmp_path / name, array, compression)
         np.testing.assert_array_equal(cv2.imread(str(tmp_path / name), cv2.IMREAD_UNCHANGED),
                                       array)
+
+
+@pytest.mark.parametrize("wrapped", [False, True])
+def test_a_failed_write_is_an_os_error_naming_the_file(tmp_path: Path, wrapped: bool) -> None:
+    """A full disk or a file-size limit is an OSError naming the file it hit, also where the
+    writer wraps it as torch.save does (a RuntimeError raised while handling the OSError)."""
+    import errno
+
+    def full(f):
+        f.write(b"half")
+        try:
+            raise OSError(errno.EFBIG, "File too large")
+        except OSError:
+            if wrapped:
+                raise RuntimeError("[enforce fail at inline_container.cc:672] . unexpected pos")
+            raise
+
+    path = tmp_path / "last.pt"
+    with pytest.raises(OSError) as e:
+        fileio.atomic_write(path, full)
+    assert (e.value.errno, e.value.filename) == (errno.EFBIG, str(path))
+    assert list(tmp_path.iterdir()) == []

@@ -98,3 +98,95 @@ def test_check_resume_completes_a_run_written_before_a_field_existed(tmp_path: P
                              complete=complete)
     with pytest.raises(FolderError, match=r"new_weight: '\(none\)' -> 0.0"):
         folders.check_resume(run, {"seed": 1, "new_weight": 0.0}, tmp_path, None)
+
+
+# ------------------------------------------------------------- one writer per folder: the lock
+
+_HOLD = """
+import sys
+from udf_lib.folders import folder_lock
+with folder_lock(sys.argv[1], "udf render kitti2015"):
+    print("held", flush=True)
+    sys.stdin.read()
+"""
+
+
+def test_a_locked_folder_is_refused_naming_its_holder_and_a_dead_ones_lock_is_taken_over(
+        tmp_path: Path) -> None:
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    holder = subprocess.Popen([sys.executable, "-c", _HOLD, str(tmp_path)], text=True,
+                              stdin=subprocess.PIPE, stdout=subprocess.PIPE)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        with pytest.raises(FolderError, match=rf"{tmp_path}: in use by udf render kitti2015 "
+                                              rf"\(pid {holder.pid} on .+\), which writes there"):
+            with folders.folder_lock(tmp_path, "udf train"):
+                pass
+        os.kill(holder.pid, signal.SIGKILL)          # its lock file stays behind
+        holder.wait()
+        assert (tmp_path / folders.LOCK).is_file()
+        with folders.folder_lock(tmp_path, "udf train"):      # taken over
+            assert str(os.getpid()) in (tmp_path / folders.LOCK).read_text()
+        assert not (tmp_path / folders.LOCK).exists()
+    finally:
+        holder.kill()
+        holder.wait()
+
+
+def test_the_lock_is_removed_after_an_error_with_the_folder_it_created(tmp_path: Path) -> None:
+    with pytest.raises(RuntimeError):
+        with folders.folder_lock(tmp_path / "new", "udf render raw"):
+            assert (tmp_path / "new" / folders.LOCK).is_file()
+            raise RuntimeError("disk full")
+    assert not (tmp_path / "new").exists()
+    with folders.folder_lock(tmp_path, "udf render raw"):
+        with pytest.raises(FolderError, match="in use by udf render raw"):   # even by itself
+            with folders.folder_lock(tmp_path, "udf render raw"):
+                pass
+
+
+# ------------------------------------------------------- folders marked complete when they are
+
+def test_a_marker_tells_an_unfinished_or_damaged_folder_from_a_complete_one(tmp_path: Path
+                                                                           ) -> None:
+    out = tmp_path / "out"
+    (out / "image_2").mkdir(parents=True)
+    assert folders.check_complete(out) is None             # not udf's: its reader checks it
+    folders.mark_incomplete(out, "udf render kitti2015")
+    (out / "image_2" / "000000_10.png").write_bytes(b"12345")
+    with pytest.raises(FolderError, match=f"{out}: incomplete: udf render kitti2015 has not "
+                                          f"finished writing it"):
+        folders.check_complete(out)
+    (out / "notes.txt").write_text("not the command's\n")
+    record = folders.mark_complete(out, "udf render kitti2015", [out / "image_2"], seed=7)
+    assert record["files"] == {"image_2/000000_10.png": 5} and record["seed"] == 7
+    assert folders.check_complete(out)["seed"] == 7
+    (out / "image_2" / "000000_10.png").write_bytes(b"123")         # truncated
+    with pytest.raises(FolderError, match="000000_10.png: 3 bytes, not the 5 that udf render "
+                                          "kitti2015 wrote: damaged or changed since"):
+        folders.check_complete(out)
+    (out / "image_2" / "000000_10.png").unlink()
+    with pytest.raises(FolderError, match="000000_10.png: missing, but udf render kitti2015"):
+        folders.check_complete(out)
+
+
+def test_writing_removes_what_a_failed_command_wrote(tmp_path: Path) -> None:
+    """A command that fails (a full disk) leaves nothing that a second try would have to
+    --overwrite; one that succeeds leaves its outputs marked complete and no lock."""
+    import errno
+
+    owned = [tmp_path / "flow", tmp_path / "disp_0"]
+    (tmp_path / "notes.txt").write_text("mine\n")
+    with pytest.raises(OSError, match="No space"):
+        with folders.writing(tmp_path, owned, "udf predict", False):
+            atomic_write_text(tmp_path / "flow" / "000000_10.png", "x")
+            raise OSError(errno.ENOSPC, "No space left on device")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["notes.txt"]
+    with folders.writing(tmp_path, owned, "udf predict", False, source={"data": "k"}):
+        atomic_write_text(tmp_path / "flow" / "000000_10.png", "x")
+    assert folders.check_complete(tmp_path)["source"] == {"data": "k"}
+    assert not (tmp_path / folders.LOCK).exists()

@@ -75,13 +75,15 @@ def demo_config(fast: bool = False) -> TrainConfig:
     return config
 
 
-def demo_data(out: Path, log: Callable[[str], None] = print) -> tuple[Path, Path]:
+def demo_data(out: Path, log: Callable[[str], None] = print, progress: bool = True
+              ) -> tuple[Path, Path]:
     """``(raw, kitti2015)`` folders: the ``data_samples/`` ones (the training drives are
-    rendered on first use, :func:`udf_lib.data.samples.ensure_samples`), or a small world
-    rendered into ``out/world/`` where there is no ``data_samples/`` folder at all."""
+    rendered on first use, :func:`udf_lib.data.samples.ensure_samples`, with a progress bar
+    where ``progress``), or a small world rendered into ``out/world/`` where there is no
+    ``data_samples/`` folder at all."""
     raw, val = DATA_SAMPLES / "raw", DATA_SAMPLES / "kitti2015"
     if (DATA_SAMPLES / "manifest.json").is_file() or (raw.is_dir() and val.is_dir()):
-        ensure_samples(("raw", "kitti2015"), DATA_SAMPLES, log=log)
+        ensure_samples(("raw", "kitti2015"), DATA_SAMPLES, progress=progress, log=log)
         return raw, val
     from .data import layouts
 
@@ -325,7 +327,7 @@ def run_demo(out: PathLike = "runs/demo", fast: bool | None = None,
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     start = time.monotonic()
-    raw, val = demo_data(out, log) if data is None else (Path(data[0]), Path(data[1]))
+    raw, val = demo_data(out, log, progress) if data is None else (Path(data[0]), Path(data[1]))
     config = demo_config(fast)
     run = out / "run"
     if run.exists():

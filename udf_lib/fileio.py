@@ -1,6 +1,7 @@
 """Atomic file writes: every file udf writes (images, ground truth, checkpoints, logs, reports)
 appears whole or not at all -- a temporary file ``.NAME.XXXXXXXX.tmp`` in the same folder, then
-``os.replace``. A crash mid-write leaves the previous version intact.
+``os.replace``. A crash mid-write leaves the previous version intact. A failed write (a full
+disk, a file-size limit, no permission) raises an ``OSError`` that names ``path``.
 
 * :func:`atomic_write`: any writer of a binary file object (``torch.save``, ``np.save``, ...);
 * :func:`atomic_write_bytes`, :func:`atomic_write_text`: bytes, UTF-8 text;
@@ -30,6 +31,11 @@ def atomic_write(path: PathLike, write: Callable[[BinaryIO], object],
     Args:
         durable: also flush the file to disk (``fsync``) before the rename, so that the new
             version survives a power cut (checkpoints); slower, so off for the many small files.
+
+    Raises:
+        OSError: the file could not be written, with ``filename`` ``path`` (also where the
+            writer wrapped the operating system's error, as ``torch.save`` does in a
+            RuntimeError).
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -42,10 +48,25 @@ def atomic_write(path: PathLike, write: Callable[[BinaryIO], object],
                 os.fsync(f.fileno())
         os.chmod(tmp, 0o644)
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as e:
         if os.path.exists(tmp):
             os.unlink(tmp)
+        cause = _os_error(e)
+        if cause is not None and cause.filename is None:
+            raise OSError(cause.errno, cause.strerror, str(path)) from None
         raise
+
+
+def _os_error(e: BaseException) -> OSError | None:
+    """The ``OSError`` that ``e`` is or that caused it (``torch.save`` reports a failed write
+    as a RuntimeError raised while handling the file's OSError)."""
+    for _ in range(5):
+        if isinstance(e, OSError):
+            return e if e.errno is not None else None
+        if e.__cause__ is None and e.__context__ is None:
+            return None
+        e = e.__cause__ or e.__context__
+    return None
 
 
 def atomic_write_bytes(path: PathLike, data: bytes) -> None:

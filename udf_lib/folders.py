@@ -11,7 +11,13 @@ paths it *owns* in it -- the files and folders it writes, nothing else -- and be
 * :func:`claim`: refuses owned paths that already hold something, unless ``overwrite``, which
   deletes exactly those paths (a folder's other contents stay);
 * :func:`check_resume` (``udf train --resume``): the settings given now must be the run's own,
-  as its ``stageN/config.json`` and ``run.json`` (data and validation folders) record them.
+  as its ``stageN/config.json`` and ``run.json`` (data and validation folders) record them;
+* :func:`folder_lock`: one command at a time writes a folder; a second one is refused, naming
+  the first (a lock whose process died is taken over);
+* :func:`mark_incomplete` / :func:`mark_complete`: the marker ``.udf.json`` of a folder udf
+  writes, first "in progress", last "complete" with the size of every file it holds;
+  :func:`check_complete` refuses an incomplete or since damaged one (a folder without a marker,
+  such as KITTI's own, is left to its reader's checks).
 
 Every refusal is a :class:`FolderError` naming the path and the way out.
 """
@@ -21,14 +27,18 @@ import json
 import os
 import re
 import shutil
+import socket
+from contextlib import contextmanager
 from pathlib import Path
-from typing import Any, Callable, Mapping, Sequence, Union
+from typing import Any, Callable, Iterator, Mapping, Sequence, Union
 
 from .fileio import atomic_write_text
 
 __all__ = ["FolderError", "check_output_folder", "check_output_file", "stale_temps",
            "remove_stale_temps", "claim", "settings_difference", "RUN_RECORD", "write_run_record",
-           "check_resume"]
+           "check_resume", "LOCK", "folder_lock", "MARKER", "mark_incomplete", "mark_complete",
+           "read_marker", "check_complete", "writing",
+           "release_failed"]
 
 PathLike = Union[str, "os.PathLike[str]"]
 
@@ -37,6 +47,10 @@ PathLike = Union[str, "os.PathLike[str]"]
 TEMP_NAME = re.compile(r"^\..+\.[A-Za-z0-9_]{8}\.tmp$")
 #: The file of a run folder that records the data a run was trained on.
 RUN_RECORD = "run.json"
+#: The lock file of a folder that a command writes (:func:`folder_lock`).
+LOCK = ".udf.lock"
+#: The completeness marker of a folder udf wrote (:func:`mark_complete`).
+MARKER = ".udf.json"
 
 
 class FolderError(ValueError):
@@ -106,9 +120,14 @@ def remove_stale_temps(folder: PathLike) -> list[Path]:
     return removed
 
 
+def _bookkeeping(p: Path) -> bool:
+    """A temporary file, lock or marker: not an output of its own."""
+    return p.is_file() and (TEMP_NAME.match(p.name) is not None or p.name in (LOCK, MARKER))
+
+
 def _holds_something(path: Path) -> bool:
     if path.is_dir():
-        return any(not (p.is_file() and TEMP_NAME.match(p.name)) for p in path.rglob("*"))
+        return any(not _bookkeeping(p) for p in path.rglob("*"))
     return path.exists()
 
 
@@ -168,7 +187,8 @@ def check_resume(out: PathLike, config: Mapping[str, Any], data: PathLike,
     Compared: ``config`` (a :func:`~udf_lib.train_config.config_to_dict`: the recipe, seed,
     bf16, split, ...) with the ``OUT/stageN/config.json`` of the first of ``stages`` that has
     one (else of any stage), and ``data`` / ``val`` with ``OUT/run.json`` where the run has
-    one. A run without either file is not checked.
+    one. A stage of ``stages`` with a ``last.pt`` to continue but no ``config.json`` is
+    refused (its settings cannot be checked); a run without either file is not checked.
 
     ``complete`` fills the saved config's missing fields before the comparison: a run written
     before a field existed ran with that field's default, so resuming it with the default is
@@ -178,6 +198,12 @@ def check_resume(out: PathLike, config: Mapping[str, Any], data: PathLike,
         FolderError: listing every difference as ``key: run -> given``.
     """
     out = Path(out)
+    for s in stages:
+        if (out / f"stage{s}" / "last.pt").is_file() and \
+                not (out / f"stage{s}" / "config.json").is_file():
+            raise FolderError(f"--resume {out}: stage{s}/last.pt has no stage{s}/config.json "
+                              f"beside it, so resume cannot check the run's settings; restore "
+                              f"the file, or train afresh with --overwrite or another --out")
     config = json.loads(json.dumps(config))     # tuples as the saved JSON has them: lists
     saved = [out / f"stage{s}" / "config.json" for s in stages]
     saved = [p for p in saved if p.is_file()] or sorted(out.glob("stage[123]/config.json"))
@@ -210,3 +236,192 @@ def check_resume(out: PathLike, config: Mapping[str, Any], data: PathLike,
                                               if len(differences) > 4 else "")
         raise FolderError(f"--resume {out}: other settings than the run's ({shown}); resume with the run's own (--config {source} and the same --data "
                           f"/ --val / --seed / --bf16) or train into another --out")
+
+
+def _lock_holder(path: Path) -> str:
+    """Who holds the lock ``path``, as its file says."""
+    try:
+        holder = json.loads(path.read_text(encoding="utf-8"))
+        return f"{holder['command']} (pid {holder['pid']} on {holder['host']})"
+    except (OSError, ValueError, KeyError, TypeError):
+        return "another udf command"
+
+
+def _try_lock(path: Path, command: str) -> int | None:
+    """An open descriptor holding ``flock`` on ``path`` with this process's record written,
+    or None where the file system cannot lock; :class:`FolderError` while another holds it."""
+    import fcntl
+
+    for _ in range(10):        # the holder may remove the file between our open and flock
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(fd)
+            raise FolderError(f"{path.parent}: in use by {_lock_holder(path)}, which writes "
+                              f"there; wait for it to end or choose another folder") from None
+        except OSError:        # no flock here (some network file systems)
+            os.close(fd)
+            return None
+        try:
+            same = os.stat(path).st_ino == os.fstat(fd).st_ino
+        except FileNotFoundError:
+            same = False
+        if same:
+            record = {"pid": os.getpid(), "host": socket.gethostname(), "command": command}
+            os.ftruncate(fd, 0)
+            os.write(fd, (json.dumps(record) + "\n").encode())
+            return fd
+        os.close(fd)
+    raise FolderError(f"{path}: could not be locked (another process keeps replacing it)")
+
+
+@contextmanager
+def folder_lock(folder: PathLike, command: str) -> Iterator[Path]:
+    """Hold ``FOLDER/.udf.lock`` (:data:`LOCK`; the folder created) while ``command`` writes
+    ``folder``, so that two commands never write one folder at the same time.
+
+    The lock is an exclusive ``flock`` on that file, which records the holder's pid, host and
+    command. The kernel releases it when the process ends however it ends, so the file that a
+    killed process left is stale and is taken over. The file is removed on exit, also after an
+    error (and the folder, where this created it and it stayed empty). Where there is no ``flock`` (Windows, some network file systems) nothing is locked.
+
+    Raises:
+        FolderError: another process holds the lock (named by its command, pid and host).
+    """
+    folder = Path(folder)
+    created = not folder.exists()
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / LOCK
+    try:
+        fd = _try_lock(path, command)
+    except ImportError:        # no fcntl: Windows
+        fd = None
+    except BaseException:
+        _remove_if_empty(folder, created)
+        raise
+    try:
+        yield path
+    finally:
+        if fd is not None:
+            path.unlink(missing_ok=True)       # while holding it: no one else holds this file
+            os.close(fd)
+        _remove_if_empty(folder, created)
+
+
+def _remove_if_empty(folder: Path, created: bool) -> None:
+    """Remove ``folder`` where :func:`folder_lock` created it and nothing was written."""
+    if created:
+        try:
+            folder.rmdir()
+        except OSError:
+            pass
+
+
+#: The way out of an incomplete or damaged udf folder, unless its marker names another.
+REDO = "run the command that wrote it again (with --overwrite to replace what it left)"
+
+
+def mark_incomplete(folder: PathLike, what: str, **info: Any) -> None:
+    """Write ``FOLDER/.udf.json`` (:data:`MARKER`) saying that ``what`` (``"udf render
+    kitti2015"``) is writing ``folder``, before its first file: a folder it leaves unfinished
+    is then known as such. ``info``: more entries (``redo``: the way out, see :data:`REDO`)."""
+    record = {"written_by": what, "complete": False, "pid": os.getpid(), **info}
+    atomic_write_text(Path(folder) / MARKER, json.dumps(record, indent=1) + "\n")
+
+
+def mark_complete(folder: PathLike, what: str, owned: Sequence[PathLike] | None = None,
+                  **info: Any) -> dict[str, Any]:
+    """Write ``FOLDER/.udf.json`` saying that ``what`` completed ``folder``, after its last
+    file, with the size of every file it holds (those under ``owned``, default all of
+    ``folder``; paths relative to ``folder``): a file truncated or removed since is found by
+    :func:`check_complete` from its size alone. Returns the record."""
+    folder = Path(folder)
+    roots = [Path(p) for p in owned] if owned is not None else [folder]
+    files = {}
+    for root in roots:
+        found = [root] if root.is_file() else sorted(root.rglob("*")) if root.is_dir() else []
+        for p in found:
+            if p.is_file() and not _bookkeeping(p) and folder in p.parents:
+                files[p.relative_to(folder).as_posix()] = p.stat().st_size
+    record = {"written_by": what, "complete": True, **info, "files": files}
+    atomic_write_text(folder / MARKER, json.dumps(record, indent=0, sort_keys=True) + "\n")
+    return record
+
+
+def read_marker(folder: PathLike) -> dict[str, Any] | None:
+    """The marker of ``folder``, or None where it has none (not written by udf)."""
+    path = Path(folder) / MARKER
+    if not path.is_file():
+        return None
+    try:
+        record = json.loads(path.read_text(encoding="utf-8"))
+        if not isinstance(record, dict) or not isinstance(record.get("complete"), bool):
+            raise ValueError("not a udf marker")
+    except (OSError, ValueError) as e:
+        raise FolderError(f"{path}: not a readable udf marker ({e}); {REDO}") from None
+    return record
+
+
+def check_complete(folder: PathLike) -> dict[str, Any] | None:
+    """Refuse a folder udf wrote that is incomplete (its writer did not finish) or whose files
+    differ in size from those its writer recorded; returns the marker, or None for a folder
+    without one (KITTI's own data: its reader checks what it must hold). Costs one ``stat``
+    per file.
+
+    Raises:
+        FolderError: naming the folder or the first differing file, and the way out.
+    """
+    folder = Path(folder)
+    record = read_marker(folder)
+    if record is None:
+        return None
+    what, redo = record.get("written_by", "udf"), record.get("redo", REDO)
+    if not record["complete"]:
+        raise FolderError(f"{folder}: incomplete: {what} has not finished writing it (it "
+                          f"stopped before its end, or still runs); {redo}")
+    for rel, size in record.get("files", {}).items():
+        path = folder / rel
+        try:
+            got = path.stat().st_size
+        except OSError:
+            raise FolderError(f"{path}: missing, but {what} wrote it; {redo}") from None
+        if got != size:
+            raise FolderError(f"{path}: {got} bytes, not the {size} that {what} wrote: "
+                              f"damaged or changed since; {redo}")
+    return record
+
+
+@contextmanager
+def writing(folder: PathLike, owned: Sequence[PathLike], what: str, overwrite: bool,
+            marker_at: PathLike | None = None, **info: Any) -> Iterator[None]:
+    """The frame of a command that writes the ``owned`` paths of ``folder``: lock ``folder``
+    (:func:`folder_lock`), remove its stale temporary files, make ``owned`` free
+    (:func:`claim`), mark ``marker_at`` (default ``folder``) incomplete, run the body, mark it
+    complete. When the body fails (a full disk,
+    Ctrl-C, a bad input found late), what it wrote -- the ``owned`` paths and the marker --
+    is removed, so that running it again needs no ``--overwrite``. ``info``: entries of the
+    marker (:func:`mark_complete`)."""
+    folder = Path(folder)
+    marker_at = folder if marker_at is None else Path(marker_at)
+    with folder_lock(folder, what):
+        remove_stale_temps(folder)
+        claim(owned, overwrite, what)
+        try:
+            mark_incomplete(marker_at, what, **info)
+            yield
+            mark_complete(marker_at, what, owned, **info)
+        except BaseException:
+            release_failed(owned, marker_at)
+            raise
+
+
+def release_failed(owned: Sequence[PathLike], marker_at: PathLike) -> None:
+    """Remove what a failed command wrote: its ``owned`` paths and the marker of
+    ``marker_at`` (best effort: a full disk still allows deleting)."""
+    for p in map(Path, owned):
+        if p.is_dir():
+            shutil.rmtree(p, ignore_errors=True)
+        elif p.exists():
+            p.unlink(missing_ok=True)
+    (Path(marker_at) / MARKER).unlink(missing_ok=True)

@@ -1,7 +1,17 @@
-"""Pictures of flows, disparities, depths, masks and errors, and a labelled figure grid.
+"""Pictures of flows, disparities, depths, masks and errors, their legends, and a labelled
+figure grid.
 
-All functions take numpy arrays or torch tensors (a leading batch dimension of 1 is allowed)
-and return ``uint8`` RGB images ``(H, W, 3)`` ready for ``plt.imshow`` or a PNG writer.
+The colour functions take numpy arrays or torch tensors (a leading batch dimension of 1 is
+allowed) and return ``uint8`` RGB images ``(H, W, 3)`` ready for ``plt.imshow`` or a PNG writer.
+Every picture states its scale:
+
+* flow: :func:`flow_to_color` at a maximum ``max_flow`` (px) that is full colour; one maximum
+  for a set of flows (the frames of a folder) from :func:`flow_scale`; the legend is the colour
+  wheel at that maximum (:func:`flow_wheel`, drawn beside a figure by :func:`add_flow_legend`);
+* depth: :func:`depth_to_color` as inverse depth over a range ``(near, far)`` in metres, by
+  default each image's own robust range (:func:`depth_range`, the 2nd to 98th percentile);
+  :func:`add_depth_colorbar` labels it in metres;
+* disparity and errors: a colour map from 0 to a maximum; :func:`add_colorbar`.
 """
 from __future__ import annotations
 
@@ -9,12 +19,16 @@ from typing import Sequence
 
 import numpy as np
 
-__all__ = ["flow_to_color", "color_wheel", "colorize", "disparity_to_color", "depth_to_color",
-           "error_to_color", "mask_overlay", "image_grid", "to_numpy_image"]
+__all__ = ["flow_to_color", "flow_scale", "flow_wheel", "color_wheel", "colorize",
+           "disparity_to_color", "depth_range", "depth_to_color", "error_to_color", "mask_overlay",
+           "image_grid", "to_numpy_image", "add_colorbar", "add_depth_colorbar", "add_flow_legend"]
 
 # Middlebury colour-wheel segment lengths (Baker et al., 2011): red-yellow, yellow-green,
 # green-cyan, cyan-blue, blue-magenta, magenta-red.
 _WHEEL_SEGMENTS = (15, 6, 4, 11, 13, 6)
+#: the smallest maximum :func:`flow_scale` returns (px): a flow of a few tenths of a pixel (noise,
+#: a camera at rest) stays near white instead of being stretched to full colour
+MIN_FLOW_SCALE = 2.0
 
 
 def _as_numpy(x) -> np.ndarray:
@@ -58,21 +72,18 @@ def flow_to_color(flow, max_flow: float | None = None) -> np.ndarray:
     Args:
         flow: ``(2, H, W)`` or ``(1, 2, H, W)`` tensor/array, or ``(H, W, 2)`` array, in pixels;
             channel 0 horizontal, 1 vertical.
-        max_flow: magnitude (px) that maps to full saturation. ``None`` uses this flow's own
-            maximum; pass a fixed value so several images share one scale.
+        max_flow: magnitude (px) that maps to full saturation. ``None``: this flow's own
+            :func:`flow_scale` (its 99th percentile, at least :data:`MIN_FLOW_SCALE`); pass one
+            value (:func:`flow_scale` of all of them) so that several images share one scale.
 
     Returns:
         ``(H, W, 3)`` uint8 RGB. Zero flow is white; larger magnitudes are more saturated,
         magnitudes beyond ``max_flow`` are darkened.
     """
-    f = _as_numpy(flow).astype(np.float64)
-    if f.ndim == 3 and f.shape[0] == 2 and f.shape[-1] != 2:
-        f = f.transpose(1, 2, 0)
-    if f.ndim != 3 or f.shape[-1] != 2:
-        raise ValueError(f"flow must be (2, H, W) or (H, W, 2), got {f.shape}")
+    f = _flow_hw2(flow)
     u, v = np.nan_to_num(f[..., 0]), np.nan_to_num(f[..., 1])
     mag = np.hypot(u, v)
-    scale = float(max_flow) if max_flow else max(float(mag.max()), 1e-9)
+    scale = float(max_flow) if max_flow else flow_scale([f])
     wheel = color_wheel()
     n = wheel.shape[0]
     angle = np.arctan2(-v, -u) / np.pi              # in (-1, 1]
@@ -85,6 +96,46 @@ def flow_to_color(flow, max_flow: float | None = None) -> np.ndarray:
     inside = r <= 1.0
     col = np.where(inside, 1.0 - r * (1.0 - col), col * 0.75)
     return (np.clip(col, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
+
+
+def _flow_hw2(flow) -> np.ndarray:
+    """A flow as ``(H, W, 2)`` float64 (:func:`flow_to_color`'s layouts)."""
+    f = _as_numpy(flow).astype(np.float64)
+    if f.ndim == 3 and f.shape[0] == 2 and f.shape[-1] != 2:
+        f = f.transpose(1, 2, 0)
+    if f.ndim != 3 or f.shape[-1] != 2:
+        raise ValueError(f"flow must be (2, H, W) or (H, W, 2), got {f.shape}")
+    return f
+
+
+def flow_scale(flows: Sequence, percentile: float = 99.0,
+               minimum: float = MIN_FLOW_SCALE) -> float:
+    """One maximum (px) for the pictures of several flows: the ``percentile`` of the flow
+    lengths of all of them together, at least ``minimum``.
+
+    A percentile, not the maximum, so that a few wild vectors do not wash out every other
+    colour; one value for all, so that the same colour means the same motion in every frame.
+
+    Args:
+        flows: flows as :func:`flow_to_color` takes them, ``(H, W, 2)`` or ``(2, H, W)`` px.
+    """
+    lengths = [np.hypot(*np.moveaxis(np.nan_to_num(_flow_hw2(f)), -1, 0)).ravel()
+               for f in flows]
+    if not lengths:
+        return float(minimum)
+    return max(float(np.percentile(np.concatenate(lengths), percentile)), float(minimum))
+
+
+def flow_wheel(max_flow: float, size: int = 101) -> np.ndarray:
+    """The legend of :func:`flow_to_color` at ``max_flow``: a ``(size, size, 3)`` uint8 disc
+    whose pixel at offset ``(du, dv)`` from the centre has the colour of the flow
+    ``(du, dv) * max_flow / radius``; its rim is ``max_flow`` px (white outside)."""
+    r = (size - 1) / 2
+    dv, du = np.mgrid[0:size, 0:size] - r
+    flow = np.stack([du, dv], -1) * (max_flow / r)
+    wheel = flow_to_color(flow, max_flow=max_flow)
+    wheel[np.hypot(du, dv) > r] = 255
+    return wheel
 
 
 def colorize(values, vmin: float | None = None, vmax: float | None = None, cmap: str = "magma",
@@ -112,18 +163,78 @@ def disparity_to_color(disp, vmax: float | None = None, invalid=None) -> np.ndar
     return colorize(disp, 0.0, vmax, "magma", invalid)
 
 
-def depth_to_color(depth, max_depth: float = 80.0, min_depth: float = 2.0,
+def depth_range(depth, invalid=None, percentiles: tuple[float, float] = (2.0, 98.0)
+                ) -> tuple[float, float]:
+    """The robust range ``(near, far)`` in metres of a depth map: the ``percentiles`` of its
+    valid depths (finite, positive, not ``invalid``), so that the few nearest and farthest
+    pixels (a car bonnet, the sky) do not set the scale. ``(2, 80)`` without valid depths."""
+    d = _as_numpy(depth).astype(np.float64)
+    d = d.reshape(d.shape[-2], d.shape[-1])
+    ok = np.isfinite(d) & (d > 0)
+    if invalid is not None:
+        ok &= ~_as_numpy(invalid).reshape(d.shape).astype(bool)
+    if not ok.any():
+        return 2.0, 80.0
+    near, far = (float(v) for v in np.percentile(d[ok], percentiles))
+    return near, max(far, near * 1.01)
+
+
+def depth_to_color(depth, max_depth: float | None = None, min_depth: float | None = None,
                    invalid=None) -> np.ndarray:
-    """Depth in metres shown as inverse depth on a fixed scale: ``min_depth`` (and nearer) is
-    brightest, ``max_depth`` (and farther) black."""
-    d = np.clip(_as_numpy(depth).astype(np.float64), min_depth, max_depth)
-    return colorize(1.0 / d, 1.0 / max_depth, 1.0 / min_depth, "magma", invalid)
+    """Depth in metres shown as inverse depth (``magma``): ``min_depth`` (and nearer) brightest,
+    ``max_depth`` (and farther) black. Either left out comes from this image's
+    :func:`depth_range` (its 2nd and 98th percentile); pass both, e.g. ``(80, 2)``, for one
+    fixed scale across images. ``invalid`` pixels are black. :func:`add_depth_colorbar` is the
+    legend."""
+    if max_depth is None or min_depth is None:
+        near, far = depth_range(depth, invalid)
+        min_depth = near if min_depth is None else min_depth
+        max_depth = far if max_depth is None else max_depth
+    d = np.clip(np.nan_to_num(_as_numpy(depth).astype(np.float64), nan=max_depth),
+                min_depth, max_depth)
+    return colorize(1.0 / np.maximum(d, 1e-6), 1.0 / max_depth, 1.0 / min_depth, "magma",
+                    invalid)
 
 
 def error_to_color(error, max_error: float = 10.0, invalid=None) -> np.ndarray:
     """Per-pixel error (e.g. end-point error in px): black = 0, through red to yellow at
     ``max_error`` and beyond (``inferno`` map)."""
     return colorize(error, 0.0, max_error, "inferno", invalid)
+
+
+def add_colorbar(ax, vmin: float, vmax: float, cmap: str = "magma", label: str = ""):
+    """A colour bar beside the matplotlib axes ``ax`` for a picture made by :func:`colorize`
+    (or :func:`disparity_to_color`, :func:`error_to_color`) from ``vmin`` to ``vmax``; returns
+    the ``Colorbar``."""
+    import matplotlib
+    import matplotlib.pyplot as plt
+
+    mappable = matplotlib.cm.ScalarMappable(matplotlib.colors.Normalize(vmin, vmax), cmap)
+    bar = plt.colorbar(mappable, ax=ax, fraction=0.03, pad=0.01)
+    bar.set_label(label, fontsize=8)
+    bar.ax.tick_params(labelsize=7)
+    return bar
+
+
+def add_depth_colorbar(ax, near: float, far: float, label: str = "depth (m)"):
+    """The colour bar of :func:`depth_to_color` over ``(near, far)`` metres: the colours of
+    inverse depth, the ticks labelled in metres."""
+    bar = add_colorbar(ax, 1.0 / far, 1.0 / near, "magma", label)
+    metres = np.geomspace(near, far, 4)
+    bar.set_ticks(1.0 / metres)
+    bar.set_ticklabels([f"{m:.0f}" if m >= 10 else f"{m:.1f}" for m in metres])
+    return bar
+
+
+def add_flow_legend(ax, max_flow: float, size: float = 0.28):
+    """The colour wheel of :func:`flow_to_color` at ``max_flow`` px, inset into the top-right
+    corner of ``ax`` (``size``: its height as a share of the axes), labelled with the maximum.
+    Returns the inset axes."""
+    inset = ax.inset_axes([1.0 - size * 0.6, 1.0 - size, size * 0.6, size])
+    inset.imshow(flow_wheel(max_flow))
+    inset.set_axis_off()
+    inset.set_title(f"{max_flow:.3g} px", fontsize=7, pad=1)
+    return inset
 
 
 def mask_overlay(image, mask, color=(0, 255, 0), alpha: float = 0.5) -> np.ndarray:

@@ -101,3 +101,29 @@ def test_two_processes_needing_one_part_render_it_once(tmp_path, tiny, monkeypat
         t.join()
     assert renders == [1]
     samples.verify_part(root / "kitti2015", manifest["kitti2015"], "kitti2015")
+
+
+def test_a_rendered_part_damaged_since_is_refused_at_a_stat_per_file(tmp_path, tiny):
+    """A rendered part carries its files' sizes: a PNG truncated since it was rendered is
+    refused on the next use without decoding anything; a part rendered before parts were
+    marked is verified against the manifest once (the truncated file is refused), then
+    marked."""
+    from udf_lib.folders import MARKER, FolderError
+
+    root = tmp_path / "root"
+    samples.render_part("raw", root / "raw", progress=False, workers=1)
+    samples.write_manifest(root, parts=("raw",))
+    png = sorted((root / "raw" / "image_2").glob("*.png"))[0]
+    whole = png.read_bytes()
+    png.write_bytes(whole[: len(whole) // 2])
+    with pytest.raises(ValueError, match=f"{png}: not a readable PNG"):   # unmarked: verified
+        samples.ensure_samples(("raw",), root, progress=False, log=lambda m: None)
+    assert not (root / "raw" / MARKER).exists()
+    png.write_bytes(whole)
+    samples.ensure_samples(("raw",), root, progress=False, log=lambda m: None)
+    assert (root / "raw" / MARKER).is_file()
+    png.write_bytes(whole[:-100])
+    with pytest.raises(FolderError, match=rf"{png}: {len(whole) - 100} bytes, not the "
+                                          rf"{len(whole)} that udf samples wrote: damaged .*"
+                                          rf"delete data_samples/raw"):
+        samples.ensure_samples(("raw",), root, progress=False, log=lambda m: None)

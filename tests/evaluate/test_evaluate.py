@@ -149,7 +149,7 @@ def test_cli_predict_then_evaluate_ground_truth_end_to_end(kitti_dir, tmp_path, 
     assert main(["evaluate", "--data", str(kitti_dir), "--predictions", str(out),
                  "--json", str(js), "--no-progress"]) == 0
     printed = capsys.readouterr().out
-    assert "| Method | Noc | Occ | All | Move | Static | All | Fl-all |" in printed
+    assert "| Method | Noc | Occ | All (2012) | Move | Static | All (2015) | Fl-all |" in printed
     r = json.loads(js.read_text())
     for key in KITTI_KEYS:
         group, metric = key.split(".")
@@ -443,7 +443,7 @@ def test_tables_have_the_papers_columns_and_reference_rows():
                               "rigid_align.flow.epe_static": 2.0}, "mine")
     assert set(ours) == {"mine", "mine (Ego+align)"}
     t1 = format_table1(ours)
-    assert "| Method | Noc | Occ | All | Move | Static | All | Fl-all |" in t1
+    assert "| Method | Noc | Occ | All (2012) | Move | Static | All (2015) | Fl-all |" in t1
     assert "| mine | -- | -- | 1.00 | -- | -- | 1.00 | 25.00% |" in t1
     assert "| Ours (Full) (paper, KITTI) | 1.04 | 5.18 | 1.64 | 5.30 | 5.39 | 5.58 | 18.00% |" in t1
     t2 = format_table2(ours)

@@ -27,6 +27,7 @@ from udf_lib.predict import (
     frame_pairs,
     predict_frames,
 )
+from udf_lib.viz import flow_to_color
 
 SIZE = (200, 64)     # not the network's 416 x 128: predictions are resized there and back
 CHECKPOINT = DATA_SAMPLES / "checkpoints" / "stage3.pt"
@@ -58,7 +59,7 @@ def test_two_images_give_the_predictors_flow_at_the_image_size(frames, tmp_path,
                  str(out), "--no-progress"]) == 0
     text = capsys.readouterr().out
     assert "1 pair(s) of 200x64 images" in text and " s per pair)" in text
-    assert sorted(p.name for p in out.iterdir()) == ["flow", "flow_color"]
+    assert sorted(p.name for p in out.iterdir()) == ["flow", "flow_color", "flow_legend.png"]
     flow, valid = read_flow_png(out / "flow" / "000000_10.png")
     assert flow.shape == (64, 200, 2) and valid.all()
     rgb = [read_image(p).astype(np.float32) / 255 for p in left]
@@ -109,7 +110,7 @@ def test_stereo_without_calibration_says_what_depth_needs(frames, tmp_path, caps
     text = capsys.readouterr().out
     assert "--calib" in text and "--fx" in text and "--baseline" in text
     assert sorted(p.name for p in out.iterdir()) == ["disp_0", "disp_color", "flow",
-                                                     "flow_color", "poses.txt"]
+                                                     "flow_color", "flow_legend.png", "poses.txt"]
 
 
 def test_one_stereo_pair_gives_disparity_and_depth(frames, tmp_path):
@@ -148,7 +149,17 @@ def test_a_kitti_raw_drive_folder_with_velodyne_and_oxts(tmp_path):
     assert [p.name for p in pairs] == ["frame_0", "frame_1"] and not pairs[0].stereo
     summary = predict_frames(OpenCVPredictor("dis_fast", None), pairs, tmp_path / "out2",
                              progress=False)
-    assert summary.pairs == 2 and summary.outputs == ["flow", "flow_color"]
+    assert summary.pairs == 2 and summary.outputs == ["flow", "flow_color", "flow_legend.png"]
+    # one colour scale for the folder, the one the summary states
+    note = next(n for n in summary.notes if n.startswith("flow_color/: one colour scale"))
+    scale = float(note.split("full colour at ")[1].split(" px")[0])
+    for pair in pairs:
+        flow, _ = read_flow_png(tmp_path / "out2" / "flow" / f"{pair.name}.png")
+        colour = cv2.imread(str(tmp_path / "out2" / "flow_color" / f"{pair.name}.png"))[..., ::-1]
+        near = np.abs(colour.astype(int) - flow_to_color(flow, scale)).max(-1) <= 4
+        assert near.mean() > 0.98   # (the stated scale is rounded: the rim's pixels may flip)
+    legend = cv2.imread(str(tmp_path / "out2" / "flow_legend.png"))
+    assert legend.shape == (129, 129, 3) and (legend[64, 64] == 255).all()
 
 
 def _bad_inputs(frames: Path, bad: Path) -> dict[str, tuple[list[str], str]]:

@@ -54,7 +54,7 @@ def test_two_processes_keep_identical_parameters(tmp_path):
     assert any(not torch.equal(start[k], p0[k]) for k in p0 if k.startswith("flow."))
     for stage in (1, 3):  # rank 0 alone wrote the files
         files = sorted(p.name for p in (tmp_path / "run" / f"stage{stage}").iterdir())
-        assert files == ["config.json", "last.pt", "log.csv"], files
+        assert files == [".udf.json", "config.json", "last.pt", "log.csv"], files
     ckpt = train.load_checkpoint(tmp_path / "run" / "stage3" / "last.pt")
     assert ckpt["step"] == 3 and ckpt["position"] == 6
     for k, v in ckpt["models"]["flow"].items():

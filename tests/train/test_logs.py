@@ -3,8 +3,11 @@
 (udf_lib.widgets.training)."""
 from __future__ import annotations
 
+import json
+
 import matplotlib
 import pytest
+import torch
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
@@ -12,7 +15,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 from udf_lib.demo import DATA_SAMPLES, demo_config  # noqa: E402
 from udf_lib.train import read_log  # noqa: E402
 from udf_lib.train.records import StageLog  # noqa: E402
-from udf_lib.train_config import Phase  # noqa: E402
+from udf_lib.train_config import Phase, config_from_dict  # noqa: E402
 from udf_lib.widgets.training import draw_log, train_live  # noqa: E402
 
 pytestmark = pytest.mark.usefixtures("one_thread")
@@ -88,3 +91,19 @@ def test_train_live_runs_the_stage_in_chunks_to_its_end(tmp_path, capsys):
     assert result.finished and result.step == 3
     rows = read_log(result.folder / "log.csv")
     assert [r["step"] for r in rows] == [1.0, 2.0, 3.0] and "opt_ph" in rows[-1]
+
+
+def test_train_live_plans_the_stage_to_its_budget(tmp_path, capsys):
+    """With a budget, the stage is planned first (as `udf train` does): the plan is printed and
+    kept, and the run trains the planned schedule, at most the preset's steps."""
+    config = demo_config(fast=True).with_stage(1, steps=400, checkpoint_every=2)
+    result = train_live(1, config, DATA_SAMPLES / "raw", tmp_path / "run", 3.0, 4, ["opt_ph"])
+    plan = json.loads((result.folder / "plan.json").read_text())
+    assert plan["scheduled_steps"] == 400 and 0 < plan["planned_steps"] <= 400
+    assert "stage 1: plan " in capsys.readouterr().out
+    ckpt = torch.load(result.folder / "last.pt", weights_only=True)
+    assert config_from_dict(ckpt["config"]).stage(1).steps == plan["planned_steps"]
+    assert len(read_log(result.folder / "log.csv")) == result.step > 0
+    again = train_live(1, config, DATA_SAMPLES / "raw", tmp_path / "unplanned", 1.0, 4,
+                       ["opt_ph"], plan=False)
+    assert not (again.folder / "plan.json").exists()

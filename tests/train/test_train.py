@@ -496,7 +496,8 @@ def test_truncated_checkpoint_and_interrupted_save(tmp_path, monkeypatch):
     monkeypatch.undo()
     assert last.read_bytes() == good
     assert train.load_checkpoint(last)["step"] == 1
-    assert sorted(p.name for p in last.parent.iterdir()) == ["config.json", "last.pt", "log.csv"]
+    assert sorted(p.name for p in last.parent.iterdir()) == [".udf.json", "config.json", "last.pt",
+                                                             "log.csv"]
 
 
 def test_non_finite_losses_are_skipped_then_stop_the_run(tmp_path, monkeypatch):

@@ -1,6 +1,7 @@
 """Helpers of the course notebooks: udf_lib.widgets."""
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import matplotlib
@@ -8,6 +9,7 @@ import numpy as np
 import pytest
 import torch
 
+from udf_lib.data import samples as data_samples
 from udf_lib.motion_mask import motion_mask
 from udf_lib.data.synthetic import make_world, render_sample
 from udf_lib.evaluate import ModelPredictor
@@ -45,19 +47,47 @@ def sample():
 
 def test_find_data_samples_from_notebooks_dir_and_root():
     expected = (ROOT / "data_samples").resolve()
-    assert find_data_samples(ROOT / "notebooks").resolve() == expected
-    assert find_data_samples(ROOT).resolve() == expected
+    assert find_data_samples(start=ROOT / "notebooks").resolve() == expected
+    assert find_data_samples(start=ROOT).resolve() == expected
 
 
 def test_find_data_samples_falls_back_to_package(tmp_path):
     # tmp_path holds no data_samples/: the package location is the fallback.
-    assert find_data_samples(tmp_path).resolve() == (ROOT / "data_samples").resolve()
+    assert find_data_samples(start=tmp_path).resolve() == (ROOT / "data_samples").resolve()
+
+
+def test_find_data_samples_renders_only_the_parts_asked_for(tmp_path, capsys, monkeypatch):
+    """A fresh clone: the shipped part and the manifest. Asking for nothing renders nothing; a
+    part that is missing is announced (what, about how long) before anything renders."""
+    rendered = []
+
+    def render_part(part, out, **kw):   # instead of minutes of rendering: note what was asked
+        print(f"rendering {part}")
+        rendered.append(part)
+
+    monkeypatch.setattr(data_samples, "render_part", render_part)
+    root = tmp_path / "data_samples"
+    (root / "kitti2015").mkdir(parents=True)
+    (root / "checkpoints").mkdir()
+    (root / "manifest.json").write_text(json.dumps({"raw": {"a.txt": {"numbers": [1, 1, 1]}}}))
+    assert find_data_samples(start=tmp_path) == root
+    assert sorted(p.name for p in root.iterdir()) == ["checkpoints", "kitti2015", "manifest.json"]
+    assert capsys.readouterr().out == ""
+    with pytest.raises(ValueError, match="unknown part 'drives'"):
+        find_data_samples("drives", start=tmp_path)
+    assert rendered == []
+    with pytest.raises(ValueError, match="data_samples/raw: 1 files missing"):
+        find_data_samples("raw", start=tmp_path)          # nothing rendered: verification fails
+    said = capsys.readouterr().out.splitlines()
+    assert rendered == ["raw"] and said[1] == "rendering raw"
+    assert said[0].startswith("udf: rendering data_samples/raw on first use: the 8 training")
+    assert " min on " in said[0] and not (root / "raw").exists()
 
 
 def test_find_data_samples_prefers_nearer_folder(tmp_path):
     for part in ("raw", "kitti2015", "odometry"):
         (tmp_path / "data_samples" / part).mkdir(parents=True)
-    assert find_data_samples(tmp_path / "data_samples" / "raw") == tmp_path / "data_samples"
+    assert find_data_samples(start=tmp_path / "data_samples" / "raw") == tmp_path / "data_samples"
 
 
 @pytest.mark.parametrize("dtype", [torch.float32, torch.float64])

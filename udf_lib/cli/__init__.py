@@ -4,7 +4,7 @@
 an ``add_<name>(subparsers)`` function that sets ``func`` on its parser: :mod:`.training`
 (``info``, ``demo``, ``train``), :mod:`.config` (``config show``, ``config diff``),
 :mod:`.rendering` (``render``, ``samples``), :mod:`.inference` (``predict``, ``evaluate``,
-``export``), :mod:`.adapting` (``adapt``); :mod:`.args` holds the argument checks and
+``export``), :mod:`.adapting` (``adapt``), :mod:`.sweeping` (``sweep``); :mod:`.args` holds the argument checks and
 :func:`error_line`, the one line every expected error becomes.
 """
 from __future__ import annotations
@@ -29,6 +29,7 @@ from .args import EXPECTED_ERRORS, OneLineParser, error_line  # noqa: E402
 from .config import add_config  # noqa: E402
 from .inference import add_evaluate, add_export, add_predict  # noqa: E402
 from .rendering import add_render, add_samples  # noqa: E402
+from .sweeping import add_sweep  # noqa: E402
 from .training import add_demo, add_info, add_train  # noqa: E402
 
 __all__ = ["main", "build_parser", "error_line", "EXPECTED_ERRORS", "DEFAULT_GOMP_SPINCOUNT"]
@@ -45,7 +46,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 _COMMANDS = [add_info, add_demo, add_render, add_train, add_config, add_evaluate, add_predict,
-             add_adapt, add_export, add_samples]
+             add_adapt, add_export, add_samples, add_sweep]
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -63,7 +64,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"udf {args.command}: error: {error_line(e)}", file=sys.stderr)
         return 2
     except RuntimeError as e:
-        if type(e).__name__ != "OutOfMemoryError":
+        written = e.__context__      # torch.save's RuntimeError over a failed write
+        if type(e).__name__ != "OutOfMemoryError" and not isinstance(written, OSError):
             raise
-        print(f"udf {args.command}: error: {error_line(e)}", file=sys.stderr)
+        shown = e if type(e).__name__ == "OutOfMemoryError" else written
+        print(f"udf {args.command}: error: {error_line(shown)}", file=sys.stderr)
         return 2

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import errno
 import math
+import re
 
 
 #: The largest seed accepted (numpy's and torch's generators take any 32-bit seed).
@@ -18,6 +19,8 @@ def parse_size(text: str) -> tuple[int, int]:
         w, h = (int(x) for x in text.lower().split("x"))
     except ValueError:
         raise argparse.ArgumentTypeError(f"must be WxH, e.g. 416x128, got {text!r}") from None
+    if w < 0 or h < 0:
+        raise argparse.ArgumentTypeError(f"sides must be positive whole numbers, got {text!r}")
     if w < 2 or h < 2:
         raise argparse.ArgumentTypeError(f"must be at least 2x2, got {text!r}")
     if max(w, h) > MAX_SIDE:
@@ -110,7 +113,10 @@ def predictor_from_args(args: argparse.Namespace, rigid: bool = True):
     return evaluate.make_predictor(args.method or "opencv")
 
 
-def add_method_args(p: argparse.ArgumentParser, data_required: bool = True) -> None:
+def add_method_args(p: argparse.ArgumentParser, data_required: bool = True,
+                    images: bool = False) -> None:
+    """The method flags of ``udf evaluate`` and ``udf predict`` (``images``: the command runs
+    on the user's images too, with the shipped checkpoint as its default method)."""
     p.add_argument("--data", required=data_required, help="dataset folder in the --layout")
     p.add_argument("--layout", choices=["kitti2015", "kitti2012", "odometry"],
                    default="kitti2015",
@@ -119,8 +125,9 @@ def add_method_args(p: argparse.ArgumentParser, data_required: bool = True) -> N
     p.add_argument("--sequence", default=None, help="odometry: sequence number, e.g. 09")
     p.add_argument("--method", default=None,
                    help="gt | zero | opencv (DIS medium + SGBM) | dis_medium | dis_fast | "
-                        "farneback | sgbm | bm | FLOW+STEREO (default opencv; udf predict on "
-                        "images: the shipped data_samples/checkpoints/stage3.pt)")
+                        "farneback | sgbm | bm | FLOW+STEREO (default opencv"
+                        + ("; on images: the shipped data_samples/checkpoints/stage3.pt)"
+                           if images else ")"))
     p.add_argument("--checkpoint", default=None, help="a trained run folder or file (overrides "
                                                       "--method)")
     p.add_argument("--no-align", action="store_true",
@@ -133,13 +140,32 @@ def add_method_args(p: argparse.ArgumentParser, data_required: bool = True) -> N
                    help="with --checkpoint: the rigid alignment's region rule (default: the "
                         "checkpoint's alignment.selection; 'paper' is the paper's)")
     p.add_argument("--size", type=parse_size, default=None,
-                   help="network input WxH (default: the method's, 832x256 for checkpoints, "
-                        "the original resolution for the others)")
+                   help="network input WxH (default: the method's own: a checkpoint's "
+                        "training size, the original resolution for the others; another size "
+                        "with a checkpoint is warned about)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
 def size_arg(args: argparse.Namespace):
     return "auto" if args.size is None else args.size
+
+
+def check_size_for(args: argparse.Namespace, predictor) -> None:
+    """``--size`` for ``predictor`` (:func:`udf_lib.evaluate.check_input_size`): refused below
+    what its networks can use; one warning line on stderr where it is not a checkpoint's
+    training size."""
+    import sys
+
+    from ..evaluate import check_input_size
+
+    if args.size is None:
+        return
+    try:
+        warning = check_input_size(predictor, args.size)
+    except ValueError as e:
+        raise ValueError(f"--size {e}") from None
+    if warning is not None:
+        print(f"udf {args.command}: warning: --size {warning}", file=sys.stderr)
 
 
 def need_sequence(args: argparse.Namespace) -> None:
@@ -157,6 +183,9 @@ _OS_ADVICE = {errno.EACCES: "no permission: choose a path you can write to or fi
                             "permissions",
               errno.EPERM: "not permitted: choose another path",
               errno.ENOSPC: "the disk is full: free some space or choose another disk",
+              errno.EDQUOT: "the disk quota is used up: free some space or choose another disk",
+              errno.EFBIG: "larger than this file system or the file-size limit (ulimit -f) "
+                           "allows: raise the limit or choose another disk",
               errno.EROFS: "a read-only file system: choose another path"}
 
 
@@ -177,7 +206,15 @@ def error_line(e: BaseException) -> str:
 
 
 class OneLineParser(argparse.ArgumentParser):
-    """An ArgumentParser whose usage errors are the one line ``udf CMD: error: WHAT``."""
+    """An ArgumentParser whose usage errors are the one line ``udf CMD: error: WHAT``.
+
+    A value that starts with a minus and a digit (``--size -416x128``, ``--seed -1``) is a
+    value, never an option (no option of udf starts with a digit), so its argument type
+    explains what is wrong with it instead of argparse's "expected one argument"."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self._negative_number_matcher = re.compile(r"^-\d")
 
     def error(self, message: str):  # type: ignore[override]
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")

@@ -4,7 +4,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from .args import add_method_args, need_sequence, predictor_from_args, size_arg
+from .args import (add_method_args, check_size_for, need_sequence, predictor_from_args,
+                   size_arg)
 
 
 def _cmd_predict_images(args: argparse.Namespace) -> int:
@@ -12,6 +13,7 @@ def _cmd_predict_images(args: argparse.Namespace) -> int:
     import time
 
     from .. import predict
+    from ..data.camera import folder_calibration
     from ..demo import DATA_SAMPLES
 
     start = time.perf_counter()
@@ -21,10 +23,18 @@ def _cmd_predict_images(args: argparse.Namespace) -> int:
     with predict.input_pairs(args.inputs, args.right, args.side_by_side, scratch,
                              not args.no_progress) as pairs:
         size = predict.check_frames(pairs[:1], progress=False)
-        camera = predict.camera_for(size, args.calib, args.fx, args.baseline)
+        calib = args.calib
+        if calib is None and args.fx is None and args.baseline is None and \
+                len(args.inputs) == 1:
+            calib = folder_calibration(args.inputs[0])
+            if calib is not None:
+                print(f"udf predict: the camera of {args.inputs[0]}: {calib} (KITTI's "
+                      f"calibration of these frames; --calib or --fx/--baseline for another)")
+        camera = predict.camera_for(size, calib, args.fx, args.baseline)
         if args.checkpoint is None and args.method is None:
             args.checkpoint = DATA_SAMPLES / "checkpoints" / "stage3.pt"
         predictor = predictor_from_args(args, rigid=camera is not None)
+        check_size_for(args, predictor)
         if args.size is not None:
             predictor.size = args.size
         summary = predict.predict_frames(predictor, pairs, args.out, camera,
@@ -40,26 +50,35 @@ def _cmd_predict_images(args: argparse.Namespace) -> int:
     return 0
 
 
-def _claim_predict_folder(args: argparse.Namespace) -> None:
-    """OUT of ``udf predict --data``: writable, stale temporary files removed, and the
-    prediction folders (kitti2015, kitti2012) or OUT/SS.txt (odometry) free, or cleared with
-    --overwrite."""
-    from ..evaluate import sequence_name
-    from ..folders import check_output_folder, claim, remove_stale_temps
+def _predict_kitti_data(args: argparse.Namespace, predictor) -> None:
+    """``udf predict --data`` under udf_lib.folders.writing: OUT locked, its stale temporary
+    files removed, the prediction folders (kitti2015, kitti2012) free or cleared with
+    --overwrite, OUT marked complete at the end with the data set the predictions are of
+    (evaluate.prediction_source), and removed again if predicting fails. Odometry writes one
+    file per row (atomically), OUT/SS.txt: OUT is locked and the file must be free."""
+    from .. import evaluate
+    from ..folders import check_output_folder, claim, folder_lock, writing
 
     out = check_output_folder(args.out, "--out")
-    remove_stale_temps(out)
+    progress = not args.no_progress
     if args.layout == "odometry":
-        owned = [out / f"{sequence_name(args.sequence)}.txt"]
-    else:
-        owned = [out / "flow", out / "disp_0", out / "mask", out / "rigid_ego",
-                 out / "rigid_align"]
-    claim(owned, args.overwrite, "udf predict")
+        with folder_lock(out, "udf predict"):
+            claim([out / f"{evaluate.sequence_name(args.sequence)}.txt"], args.overwrite,
+                  "udf predict")
+            path = evaluate.write_odometry_predictions(predictor, args.data, args.sequence,
+                                                       args.out, size_arg(args), progress)
+        print(f"udf predict: {predictor.name}, trajectory written to {path}")
+        return
+    owned = [out / "flow", out / "disp_0", out / "mask", out / "rigid_ego", out / "rigid_align"]
+    source = evaluate.prediction_source(args.data, args.layout)
+    with writing(out, owned, "udf predict", args.overwrite, source=source,
+                 method=predictor.name):
+        n = evaluate.write_kitti_predictions(predictor, args.data, args.out, args.layout,
+                                             size_arg(args), progress)
+    print(f"udf predict: {predictor.name}, {n} frames written to {args.out}")
 
 
 def _cmd_predict(args: argparse.Namespace) -> int:
-    from .. import evaluate
-
     if args.inputs:
         return _cmd_predict_images(args)
     if args.data is None:
@@ -71,17 +90,9 @@ def _cmd_predict(args: argparse.Namespace) -> int:
         raise ValueError(f"{', '.join(given)}: only for images or a folder of frames; --data "
                          f"reads the calibration of its KITTI layout")
     need_sequence(args)
-    _claim_predict_folder(args)
     predictor = predictor_from_args(args)
-    progress = not args.no_progress
-    if args.layout in ("kitti2015", "kitti2012"):
-        n = evaluate.write_kitti_predictions(predictor, args.data, args.out, args.layout,
-                                             size_arg(args), progress)
-        print(f"udf predict: {predictor.name}, {n} frames written to {args.out}")
-    else:
-        path = evaluate.write_odometry_predictions(predictor, args.data, args.sequence,
-                                                   args.out, size_arg(args), progress)
-        print(f"udf predict: {predictor.name}, trajectory written to {path}")
+    check_size_for(args, predictor)
+    _predict_kitti_data(args, predictor)
     return 0
 
 
@@ -111,7 +122,7 @@ def add_predict(sub: argparse._SubParsersAction) -> None:
                         "--calib)")
     p.add_argument("--baseline", type=float, default=None,
                    help="stereo baseline in metres (with --fx)")
-    add_method_args(p, data_required=False)
+    add_method_args(p, data_required=False, images=True)
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--overwrite", action="store_true",
                    help="replace the predictions OUT already holds (without it they are "
@@ -137,6 +148,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
             results = evaluate.evaluate_odometry_file(args.data, args.sequence, args.predictions)
     else:
         predictor = predictor_from_args(args)
+        check_size_for(args, predictor)
         label = predictor.name
         if args.layout != "odometry":
             results = evaluate.evaluate_kitti(predictor, args.data, args.layout,

@@ -6,17 +6,15 @@ import argparse
 from .args import MAX_SEED, int_range, parse_indices, parse_size, parse_world
 
 
-def _claim_render_folder(args: argparse.Namespace) -> None:
-    """The render's OUT: writable, its stale temporary files removed, and what the layout
-    writes there (udf_lib.data.layouts.owned_paths) free, or cleared with --overwrite. A raw
-    date's calib_cam_to_cam.txt, shared by its drives, must be for this --size while other
-    drives use it."""
+def _render_owned(args: argparse.Namespace) -> list:
+    """What the render writes in its OUT (udf_lib.data.layouts.owned_paths), OUT checked
+    writable. A raw date's calib_cam_to_cam.txt, shared by its drives, is the render's own
+    while no other drive uses it, and must be for this --size while others do."""
     from ..data import layouts
     from ..data.kitti import read_calib_cam_to_cam
-    from ..folders import FolderError, check_output_folder, claim, remove_stale_temps
+    from ..folders import FolderError, check_output_folder
 
     out = check_output_folder(args.out, "OUT")
-    remove_stale_temps(out)
     owned = layouts.owned_paths(args.layout, out, args.drive, args.sequence)
     if args.layout == "raw":
         calib = owned[0].parent / "calib_cam_to_cam.txt"
@@ -28,11 +26,15 @@ def _claim_render_folder(args: argparse.Namespace) -> None:
             raise FolderError(f"{calib}: the calibration of {len(others)} other drive(s), for "
                               f"{w}x{h} images; render this drive at --size {w}x{h} or into "
                               f"another folder")
-    claim(owned, args.overwrite, "udf render")
+    return owned
 
 
 def _cmd_render(args: argparse.Namespace) -> int:
+    """Render under udf_lib.folders.writing: OUT locked, what the layout writes there free (or
+    cleared with --overwrite), marked complete at the end (raw: the drive folder; odometry: the
+    sequence folder; kitti2015 / kitti2012: OUT), removed again if the render fails."""
     from ..data import layouts
+    from ..folders import writing
 
     defaults = {"raw": (0, 200), "kitti2015": (1, 20), "kitti2012": (1, 20),
                 "odometry": (2, 1000)}[args.layout]
@@ -41,17 +43,20 @@ def _cmd_render(args: argparse.Namespace) -> int:
     if args.only is not None and max(args.only) >= count:
         raise ValueError(f"--only: indices must lie in [0, {count - 1}] for --count {count}, got "
                          f"{max(args.only)}")
-    _claim_render_folder(args)
+    owned = _render_owned(args)
+    marker_at = args.out if args.layout.startswith("kitti") else owned[0]
     common = dict(seed=seed, count=count, size=args.size, only=args.only,
                   progress=not args.no_progress, world=args.world)
-    if args.layout == "raw":
-        out = layouts.write_raw(args.out, drive=args.drive, **common)
-    elif args.layout == "kitti2015":
-        out = layouts.write_kitti2015(args.out, **common)
-    elif args.layout == "kitti2012":
-        out = layouts.write_kitti2012(args.out, **common)
-    else:
-        out = layouts.write_odometry(args.out, sequence=args.sequence, **common)
+    with writing(args.out, owned, f"udf render {args.layout}", args.overwrite, marker_at,
+                 layout=args.layout, seed=seed, count=count, size=list(args.size)):
+        if args.layout == "raw":
+            out = layouts.write_raw(args.out, drive=args.drive, **common)
+        elif args.layout == "kitti2015":
+            out = layouts.write_kitti2015(args.out, **common)
+        elif args.layout == "kitti2012":
+            out = layouts.write_kitti2012(args.out, **common)
+        else:
+            out = layouts.write_odometry(args.out, sequence=args.sequence, **common)
     print(f"udf render {args.layout}: wrote {out}")
     return 0
 

@@ -54,14 +54,14 @@ def add_info(sub: argparse._SubParsersAction) -> None:
 
 def _cmd_demo(args: argparse.Namespace) -> int:
     """The main job of the README's `make demo`: train the three stages briefly, evaluate, and
-    write OUT/report.md (udf_lib.demo)."""
+    write OUT/report.md (udf_lib.demo), OUT locked meanwhile (udf_lib.folders.folder_lock)."""
     from ..demo import run_demo
-    from ..folders import check_output_folder
+    from ..folders import check_output_folder, folder_lock
 
-    check_output_folder(args.out, "--out")
-    run_demo(args.out, fast=True if args.fast else None,
-             train_seconds=None if args.minutes is None else 60.0 * args.minutes,
-             progress=not args.no_progress)
+    with folder_lock(check_output_folder(args.out, "--out"), "udf demo"):
+        run_demo(args.out, fast=True if args.fast else None,
+                 train_seconds=None if args.minutes is None else 60.0 * args.minutes,
+                 progress=not args.no_progress)
     return 0
 
 
@@ -100,28 +100,47 @@ def _cmd_train(args: argparse.Namespace) -> int:
     plan = not args.no_plan
     if seconds is None and plan and config.schedule.stage_minutes and not args.all:
         seconds = 60.0 * config.schedule.stage_minutes[args.stage - 1]
-    _prepare_run_folder(args, config, data, val, stages)
-    if source is not None:
-        data = _frames_to_train_on(args, source)
-    if args.data is None or (args.val is None and not args.no_val):
-        from ..data.samples import ensure_samples
-        ensure_samples(("raw", "kitti2015"), DATA_SAMPLES)   # the drives: rendered on first use
-    try:
-        if args.init is not None and not args.all:
-            train.run_stage(args.stage, config, data, val, args.out, init=args.init,
-                            resume=args.resume, device=args.device, max_steps=args.max_steps,
-                            seconds=seconds, progress=not args.no_progress,
-                            plan=plan and seconds is not None)
-        else:
-            train.run_all(config, data, val, args.out, stages, resume=args.resume,
-                          device=args.device, max_steps=args.max_steps, seconds=seconds,
-                          progress=not args.no_progress, plan=plan)
-    except train.NonFiniteLossError as e:
-        print(f"udf train: error: {e}", file=sys.stderr)
-        return 1
-    finally:
-        train.shutdown_distributed()
+    with _run_lock(args):         # before the used-folder check: a second run is named
+        out = _check_run_folder(args, config, data, val, stages)
+        if args.data is None or (args.val is None and not args.no_val):
+            from ..data.samples import ensure_samples
+            ensure_samples(("raw", "kitti2015"), DATA_SAMPLES,   # rendered on first use
+                           progress=not args.no_progress)
+        train.check_inputs(config,
+                           None if source is not None and source.kind == "video" else data,
+                           val, out, stages, None if args.all else args.init, args.resume)
+        _prepare_run_folder(args, out, data, val, stages)
+        if source is not None:
+            data = _frames_to_train_on(args, source)
+        try:
+            if args.init is not None and not args.all:
+                train.run_stage(args.stage, config, data, val, args.out, init=args.init,
+                                resume=args.resume, device=args.device,
+                                max_steps=args.max_steps, seconds=seconds,
+                                progress=not args.no_progress,
+                                plan=plan and seconds is not None)
+            else:
+                train.run_all(config, data, val, args.out, stages, resume=args.resume,
+                              device=args.device, max_steps=args.max_steps, seconds=seconds,
+                              progress=not args.no_progress, plan=plan)
+        except train.NonFiniteLossError as e:
+            print(f"udf train: error: {e}", file=sys.stderr)
+            return 1
+        finally:
+            train.shutdown_distributed()
     return 0
+
+
+def _run_lock(args: argparse.Namespace):
+    """The lock of the run folder (udf_lib.folders.folder_lock) while this command trains into
+    it; under torchrun rank 0 holds it for every rank."""
+    import contextlib
+
+    from ..folders import check_output_folder, folder_lock
+
+    if os.environ.get("RANK", "0") != "0":
+        return contextlib.nullcontext()
+    return folder_lock(check_output_folder(args.out, "--out"), "udf train")
 
 
 #: The flags of training on one's own frames or videos (not for a KITTI layout).
@@ -155,13 +174,15 @@ def _own_data(args: argparse.Namespace, config):
     """``(config, source)``: the training input ``--data`` (:func:`udf_lib.data.sources.
     training_source`) and the config with its split and camera. The user's own frames or
     videos train on split ``"frames"`` with the camera of ``--calib`` / ``--fx --baseline``,
-    else the config's, else the one a stage of ``--out`` recorded; a KITTI layout refuses
-    those flags. Everything is checked before anything is written
+    else the config's, else the one a stage of ``--out`` recorded, else the calibration
+    KITTI keeps beside a raw drive folder (udf_lib.data.camera.folder_calibration); a KITTI
+    layout refuses those flags. Everything is checked before anything is written
     (:func:`udf_lib.data.sources.check_training_source`); ``source`` is None for the default
     data."""
     from dataclasses import replace
     from pathlib import Path
 
+    from ..data.camera import folder_calibration
     from ..data.datasets.frames import no_camera_error
     from ..data.sources import check_training_source, training_source
 
@@ -192,12 +213,15 @@ def _own_data(args: argparse.Namespace, config):
     elif any(v is not None for v in config.data.camera().values()):
         camera = config.data.camera()
     else:
-        camera = _recorded_camera(args.out)
+        camera, how = _recorded_camera(args.out), f"as {args.out} recorded it"
+        if camera is None and folder_calibration(args.data) is not None:
+            camera = {"calib": str(folder_calibration(args.data).resolve()), "fx": None,
+                      "baseline": None}
+            how = "KITTI's calibration of these frames"
         if camera is None:
             raise no_camera_error(args.data)
         if os.environ.get("RANK", "0") == "0":
-            print(f"udf train: the camera of {args.data}: {_describe(camera)} (as {args.out} "
-                  f"recorded it)")
+            print(f"udf train: the camera of {args.data}: {_describe(camera)} ({how})")
     check_training_source(source, **camera)
     data = replace(config.data, split="frames", **camera)
     return replace(config, data=data), source
@@ -253,23 +277,35 @@ def _as_planned(out, config, stages):
     return config.scaled_schedule(tuple(factors))
 
 
-def _prepare_run_folder(args: argparse.Namespace, config, data, val, stages) -> None:
-    """The run folder before training: writable; its stale temporary files removed; a stage
-    folder that holds a run refused unless --resume (then with the run's own settings,
-    udf_lib.folders.check_resume) or --overwrite (then deleted); the data recorded in run.json.
-    Under torchrun rank 0 alone does this (the others would see its files)."""
-    from ..folders import RUN_RECORD, check_output_folder, check_resume, claim
-    from ..folders import remove_stale_temps, write_run_record
+def _check_run_folder(args: argparse.Namespace, config, data, val, stages):
+    """The run folder ``--out``, checked without writing anything: writable; a stage folder
+    that holds a run refused unless --resume (then with the run's own settings,
+    udf_lib.folders.check_resume) or --overwrite."""
+    from ..folders import check_output_folder, check_resume, claim
     from ..train_config import config_from_dict, config_to_dict
 
     out = check_output_folder(args.out, "--out")
     if os.environ.get("RANK", "0") != "0":
-        return
-    remove_stale_temps(out)
+        return out
     if args.resume:
         check_resume(out, config_to_dict(_as_planned(out, config, stages)), data, val, stages,
                      complete=lambda d: config_to_dict(config_from_dict(d)))
-    else:
+    elif not args.overwrite:
+        claim([out / f"stage{s}" for s in stages], False, "udf train")
+    return out
+
+
+def _prepare_run_folder(args: argparse.Namespace, out, data, val, stages) -> None:
+    """The run folder before training (:func:`_check_run_folder` passed, the inputs checked):
+    its stale temporary files removed; with --overwrite the stage folders deleted; the data
+    recorded in run.json. Under torchrun rank 0 alone does this (the others would see its
+    files)."""
+    from ..folders import RUN_RECORD, claim, remove_stale_temps, write_run_record
+
+    if os.environ.get("RANK", "0") != "0":
+        return
+    remove_stale_temps(out)
+    if not args.resume:
         claim([out / f"stage{s}" for s in stages], args.overwrite, "udf train")
     if not (args.resume and (out / RUN_RECORD).is_file()):
         write_run_record(out, data, val)

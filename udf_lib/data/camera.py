@@ -16,7 +16,7 @@ import numpy as np
 
 from .kitti import StereoCalib, read_calib_cam_to_cam, read_odometry_calib
 
-__all__ = ["CameraError", "camera_for", "check_camera_values"]
+__all__ = ["CameraError", "camera_for", "check_camera_values", "folder_calibration"]
 
 PathLike = Union[str, os.PathLike]
 
@@ -44,6 +44,37 @@ def _check_calib_size(path: Path, entries: dict[str, str], size: tuple[int, int]
                           f"these images with --fx and --baseline instead")
 
 
+#: A principal point further than this fraction of the image's width (height) from its centre
+#: belongs to images of another size (a calibration of half-size images puts it near a quarter
+#: of the width; KITTI's lies within 0.05).
+MAX_CENTRE_OFFSET = 0.15
+#: ``fx / W`` of a rectified camera lies in this range (horizontal fields of view of about 11 to
+#: 136 degrees; KITTI's is 0.58).
+FX_PER_WIDTH = (0.2, 5.0)
+
+
+def _check_plausible(path: Path, camera: StereoCalib, size: tuple[int, int]) -> None:
+    """A calibration without a size field (``S_rect_02``) must fit images of ``size = (W, H)``:
+    the principal point near the image centre, ``fx`` within :data:`FX_PER_WIDTH` of the
+    width; a calibration of other images would scale every depth wrongly."""
+    w, h = size
+    fx, cx, cy = camera.fx, float(camera.K[0, 2]), float(camera.K[1, 2])
+    off_x, off_y = abs(cx - (w - 1) / 2) / w, abs(cy - (h - 1) / 2) / h
+    low, high = FX_PER_WIDTH
+    if max(off_x, off_y) <= MAX_CENTRE_OFFSET and low <= fx / w <= high:
+        return
+    if max(off_x, off_y) > MAX_CENTRE_OFFSET:
+        what = (f"its principal point ({cx:.1f}, {cy:.1f}) px lies far from the centre of "
+                f"these {w}x{h} images ({(w - 1) / 2:.1f}, {(h - 1) / 2:.1f}); it seems to be "
+                f"for {round(2 * cx + 1)}x{round(2 * cy + 1)} images")
+    else:
+        what = f"fx = {fx:.1f} px is {fx / w:.2f} times the width of these {w}x{h} images " \
+               f"(a camera has {low} to {high})"
+    raise CameraError(f"{path}: {what}; give the calibration of images of this size (a "
+                      f"calib_cam_to_cam.txt with S_rect_02 {w} {h}, or P2/P3 scaled to "
+                      f"{w}x{h}), or --fx PX --baseline M")
+
+
 def check_camera_values(calib: PathLike | None, fx: float | None, baseline: float | None
                         ) -> None:
     """The combinations :func:`camera_for` takes: ``calib`` alone, ``fx`` with ``baseline``
@@ -62,6 +93,19 @@ def check_camera_values(calib: PathLike | None, fx: float | None, baseline: floa
             math.isfinite(fx) and math.isfinite(baseline) and fx > 0 and baseline > 0):
         raise CameraError(f"--fx and --baseline must be positive, got fx={fx}, "
                           f"baseline={baseline}")
+
+
+def folder_calibration(folder: PathLike) -> Path | None:
+    """The calibration file that KITTI keeps beside a folder of its frames: a raw drive folder
+    (``DATE/DATE_drive_NNNN_sync`` with ``image_02/data``) has its date's
+    ``DATE/calib_cam_to_cam.txt``, an odometry sequence folder (``sequences/SS`` with
+    ``image_2``) its ``calib.txt``; None for any other folder or where the file is missing."""
+    folder = Path(folder)
+    for images, calib in (("image_02/data", folder.parent / "calib_cam_to_cam.txt"),
+                          ("image_2", folder / "calib.txt")):
+        if (folder / images).is_dir() and calib.is_file():
+            return calib
+    return None
 
 
 def _pinhole(size: tuple[int, int], fx: float, baseline: float) -> StereoCalib:
@@ -99,6 +143,8 @@ def _read_calib_file(path: Path, size: tuple[int, int]) -> StereoCalib:
     if not (camera.fx > 0 and camera.baseline > 0):
         raise CameraError(f"{path}: fx = {camera.fx} px and baseline = {camera.baseline} m "
                           f"must be positive")
+    if camera.size is None:
+        _check_plausible(path, camera, size)
     return camera
 
 
@@ -110,7 +156,9 @@ def camera_for(size: tuple[int, int], calib: PathLike | None = None, fx: float |
         size: the images' size ``(W, H)`` in pixels.
         calib: a KITTI calibration file: raw / KITTI 2015 ``calib_cam_to_cam.txt``
             (``P_rect_02``, ``P_rect_03``; its ``S_rect_02`` must be ``size``) or odometry /
-            KITTI 2012 ``calib.txt`` (``P2``, ``P3``), at the images' resolution.
+            KITTI 2012 ``calib.txt`` (``P2``, ``P3``), at the images' resolution (a file
+            without ``S_rect_02`` must have its principal point near the images' centre and
+            a focal length that fits their width).
         fx: focal length in pixels of these images (instead of ``calib``; ``fy = fx``, the
             principal point at the image centre ``((W - 1) / 2, (H - 1) / 2)``).
         baseline: the stereo baseline in metres (with ``fx``).
@@ -122,7 +170,7 @@ def camera_for(size: tuple[int, int], calib: PathLike | None = None, fx: float |
     Raises:
         CameraError: both or half of ``fx`` / ``baseline``, non-positive values, a
             calibration file that is missing, has neither key set, lacks a key (named) or is for
-            images of another size.
+            images of another size (stated, or implausible for ``size``).
     """
     check_camera_values(calib, fx, baseline)
     if calib is None and fx is None:

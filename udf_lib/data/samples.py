@@ -7,7 +7,9 @@ are rendered deterministically on first use, in place, by the commands that need
 (``udf demo``, ``udf train`` with the default data, ``udf samples``, the notebooks), with a
 progress bar. Each part is rendered into a temporary folder, verified against
 ``data_samples/manifest.json`` and only then renamed into place, so a part is either complete
-and verified or absent.
+and verified or absent. A rendered part then carries a marker with the size of each of its files
+(:func:`udf_lib.folders.mark_complete`), checked with a ``stat`` per file whenever it is used: a
+file truncated or removed since is refused.
 
 Verification is by content statistics, not bytes: numpy's transcendental functions differ in
 their last bits between CPUs (AVX2, AVX-512), which can move a quantised value by one step
@@ -34,10 +36,11 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from ..fileio import atomic_write_text
+from ..folders import check_complete, mark_complete, read_marker
 from . import layouts
 
 __all__ = ["SAMPLES_ROOT", "PARTS", "RAW_SEEDS", "SHIPPED", "ensure_samples", "render_tasks",
-           "render_part", "file_stats", "write_manifest", "verify_part"]
+           "render_part", "render_estimate", "file_stats", "write_manifest", "verify_part"]
 
 #: the repository's ``data_samples/`` folder (next to the package in an editable install)
 SAMPLES_ROOT = Path(__file__).resolve().parents[2] / "data_samples"
@@ -48,6 +51,13 @@ PARTS = ("raw", "kitti2015", "odometry")
 #: the parts that are in the repository; the others are rendered on first use
 SHIPPED = ("kitti2015",)
 MANIFEST = "manifest.json"
+#: what each part is, for the message printed before it is rendered
+DESCRIPTIONS = {"raw": "the 8 training drives of 25 frames, about 42 MB",
+                "kitti2015": "the 20 held-out evaluation pairs, about 15 MB",
+                "odometry": "the 900-frame odometry sequence, about 190 MB"}
+#: CPU seconds to render one frame of a part (measured: raw/ 113 s and odometry/ 423 s on 2
+#: cores of an AMD EPYC with other jobs running; the README's figures)
+CORE_SECONDS_PER_FRAME = 1.1
 
 
 def render_tasks(part: str, chunk: int = 30) -> list[tuple[str, dict, int]]:
@@ -67,6 +77,24 @@ def render_tasks(part: str, chunk: int = 30) -> list[tuple[str, dict, int]]:
         writer = "write_odometry"
         return split(900, seed=2)
     raise ValueError(f"unknown data_samples part {part!r}; parts: {', '.join(PARTS)}")
+
+
+def render_estimate(part: str, workers: int | None = None) -> float:
+    """About how many seconds rendering ``part`` takes on ``workers`` processes (default: one per
+    core): its frames times :data:`CORE_SECONDS_PER_FRAME`, shared among the processes."""
+    frames = sum(n for *_, n in render_tasks(part))
+    workers = max(1, min(workers or os.cpu_count() or 1, len(render_tasks(part))))
+    return frames * CORE_SECONDS_PER_FRAME / workers
+
+
+def _announce(part: str, files: int, workers: int | None) -> str:
+    """The line printed before ``part`` is rendered: what, how many files, about how long."""
+    seconds = render_estimate(part, workers)
+    took = f"{seconds / 60:.0f} min" if seconds >= 90 else f"{seconds:.0f} s"
+    cores = max(1, min(workers or os.cpu_count() or 1, len(render_tasks(part))))
+    return (f"udf: rendering data_samples/{part} on first use: {DESCRIPTIONS[part]} ({files} "
+            f"files, verified against {MANIFEST}); about {took} on {cores} "
+            f"core{'s' if cores > 1 else ''}, once")
 
 
 def _run(writer: str, out: str, kwargs: dict) -> None:
@@ -161,6 +189,28 @@ def verify_part(folder: Path, expected: dict[str, dict], part: str) -> None:
             raise ValueError(f"data_samples/{part}/{rel} differs from the manifest: {why}")
 
 
+def _marker_info(part: str) -> dict[str, str]:
+    """The entries of a rendered part's completeness marker
+    (:func:`udf_lib.folders.mark_complete`)."""
+    return {"what": "udf samples",
+            "redo": f"delete data_samples/{part}: udf renders it again on first use"}
+
+
+def _check_part(part: str, root: Path, manifest_path: Path) -> None:
+    """An existing rendered part, cheaply: every file of the size its marker records (a
+    ``stat`` each: a truncated or missing file is refused,
+    :func:`udf_lib.folders.check_complete`). A part without a marker (rendered before parts
+    were marked) is verified against the manifest once, then marked. The shipped parts (the
+    repository's files) and a folder made by hand, without a manifest, are trusted."""
+    folder = root / part
+    if part in SHIPPED or check_complete(folder) is not None or not manifest_path.is_file():
+        return
+    with _rendering_lock(manifest_path):
+        if read_marker(folder) is None:
+            verify_part(folder, json.loads(manifest_path.read_text())[part], part)
+            mark_complete(folder, **_marker_info(part))
+
+
 @contextmanager
 def _rendering_lock(manifest_path: Path) -> Iterator[None]:
     """Hold an exclusive lock on ``manifest_path`` (POSIX ``flock``; nothing where there is
@@ -191,6 +241,8 @@ def _render_verified(part: str, root: Path, expected: dict, progress: bool,
     try:
         render_part(part, tmp, progress=progress, workers=workers)
         verify_part(tmp, expected, part)
+        if part not in SHIPPED:         # the shipped ones are the repository's files
+            mark_complete(tmp, **_marker_info(part))
         os.replace(tmp, root / part)
     finally:
         if tmp.exists():
@@ -203,7 +255,8 @@ def ensure_samples(parts: Iterable[str] = PARTS, root: Path = SAMPLES_ROOT,
     """Make sure the ``parts`` of ``root`` exist: a missing one is rendered into a temporary
     folder, verified against the manifest and renamed into place. Returns ``root``.
 
-    A part that exists is trusted (``udf samples --verify`` checks it). Without a manifest
+    A part that exists is checked against the sizes its marker recorded (:func:`_check_part`;
+    ``udf samples --verify`` checks every file's content). Without a manifest
     (a folder made by hand), the parts must exist already. ``workers``: render processes
     (default one per core). Processes that render at the same time wait for each other
     (:func:`_rendering_lock`).
@@ -214,6 +267,7 @@ def ensure_samples(parts: Iterable[str] = PARTS, root: Path = SAMPLES_ROOT,
         if part not in PARTS:
             raise ValueError(f"unknown data_samples part {part!r}; parts: {', '.join(PARTS)}")
         if (root / part).is_dir():
+            _check_part(part, root, manifest_path)
             continue
         if not manifest_path.is_file():
             raise FileNotFoundError(f"{root / part}: missing, and no {MANIFEST} to render it from")
@@ -221,7 +275,6 @@ def ensure_samples(parts: Iterable[str] = PARTS, root: Path = SAMPLES_ROOT,
             if (root / part).is_dir():    # rendered by another process while this one waited
                 continue
             expected = json.loads(manifest_path.read_text())[part]
-            log(f"udf: rendering data_samples/{part} on first use ({len(expected)} files; "
-                f"verified against {MANIFEST})")
+            log(_announce(part, len(expected), workers))
             _render_verified(part, root, expected, progress, workers)
     return root

@@ -3,6 +3,7 @@
 :func:`evaluate_odometry_file` (a trajectory file); results as JSON (:func:`write_json`)."""
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import os
@@ -24,6 +25,7 @@ from ..data.kitti import (
     write_odometry_poses,
 )
 from ..fileio import atomic_write_text, write_png
+from ..folders import check_complete
 from .predictors import (AUTO, ROW_LABELS, PathLike, Prediction, Predictor, Size,
                          stack_arrays)
 from .resize import prediction_to_original
@@ -37,7 +39,8 @@ from .scoring import (
     sequence_name,
 )
 
-__all__ = ["FilePredictor", "evaluate_odometry_file", "write_kitti_predictions",
+__all__ = ["FilePredictor", "data_identity", "prediction_source", "evaluate_odometry_file",
+           "write_kitti_predictions",
            "write_kitti2015_predictions",
            "write_odometry_predictions", "write_json"]
 
@@ -68,7 +71,9 @@ class FilePredictor(Predictor):
 
     Each folder is optional, but a folder that exists must hold a file for every frame, and
     every file must have the ground truth's size: otherwise a :class:`DatasetError` /
-    ``ValueError`` names the file.
+    ``ValueError`` names the file. A folder ``udf predict`` wrote must be complete
+    (:func:`~udf_lib.folders.check_complete`), and is scored only on the data set it was made
+    for (:meth:`check_data`, :func:`prediction_source`).
     """
 
     size = None
@@ -77,6 +82,7 @@ class FilePredictor(Predictor):
         self.directory = Path(directory)
         if not self.directory.is_dir():
             raise DatasetError(f"{self.directory}: missing predictions folder")
+        self.marker = check_complete(self.directory)
         self.name = f"files in {self.directory.name}"
         outputs = {}
         for row in ROW_LABELS:
@@ -89,6 +95,18 @@ class FilePredictor(Predictor):
             raise DatasetError(f"{self.directory}: no prediction folder; expected at least one "
                                f"of {', '.join(f for f, _ in _PREDICTION_FOLDERS.values())}")
         self.outputs = outputs
+
+    def check_data(self, dataset: Any) -> None:
+        """Refuse ``dataset`` where ``udf predict`` recorded another source: predictions of
+        other images with the same frame names would be scored silently."""
+        source = (self.marker or {}).get("source")
+        if source is None:
+            return
+        if source.get("identity") != data_identity(dataset):
+            raise ValueError(f"{self.directory}: predictions of {source.get('data')} "
+                             f"({source.get('layout')}), whose images differ from those of "
+                             f"{dataset.root}; predict this data set (udf predict --data "
+                             f"{dataset.root}) or score these against their own")
 
     def _read(self, row: str, quantity: str, frame_id: str, shape: tuple[int, int]) -> np.ndarray:
         folder, suffix = _PREDICTION_FOLDERS[quantity]
@@ -148,6 +166,27 @@ def evaluate_odometry_file(root: PathLike, sequence: int | str, predictions: Pat
 
 # --------------------------------------------------------------------------------------------
 # writing predictions
+
+
+def data_identity(dataset: Any) -> str:
+    """What a scene-flow evaluation ``dataset`` (:class:`~udf_lib.data.datasets.Kitti2015Eval`)
+    is: the SHA-256 of the names and bytes of its left frame-1 images, which every prediction
+    depends on. A data set rendered with another seed, or KITTI's own, differs though its frame
+    names are the same."""
+    digest = hashlib.sha256()
+    left = Path(dataset.root) / dataset.IMAGE_FOLDERS[0]
+    for frame_id in dataset.frame_ids:
+        digest.update(f"{frame_id}\n".encode())
+        digest.update(hashlib.sha256((left / f"{frame_id}_10.png").read_bytes()).digest())
+    return digest.hexdigest()
+
+
+def prediction_source(root: PathLike, layout: str) -> dict[str, str]:
+    """The ``source`` entry of a predictions folder's marker: the data folder ``root``
+    (resolved), its ``layout`` and :func:`data_identity`."""
+    dataset = kitti_dataset(root, layout, None)
+    return {"data": str(Path(root).resolve()), "layout": layout,
+            "identity": data_identity(dataset)}
 
 
 def write_kitti_predictions(predictor: Predictor, root: PathLike, out: PathLike,

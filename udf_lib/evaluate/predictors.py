@@ -33,7 +33,7 @@ from ..pipeline import Figure2Plan, run_figure2
 __all__ = ["AUTO", "MAIN_ROW", "ROW_LABELS", "QUANTITIES", "Prediction", "Predictor",
            "ModelPredictor", "OpenCVPredictor", "GroundTruthPredictor", "ZeroPredictor",
            "PredictorNetworks", "fill_invalid_disparity", "stack_arrays", "networks_predictor",
-           "load_predictor", "make_predictor"]
+           "load_predictor", "make_predictor", "check_input_size"]
 
 
 PathLike = Union[str, os.PathLike]
@@ -96,6 +96,11 @@ class Predictor(ABC):
         ``(B, 3, h, w)``, ``K`` ``(B, 3, 3)`` at ``h x w``, ``baseline`` ``(B,)``, plus the
         dataset's ground truth and ids, which only :class:`GroundTruthPredictor` and
         :class:`FilePredictor` read)."""
+
+    def check_data(self, dataset: Any) -> None:
+        """Refuse an evaluation ``dataset`` this predictor cannot be scored on, before any
+        work: none here; :class:`FilePredictor` refuses one that its files were not made
+        for."""
 
 
 def _as_eval(net: nn.Module | None) -> nn.Module | None:
@@ -375,6 +380,41 @@ class ZeroPredictor(Predictor):
         return {MAIN_ROW: Prediction(flow=torch.zeros(b, 2, h, w), disp=torch.zeros(b, 1, h, w),
                                      mask=torch.zeros(b, 1, h, w),
                                      T12=torch.eye(4, dtype=torch.float64).expand(b, 4, 4))}
+
+
+def check_input_size(predictor: Predictor, size: Size) -> str | None:
+    """Whether a :class:`ModelPredictor` can run at the input ``size = (W, H)``, before its
+    :attr:`~Predictor.size` (the training size of a checkpoint's predictor) is replaced.
+
+    Returns:
+        A one-line warning where ``size`` is not the predictor's own size (its networks learnt
+        flows and disparities at that scale); None where it is, or for another predictor.
+
+    Raises:
+        ValueError: a side below the networks' coarsest stride (each network resizes its input
+            to a multiple of it, so a smaller image is stretched and the coarsest pyramid
+            level holds less than a pixel of it).
+    """
+    if not isinstance(predictor, ModelPredictor):
+        return None
+    from ..models.motion_net import INPUT_MULTIPLE
+
+    strides = [net.config.multiple for net in (predictor.flow_net, predictor.disp_net)
+               if net is not None] + ([INPUT_MULTIPLE] if predictor.pose_net is not None else [])
+    least = max(strides)
+    w, h = size
+    if min(w, h) < least:
+        raise ValueError(f"{w}x{h}: {predictor.name} needs at least {least}x{least} (its "
+                         f"networks' coarsest stride); its training size is "
+                         f"{_size_text(predictor.size)}")
+    if predictor.size is not None and tuple(size) != tuple(predictor.size):
+        return (f"{predictor.name} was trained at {_size_text(predictor.size)}, not {w}x{h}: "
+                f"its flows and disparities are learnt at that scale, expect worse numbers")
+    return None
+
+
+def _size_text(size: Size | None) -> str:
+    return "the images' own size" if size is None else f"{size[0]}x{size[1]}"
 
 
 def networks_predictor(nets: Any, trained: Collection[str], config: Any, *, align: bool = True,

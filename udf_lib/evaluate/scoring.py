@@ -211,6 +211,7 @@ def evaluate_kitti(predictor: Predictor, root: PathLike, layout: str = "kitti201
         ``{key: float}`` (NaN where a metric has no pixel, e.g. ``epe_move`` without movers).
     """
     dataset = kitti_dataset(root, layout, resolve_size(size, predictor))
+    predictor.check_data(dataset)
     per_row: dict[str, list[dict[str, Ratio | float]]] = {}
     seconds, n_images = 0.0, 0
     for batch in eval_batches(dataset, batch_size, collate_eval, progress, layout):

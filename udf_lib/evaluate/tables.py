@@ -104,11 +104,13 @@ def _table(title: str, columns: Sequence[tuple[str, str, str]],
            ours: Mapping[str, Mapping[str, float]], paper: Mapping[str, Mapping[str, float]],
            note: str) -> str:
     """A Markdown table: ``columns`` = (header, key, format) with format ``"2"``, ``"3"`` or
-    ``"percent"``; our rows first, then the paper's, labelled ``(paper, KITTI)``."""
+    ``"percent"``; our rows first (without those that have none of the table's numbers, such
+    as the rigid rows of a table of depth), then the paper's, labelled ``(paper, KITTI)``."""
     lines = [f"**{title}**", "", "| Method | " + " | ".join(c[0] for c in columns) + " |",
              "|---|" + "---:|" * len(columns)]
-    for label, values in list(ours.items()) + [(f"{k} ({PAPER_LABEL})", v)
-                                               for k, v in paper.items()]:
+    shown = [(label, values) for label, values in ours.items()
+             if any(_cell(values, key, kind) != "--" for _, key, kind in columns)]
+    for label, values in shown + [(f"{k} ({PAPER_LABEL})", v) for k, v in paper.items()]:
         lines.append(f"| {label} | " + " | ".join(_cell(values, key, kind)
                                                   for _, key, kind in columns) + " |")
     return "\n".join(lines + ["", note, ""])
@@ -116,8 +118,9 @@ def _table(title: str, columns: Sequence[tuple[str, str, str]],
 
 def format_table1(ours: Mapping[str, Mapping[str, float]],
                   kitti2012: Mapping[str, Mapping[str, float]] | None = None) -> str:
-    """Table 1 (optical flow) as Markdown: EPE Noc, Occ (occluded pixels only), All, then EPE
-    on moving / static pixels, All, and Fl-all. ``ours``: ``{label: results}`` (e.g. from
+    """Table 1 (optical flow) as Markdown: EPE Noc, Occ (occluded pixels only), All (2012),
+    then EPE on moving / static pixels, All (2015), and Fl-all (the paper's KITTI 2012 and
+    KITTI 2015 groups of columns). ``ours``: ``{label: results}`` (e.g. from
     :func:`rows_from_results`).
 
     Without ``kitti2012``, both groups of columns come from ``ours`` (one data set). With
@@ -126,14 +129,15 @@ def format_table1(ours: Mapping[str, Mapping[str, float]],
     (a kitti2015 set; ``{}`` for a table of the KITTI 2012 columns alone); a label in only one
     of the two gets ``--`` in the other's columns."""
     columns = [("Noc", "flow.epe_noc", "2"), ("Occ", "flow.epe_occ", "2"),
-               ("All", "flow.epe_all_2012", "2"), ("Move", "flow.epe_move", "2"),
-               ("Static", "flow.epe_static", "2"), ("All", "flow.epe_all", "2"),
+               ("All (2012)", "flow.epe_all_2012", "2"), ("Move", "flow.epe_move", "2"),
+               ("Static", "flow.epe_static", "2"), ("All (2015)", "flow.epe_all", "2"),
                ("Fl-all", "flow.fl_all", "percent")]
     if kitti2012 is None:
         # The paper's first "All" is its KITTI 2012 column; ours are both the same data set's.
         mine = {k: {**v, "flow.epe_all_2012": v.get("flow.epe_all", math.nan)}
                 for k, v in ours.items()}
-        note = ("Ours: one data set (Noc/Occ/All and Move/Static/All on the same images). "
+        note = ("Ours: one data set (Noc/Occ/All (2012) and Move/Static/All (2015) on the same "
+                "images). "
                 "Paper: Noc/Occ/All on KITTI 2012 train, Move/Static/All on KITTI 2015 train, "
                 "Fl-all on the KITTI 2015 test set. Occ = occluded pixels only.")
     else:

@@ -24,13 +24,18 @@ or an interruption leaves no half-written output.
 Written per pair, named after the first frame (``NAME``)::
 
     OUT/flow/NAME.png         KITTI flow PNG (16-bit, u, v, valid), pixels of the image
-    OUT/flow_color/NAME.png   the flow on the Middlebury colour wheel (viz.flow_to_color)
+    OUT/flow_color/NAME.png   the flow on the Middlebury colour wheel (viz.flow_to_color), one
+                              scale for every pair (viz.flow_scale of all their flows)
+    OUT/flow_legend.png       that scale's colour wheel: its rim is the full-colour length (px)
     OUT/disp_0/NAME.png       stereo: KITTI disparity PNG (uint16, d * 256) of the left image
     OUT/disp_color/NAME.png   stereo: the disparity map (viz.disparity_to_color)
     OUT/depth/NAME.png        stereo + camera: KITTI depth PNG (uint16, metres * 256, 0 = none)
-    OUT/depth_color/NAME.png  stereo + camera: inverse depth, 2-80 m (viz.depth_to_color)
+    OUT/depth_color/NAME.png  stereo + camera: inverse depth over each image's own robust
+                              range (viz.depth_to_color, viz.depth_range)
     OUT/mask/NAME.png         stereo + camera + MotionNet: uint8, 255 = moving
-    OUT/poses.txt             stereo + MotionNet: KITTI poses (camera-to-world, frame 0 = I)
+    OUT/poses.txt             stereo + MotionNet: KITTI poses (camera-to-world, frame 0 = I),
+                              refined by the rigid alignment with a camera (else MotionNet's,
+                              and the summary says so)
 
 The package: :mod:`.frames` (finding, reading and checking the inputs), :mod:`.camera` (the
 camera, and what the inputs allow) and :mod:`.output` (predicting and writing).

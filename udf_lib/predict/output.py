@@ -17,21 +17,24 @@ import torch
 from tqdm.auto import tqdm
 
 from ..data.datasets import resize_image
-from ..data.kitti import StereoCalib, write_disparity_png, write_flow_png, write_odometry_poses
+from ..data.kitti import (StereoCalib, read_flow_png, write_disparity_png, write_flow_png,
+                          write_odometry_poses)
 from ..evaluate.predictors import Predictor
 from ..evaluate.resize import disparity_to_original, flow_to_original, mask_to_original
 from ..fileio import write_png
 from ..geometry import disparity_to_depth
 from ..metrics import chain_relative_poses
-from ..viz import depth_to_color, disparity_to_color, flow_to_color
+from ..viz import depth_to_color, disparity_to_color, flow_scale, flow_to_color, flow_wheel
 from .camera import restrict_predictor
 from .frames import FramePair, PathLike, PredictInputError, check_frames, read_frame
 
 __all__ = ["OUTPUT_ENTRIES", "Summary", "pair_batch", "predict_frames", "install_folder"]
 
 #: What :func:`predict_frames` writes under ``OUT`` (and what ``overwrite`` replaces).
-OUTPUT_ENTRIES = ("flow", "flow_color", "disp_0", "disp_color", "depth", "depth_color", "mask",
-                  "poses.txt")
+OUTPUT_ENTRIES = ("flow", "flow_color", "flow_legend.png", "disp_0", "disp_color", "depth",
+                  "depth_color", "mask", "poses.txt")
+#: every how many pixels of a flow its length enters the folder's one colour scale
+SCALE_STRIDE = 17
 #: Depth written to ``depth/`` is capped here (uint16 / 256 reaches 255.99 m).
 MAX_DEPTH_PNG = 255.0
 #: PNG level of the written files: OpenCV's fast default (level 9, as the shipped data use,
@@ -95,14 +98,17 @@ def _write_depth_png(path: Path, depth: np.ndarray) -> None:
 
 
 def _write_pair(stage: Path, name: str, rows: dict, camera: StereoCalib | None,
-                size: tuple[int, int]) -> None:
-    """Write one pair's main-row predictions at the image size ``(W, H)``."""
+                size: tuple[int, int]) -> np.ndarray | None:
+    """Write one pair's main-row predictions at the image size ``(W, H)`` (the flow's colour
+    picture later, :func:`_write_flow_colors`); returns every :data:`SCALE_STRIDE`-th flow
+    vector ``(N, 2)`` px, or None without a flow."""
     main = rows[""]
     png = f"{name}.png"
+    some = None
     if main.flow is not None:
         flow = flow_to_original(main.flow[0].detach().cpu().permute(1, 2, 0).numpy(), size)
         write_flow_png(stage / "flow" / png, flow, compression=PNG_COMPRESSION)
-        write_png(stage / "flow_color" / png, flow_to_color(flow)[:, :, ::-1], PNG_COMPRESSION)
+        some = flow.reshape(-1, 2)[::SCALE_STRIDE]
     if main.disp is not None:
         disp = np.maximum(disparity_to_original(main.disp[0, 0].detach().cpu().numpy(), size), 0)
         write_disparity_png(stage / "disp_0" / png, disp, compression=PNG_COMPRESSION)
@@ -116,6 +122,21 @@ def _write_pair(stage: Path, name: str, rows: dict, camera: StereoCalib | None,
     if main.mask is not None:
         mask = mask_to_original(main.mask[0, 0].detach().cpu().numpy(), size)
         write_png(stage / "mask" / png, np.where(mask, 255, 0).astype(np.uint8), PNG_COMPRESSION)
+    return some
+
+
+def _write_flow_colors(stage: Path, names: Sequence[str], samples: Sequence[np.ndarray]
+                       ) -> float:
+    """Write ``flow_color/NAME.png`` of every written flow on one colour scale, the
+    :func:`~udf_lib.viz.flow_scale` of all of them (``samples``: their vectors, ``(N, 2)``), and
+    its legend ``flow_legend.png`` (the colour wheel, rim = that maximum). Returns the maximum."""
+    scale = flow_scale([s[:, None, :] for s in samples])
+    for name in names:
+        flow, _ = read_flow_png(stage / "flow" / f"{name}.png")
+        write_png(stage / "flow_color" / f"{name}.png", flow_to_color(flow, scale)[:, :, ::-1],
+                  PNG_COMPRESSION)
+    write_png(stage / "flow_legend.png", flow_wheel(scale, 129)[:, :, ::-1], PNG_COMPRESSION)
+    return scale
 
 
 def install_folder(stage: Path, out: Path) -> None:
@@ -140,8 +161,9 @@ def _check_out(out: Path, overwrite: bool) -> None:
     if out.exists() and not out.is_dir():
         raise PredictInputError(f"{out}: exists and is not a folder")
     if out.is_dir() and any(out.iterdir()) and not overwrite:
-        raise PredictInputError(f"{out}: output folder is not empty; choose a new folder or "
-                                f"empty it")
+        raise PredictInputError(f"{out}: output folder is not empty; choose a new folder, "
+                                f"empty it, or pass --overwrite to replace udf predict's "
+                                f"outputs in it")
 
 
 def predict_frames(predictor: Predictor, pairs: Sequence[FramePair], out: PathLike,
@@ -177,12 +199,15 @@ def predict_frames(predictor: Predictor, pairs: Sequence[FramePair], out: PathLi
     out.parent.mkdir(parents=True, exist_ok=True)
     stage = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.partial-"))
     try:
-        poses = []
+        poses, flows = [], []
         for pair in tqdm(pairs, desc="predict", unit="pair", disable=not progress):
             rows = predictor.predict(pair_batch(pair, camera, predictor.size, size))
-            _write_pair(stage, pair.name, rows, camera, size)
+            some = _write_pair(stage, pair.name, rows, camera, size)
+            if some is not None:
+                flows.append(some)
             if rows[""].T12 is not None:
                 poses.append(rows[""].T12[0].detach().cpu().double().numpy())
+        scale = _write_flow_colors(stage, [p.name for p in pairs], flows) if flows else None
         if poses:
             write_odometry_poses(stage / "poses.txt", chain_relative_poses(np.stack(poses)))
         outputs = sorted(p.name for p in stage.iterdir())
@@ -192,6 +217,14 @@ def predict_frames(predictor: Predictor, pairs: Sequence[FramePair], out: PathLi
         shutil.rmtree(stage, ignore_errors=True)
         raise
     notes = []
+    if scale is not None:
+        notes.append(f"flow_color/: one colour scale for all {len(pairs)} pair(s), full colour at "
+                     f"{scale:.1f} px (the 99th percentile of the flow's length; legend "
+                     f"flow_legend.png)")
+    if poses and not getattr(predictor, "align", False):
+        why = "it needs the camera: --calib or --fx/--baseline" if camera is None else \
+            "--no-align"
+        notes.append(f"poses.txt: MotionNet's poses, not refined by the rigid alignment ({why})")
     if stereo and camera is None:
         notes.append("no depth, mask or rigid alignment: they need the camera; pass --calib "
                      "FILE (calib_cam_to_cam.txt with P_rect_02/P_rect_03, or calib.txt with "

@@ -34,7 +34,8 @@ The package, in the order of a step's journey:
   :func:`read_log`), TensorBoard;
 * :mod:`~udf_lib.train.distributed`: ``torchrun`` processes;
 * :mod:`~udf_lib.train.planning`: a stage planned to a time budget;
-* :mod:`~udf_lib.train.start`: where a stage starts (resumed, from the previous stage, fresh);
+* :mod:`~udf_lib.train.start`: where a stage starts (resumed, from the previous stage, fresh),
+  and the inputs checked before a run writes anything (:func:`check_inputs`);
 * :mod:`~udf_lib.train.loop`: :func:`run_stage` and :func:`run_all`.
 """
 from __future__ import annotations
@@ -49,6 +50,7 @@ from .objective import (StageObjective, compute_stage_loss, native_bf16, set_tra
                         trainable_networks)
 from .planning import measure_stage, plan_stage
 from .records import read_log
+from .start import check_inputs
 from .step import (StepResult, load_batch, make_optimizer, rng_state, set_rng_state,
                    stream_items, train_step)
 from .validation import diagnosis_line, validate, validation_score
@@ -88,4 +90,5 @@ __all__ = [
     "native_bf16",
     "diagnosis_line",
     "read_log",
+    "check_inputs",
 ]

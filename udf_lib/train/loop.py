@@ -27,6 +27,7 @@ from .. import budget
 from ..checkpoints import save_checkpoint
 from ..data.datasets import Kitti2015Eval
 from ..fileio import atomic_write_bytes, write_png
+from ..folders import mark_complete, mark_incomplete
 from ..models.networks import Networks
 from ..train_config import (STAGES, VAL_METRICS, Phase, StageConfig, TrainConfig,
                             config_to_dict)
@@ -402,6 +403,11 @@ def run_stage(stage: int, config: TrainConfig, data: PathLike, val: PathLike | N
     if state.finished:
         return StageResult(stage, folder, state.step, True, state.best, nets,
                            nonfinite=state.nonfinite)
+    marker = {"what": f"udf train stage {stage}",
+              "redo": f"resume it (udf train --stage {stage} --resume --out {out}) or train "
+                      f"it again (--overwrite)"}
+    if run.main:      # a stage killed mid-way is known as such (udf_lib.folders.check_complete)
+        mark_incomplete(folder, **marker)
     objective = _objective(run)
     batches = StageBatches(data, stage, run.config, env)
     validation = _Validation(run, val)
@@ -439,6 +445,8 @@ def run_stage(stage: int, config: TrainConfig, data: PathLike, val: PathLike | N
                 + (f", best {state.best}" if state.best else "") + f" -> {folder}")
     finally:
         records.close()
+    if run.main:
+        mark_complete(folder, **marker, step=state.step, finished=finished)
     barrier(env)
     return StageResult(stage, folder, state.step, state.step >= run.sched.steps, state.best,
                        nets, state.last_terms, state.nonfinite, time.monotonic() - start)

@@ -49,15 +49,29 @@ def checkpoint_dict(nets: Networks, optimizer: torch.optim.Optimizer, config: Tr
     }
 
 
-def _read_rows(path: PathLike) -> tuple[list[str], list[dict[str, str]]]:
-    """The column names and the rows of a CSV log as written (strings, ``""`` in a column the
-    row left empty); ``([], [])`` where there is no file."""
+def _read_rows(path: PathLike) -> tuple[list[str], list[dict[str, str]], int]:
+    """The column names and the complete rows of a CSV log as written (strings, ``""`` in a
+    column the row left empty), and how many damaged rows followed them (cut off by a killed
+    write: no line end, or another count of cells than the header); ``([], [], 0)`` where
+    there is no file."""
     if not os.path.exists(path):
-        return [], []
+        return [], [], 0
     with open(path, newline="") as f:
-        reader = csv.DictReader(f)
-        rows = list(reader)
-        return list(reader.fieldnames or ()), rows
+        text = f.read()
+    records = list(csv.reader(io.StringIO(text)))
+    if not records:
+        return [], [], 0
+    cut = not text.endswith(("\n", "\r"))
+    fields, records = records[0], records[1:]
+    if cut and not records:      # the header itself cut off
+        return [], [], 1
+    complete = len(records) - cut
+    for i, record in enumerate(records[:complete]):
+        if len(record) != len(fields):
+            complete = i
+            break
+    rows = [dict(zip(fields, record)) for record in records[:complete]]
+    return fields, rows, len(records) - complete
 
 
 def read_log(path: PathLike) -> list[dict[str, float]]:
@@ -68,22 +82,29 @@ def read_log(path: PathLike) -> list[dict[str, float]]:
     so far), ``lr``, ``width`` and ``height`` (px), ``batch``, ``step_s`` and ``elapsed_s``
     (seconds), ``skipped`` (1: a non-finite loss) and every loss term of the stage;
     ``val.csv`` a row per validation: ``step`` and the metrics
-    (:func:`~udf_lib.train.validation.validate`)."""
+    (:func:`~udf_lib.train.validation.validate`). A row a killed write cut off is left out."""
     return [{k: float(v) for k, v in row.items() if v != ""} for row in _read_rows(path)[1]]
 
 
 class _CsvLog:
     """A CSV file with one row per call; the header comes from the first row's keys. Opening an
-    existing log keeps only the rows with ``step <= keep_until`` (rewritten atomically), so a
-    resumed run continues the curve without duplicate steps."""
+    existing log keeps only the complete rows with ``step <= keep_until`` (rewritten
+    atomically), so a resumed run continues the curve without duplicate steps; ``repaired``
+    then says where a damaged log (a row cut off by a killed write) was cut back to its last
+    complete row, else it is None."""
 
     def __init__(self, path: Path, keep_until: int) -> None:
         self.path = path
         self.fields: list[str] | None = None
+        self.repaired: str | None = None
         if path.exists():
-            fields, rows = _read_rows(path)
+            fields, rows, damaged = _read_rows(path)
             self.fields = fields or None
             rows = [r for r in rows if int(r["step"]) <= keep_until]
+            if damaged:
+                last = f"step {rows[-1]['step']}" if rows else "its start"
+                self.repaired = (f"{path}: {damaged} damaged row(s) at the end (cut off by an "
+                                 f"interrupted write) removed; the log continues after {last}")
             buf = io.StringIO()
             if self.fields:
                 writer = csv.DictWriter(buf, self.fields)
@@ -125,11 +146,14 @@ class StageLog:
     def __init__(self, folder: Path, stage: int, steps: int, step: int, main: bool,
                  validates: bool, progress: bool) -> None:
         self.main = main
+        self.bar = tqdm(total=steps, initial=step, desc=f"stage {stage}", unit="step",
+                        disable=not (progress and main), dynamic_ncols=True)
         self.train = _CsvLog(folder / "log.csv", step) if main else None
         self.val = _CsvLog(folder / "val.csv", step) if main and validates else None
         self.board = _tensorboard(folder) if main else None
-        self.bar = tqdm(total=steps, initial=step, desc=f"stage {stage}", unit="step",
-                        disable=not (progress and main), dynamic_ncols=True)
+        for log in (self.train, self.val):
+            if log is not None and log.repaired:
+                self.write(log.repaired)
 
     def write(self, message: str) -> None:
         """A message beside the progress bar (rank 0)."""

@@ -4,7 +4,8 @@ Every figure or widget of a notebook wraps a plain function; the ones that sever
 live here so that they are tested without a browser (``tests/widgets/test_widgets.py``):
 
 * :func:`find_data_samples`: the shipped ``data_samples/`` folder, found from the notebook's
-  working directory (``notebooks/`` under nbval and JupyterLab) or from the package location.
+  working directory (``notebooks/`` under nbval and JupyterLab) or from the package location,
+  with the parts a notebook names rendered on first use (and announced first).
 * :func:`sample_tensors`: a rendered :class:`udf_lib.data.synthetic.Sample` as batched torch
   tensors in the layouts of ``docs/conventions.md``.
 * :func:`mask_iou`: intersection over union of two binary masks.
@@ -22,8 +23,8 @@ an expensive part, computed once per sample, and a cheap part, recomputed on eve
   (:class:`ExplorerResult`); :func:`explorer_figure` draws it and :func:`explorer_widget` puts
   sliders on it.
 
-The training notebooks (09-11) draw a stage's ``log.csv`` and train in chunks with a live plot:
-:func:`draw_log`, :func:`train_live`.
+The training notebooks (09-11) plan a stage to a time budget and train it in chunks with a
+live plot of its ``log.csv``: :func:`draw_log`, :func:`train_live`.
 
 The package: :mod:`~udf_lib.widgets.samples`, :mod:`~udf_lib.widgets.explorer_inputs`,
 :mod:`~udf_lib.widgets.explorer`, :mod:`~udf_lib.widgets.explorer_figure` and

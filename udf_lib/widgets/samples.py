@@ -26,22 +26,30 @@ def _is_samples(folder: Path) -> bool:
         (folder / MANIFEST).is_file() and all((folder / part).is_dir() for part in SHIPPED))
 
 
-def find_data_samples(start: PathLike | None = None) -> Path:
-    """The ``data_samples/`` folder (holding ``raw/``, ``kitti2015/``, ``odometry/``); parts
-    not in the repository are rendered on first use, with a progress bar.
+def find_data_samples(*parts: str, start: PathLike | None = None) -> Path:
+    """The ``data_samples/`` folder, with the ``parts`` a notebook uses (``"raw"``,
+    ``"kitti2015"``, ``"odometry"``; none: only what ships, ``kitti2015/`` and the checkpoints).
 
-    Looks in ``start`` (default: the current directory) and each of its parents, then next to the
-    installed package (the repository root of an editable install).
+    A part that is not there yet is rendered on first use, and only then: first one line says
+    what is rendered and about how long it takes, then a progress bar
+    (:func:`udf_lib.data.samples.ensure_samples`). Looks in ``start`` (default: the current
+    directory) and each of its parents, then next to the installed package (the repository
+    root of an editable install).
 
     Raises:
+        ValueError: an unknown part.
         FileNotFoundError: no such folder exists; the message lists the places searched.
     """
+    unknown = [p for p in parts if p not in _SAMPLE_PARTS]
+    if unknown:
+        raise ValueError(f"find_data_samples: unknown part {unknown[0]!r}; parts: "
+                         f"{', '.join(_SAMPLE_PARTS)}")
     here = Path.cwd() if start is None else Path(start)
     candidates = [p / "data_samples" for p in (here.resolve(), *here.resolve().parents)]
     candidates.append(Path(__file__).resolve().parents[2] / "data_samples")
     for folder in candidates:
         if _is_samples(folder):
-            return ensure_samples(_SAMPLE_PARTS, folder)
+            return ensure_samples(parts, folder)
     searched = ", ".join(str(c) for c in candidates)
     raise FileNotFoundError(f"no data_samples/ folder with {'/, '.join(_SAMPLE_PARTS)}/ found; "
                             f"searched {searched}")

@@ -1,10 +1,13 @@
-"""The live training view of the course notebooks 09-11: :func:`train_live` runs a stage in
-short chunks and, after each, redraws its loss curves from ``log.csv`` (:func:`draw_log`).
+"""The live training view of the course notebooks 09-11: :func:`train_live` plans a stage to
+a time budget, runs it in short chunks and, after each, redraws its loss curves from ``log.csv``
+(:func:`draw_log`).
 """
 from __future__ import annotations
 
+import json
 import os
 import time
+from pathlib import Path
 from typing import Any, Mapping, Sequence, Union
 
 import numpy as np
@@ -45,15 +48,34 @@ def draw_log(rows: Sequence[Mapping[str, float]], axes: Sequence[Any], terms: Se
         ax.legend(fontsize=8)
 
 
+def _planned_steps(folder: Path, scheduled: int) -> int:
+    """The steps of a stage's plan (``plan.json``, :mod:`udf_lib.budget`), else ``scheduled``."""
+    plan = folder / "plan.json"
+    return int(json.loads(plan.read_text())["planned_steps"]) if plan.is_file() else scheduled
+
+
+def _plan_messages(message: str) -> None:
+    """Print what :func:`~udf_lib.train.run_stage` says of its plan and re-plans, nothing else."""
+    if ": plan " in message or "of the schedule" in message:
+        print(message)
+
+
 def train_live(stage: int, config: TrainConfig, data: PathLike, run: PathLike,
                budget_s: float | None, chunk: int, terms: Sequence[str],
-               init: PathLike | None = None) -> StageResult | None:
+               init: PathLike | None = None, plan: bool = True) -> StageResult | None:
     """:func:`~udf_lib.train.run_stage` of ``stage`` from the training folder ``data`` into
     the run folder ``run`` (without validation), in chunks of ``chunk`` steps (each resumes
     from ``last.pt``: the same steps as one call), until the stage is done or ``budget_s``
-    seconds (None: no limit) are spent. A progress bar and the figure of :func:`draw_log`
-    (``terms``) are redrawn in the notebook (IPython) after each chunk. Returns the last
-    chunk's result (None when the budget allowed none); ``init`` as for ``run_stage``."""
+    seconds (None: no limit) are spent.
+
+    With ``plan`` and a budget, a stage that starts afresh is first planned to ``budget_s``
+    (``run_stage(plan=True)``, as ``udf train`` does: the preset's schedule, curriculum and
+    cool-down scaled by one factor to fit; the plan is printed and kept in ``plan.json``), so the
+    budget ends the planned schedule instead of cutting the preset short. A stage resumed from
+    ``last.pt`` keeps the plan it started with. A progress bar and the figure of
+    :func:`draw_log` (``terms``) are redrawn in the notebook (IPython) after each chunk.
+    Returns the last chunk's result (None when the budget allowed none); ``init`` as for
+    ``run_stage``."""
     import matplotlib.pyplot as plt
     from IPython.display import display
     from tqdm.auto import tqdm
@@ -69,7 +91,8 @@ def train_live(stage: int, config: TrainConfig, data: PathLike, run: PathLike,
         step = 0 if result is None else result.step
         result = run_stage(stage, config, data, None, run, init=init, resume=True,
                            max_steps=step + chunk, seconds=left, progress=False,
-                           log=lambda message: None)
+                           plan=plan and left is not None, log=_plan_messages)
+        bar.total = _planned_steps(result.folder, config.stage(stage).steps)
         bar.n = result.step
         bar.set_postfix(loss=f"{result.last_terms.get('total', float('nan')):.4f}")
         bar.refresh()

@@ -16,6 +16,7 @@ import torch
 from torch import Tensor
 
 from udf_lib.data.kitti import KittiFormatError, StereoCalib, read_image
+from udf_lib.folders import check_complete
 from udf_lib.geometry import scale_intrinsics
 
 __all__ = ["PAPER_SIZE", "IMAGE_KEYS", "DatasetError", "resize_image", "load_image",
@@ -107,9 +108,12 @@ def mirror_intrinsics(K: Tensor, width: int) -> Tensor:
 
 
 def require_dir(folder: Path, what: str) -> Path:
-    """``folder``, or a :class:`DatasetError` naming it and ``what`` it should hold."""
+    """``folder``, or a :class:`DatasetError` naming it and ``what`` it should hold; a folder
+    that udf wrote must be complete (:func:`~udf_lib.folders.check_complete`: a render that was
+    killed, or a file damaged since, is a :class:`~udf_lib.folders.FolderError`)."""
     if not folder.is_dir():
         raise DatasetError(f"{folder}: missing folder ({what})")
+    check_complete(folder)
     return folder
 
 

@@ -159,6 +159,7 @@ class RawPairs(Dataset):
             self.calibs.append(read_calib_cam_to_cam(calib_path))
             for drive in kept:
                 drives_found += 1
+                require_dir(drive, "a drive")       # complete, where udf rendered it
                 self._add_folder(drive / "image_02" / "data", drive / "image_03" / "data",
                                  len(self.calibs) - 1)
         if not self.pairs:

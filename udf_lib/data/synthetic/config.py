@@ -187,7 +187,8 @@ def world_overrides(text: str) -> dict:
             try:
                 return int(v) if isinstance(like, int) else float(v)
             except ValueError:
-                raise ValueError(f"world override {name}: {v!r} is not a number") from None
+                kind = "a whole number" if isinstance(like, int) else "a number"
+                raise ValueError(f"world override {name}: {v!r} is not {kind}") from None
 
         if isinstance(default, tuple):
             parts = value.split(",")

@@ -1,0 +1,71 @@
+"""udf sweep end to end at a tiny size: one udf train per value, the report, a bad value in one
+line, and a sweep started again after an interruption keeping the run that finished."""
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from udf_lib.cli import main
+from udf_lib.demo import DATA_SAMPLES, demo_config
+from udf_lib.folders import FolderError
+from udf_lib.sweep import RUN_RECORD, SweepSettings, parse_axis, run_sweep, sweep_runs
+from udf_lib.train_config import config_from_dict, config_to_dict
+
+
+@pytest.fixture(scope="module")
+def recipe(tmp_path_factory):
+    """The smoke recipe (64 x 32, quarter-width networks), validating every 2 steps."""
+    config = demo_config(fast=True).with_stage(1, steps=4, val_every=2, checkpoint_every=2)
+    path = tmp_path_factory.mktemp("recipe") / "tiny.json"
+    path.write_text(json.dumps(config_to_dict(config)))
+    return path
+
+
+def test_a_sweep_trains_each_value_and_reports_it(recipe, small_val, tmp_path, capsys):
+    out = tmp_path / "sweep"
+    assert main(["sweep", "--stage", "1", "--set", "loss.lambda_sm=2,10", "--max-steps", "4",
+                 "--config", str(recipe), "--val", str(small_val), "--out", str(out),
+                 "--no-progress"]) == 0
+    md = (out / "sweep.md").read_text()
+    for value in (2, 10):
+        assert f"| loss.lambda_sm={value} | 4 |" in md
+        run = json.loads((out / "runs" / f"loss.lambda_sm={value}" / "recipe.json").read_text())
+        assert run["loss"]["lambda_sm"] == value
+    report = json.loads((out / "sweep.json").read_text())
+    assert [r["curve"][i][0] for r in report["runs"] for i in (0, 1)] == [2, 4, 2, 4]
+    assert (out / "sweep.png").stat().st_size > 0
+    assert "sweep.md" in capsys.readouterr().out
+
+
+def test_a_value_that_is_not_a_number_ends_in_one_line(tmp_path, capsys):
+    out = tmp_path / "sweep"
+    assert main(["sweep", "--stage", "1", "--set", "loss.lambda_sm=2,ten", "--max-steps", "2",
+                 "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("udf sweep: error: --set loss.lambda_sm=ten:") and "\n" not in err
+    assert not out.exists()
+
+
+def test_an_interrupted_sweep_keeps_its_finished_run(recipe, small_val, tmp_path):
+    base = config_from_dict(json.loads(recipe.read_text()))
+    runs = sweep_runs(base, [parse_axis("loss.lambda_sm=2,10")])
+    settings = SweepSettings(stage=1, data=DATA_SAMPLES / "raw", val=small_val, max_steps=2)
+    out = tmp_path / "sweep"
+
+    def interrupt(record):
+        raise KeyboardInterrupt   # as Ctrl-C after the first run
+
+    with pytest.raises(KeyboardInterrupt):
+        run_sweep(runs, settings, out, progress=False, on_finished=interrupt)
+    first, second = (out / "runs" / r.name for r in runs)
+    assert (first / RUN_RECORD).is_file() and not (second / RUN_RECORD).exists()
+    log_before = (first / "stage1" / "log.csv").read_bytes()
+    records = run_sweep(runs, settings, out, progress=False, log=lambda m: None)
+    assert [r.status for r in records] == ["kept", "trained"]
+    assert (first / "stage1" / "log.csv").read_bytes() == log_before   # not trained again
+    assert records[0].summary["steps"] == records[1].summary["steps"] == 2
+    # the same run name with another budget is another run: refused, not mixed
+    with pytest.raises(FolderError, match="other settings.*max_steps"):
+        run_sweep(runs, SweepSettings(stage=1, data=DATA_SAMPLES / "raw", val=small_val,
+                                      max_steps=3), out, progress=False)
