@@ -16,8 +16,9 @@ The validation of ``udf train`` (every 250 steps and at the stop, EPE-noc of
 everything the command does (validation, checkpoints, data loading), as a class would wait for it.
 
 The table printed at the end: per recipe, the validation EPE-noc every 500 steps, the steps
-done (fewer than scheduled: the budget stopped it) and the best score (the checkpoint the next stage starts from); target:
-best EPE-noc <= half of zero flow's (6.79 / 2 = 3.39 on the shipped set).
+done (fewer than scheduled: the budget stopped it) and the best score (the checkpoint the next
+stage starts from); target: best EPE-noc <= half of zero flow's (6.79 / 2 = 3.39 on the shipped
+set).
 
     python benchmarks/stage1_budget.py                       # all recipes, 10 minutes each
     python benchmarks/stage1_budget.py --recipes tutorial --minutes 10

@@ -284,7 +284,8 @@ def folder_lock(folder: PathLike, command: str) -> Iterator[Path]:
     The lock is an exclusive ``flock`` on that file, which records the holder's pid, host and
     command. The kernel releases it when the process ends however it ends, so the file that a
     killed process left is stale and is taken over. The file is removed on exit, also after an
-    error (and the folder, where this created it and it stayed empty). Where there is no ``flock`` (Windows, some network file systems) nothing is locked.
+    error (and the folder, where this created it and it stayed empty). Where there is no
+    ``flock`` (Windows, some network file systems) nothing is locked.
 
     Raises:
         FolderError: another process holds the lock (named by its command, pid and host).
@@ -356,7 +357,8 @@ def read_marker(folder: PathLike) -> dict[str, Any] | None:
         return None
     try:
         record = json.loads(path.read_text(encoding="utf-8"))
-        if not isinstance(record, dict) or not isinstance(record.get("complete"), bool):
+        if not (isinstance(record, dict) and isinstance(record.get("complete"), bool)
+                and isinstance(record.get("files", {}), dict)):
             raise ValueError("not a udf marker")
     except (OSError, ValueError) as e:
         raise FolderError(f"{path}: not a readable udf marker ({e}); {REDO}") from None
@@ -398,10 +400,9 @@ def writing(folder: PathLike, owned: Sequence[PathLike], what: str, overwrite: b
     """The frame of a command that writes the ``owned`` paths of ``folder``: lock ``folder``
     (:func:`folder_lock`), remove its stale temporary files, make ``owned`` free
     (:func:`claim`), mark ``marker_at`` (default ``folder``) incomplete, run the body, mark it
-    complete. When the body fails (a full disk,
-    Ctrl-C, a bad input found late), what it wrote -- the ``owned`` paths and the marker --
-    is removed, so that running it again needs no ``--overwrite``. ``info``: entries of the
-    marker (:func:`mark_complete`)."""
+    complete. When the body fails (a full disk, Ctrl-C, a bad input found late), what it
+    wrote -- the ``owned`` paths and the marker -- is removed, so that running it again needs
+    no ``--overwrite``. ``info``: entries of the marker (:func:`mark_complete`)."""
     folder = Path(folder)
     marker_at = folder if marker_at is None else Path(marker_at)
     with folder_lock(folder, what):

@@ -227,10 +227,10 @@ def add_depth_colorbar(ax, near: float, far: float, label: str = "depth (m)"):
 
 
 def add_flow_legend(ax, max_flow: float, size: float = 0.28):
-    """The colour wheel of :func:`flow_to_color` at ``max_flow`` px, inset into the top-right
-    corner of ``ax`` (``size``: its height as a share of the axes), labelled with the maximum.
-    Returns the inset axes."""
-    inset = ax.inset_axes([1.0 - size * 0.6, 1.0 - size, size * 0.6, size])
+    """The colour wheel of :func:`flow_to_color` at ``max_flow`` px, inset into the bottom-right
+    corner of ``ax`` (``size``: its height as a share of the axes; clear of the axes' title),
+    labelled with the maximum. Returns the inset axes."""
+    inset = ax.inset_axes([1.0 - size * 0.6, 0.0, size * 0.6, size])
     inset.imshow(flow_wheel(max_flow))
     inset.set_axis_off()
     inset.set_title(f"{max_flow:.3g} px", fontsize=7, pad=1)

@@ -55,6 +55,7 @@ def test_a_stereo_pair_adapts_the_disparity_and_writes_what_predict_writes(tmp_p
     ([str(LEFT), "--right", str(RIGHT), "--set", "networks.flow.width=0.5"],
      "udf adapt changes only the keys of loss.*, options.*, alignment.*"),
     ([str(LEFT), "--right", str(RIGHT), "--set", "loss.lambda_smm=5"], "lambda_smm"),
+    ([str(LEFT), "--right", str(RIGHT), "--size", "16x16"], "needs at least 32x32"),
 ])
 def test_bad_inputs_end_in_one_line(tmp_path, capsys, args, message):
     out = tmp_path / "out"

@@ -33,6 +33,7 @@ import pytest
 
 from udf_lib.cli import main
 from udf_lib.data import samples as data_samples
+from udf_lib.folders import MARKER
 
 SAMPLES = Path(__file__).resolve().parents[2] / "data_samples"
 
@@ -161,7 +162,8 @@ def test_raw_drives_reproduce(tmp_path, drive, frames):
 
 def test_kitti2015_set_reproduces(tmp_path):
     out = _render(tmp_path, "kitti2015", "--seed", "1", "--count", "20", "--only", "0,13")
-    fresh = sorted(p.relative_to(out) for p in out.rglob("*") if p.is_file())
+    fresh = sorted(p.relative_to(out) for p in out.rglob("*")
+                   if p.is_file() and p.name != MARKER)      # the render's completeness marker
     assert len(fresh) == 2 * 12      # 4 images + 5 ground-truth PNGs + calib, depth, pose
     for rel in fresh:
         _same(SAMPLES / "kitti2015" / rel, out / rel)

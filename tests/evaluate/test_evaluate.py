@@ -45,6 +45,7 @@ from udf_lib.evaluate import (
     write_json,
     write_kitti2015_predictions,
 )
+from udf_lib.folders import MARKER, FolderError
 from udf_lib.geometry import pose_mat_to_vec
 from udf_lib.metrics import METRIC_KEYS
 
@@ -193,6 +194,10 @@ def test_missing_dataset_file_is_named(kitti_dir, tmp_path):
     copy = tmp_path / "k"
     shutil.copytree(kitti_dir, copy)
     os.remove(copy / "flow_noc" / "000001_10.png")
+    with pytest.raises(FolderError, match=r"flow_noc[/\\]000001_10\.png: missing, but udf "
+                                          r"render kitti2015 wrote it"):
+        evaluate_kitti2015(ZeroPredictor(), copy, progress=False)
+    os.remove(copy / MARKER)                         # as KITTI's own data: no udf marker
     with pytest.raises(FileNotFoundError, match=r"flow_noc[/\\]000001_10\.png"):
         evaluate_kitti2015(ZeroPredictor(), copy, progress=False)
 
@@ -525,7 +530,7 @@ def kitti2012_dir(tmp_path_factory):
 
 def test_kitti2012_render_has_the_official_folders(kitti2012_dir):
     names = sorted(p.name for p in kitti2012_dir.iterdir())
-    assert names == ["calib", "colored_0", "colored_1", "disp_noc", "disp_occ", "flow_noc",
+    assert names == [MARKER, "calib", "colored_0", "colored_1", "disp_noc", "disp_occ", "flow_noc",
                      "flow_occ"]
     calib = (kitti2012_dir / "calib" / "000000.txt").read_text().split("\n")
     assert [line.split(":")[0] for line in calib if line] == ["P0", "P1", "P2", "P3"]

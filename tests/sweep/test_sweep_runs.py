@@ -69,3 +69,30 @@ def test_an_interrupted_sweep_keeps_its_finished_run(recipe, small_val, tmp_path
     with pytest.raises(FolderError, match="other settings.*max_steps"):
         run_sweep(runs, SweepSettings(stage=1, data=DATA_SAMPLES / "raw", val=small_val,
                                       max_steps=3), out, progress=False)
+
+
+def test_each_run_is_the_udf_train_command_of_its_budget(tmp_path, monkeypatch):
+    """By steps: the recipe's schedule (--no-plan), resumed from last.pt where one exists; by
+    time: planned unless --no-plan, and started afresh (a resumed clock would give more time);
+    side by side, each job gets its share of the cores."""
+    from udf_lib.sweep import RunRecord, runner
+
+    run = sweep_runs(demo_config(fast=True), [parse_axis("loss.lambda_sm=2")])[0]
+    record = RunRecord(run, tmp_path / run.name)
+    steps = SweepSettings(stage=1, data=tmp_path, val=None, max_steps=5)
+    cmd = runner._command(record, steps)
+    assert cmd[cmd.index("--max-steps") + 1] == "5" and "--no-plan" in cmd
+    assert "--overwrite" in cmd and "--no-val" in cmd
+    (record.folder / "stage1").mkdir(parents=True)
+    (record.folder / "stage1" / "last.pt").write_bytes(b"")
+    assert "--resume" in runner._command(record, steps)
+    timed = runner._command(record, SweepSettings(stage=1, data=tmp_path, val=tmp_path,
+                                                  minutes=2.0))
+    assert timed[timed.index("--minutes") + 1] == "2.0" and "--overwrite" in timed
+    assert "--no-plan" not in timed
+    assert "--no-plan" in runner._command(record, SweepSettings(stage=1, data=tmp_path,
+                                                                val=None, minutes=2.0,
+                                                                plan=False))
+    monkeypatch.setattr(runner.os, "cpu_count", lambda: 8)
+    assert runner._child_env(2)["OMP_NUM_THREADS"] == "4"
+    assert runner._child_env(16)["OMP_NUM_THREADS"] == "1"

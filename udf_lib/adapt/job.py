@@ -30,7 +30,7 @@ from ..config_paths import ConfigError, parse_assignment
 from ..checkpoints import (CHECKPOINT_FORMAT, find_checkpoint, load_checkpoint,
                            networks_from_checkpoint, save_checkpoint)
 from ..data.kitti import StereoCalib
-from ..evaluate import networks_predictor
+from ..evaluate import check_input_size, networks_predictor
 from ..fileio import atomic_write_text, write_png
 from ..predict import (FramePair, PredictInputError, check_frames, pair_batch, predict_frames,
                        restrict_predictor)
@@ -243,6 +243,10 @@ def adapt_frames(checkpoint: str | os.PathLike, pairs: Sequence[FramePair], out:
     before_nets = copy.deepcopy(nets)
     original = check_frames(pairs, progress)
     network_size = tuple(size) if size is not None else tuple(config.data.size)
+    try:        # too small for the networks' coarsest stride (no warning: adapting fits the size)
+        check_input_size(networks_predictor(before_nets, ckpt["trained"], config), network_size)
+    except ValueError as e:
+        raise PredictInputError(f"--size {e}") from None
     chosen, batches = _batches(pairs, camera, network_size, original)
     record = adapt_networks(nets, config, batches, ckpt["trained"], cfg, progress)
     predictor = networks_predictor(nets, ckpt["trained"], config, rigid=camera is not None,

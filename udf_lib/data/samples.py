@@ -79,22 +79,27 @@ def render_tasks(part: str, chunk: int = 30) -> list[tuple[str, dict, int]]:
     raise ValueError(f"unknown data_samples part {part!r}; parts: {', '.join(PARTS)}")
 
 
+def _processes(part: str, workers: int | None) -> int:
+    """How many processes :func:`render_part` uses: ``workers`` (default one per core), at
+    most one per task."""
+    return max(1, min(workers or os.cpu_count() or 1, len(render_tasks(part))))
+
+
 def render_estimate(part: str, workers: int | None = None) -> float:
     """About how many seconds rendering ``part`` takes on ``workers`` processes (default: one per
     core): its frames times :data:`CORE_SECONDS_PER_FRAME`, shared among the processes."""
     frames = sum(n for *_, n in render_tasks(part))
-    workers = max(1, min(workers or os.cpu_count() or 1, len(render_tasks(part))))
-    return frames * CORE_SECONDS_PER_FRAME / workers
+    return frames * CORE_SECONDS_PER_FRAME / _processes(part, workers)
 
 
 def _announce(part: str, files: int, workers: int | None) -> str:
     """The line printed before ``part`` is rendered: what, how many files, about how long."""
     seconds = render_estimate(part, workers)
     took = f"{seconds / 60:.0f} min" if seconds >= 90 else f"{seconds:.0f} s"
-    cores = max(1, min(workers or os.cpu_count() or 1, len(render_tasks(part))))
+    cores = _processes(part, workers)
     return (f"udf: rendering data_samples/{part} on first use: {DESCRIPTIONS[part]} ({files} "
             f"files, verified against {MANIFEST}); about {took} on {cores} "
-            f"core{'s' if cores > 1 else ''}, once")
+            f"core{'s' if cores > 1 else ''} (longer while other programs run), once")
 
 
 def _run(writer: str, out: str, kwargs: dict) -> None:
@@ -106,7 +111,7 @@ def render_part(part: str, out: Path, progress: bool = True, workers: int | None
     frames spread over ``workers`` processes (default: one per core; they are started with
     ``spawn``, so a script that calls this needs the ``if __name__ == "__main__":`` guard)."""
     tasks = render_tasks(part)
-    workers = max(1, min(workers or os.cpu_count() or 1, len(tasks)))
+    workers = _processes(part, workers)
     bar = tqdm(total=sum(n for *_, n in tasks), desc=f"data_samples/{part}", unit="frame",
                disable=not progress, dynamic_ncols=True)
     with bar:

@@ -106,7 +106,8 @@ def sweep_runs(base: TrainConfig, axes: Sequence[Axis], seeds: int = 1) -> list[
 
     Raises:
         ConfigError: no axis, a key given twice, ``runtime.seed`` swept together with
-            ``seeds > 1``, or a key or value the config refuses (one line).
+            ``seeds > 1``, a key or value the config refuses, or two runs whose folder names
+            would be the same (one line).
     """
     if not axes:
         raise ConfigError("--set: give at least one KEY=V1,V2,... to sweep")
@@ -130,4 +131,10 @@ def sweep_runs(base: TrainConfig, axes: Sequence[Axis], seeds: int = 1) -> list[
             name = label if seeds == 1 else f"{label}, seed={seed}"
             runs.append(SweepRun(_UNSAFE.sub("_", name.replace(", ", "+")), name, settings,
                                  seed, seeded))
+    folders = [r.name for r in runs]
+    clash = next((n for n in folders if folders.count(n) > 1), None)
+    if clash is not None:
+        raise ConfigError(f"--set: two runs would share the folder {clash!r} (values that "
+                          f"differ only in characters a folder name cannot hold); write them "
+                          f"differently")
     return runs

@@ -140,7 +140,7 @@ def write_report(records: Sequence["RunRecord"], stage: int, settings: Mapping[s
     shared = ", ".join(f"{k} {v}" for k, v in settings.items() if v is not None)
     head += [f"Every run: {shared}. Score: validation {score_name(stage)} (lower is better); "
              f"training (s): the seconds of training at the last step; wall (s): the whole "
-             f"`udf train` command.", ""]
+             f"`udf train` command.", "", ""]
     md, png, js = out / "sweep.md", out / "sweep.png", out / "sweep.json"
     atomic_write_text(md, "\n".join(head) + sweep_table(records, stage) + "\n")
     sweep_figure(records, stage, png)

@@ -24,11 +24,12 @@ an expensive part, computed once per sample, and a cheap part, recomputed on eve
   sliders on it.
 
 The training notebooks (09-11) plan a stage to a time budget and train it in chunks with a
-live plot of its ``log.csv``: :func:`draw_log`, :func:`train_live`.
+live plot of its ``log.csv``: :func:`draw_log`, :func:`train_live`. The sweep of notebook 15
+shows each run's flow side by side (:mod:`~udf_lib.widgets.sweep`, imported from there).
 
 The package: :mod:`~udf_lib.widgets.samples`, :mod:`~udf_lib.widgets.explorer_inputs`,
-:mod:`~udf_lib.widgets.explorer`, :mod:`~udf_lib.widgets.explorer_figure` and
-:mod:`~udf_lib.widgets.training`.
+:mod:`~udf_lib.widgets.explorer`, :mod:`~udf_lib.widgets.explorer_figure`,
+:mod:`~udf_lib.widgets.training` and :mod:`~udf_lib.widgets.sweep`.
 """
 from __future__ import annotations
 
