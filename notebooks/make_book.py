@@ -17,6 +17,7 @@ the book of some notebooks only (``tests/notebooks/test_book.py`` builds two).
 from __future__ import annotations
 
 import argparse
+import os
 import html
 import re
 import sys
@@ -30,6 +31,8 @@ HERE = Path(__file__).resolve().parent
 OUT = HERE.parent / "runs" / "book"
 #: seconds a single cell may run (the full course's training cells run their budget, 10 min)
 CELL_TIMEOUT = 3600
+#: seconds between two looks for a cell's reply (:func:`_client_class`)
+POLL_S = 0.5
 
 
 @dataclass
@@ -83,14 +86,49 @@ def error_outputs(nb) -> list[str]:
             for out in cell.get("outputs", []) if out.get("output_type") == "error"]
 
 
+def _client_class():
+    """nbclient's ``NotebookClient``, waiting for each cell's reply in short polls.
+
+    Waiting in one poll of the whole cell timeout, nbclient 0.11 misses the reply of a cell
+    that displays an ipywidget (the explorer of notebook 13) until that timeout has passed
+    (jupyter/nbclient#312); polling every :data:`POLL_S` seconds takes the reply when it comes.
+    """
+    import asyncio
+    from queue import Empty
+
+    from nbclient import NotebookClient
+    from nbclient.util import ensure_async
+
+    class Client(NotebookClient):
+        async def _async_poll_for_reply(self, msg_id, cell, timeout, task_poll_output_msg,
+                                        task_poll_kernel_alive):
+            deadline = None if timeout is None else time.monotonic() + timeout
+            while True:
+                try:
+                    msg = await ensure_async(self.kc.shell_channel.get_msg(timeout=POLL_S))
+                except Empty:
+                    if deadline is not None and time.monotonic() > deadline:
+                        task_poll_kernel_alive.cancel()
+                        await self._async_handle_timeout(timeout, cell)   # raises
+                    continue
+                if msg["parent_header"].get("msg_id") != msg_id:
+                    continue
+                try:
+                    await asyncio.wait_for(task_poll_output_msg, self.iopub_timeout)
+                except (asyncio.TimeoutError, Empty):
+                    self.log.warning("Timeout waiting for IOPub output")
+                task_poll_kernel_alive.cancel()
+                return msg
+
+    return Client
+
+
 def execute(path: Path, timeout: int = CELL_TIMEOUT):
     """``path`` executed top to bottom in a fresh ``python3`` kernel (working directory: its
     folder); a failing cell is kept with its error and the run goes on."""
-    from nbclient import NotebookClient
-
     nb = nbformat.read(path, as_version=4)
-    client = NotebookClient(nb, timeout=timeout, kernel_name="python3", allow_errors=True,
-                            resources={"metadata": {"path": str(path.parent)}})
+    client = _client_class()(nb, timeout=timeout, kernel_name="python3", allow_errors=True,
+                             resources={"metadata": {"path": str(path.parent)}})
     client.execute()
     return nb
 
@@ -146,8 +184,6 @@ def build(notebooks: list[Path], out: Path, fast: bool, log=print) -> list[Page]
 
 
 def main(argv: list[str] | None = None) -> int:
-    import os
-
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("notebooks", nargs="*", type=Path,
                         help="notebooks to build (default: every NN_name.ipynb of notebooks/)")

@@ -9,8 +9,8 @@ import torch
 
 import matplotlib.pyplot as plt  # noqa: E402
 
-from udf_lib.viz import (add_colorbar, add_depth_colorbar, add_flow_legend, depth_range,  # noqa: E402
-                         depth_to_color, disparity_to_color, error_to_color, flow_scale,
+from udf_lib.viz import (add_colorbar, add_depth_colorbar, add_flow_legend,  # noqa: E402
+                         depth_range, depth_to_color, disparity_to_color, error_to_color, flow_scale,
                          flow_to_color, flow_wheel, image_grid, mask_overlay, to_numpy_image)
 
 
