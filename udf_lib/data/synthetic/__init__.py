@@ -8,6 +8,7 @@ apart from how it is *rendered* (as in Kubric); one module per concept, every pa
 =================  ==========================================================================
 ``config``         :class:`WorldConfig`: every parameter, documented, with KITTI-like defaults
 ``layout``         the drive: road, lanes, cross streets, city / open-land zones, static objects
+``furniture``      opt-in posts, signs with printed plates, street lamps, bollards by the kerbs
 ``motion``         the camera's speed profile (0 to about 2 m/frame, stops) and the traffic
 ``texture``        band-limited noise, lines and cells on surface coordinates
 ``materials``      albedo of asphalt, paving, grass, facades, windows, cars, foliage, backdrop

@@ -6,7 +6,8 @@ cy by ``H / 375``); the right camera is the left one moved by +baseline along it
 
 The sensor turns linear radiance ``L`` ``(H, W, 3)`` into a display image, in this order:
 
-1. exposure of the drive and vignetting ``1 - v r^2`` (``r = 1`` in the image corners);
+1. exposure of the drive (times a pair's relative exposure ``gain`` for frame t+1 of a pair,
+   :func:`pair_exposure`) and vignetting ``1 - v r^2`` (``r = 1`` in the image corners);
 2. optical blur, a Gaussian of ``blur_sigma`` pixels at 1242 wide (scaled with the width);
 3. the camera's gain and white balance: the right camera differs from the left by a gain and a
    per-channel factor drawn per drive (KITTI's two colour cameras are not matched exactly);
@@ -29,7 +30,8 @@ import numpy as np
 from .config import WorldConfig
 
 __all__ = ["KITTI_FULL_SIZE", "KITTI_FX", "KITTI_CX", "KITTI_CY", "IDEAL_CAMERA",
-           "LUMA_WEIGHTS", "kitti_intrinsics", "check_size", "Sensor", "draw_sensor", "develop"]
+           "LUMA_WEIGHTS", "kitti_intrinsics", "check_size", "Sensor", "draw_sensor",
+           "pair_exposure", "develop"]
 
 #: KITTI's rectified intrinsics at the full 1242 x 375 resolution (most raw drives).
 KITTI_FULL_SIZE = (1242, 375)
@@ -73,6 +75,16 @@ def draw_sensor(cfg: WorldConfig, rng: np.random.Generator) -> Sensor:
     return Sensor(float(rng.uniform(*cfg.exposure)), np.stack([np.ones(3), right]))
 
 
+def pair_exposure(cfg: WorldConfig, frame: int) -> float:
+    """The relative exposure of frame ``frame + 1`` in the pair of frames ``(frame, frame + 1)``:
+    ``exp(N(0, pair_exposure_jitter))`` from a generator of its own, seeded by (world seed,
+    frame), so every render of a pair is the same; exactly 1.0 when the jitter is 0."""
+    if cfg.pair_exposure_jitter <= 0:
+        return 1.0
+    rng = np.random.default_rng([cfg.seed, frame, 13])
+    return float(np.exp(cfg.pair_exposure_jitter * rng.standard_normal()))
+
+
 def _blur(img: np.ndarray, sigma: float) -> np.ndarray:
     """Separable Gaussian blur of ``(H, W, 3)`` with edge replication."""
     radius = int(np.ceil(3 * sigma))
@@ -87,14 +99,16 @@ def _blur(img: np.ndarray, sigma: float) -> np.ndarray:
     return sum(k[i] * pad[:, i:i + img.shape[1]] for i in range(len(k)))
 
 
-def develop(cfg: WorldConfig, sensor: Sensor, radiance: np.ndarray, camera: int, frame: int
-            ) -> np.ndarray:
+def develop(cfg: WorldConfig, sensor: Sensor, radiance: np.ndarray, camera: int, frame: int,
+            gain: float = 1.0) -> np.ndarray:
     """The display image ``(H, W, 3)`` float32 in [0, 1] of linear ``radiance`` ``(H, W, 3)``
-    seen by ``camera`` (0 left, 1 right) at ``frame`` (module docstring, steps 1-6)."""
+    seen by ``camera`` (0 left, 1 right) at ``frame`` (module docstring, steps 1-6); ``gain``
+    multiplies the drive's exposure (a pair's exposure change, :func:`pair_exposure`)."""
     h, w = radiance.shape[:2]
     v, u = np.mgrid[0:h, 0:w].astype(np.float32)
     r2 = 0.5 * (((u - 0.5 * (w - 1)) / (0.5 * w)) ** 2 + ((v - 0.5 * (h - 1)) / (0.5 * h)) ** 2)
-    img = radiance * (sensor.exposure * (1.0 - cfg.vignetting * r2))[..., None]
+    exposure = sensor.exposure if gain == 1.0 else sensor.exposure * gain
+    img = radiance * (exposure * (1.0 - cfg.vignetting * r2))[..., None]
     img = _blur(img, cfg.blur_sigma * w / KITTI_FULL_SIZE[0])
     img = img * sensor.gains[camera].astype(np.float32)
     img = np.power(np.clip(img, 0.0, 1.0), np.float32(1.0 / cfg.gamma))

@@ -54,6 +54,16 @@ class WorldConfig:
             camera's profile with a lag, so they stop in the queue before it.
         parked_density: probability of a parked car per slot in city and in open land.
 
+    Street furniture (off by default; the default world is drawn without it):
+        street_furniture: items per metre of kerb on each side (0.04-0.08 is KITTI-like): thin
+            rigid posts (0.06-0.15 m wide, 2.5-4 m), street lamps (a pole with an arm over the
+            road and a head), bollards (0.1-0.2 m, 1 m) and signs on posts whose plate (0.5-0.9
+            m) carries a high-contrast printed pattern (rings, arrows, stripes, digit-like
+            blobs) in real sign colours. Thin vertical structure is where matchers and networks
+            fail on real streets; these are boxes of the same ray caster as everything else, so
+            the exact ground truth holds on them. They are drawn from a generator of their own
+            (seeded by the world seed), so the rest of the world does not change with them.
+
     Materials and light:
         texture_contrast: scale of every stochastic texture amplitude (0 = flat colours; the
             default 1.4 matches real KITTI frames' gradient and detail statistics).
@@ -74,6 +84,12 @@ class WorldConfig:
         noise_read, noise_shot: sensor noise ``sigma^2 = read^2 + shot * value`` (display units).
         stereo_gain, stereo_white_balance: standard deviations of the right camera's gain and of
             its per-channel white balance relative to the left camera (drawn per drive).
+        pair_exposure_jitter: standard deviation of the log exposure change between the two
+            frames of a pair (:func:`.render.render_sample`): frame t+1's left and right images
+            get the exposure times ``exp(N(0, jitter))``, drawn per pair from a generator of
+            its own (seeded by world seed and frame); frame t keeps the drive's exposure. Real
+            auto-exposure varies from frame to frame, which breaks brightness constancy; the
+            ground truth is unchanged. Off (0) by default.
     """
     seed: int = 0
     length: float = 1500.0
@@ -116,6 +132,8 @@ class WorldConfig:
     noise_shot: float = 1.5e-4
     stereo_gain: float = 0.03
     stereo_white_balance: float = 0.015
+    street_furniture: float = 0.0
+    pair_exposure_jitter: float = 0.0
 
     def __post_init__(self) -> None:
         for f in fields(self):                       # ranges given as lists become tuples
@@ -153,6 +171,12 @@ class WorldConfig:
             raise ValueError("WorldConfig.saturation must be a number in [0, 3], got "
                              f"{self.saturation!r}")
         _check_range("parked_density", tuple(sorted(self.parked_density)), 0.0, 1.0)
+        for name, hi in (("street_furniture", 1.0), ("pair_exposure_jitter", 1.0)):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) \
+                    or not 0.0 <= value <= hi:                 # NaN and inf fail too
+                raise ValueError(f"WorldConfig.{name} must be a number in [0, {hi}], got "
+                                 f"{value!r}")
 
 
 def world_overrides(text: str) -> dict:

@@ -18,11 +18,13 @@ import numpy as np
 from .config import WorldConfig
 
 __all__ = ["Road", "Prims", "Builder", "Layout", "BUILDING", "CAR_BODY", "CAR_CABIN", "TRUNK",
-           "POLE", "CROWN", "HEDGE", "BOX", "SPHERE", "car_parts", "yaw_matrix", "rigid"]
+           "POLE", "CROWN", "HEDGE", "SIGN", "FIXTURE", "BOX", "SPHERE", "car_parts",
+           "yaw_matrix", "rigid"]
 
 BOX, SPHERE = 0, 1
-# Materials of the primitives (materials.py colours them).
-BUILDING, CAR_BODY, CAR_CABIN, TRUNK, POLE, CROWN, HEDGE = range(7)
+# Materials of the primitives (materials.py colours them; SIGN and FIXTURE: the street
+# furniture of furniture.py).
+BUILDING, CAR_BODY, CAR_CABIN, TRUNK, POLE, CROWN, HEDGE, SIGN, FIXTURE = range(9)
 
 _CAR_COLOURS = np.array([[0.75, 0.75, 0.78], [0.12, 0.13, 0.16], [0.6, 0.08, 0.08],
                          [0.1, 0.22, 0.5], [0.88, 0.88, 0.84], [0.38, 0.4, 0.43],

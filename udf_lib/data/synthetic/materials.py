@@ -13,6 +13,7 @@ them linear and lights them (:mod:`.light`).
   independent) sky reflections and curtains, sills, shop fronts with signs, roofs;
 * cars: paint with dirt, panel seams, wheels with rims, lights, grille and number plates; cabin
   glass; tree trunks with bark, foliage on crowns and hedges, metal poles;
+* street furniture: printed sign plates, bollards, banded posts, lamp heads (:mod:`.furniture`);
 * the backdrop: textured hills and a sky with clouds (self-lit, not shaded).
 """
 from __future__ import annotations
@@ -21,7 +22,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .layout import BUILDING, CAR_BODY, CAR_CABIN, HEDGE, POLE, TRUNK
+from .furniture import fixture_albedo, sign_albedo
+from .layout import BUILDING, CAR_BODY, CAR_CABIN, FIXTURE, HEDGE, POLE, SIGN, TRUNK
 from .texture import cells, fbm, hash01, lines, value_noise
 
 if TYPE_CHECKING:
@@ -237,6 +239,10 @@ def box_albedo(world: "World", mat: int, la, lb, face, sign, lx, lz, half, colou
     if mat == POLE:
         metal = col * (1 + tc * 0.1 * fbm(la, lb, rho, 0.5, 3, seed + 35))[None]
         return np.where((lb > 2 * half[:, 1] - 0.6)[None], metal * 0.7, metal)
+    if mat == SIGN:
+        return sign_albedo(la, lb, face, sign, lx, half, param, gid, rho, seed, tc)
+    if mat == FIXTURE:
+        return fixture_albedo(lb, face, sign, half, colour, param, rho, seed, tc)
     raise ValueError(f"unknown box material {mat}")
 
 

@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .camera import check_size, develop, kitti_intrinsics
+from .camera import check_size, develop, kitti_intrinsics, pair_exposure
 from .layout import CROWN, SPHERE, Prims, rigid
 from .light import irradiance, to_linear
 from .materials import backdrop_colour, box_albedo, crown_albedo, ground_albedo
@@ -216,9 +216,9 @@ def _gid_of(prims: Prims, idx: np.ndarray) -> np.ndarray:
 
 
 def _render_view(world: World, prims: Prims, pose: np.ndarray, K: np.ndarray,
-                 size: tuple[int, int], camera: int, frame: int) -> _View:
+                 size: tuple[int, int], camera: int, frame: int, gain: float = 1.0) -> _View:
     """One camera image (``camera`` 0 left, 1 right) with adaptive anti-aliasing, and its
-    ground truth at pixel centres (module docstring)."""
+    ground truth at pixel centres (module docstring); ``gain``: the relative exposure."""
     w, h = size
     R, origin = pose[:3, :3], pose[:3, 3]
     v, u = np.mgrid[0:h, 0:w].astype(np.float64)
@@ -267,7 +267,7 @@ def _render_view(world: World, prims: Prims, pose: np.ndarray, K: np.ndarray,
         back[:, order] = scol
         radiance[:, ys, xs] = (radiance[:, ys, xs] + back.reshape(3, -1, n_sub).sum(-1)) \
             / (n_sub + 1)
-    image = develop(world.config, world.sensor, radiance.transpose(1, 2, 0), camera, frame)
+    image = develop(world.config, world.sensor, radiance.transpose(1, 2, 0), camera, frame, gain)
     obj = np.where(idx >= 0, prims.obj[np.maximum(idx, 0)], 0).astype(np.uint8)
     return _View(image, t, _gid_of(prims, idx), obj)
 
@@ -333,7 +333,8 @@ def render_stereo(world: World, frame: int, size: tuple[int, int] = (416, 128)
 
 def render_sample(world: World, frame: int, size: tuple[int, int] = (416, 128)) -> Sample:
     """Render frames ``frame`` and ``frame + 1`` of the left and right cameras with all ground
-    truth (see the module docstring for the definitions of the validity masks)."""
+    truth (see the module docstring for the definitions of the validity masks). Frame 2's images
+    get the pair's exposure change (``WorldConfig.pair_exposure_jitter``; none by default)."""
     size = check_size(size)
     world.check_frame(frame + 1)
     w, h = size
@@ -342,8 +343,9 @@ def render_sample(world: World, frame: int, size: tuple[int, int] = (416, 128)) 
     scene1, scene2 = world.scene(frame), world.scene(frame + 1)
     l1 = _render_view(world, scene1, pose1, K, size, 0, frame)
     r1 = _render_view(world, scene1, _right_pose(pose1, b), K, size, 1, frame)
-    l2 = _render_view(world, scene2, pose2, K, size, 0, frame + 1)
-    r2 = _render_view(world, scene2, _right_pose(pose2, b), K, size, 1, frame + 1)
+    gain = pair_exposure(world.config, frame)          # frame 2's exposure change (images only)
+    l2 = _render_view(world, scene2, pose2, K, size, 0, frame + 1, gain)
+    r2 = _render_view(world, scene2, _right_pose(pose2, b), K, size, 1, frame + 1, gain)
     T12 = np.linalg.inv(pose2) @ pose1
     v, u = np.mgrid[0:h, 0:w].astype(np.float64)
     x1 = np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones_like(u)], -1) \

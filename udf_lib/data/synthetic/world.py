@@ -1,7 +1,9 @@
 """The seeded world of one drive: layout, traffic, light, sensor and the look of its materials.
 
 Everything random is drawn here, once, from ``numpy.random.default_rng(config.seed)``, in a
-fixed order; rendering is then a pure function of the world and the frame.
+fixed order; rendering is then a pure function of the world and the frame. Optional features
+draw from generators of their own (the street furniture: ``default_rng([seed,
+FURNITURE_STREAM])``), so switching one on leaves everything else as it was.
 """
 from __future__ import annotations
 
@@ -9,6 +11,7 @@ import numpy as np
 
 from .camera import draw_sensor
 from .config import WorldConfig
+from .furniture import street_furniture
 from .layout import Builder, Layout, Prims, car_parts
 from .light import draw_light
 from .motion import MovingCar, Traffic
@@ -44,6 +47,10 @@ class World:
         self.light = draw_light(cfg, rng)
         self.sensor = draw_sensor(cfg, rng)
         self.static = self.layout.static
+        if cfg.street_furniture > 0:    # after the static primitives' ids, before the cars'
+            first = int(self.static.gid.max(initial=1)) + 1
+            extra = street_furniture(self.layout, cfg.seed, first)
+            self.static = self.layout.static = Prims.concat([self.static, extra])
         self.traffic = Traffic(self.layout, rng, int(self.static.gid.max(initial=1)) + 1)
         self._static_radius = np.linalg.norm(self.static.half, axis=1)
         ends = np.stack(self.layout.road.frame_at(np.array([0.0, cfg.length / 2, cfg.length]),
