@@ -11,7 +11,11 @@ frame by frame in alternation, so that the ratio holds on a shared machine. Each
 the best of ``--repeat`` runs, by this process's CPU time (what one core delivers when other jobs
 share the machine).
 
-Usage: ``python benchmarks/render_speed.py [--pairs N] [--seed S] [--before REV] [--size WxH]``
+``--world 'name=value;...'`` renders a world with those :class:`WorldConfig` overrides (as ``udf
+render --world``; e.g. ``street_furniture=0.06``), for the current renderer only.
+
+Usage: ``python benchmarks/render_speed.py [--pairs N] [--seed S] [--before REV] [--size WxH]
+[--world OVERRIDES]``
 """
 from __future__ import annotations
 
@@ -76,6 +80,8 @@ def main() -> None:
     parser.add_argument("--size", default="416x128", help="WxH (default 416x128)")
     parser.add_argument("--before", nargs="?", const="d27606b", default=None,
                         help="also time the renderer of this git revision (default d27606b)")
+    parser.add_argument("--world", default="",
+                        help="WorldConfig overrides 'name=value;...' of the current renderer")
     args = parser.parse_args()
     size = tuple(int(v) for v in args.size.split("x"))
     import torch
@@ -85,7 +91,11 @@ def main() -> None:
     renderers = [("now", synthetic)]
     if args.before:
         renderers.insert(0, (f"before ({args.before})", old_renderer(args.before)))
-    worlds = {name: mod.make_world(seed=args.seed) for name, mod in renderers}
+    overrides = synthetic.world_overrides(args.world)
+    worlds = {name: mod.make_world(seed=args.seed, **(overrides if mod is synthetic else {}))
+              for name, mod in renderers}
+    if overrides:
+        print(f"world overrides of 'now': {overrides}")
     for name, mod in renderers:
         mod.render_sample(worlds[name], 3, size)                    # warm-up
     frames = {name: frames_of(mod, worlds[name], args.pairs) for name, mod in renderers}

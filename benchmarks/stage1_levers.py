@@ -3,31 +3,33 @@
 Every lever is the ``tutorial`` preset before its switch moved (416 x 128 from three quarters)
 with its stage-1 schedule scaled to :data:`STEPS` steps (what 10 minutes gave it on an AVX2
 laptop) and one thing changed (:func:`levers`). A lever that moves the phase switch gets about
-the steps that cost what the baseline's cost (:data:`SWITCH_STEPS`). Each runs as
+the steps that cost what the baseline's cost (:data:`SWITCH_STEPS`). The levers are one sweep of
+:mod:`udf_lib.sweep` (:func:`sweep`), each lever
 
-    udf train --stage 1 --config OUT/NAME.json --no-plan --seed S --data WORLD/raw --val WORLD/kitti2015
+    udf train --stage 1 --config OUT/runs/NAME/recipe.json --no-plan
+              --data WORLD/raw --val WORLD/kitti2015
 
-two side by side, one thread each: by steps, not by time, so the pairing does not bias the
-comparison (the logged ``step_s`` is comparable only within a pair). One lever is no config
-field (:data:`PATCHED`): ``finest`` (the stage-1 loss on the finest scale alone, UFlow's
-choice). Its run goes through this script's ``--patch NAME`` entry, which patches the library
-for that process only.
+into ``OUT/runs/NAME/`` (``NAME_seedS`` with ``--seed S``, the recipe's ``runtime.seed``), two
+side by side, one thread each: by steps, not by time, so the pairing does not bias the
+comparison (the logged ``step_s`` is comparable only between runs that trained side by side).
+A lever that finished is kept when the script runs again; the sweep also writes
+``OUT/sweep.md``, ``sweep.png`` and ``sweep.json``. One lever is no config field
+(:data:`PATCHED`): ``finest`` (the stage-1 loss on the finest scale alone, UFlow's choice). Its
+run's entry is this script's ``--patch NAME``, which patches the library for that process only,
+then runs ``udf``.
 
 ``lr2x``, ``lr_half`` and ``featnorm`` (UFlow's feature normalisation before the cost volume,
 ``networks.flow/disp.normalize_features``; its measured runs patched the same formula into the
 library before the field existed) are each one change from ``switch50``, the schedule of the
 preset (``--out runs/levers``; benchmarks/README.md, "Stage-1 levers by steps on kitti_like").
 
-    python benchmarks/stage1_levers.py --world runs/worlds/kitti_like            # all pairs
+    python benchmarks/stage1_levers.py --world runs/worlds/kitti_like            # all levers
     python benchmarks/stage1_levers.py --world W --levers preset,switch50 --seed 1
     python benchmarks/stage1_levers.py --world W --table-only
 """
 from __future__ import annotations
 
 import argparse
-import json
-import os
-import subprocess
 import sys
 from dataclasses import replace
 from pathlib import Path
@@ -36,8 +38,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from udf_lib.machine import cpu_description  # noqa: E402
-from udf_lib.train import read_log  # noqa: E402
-from udf_lib.train_config import Phase, TrainConfig, config_to_dict  # noqa: E402
+from udf_lib.train_config import Phase, TrainConfig  # noqa: E402
 
 #: Stage-1 steps of the baseline: a 10-minute plan of the baseline on kitti_like.
 STEPS = 1064
@@ -46,7 +47,7 @@ STEPS = 1064
 #: costed with a 416 x 128 x 4 step at 1.72 208 x 64 x 8 steps (the ratio a 10-minute plan
 #: measured, two threads alone), the other two at 1.9 (these side-by-side runs' ratio).
 SWITCH_STEPS = {0.5: 919, 0.25: 781, 0.0: 689}
-#: The levers in the order they run, two at a time.
+#: The levers in the order they start, two at a time.
 ORDER = ("preset", "smooth4", "switch50", "census", "smooth16", "cooldown_all", "finest",
          "switch50_smooth4", "switch25", "full_only", "lr2x", "featnorm", "lr_half",
          "featnorm_lr_half", "featnorm_photaug")
@@ -126,58 +127,63 @@ def _patch_main(name: str, argv: list[str]) -> int:
     return main()
 
 
-def _command(name: str, config: Path, world: Path, out: Path, seed: int) -> list[str]:
-    args = ["train", "--stage", "1", "--config", str(config), "--no-plan", "--seed", str(seed),
-            "--data", str(world / "raw"), "--val", str(world / "kitti2015"),
-            "--out", str(out), "--overwrite", "--no-progress"]
-    if name in PATCHED:
-        return [sys.executable, __file__, "--patch", name, *args]
-    return [sys.executable, "-m", "udf_lib.cli", *args]
+def sweep(names: list[str], world: Path, seed: int):
+    """``(runs, settings)``: the levers ``names`` as one sweep of :mod:`udf_lib.sweep` on
+    ``world``, each with ``runtime.seed`` ``seed``, its recipe's schedule unplanned, two side by
+    side with one thread each."""
+    from udf_lib.sweep import SweepRun, SweepSettings
 
-
-def _run_dir(out: Path, name: str, seed: int) -> Path:
-    return out / (name if seed == 0 else f"{name}_seed{seed}")
-
-
-def run(names: list[str], world: Path, out: Path, seed: int) -> None:
-    """Write the configs and train them two at a time, one thread each."""
-    out.mkdir(parents=True, exist_ok=True)
     configs = levers()
-    env = dict(os.environ, OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
-    for i in range(0, len(names), 2):
-        procs = []
-        for name in names[i:i + 2]:
-            path = out / f"{name}.json"
-            path.write_text(json.dumps(config_to_dict(configs[name]), indent=1) + "\n")
-            run_dir = _run_dir(out, name, seed)
-            log = open(out / f"{run_dir.name}.log", "w")
-            cmd = _command(name, path, world, run_dir, seed)
-            print("+ " + " ".join(cmd), flush=True)
-            procs.append((subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=log,
-                                           stderr=subprocess.STDOUT), log, name))
-        for proc, log, name in procs:
-            if proc.wait():
-                raise SystemExit(f"{name}: training failed ({proc.returncode}), see {log.name}")
-            log.close()
+    runs = [SweepRun(name if seed == 0 else f"{name}_seed{seed}", name, (), seed,
+                     configs[name].set("runtime.seed", seed),
+                     entry=(sys.executable, str(Path(__file__).resolve()), "--patch", name)
+                     if name in PATCHED else ())
+            for name in names]
+    return runs, SweepSettings(stage=1, data=world / "raw", val=world / "kitti2015",
+                               plan=False, jobs=2, threads=1)
 
 
-def table(names: list[str], out: Path, seed: int) -> str:
-    """The markdown table of the runs found under ``out``."""
-    lines = ["| run | steps (208×64 + 416×128) | steps' time (s) | validation EPE-noc "
+def run(names: list[str], world: Path, out: Path, seed: int, table_only: bool = False):
+    """Train the levers not trained yet (a finished one is kept) and write the sweep's report
+    or, with ``table_only``, read what is there; each lever's :class:`udf_lib.sweep.RunRecord`.
+
+    Raises:
+        SystemExit: a lever's training failed (its log named).
+    """
+    from udf_lib.sweep import load_records, run_sweep, write_report
+
+    runs, settings = sweep(names, world, seed)
+    if table_only:
+        return load_records(runs, settings, out)
+    records = run_sweep(runs, settings, out)
+    write_report(records, 1, {"world": str(world), "seed": seed, "planned": False,
+                              "jobs": "2, one thread each"}, out)
+    failed = [r for r in records if r.status == "failed"]
+    if failed:
+        raise SystemExit(f"{failed[0].run.name}: training failed ({failed[0].returncode}), "
+                         f"see {failed[0].log}")
+    return records
+
+
+def _low_steps(config: TrainConfig, steps: int) -> int:
+    """Of the first ``steps`` steps of ``config``'s stage 1, those before 416 x 128."""
+    full = [p.start_step for p in config.stage(1).phases if p.width >= 416]
+    return min(steps, full[0] if full else steps)
+
+
+def table(records) -> str:
+    """The markdown table of the levers trained: steps at each size, seconds of training, the
+    validation curve and the best EPE-noc."""
+    lines = ["| run | steps (208×64 + 416×128) | training (s) | validation EPE-noc "
              "(step: value) | best |", "|---|---|---:|---|---:|"]
-    for name in names:
-        stage = _run_dir(out, name, seed) / "stage1"
-        if not (stage / "val.csv").is_file():
+    for r in records:
+        s = r.summary
+        if not s.get("curve"):   # not trained, or not validated yet
             continue
-        rows, val = read_log(stage / "log.csv"), read_log(stage / "val.csv")
-        if not val:   # a run that has not validated yet
-            continue
-        low = sum(1 for r in rows if r["width"] < 416)
-        curve = ", ".join(f"{int(v['step'])}: {v['flow.epe_noc']:.2f}" for v in val)
-        best = min(v["flow.epe_noc"] for v in val)
-        seconds = sum(r["step_s"] for r in rows)
-        lines.append(f"| {stage.parent.name} | {low} + {len(rows) - low} | {seconds:.0f} | "
-                     f"{curve} | {best:.2f} |")
+        low = _low_steps(r.run.config, s["steps"])
+        curve = ", ".join(f"{step}: {value:.2f}" for step, _, value in s["curve"])
+        lines.append(f"| {r.run.name} | {low} + {s['steps'] - low} | {s['train_s']:.0f} | "
+                     f"{curve} | {s['best']:.2f} |")
     return "\n".join(lines)
 
 
@@ -201,11 +207,11 @@ def main() -> None:
             if not (args.world / folder).is_dir():
                 raise SystemExit(f"{args.world / folder}: missing (render the world with "
                                  "benchmarks/worlds.py --render-only)")
-        run(names, args.world, args.out, args.seed)
+    records = run(names, args.world, args.out, args.seed, args.table_only)
     cpu = cpu_description()
     print(f"CPU: {cpu['model']}; avx2 {cpu['avx2']}, avx512 {cpu['avx512']}, amx {cpu['amx']}, "
           f"bf16 units {cpu['native_bf16']}")
-    print(table(names, args.out, args.seed))
+    print(table(records))
 
 
 if __name__ == "__main__":

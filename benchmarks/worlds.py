@@ -8,8 +8,11 @@ held-out pairs (a seed never used for training), are rendered into ``OUT/NAME/{r
 * ``udf evaluate --method zero`` and ``--method opencv`` (DIS medium + SGBM) on its held-out
   pairs: the two reference rows;
 * ``udf train --stage 1 --config RECIPE --minutes M --data OUT/NAME/raw --val OUT/NAME/kitti2015``
-  (and ``--stage 2`` after it with ``--stages 1,2``), one run after the other, each given the
-  whole machine (run it on an idle machine);
+  (and ``--stage 2`` after it in the same folder with ``--stages 1,2``), one run after the
+  other, each given the whole machine (run it on an idle machine). The worlds' runs are one
+  sweep of :mod:`udf_lib.sweep` (:func:`sweep`), each into ``OUT/runs/NAME_TAG/``; a finished
+  stage is kept when the script runs again, and the sweep writes ``OUT/sweep.md``,
+  ``sweep.png`` and ``sweep.json`` (stage 1);
 * the look statistics of the training images
   (:mod:`udf_lib.data.look`): how flat, how detailed and how fast each world is.
 
@@ -26,10 +29,10 @@ below DIS on at least one world), stage 2 D1-all at most 25 %.
     python benchmarks/worlds.py --bf16-ab --minutes 10      # float32 against bf16, one run
 
 ``--bf16-ab`` is the float32-against-bf16 question settled in one benchmark run on one
-machine: per world, the recipe with ``bf16_stages=()`` (tag ``TAG_fp32``) and then with every
-stage of ``--stages`` under bf16 autocast (``TAG_bf16``), one after the other, each with the
-whole machine, and a table of the steps each reached in its minutes and its best validation.
-It needs a CPU with bf16 matrix units (AVX512-BF16 or AMX): elsewhere bf16 is emulated and the
+machine: per world, the recipe with ``bf16_stages=()`` (runs ``NAME_TAG_fp32``) and then with
+every stage of ``--stages`` under bf16 autocast (``NAME_TAG_bf16``), one after the other, each
+with the whole machine, and a table of the steps each reached in its minutes and its best
+validation. It needs a CPU with bf16 matrix units (AVX512-BF16 or AMX): elsewhere bf16 is emulated and the
 answer is known (float32; ``benchmarks/train_step.py``), so it refuses.
 """
 from __future__ import annotations
@@ -39,15 +42,13 @@ import json
 import os
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from udf_lib.machine import cpu_description  # noqa: E402
-from udf_lib.train import read_log  # noqa: E402
-from udf_lib.train_config import VAL_METRICS, config_to_dict, load_config  # noqa: E402
+from udf_lib.train_config import VAL_METRICS, TrainConfig, load_config  # noqa: E402
 
 #: ``name -> (WorldConfig overrides as ``udf render --world`` text, training seeds, held-out
 #: seed)``. Each training seed is one drive of ``FRAMES`` frames.
@@ -67,14 +68,9 @@ PAIRS = 20
 SIZE = "416x128"
 
 
-def udf(*args: str, log: Path | None = None) -> None:
-    cmd = [sys.executable, "-m", "udf_lib.cli", *args]
+def udf(*args: str) -> None:
     print("+ udf " + " ".join(args), flush=True)
-    if log is None:
-        subprocess.run(cmd, check=True, cwd=ROOT)
-        return
-    with open(log, "w") as f:
-        subprocess.run(cmd, check=True, cwd=ROOT, stdout=f, stderr=subprocess.STDOUT)
+    subprocess.run([sys.executable, "-m", "udf_lib.cli", *args], check=True, cwd=ROOT)
 
 
 def render(out: Path, name: str) -> None:
@@ -122,65 +118,60 @@ def look(out: Path, name: str) -> dict[str, float]:
     return stats
 
 
-def read_val(folder: Path) -> list[dict[str, float]]:
-    return read_log(folder / "val.csv")
+def sweep(out: Path, names: list[str], stages: list[int], configs: dict[str, TrainConfig],
+          minutes: float, jobs: int, stage2_worlds: list[str]):
+    """``(runs, settings)``: one sweep of :mod:`udf_lib.sweep` with a run ``NAME_TAG`` per world
+    and ``tag -> config`` of ``configs`` (world-major: a world's runs back to back), on that
+    world's ``raw`` and ``kitti2015``, training ``stages`` (stage 2 only on ``stage2_worlds``)
+    in ``minutes`` each; with ``jobs`` 2, two side by side, each with one thread (each then
+    gets one core of two: a stricter budget than two threads alone, as a 2-thread step is only
+    a little faster than a 1-thread step here)."""
+    from udf_lib.sweep import SweepRun, SweepSettings
+
+    runs = []
+    for name in names:
+        own = tuple(s for s in stages if s == 1 or name in stage2_worlds)
+        for tag, config in configs.items():
+            if own:
+                runs.append(SweepRun(f"{name}_{tag}", f"{name}_{tag}", (), config.runtime.seed,
+                                     config, stages=own, data=out / name / "raw",
+                                     val=out / name / "kitti2015"))
+    return runs, SweepSettings(stage=1, data=out, val=None, minutes=minutes, jobs=jobs,
+                               threads=1 if jobs > 1 else None)
 
 
-def train_command(out: Path, name: str, stage: int, recipe: str, minutes: float,
-                  tag: str) -> list[str]:
-    run = out / name / f"run_{tag}"
-    args = ["train", "--stage", str(stage), "--config", recipe, "--minutes", str(minutes),
-            "--data", str(out / name / "raw"), "--val", str(out / name / "kitti2015"),
-            "--out", str(run), "--no-progress"]
-    if stage == 1:
-        args.append("--overwrite")
-    return args
+def train(runs, settings, out: Path, table_only: bool):
+    """Train the runs' stages not trained yet (a finished one is kept) and write the sweep's
+    report or, with ``table_only``, read what is there: ``{run name: RunRecord}``.
+
+    Raises:
+        SystemExit: a run's training failed (its log named).
+    """
+    from udf_lib.sweep import load_records, run_sweep, write_report
+
+    if table_only:
+        return {r.run.name: r for r in load_records(runs, settings, out)}
+    records = run_sweep(runs, settings, out)
+    write_report(records, 1, {"minutes": settings.minutes, "jobs": settings.jobs}, out)
+    failed = [r for r in records if r.status == "failed"]
+    if failed:
+        raise SystemExit(f"training failed ({failed[0].returncode}), see {failed[0].log}")
+    return {r.run.name: r for r in records}
 
 
-def train_all(out: Path, names: list[str], stages: list[int], recipe: str, minutes: float,
-              tag: str, jobs: int, stage2_worlds: list[str]) -> None:
-    """Each world's stages in sequence; with ``jobs`` 2, two worlds side by side, each process
-    with one thread (each then gets one core of two: a stricter budget than two threads
-    alone, as a 2-thread step is only a little faster than a 1-thread step here)."""
-    env = dict(os.environ)
-    if jobs > 1:
-        env.update(OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
-    queue = [(n, s) for s in stages for n in names if s == 1 or n in stage2_worlds]
-    running: list[tuple[subprocess.Popen, Path, str]] = []
-    busy: set[str] = set()
-    while queue or running:
-        for item in list(queue):
-            name, stage = item
-            if len(running) >= jobs:
-                break
-            # a world's stage 2 waits for its stage 1
-            if name in busy:
-                continue
-            args = train_command(out, name, stage, recipe, minutes, tag)
-            log = out / name / f"train_{tag}_stage{stage}.log"
-            print("+ udf " + " ".join(args), flush=True)
-            f = open(log, "w")
-            proc = subprocess.Popen([sys.executable, "-m", "udf_lib.cli", *args], cwd=ROOT,
-                                    stdout=f, stderr=subprocess.STDOUT, env=env)
-            running.append((proc, log, name))
-            busy.add(name)
-            queue.remove(item)
-        for proc, log, name in list(running):
-            if proc.poll() is not None:
-                running.remove((proc, log, name))
-                busy.discard(name)
-                if proc.returncode:
-                    raise SystemExit(f"training failed ({proc.returncode}), see {log}")
-        time.sleep(2)
+def _curve(records, name: str, stage: int) -> list[list[float]]:
+    """``[step, seconds, score]`` per validation of run ``name``'s ``stage`` (none: empty)."""
+    record = records.get(name)
+    return [] if record is None else record.summaries.get(stage, {}).get("curve", [])
 
 
-def table(out: Path, stages: list[int], tag: str) -> str:
+def table(out: Path, records, stages: list[int], tag: str) -> str:
     key = {stage: VAL_METRICS[stage][0] for stage in (1, 2)}   # each stage's score
     d = cpu_description()
     lines = [f"CPU: {d['model']}; avx2 {d['avx2']}, avx512 {d['avx512']}, amx {d['amx']}, "
              f"bf16 units {d['native_bf16']}", "",
-             "Training runs: `OUT/NAME/train_TAG_stageN.log`; the plan each made: "
-             "`OUT/NAME/run_TAG/stageN/plan.json`.", "",
+             "Training runs: `OUT/runs/NAME_TAG/train.log`; the plan each made: "
+             "`OUT/runs/NAME_TAG/stageN/plan.json`.", "",
              "| world | overrides | flat | grad | detail | grad208 | mean flow (px) |",
              "|---|---|---|---|---|---|---|"]
     for name in WORLDS:
@@ -199,42 +190,30 @@ def table(out: Path, stages: list[int], tag: str) -> str:
         refs_path = out / name / "references.json"
         refs = json.loads(refs_path.read_text()) if refs_path.exists() else {}
         for stage in stages:
-            rows = read_val(out / name / f"run_{tag}" / f"stage{stage}")
-            if not rows:
+            curve = _curve(records, f"{name}_{tag}", stage)
+            if not curve:
                 continue
             k = key[stage]
             zero = refs.get("zero", {}).get(k, float("nan"))
             cv = refs.get("opencv", {}).get(k, float("nan"))
-            curve = ", ".join(f"{int(r['step'])}: {r[k]:.3g}" for r in rows if k in r)
-            best = min((r[k] for r in rows if k in r), default=float("nan"))
-            steps = int(rows[-1]["step"]) if rows else 0
+            best = min(v for _, _, v in curve)
             goal = zero / 2 if stage == 1 else 0.25
             met = "yes" if best <= goal else f"no (gap {best - goal:.3g})"
-            lines.append(f"| {name} | {stage} | {zero:.3g} | {cv:.3g} | {curve} | {best:.3g} | "
-                         f"{steps} | {goal:.3g} | {met} |")
+            lines.append(f"| {name} | {stage} | {zero:.3g} | {cv:.3g} | "
+                         + ", ".join(f"{step}: {v:.3g}" for step, _, v in curve)
+                         + f" | {best:.3g} | {curve[-1][0]} | {goal:.3g} | {met} |")
     return "\n".join(lines)
 
 
-def ab_recipes(out: Path, recipe: str, stages: list[int]) -> dict[str, str]:
-    """``{arm: JSON path}`` of the A/B's two recipes, written to ``OUT/recipe_ARM.json``:
-    ``fp32`` (``bf16_stages=()``) and ``bf16`` (``bf16_stages`` = ``stages``), otherwise the
-    recipe as it is."""
-    base = load_config(recipe)
-    base = base.set("runtime.bf16", False)
-    arms = {"fp32": base.set("runtime.bf16_stages", ()),
+def ab_configs(recipe: str, stages: list[int]) -> dict[str, TrainConfig]:
+    """``{arm: config}`` of the A/B's two recipes: ``fp32`` (``bf16_stages=()``) and ``bf16``
+    (``bf16_stages`` = ``stages``), otherwise the recipe as it is."""
+    base = load_config(recipe).set("runtime.bf16", False)
+    return {"fp32": base.set("runtime.bf16_stages", ()),
             "bf16": base.set("runtime.bf16_stages", tuple(stages))}
-    paths = {}
-    out.mkdir(parents=True, exist_ok=True)
-    for arm, cfg in arms.items():
-        path = out / f"recipe_{arm}.json"
-        tmp = path.with_suffix(".tmp")
-        tmp.write_text(json.dumps(config_to_dict(cfg), indent=1))
-        tmp.replace(path)
-        paths[arm] = str(path)
-    return paths
 
 
-def ab_table(out: Path, names: list[str], stages: list[int], tag: str) -> str:
+def ab_table(records, names: list[str], stages: list[int], tag: str) -> str:
     """Per world and stage: each arm's steps in its minutes and its best validation."""
     key = {stage: VAL_METRICS[stage][0] for stage in (1, 2)}   # each stage's score
     lines = ["", "float32 against bf16 (one run, one arm after the other per world):", "",
@@ -244,10 +223,9 @@ def ab_table(out: Path, names: list[str], stages: list[int], tag: str) -> str:
         for stage in stages:
             cells, best = [], {}
             for arm in ("fp32", "bf16"):
-                rows = read_val(out / name / f"run_{tag}_{arm}" / f"stage{stage}")
-                values = [r[key[stage]] for r in rows if key[stage] in r]
-                best[arm] = min(values, default=float("nan"))
-                cells += [str(int(rows[-1]["step"])) if rows else "-", f"{best[arm]:.3g}"]
+                curve = _curve(records, f"{name}_{tag}_{arm}", stage)
+                best[arm] = min((v for _, _, v in curve), default=float("nan"))
+                cells += [str(curve[-1][0]) if curve else "-", f"{best[arm]:.3g}"]
             both = all(v == v for v in best.values())
             winner = min(best, key=best.get) if both else "-"
             lines.append(f"| {name} | {stage} | {key[stage]} | " + " | ".join(cells)
@@ -260,7 +238,7 @@ def main() -> int:
     p.add_argument("--out", type=Path, default=ROOT / "runs" / "worlds")
     p.add_argument("--worlds", default=",".join(WORLDS))
     p.add_argument("--recipe", default="tutorial", help="preset or JSON config")
-    p.add_argument("--tag", default="tutorial", help="name of the runs (OUT/NAME/run_TAG)")
+    p.add_argument("--tag", default="tutorial", help="name of the runs (OUT/runs/NAME_TAG)")
     p.add_argument("--minutes", type=float, default=10.0)
     p.add_argument("--stages", default="1")
     p.add_argument("--jobs", type=int, default=1, choices=(1, 2),
@@ -288,22 +266,18 @@ def main() -> int:
             render(args.out, name)
             look(args.out, name)
             references(args.out, name)
-        if not args.render_only and args.bf16_ab:
-            recipes = ab_recipes(args.out, args.recipe, stages)
-            for name in names:   # per world both arms, back to back: the host drifts less
-                for arm, recipe in recipes.items():
-                    train_all(args.out, [name], stages, recipe, args.minutes,
-                              f"{args.tag}_{arm}", 1, args.stage2_worlds.split(","))
-        elif not args.render_only:
-            train_all(args.out, names, stages, args.recipe, args.minutes, args.tag, args.jobs,
-                      args.stage2_worlds.split(","))
+    # per world both arms of the A/B back to back: the host drifts less
+    configs = ({f"{args.tag}_{arm}": c for arm, c in ab_configs(args.recipe, stages).items()}
+               if args.bf16_ab else {args.tag: load_config(args.recipe)})
+    runs, settings = sweep(args.out, names, stages, configs, args.minutes, args.jobs,
+                           args.stage2_worlds.split(","))
+    records = train(runs, settings, args.out, args.table_only or args.render_only)
+    for tag in configs:
+        if args.bf16_ab:
+            print(f"\n## {tag}\n")
+        print(table(args.out, records, stages, tag))
     if args.bf16_ab:
-        for arm in ("fp32", "bf16"):
-            print(f"\n## {args.tag}_{arm}\n")
-            print(table(args.out, stages, f"{args.tag}_{arm}"))
-        print(ab_table(args.out, names, stages, args.tag))
-        return 0
-    print(table(args.out, stages, args.tag))
+        print(ab_table(records, names, stages, args.tag))
     return 0
 
 

@@ -141,29 +141,35 @@ def test_post_ground_truth_is_exact(plain, furnished):
     exact = error(-disp)
     assert exact < 0.02, exact
     assert error(-disp * 0.7) > 2 * exact + 0.01, "the post stands out from its background"
+    # and the flow: frame 2 warped by F12 reproduces frame 1 on the post's visible pixels
+    moved = torch.from_numpy(inner & s.flow_noc_valid)
+    assert moved.sum() > 15, moved.sum()
+    flow = torch.from_numpy(s.flow).permute(2, 0, 1)[None].double()
+    warped, _ = backward_warp(torch.from_numpy(s.left2).permute(2, 0, 1)[None].double(), flow)
+    mae = (warped[0] - left).abs().mean(0)[moved].mean().item()
+    assert mae < 0.02, mae
+    assert np.abs(s.flow[inner & s.flow_noc_valid]).max() > 1.0      # the post moves in view
 
 
 def test_sign_plates_carry_printed_detail(plain, furnished):
     """A sign plate close to the camera shows dark and bright print, not a flat colour."""
     fur = _furniture(plain, furnished)
     plates = np.flatnonzero((fur.mat == SIGN) & (fur.param[:, 3] < 0))     # facing the camera
+    seen_at = []                                  # (distance, frame, plate) of plates in view
     for frame in range(5, furnished.n_frames - 2):
         pose = furnished.camera_pose(frame)
         cam = (fur.centre[plates] - pose[:3, 3]) @ pose[:3, :3]
-        ok = np.flatnonzero((cam[:, 2] > 5.0) & (cam[:, 2] < 14.0)
-                            & (np.abs(cam[:, 0]) < 0.7 * cam[:, 2]))
-        if ok.size:
-            break
-    else:
-        raise AssertionError("no sign plate ahead")
-    i = plates[ok[0]]
-    left, _ = syn.render_stereo(furnished, frame, SIZE)
-    K = syn.kitti_intrinsics(SIZE)
-    face = fur.half[i] * np.array([0.8, 0.8, 1.0])           # the plate's inner part
-    tb = _box_depth(K, pose, SIZE, fur.centre[i], fur.yaw[i], face)
-    grey = left @ np.array([0.299, 0.587, 0.114])
-    vals = grey[np.isfinite(tb)]
-    assert vals.size > 100, vals.size
+        ok = np.flatnonzero((cam[:, 2] > 4.0) & (np.abs(cam[:, 0]) < 0.75 * cam[:, 2]))
+        seen_at += [(cam[j, 2], frame, plates[j]) for j in ok]
+    distance, frame, i = min(seen_at)
+    assert distance < 14.0, distance
+    s = syn.render_sample(furnished, frame, SIZE)
+    inner = fur.half[i] * np.array([0.8, 0.8, 1.0])          # the plate's inner part
+    tb = _box_depth(s.K, s.pose1, SIZE, fur.centre[i], fur.yaw[i], inner)
+    seen = np.isfinite(tb) & (np.abs(s.depth1 - tb) < 1e-3 * tb)
+    grey = s.left1 @ np.array([0.299, 0.587, 0.114])
+    vals = grey[seen]
+    assert vals.size > 40, vals.size
     assert np.percentile(vals, 95) - np.percentile(vals, 5) > 0.25
 
 

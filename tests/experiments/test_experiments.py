@@ -399,14 +399,18 @@ def test_flow_gap_on_the_shipped_model_agrees_with_the_evaluation(tmp_path):
         gap.flow_gap(ckpt, str(tmp_path), every=0)
 
 
+def _benchmark(name):
+    spec = importlib.util.spec_from_file_location(name, ROOT / "benchmarks" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
 def test_stage1_levers_change_one_thing_at_the_baselines_cost():
     """benchmarks/stage1_levers.py: each lever differs from the baseline in one field, the
     baseline has 416 x 128 from three quarters of the steps, and a lever that moves the
     switch costs within 6 % of the baseline for a 416 x 128 step at 1.72-1.9 208 x 64 steps."""
-    spec = importlib.util.spec_from_file_location(
-        "stage1_levers", ROOT / "benchmarks" / "stage1_levers.py")
-    levers = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(levers)
+    levers = _benchmark("stage1_levers")
     configs = levers.levers()
     assert tuple(configs) == levers.ORDER
     base = configs["preset"]
@@ -443,18 +447,87 @@ def test_stage1_levers_change_one_thing_at_the_baselines_cost():
         assert abs(cost(configs[name], ratio) / cost(base, ratio) - 1) < 0.06, name
 
 
+def _tiny_recipe(stages=(1,)):
+    """The smoke recipe (64 x 32, quarter-width networks), two steps per stage, validating at
+    the second."""
+    from udf_lib.demo import demo_config
+
+    config = demo_config(fast=True)
+    for stage in stages:
+        config = config.with_stage(stage, steps=2, val_every=2, checkpoint_every=2)
+    return config
+
+
+def _tiny_world(root, small_val):
+    """A world folder as benchmarks/worlds.py renders it: the shipped drives and three pairs."""
+    from udf_lib.demo import DATA_SAMPLES
+
+    root.mkdir()
+    (root / "raw").symlink_to(DATA_SAMPLES / "raw")
+    (root / "kitti2015").symlink_to(small_val)
+    return root
+
+
+def test_stage1_levers_train_as_one_sweep_with_the_patched_lever(tmp_path, small_val,
+                                                                 monkeypatch):
+    """benchmarks/stage1_levers.py end to end at a tiny size: two levers side by side through
+    udf_lib.sweep, the patched one through the script's --patch entry; its table; run again,
+    both are kept."""
+    levers = _benchmark("stage1_levers")
+    monkeypatch.setattr(levers, "levers", lambda: {"preset": _tiny_recipe(),
+                                                   "finest": _tiny_recipe()})
+    world, out = _tiny_world(tmp_path / "world", small_val), tmp_path / "levers"
+    records = levers.run(["preset", "finest"], world, out, 1)
+    assert [r.status for r in records] == ["trained", "trained"]
+    assert [r.run.name for r in records] == ["preset_seed1", "finest_seed1"]
+    log = (out / "runs" / "finest_seed1" / "train.log").read_text()
+    assert "stage1_levers.py --patch finest train --stage 1" in log
+    assert "--no-plan" in log
+    text = levers.table(records)
+    for name in ("preset_seed1", "finest_seed1"):
+        assert f"| {name} | 2 + 0 | " in text
+    assert (out / "sweep.md").is_file()
+    again = levers.run(["preset", "finest"], world, out, 1)
+    assert [r.status for r in again] == ["kept", "kept"]
+    assert levers.table(levers.run(["preset"], world, out, 1, table_only=True)) \
+        == text.rsplit("\n", 1)[0]
+
+
+def test_worlds_train_stage_2_after_stage_1_in_one_run_folder(tmp_path, small_val):
+    """benchmarks/worlds.py end to end at a tiny size: a world's stage 1 and then its stage 2
+    in one run folder through udf_lib.sweep, both stages in its table; asked again for stage
+    1 alone, the run is kept."""
+    worlds = _benchmark("worlds")
+    out = tmp_path / "worlds"
+    out.mkdir()
+    _tiny_world(out / "kitti_like", small_val)
+    configs = {"tiny": _tiny_recipe((1, 2))}
+    # stage 2 only on the worlds of --stage2-worlds
+    assert [r.stages for r in worlds.sweep(out, ["kitti_like"], [1, 2], configs, 5.0, 1,
+                                           [])[0]] == [(1,)]
+    assert worlds.sweep(out, ["kitti_like"], [2], configs, 5.0, 1, [])[0] == []
+    runs, settings = worlds.sweep(out, ["kitti_like"], [1, 2], configs, 5.0, 1, ["kitti_like"])
+    records = worlds.train(runs, settings, out, False)
+    record = records["kitti_like_tiny"]
+    assert record.status == "trained" and sorted(record.summaries) == [1, 2]
+    log = (out / "runs" / "kitti_like_tiny" / "train.log").read_text()
+    assert "train --stage 1" in log and "train --stage 2" in log
+    text = worlds.table(out, records, [1, 2], "tiny")
+    assert "| kitti_like | 1 |" in text and "| kitti_like | 2 |" in text
+    runs, settings = worlds.sweep(out, ["kitti_like"], [1], configs, 5.0, 1, ["kitti_like"])
+    again = worlds.train(runs, settings, out, False)
+    assert again["kitti_like_tiny"].status == "kept"
+
+
 
 def test_worlds_bf16_ab_arms_differ_in_bf16_alone(tmp_path, monkeypatch, capsys):
     """benchmarks/worlds.py --bf16-ab: its two recipes are the preset with bf16_stages () and
     with the A/B's stages, nothing else changed; on a CPU without bf16 units the A/B refuses in
     one line (exit 2) before it renders or trains anything."""
-    from udf_lib.train_config import TrainConfig, load_config
+    from udf_lib.train_config import TrainConfig
 
-    spec = importlib.util.spec_from_file_location("worlds", ROOT / "benchmarks" / "worlds.py")
-    worlds = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(worlds)
-    paths = worlds.ab_recipes(tmp_path, "tutorial", [1])
-    arms = {arm: load_config(path) for arm, path in paths.items()}
+    worlds = _benchmark("worlds")
+    arms = worlds.ab_configs("tutorial", [1])
     base = TrainConfig.preset("tutorial")
     for arm, config in arms.items():
         assert changed(base, config) <= {"runtime.bf16_stages"}, arm

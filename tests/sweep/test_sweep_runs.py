@@ -3,6 +3,7 @@ line, and a sweep started again after an interruption keeping the run that finis
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 
 import pytest
 
@@ -96,3 +97,46 @@ def test_each_run_is_the_udf_train_command_of_its_budget(tmp_path, monkeypatch):
     monkeypatch.setattr(runner.os, "cpu_count", lambda: 8)
     assert runner._child_env(2)["OMP_NUM_THREADS"] == "4"
     assert runner._child_env(16)["OMP_NUM_THREADS"] == "1"
+
+
+def test_a_run_made_by_hand_gives_its_stages_data_and_entry(tmp_path, monkeypatch):
+    """A benchmark's run: its own data and validation folders, an entry command in place of
+    ``python -m udf_lib.cli``, several stages (the sweep's --init for the first alone); the
+    threads of each run when given."""
+    from udf_lib.sweep import RunRecord, SweepRun, runner
+
+    config = demo_config(fast=True)
+    run = SweepRun("w", "w", (), 0, config, stages=(2, 3), data=tmp_path / "own",
+                   val=tmp_path / "own_val", entry=("python3", "patched.py"))
+    record = RunRecord(run, tmp_path / "w")
+    settings = SweepSettings(stage=1, data=tmp_path, val=None, minutes=1.0,
+                             init=tmp_path / "s1.pt")
+    assert runner.run_stages(run, settings) == (2, 3)
+    first, second = (runner._command(record, settings, s) for s in (2, 3))
+    assert first[:4] == ["python3", "patched.py", "train", "--stage"] and first[4] == "2"
+    assert first[first.index("--data") + 1] == str((tmp_path / "own").resolve())
+    assert first[first.index("--val") + 1] == str((tmp_path / "own_val").resolve())
+    assert "--init" in first and "--init" not in second   # stage 3 from OUT/stage2/best.pt
+    assert runner._identity(run, settings)["entry"] == ["python3", "patched.py"]
+    assert "entry" not in runner._identity(replace(run, entry=()), settings)
+    monkeypatch.setattr(runner.os, "cpu_count", lambda: 8)
+    assert runner._child_env(2, threads=1)["OMP_NUM_THREADS"] == "1"
+
+
+def test_a_run_asked_for_more_stages_trains_only_those(tmp_path):
+    """A run whose record holds stage 1 done, asked for stages 1 and 2: stage 2 is left; asked
+    for stage 1 alone: kept with that summary (a record from before the stages were recorded
+    one by one reads as its sweep's stage)."""
+    from udf_lib.sweep import SweepRun, load_records, runner
+
+    run = SweepRun("w", "w", (), 0, demo_config(fast=True), stages=(1,))
+    settings = SweepSettings(stage=1, data=tmp_path, val=None, max_steps=2)
+    folder = tmp_path / "runs" / "w"
+    folder.mkdir(parents=True)
+    summary = {"steps": 2, "curve": [[2, 1.0, 3.0]]}
+    (folder / RUN_RECORD).write_text(json.dumps(
+        {"identity": runner._identity(run, settings), "summary": summary, "wall_s": 1.0}))
+    assert load_records([run], settings, tmp_path)[0].status == "kept"
+    [more] = load_records([replace(run, stages=(1, 2))], settings, tmp_path)
+    assert more.status == "pending" and more.stages_left == [2]
+    assert more.summaries == {1: summary}

@@ -16,8 +16,9 @@ from __future__ import annotations
 from .grid import Axis, SweepRun, format_value, parse_axis, sweep_runs
 from .report import run_summary, score_name, sweep_figure, sweep_json, sweep_table, write_report
 from .runner import (RUN_RECORD, RunRecord, SweepSettings, load_records, run_folder,
-                     run_sweep)
+                     run_stages, run_sweep)
 
 __all__ = ["Axis", "SweepRun", "parse_axis", "sweep_runs", "format_value", "SweepSettings",
-           "RunRecord", "RUN_RECORD", "load_records", "run_sweep", "run_folder", "run_summary", "score_name",
+           "RunRecord", "RUN_RECORD", "load_records", "run_sweep", "run_folder", "run_stages",
+           "run_summary", "score_name",
            "sweep_table", "sweep_figure", "sweep_json", "write_report"]

@@ -12,6 +12,7 @@ import itertools
 import json
 import re
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Sequence
 
 from ..config_paths import ConfigError, parse_assignment
@@ -36,13 +37,24 @@ class SweepRun:
     """One training run of a sweep: its folder ``name``, the ``label`` of its curve and table
     row (the swept keys with their values, and the seed where there are several), its
     ``settings`` (``(key, value)`` of every axis) and ``seed``, and its ``config`` (the base
-    with the settings and ``runtime.seed`` applied)."""
+    with the settings and ``runtime.seed`` applied).
+
+    A run made by hand (a benchmark's runs) may also give ``stages``, the stages it trains one
+    after the other in its folder, each from the previous one's ``best.pt`` (empty: the
+    sweep's stage); ``data`` and ``val``, its own training and validation folders (None: the
+    sweep's); and ``entry``, the command that stands for ``python -m udf_lib.cli`` (a script
+    that patches the library in its own process, then runs ``udf``; empty: ``udf`` itself).
+    """
 
     name: str
     label: str
     settings: tuple[tuple[str, Any], ...]
     seed: int
     config: TrainConfig
+    stages: tuple[int, ...] = ()
+    data: Path | None = None
+    val: Path | None = None
+    entry: tuple[str, ...] = ()
 
 
 def _split_values(raw: str) -> list[str]:

@@ -10,7 +10,13 @@ resumes from its ``last.pt`` (``udf train --resume``: the same batches as withou
 interruption); with a time budget it starts afresh (a resumed clock would give it more time
 than the others). A finished run whose settings differ from the sweep's is refused.
 
-``jobs`` runs train side by side, each with ``cores // jobs`` threads (``OMP_NUM_THREADS``).
+A run of several stages (:attr:`SweepRun.stages`) trains them one after the other in its folder,
+each from the previous stage's ``best.pt`` (``udf train``'s default); ``sweep_run.json`` is
+written after each stage with the summaries of the stages done, so a sweep started again trains
+from the first stage not done yet, and a run asked for more stages later trains only those.
+
+``jobs`` runs train side by side, each with ``cores // jobs`` threads (``OMP_NUM_THREADS``), or
+``threads`` each when given.
 """
 from __future__ import annotations
 
@@ -32,7 +38,7 @@ from .grid import SweepRun
 from .report import run_summary
 
 __all__ = ["SweepSettings", "RunRecord", "RUN_RECORD", "load_records", "run_sweep",
-           "run_folder"]
+           "run_folder", "run_stages"]
 
 PathLike = Union[str, os.PathLike]
 
@@ -57,6 +63,8 @@ class SweepSettings:
         init: the checkpoint stages 2 and 3 start from (``--init``).
         jobs: runs trained side by side.
         device: the torch device (None: ``udf train``'s default).
+        threads: the threads of each run (None: ``cores // jobs`` with several jobs, else
+            ``udf train``'s default).
     """
 
     stage: int
@@ -68,6 +76,7 @@ class SweepSettings:
     plan: bool = True
     jobs: int = 1
     device: str | None = None
+    threads: int | None = None
 
     def identity(self) -> dict[str, Any]:
         """What a finished run must share with the sweep to be kept, as plain JSON."""
@@ -82,8 +91,9 @@ class SweepSettings:
 class RunRecord:
     """A run of the sweep and what became of it: ``status`` ``"kept"`` (finished before),
     ``"trained"``, ``"failed"`` (``returncode``, see ``log``) or ``"pending"``; ``summary`` as
-    :func:`~udf_lib.sweep.report.run_summary` returns it; ``wall_s`` the seconds its command
-    took."""
+    :func:`~udf_lib.sweep.report.run_summary` returns it, of the run's last stage, and
+    ``summaries`` that of each stage done (``stage -> summary``); ``stages_left`` the stages
+    still to train; ``wall_s`` the seconds its commands took."""
 
     run: SweepRun
     folder: Path
@@ -91,6 +101,8 @@ class RunRecord:
     summary: dict[str, Any] = field(default_factory=dict)
     wall_s: float | None = None
     returncode: int | None = None
+    summaries: dict[int, dict[str, Any]] = field(default_factory=dict)
+    stages_left: list[int] = field(default_factory=list)
 
     @property
     def log(self) -> Path:
@@ -103,8 +115,19 @@ def run_folder(out: PathLike, run: SweepRun) -> Path:
     return Path(out) / "runs" / run.name
 
 
+def run_stages(run: SweepRun, settings: SweepSettings) -> tuple[int, ...]:
+    """The stages ``run`` trains, in order: its own, or the sweep's stage."""
+    return run.stages or (settings.stage,)
+
+
 def _identity(run: SweepRun, settings: SweepSettings) -> dict[str, Any]:
-    return {**settings.identity(), "seed": run.seed, "config": config_to_dict(run.config)}
+    identity = {**settings.identity(), "seed": run.seed, "config": config_to_dict(run.config)}
+    for key in ("data", "val"):
+        if getattr(run, key) is not None:
+            identity[key] = str(Path(getattr(run, key)).resolve())
+    if run.entry:
+        identity["entry"] = list(run.entry)
+    return identity
 
 
 def _kept(record: RunRecord, settings: SweepSettings) -> bool:
@@ -114,33 +137,47 @@ def _kept(record: RunRecord, settings: SweepSettings) -> bool:
         FolderError: it holds a finished run with other settings, or an unreadable record.
     """
     path = record.folder / RUN_RECORD
+    stages = run_stages(record.run, settings)
+    record.stages_left = list(stages)
     if not path.is_file():
         return False
     try:
         saved = json.loads(path.read_text(encoding="utf-8"))
         given = json.loads(json.dumps(_identity(record.run, settings)))
         differences = settings_difference(saved["identity"], given)
-    except (OSError, ValueError, KeyError, TypeError) as e:
+        done = {int(k): v for k, v in
+                saved.get("summaries", {settings.stage: saved["summary"]}).items()}
+    except (OSError, ValueError, KeyError, TypeError, AttributeError) as e:
         raise FolderError(f"{path}: not a readable sweep record ({e}); delete {record.folder} "
                           f"to train that run again") from None
     if differences:
         raise FolderError(f"{record.folder}: holds a finished run with other settings "
                           f"({'; '.join(differences[:3])}); choose another --out, or delete "
                           f"that folder to train it again")
-    record.summary, record.wall_s = saved["summary"], saved.get("wall_s")
-    record.status = "kept"
+    first = next((i for i, s in enumerate(stages) if s not in done), len(stages))
+    record.summaries, record.wall_s = done, saved.get("wall_s")
+    record.stages_left = list(stages[first:])
+    if record.stages_left:   # a stage not trained yet: it trains from there
+        return False
+    record.summary, record.status = done[stages[-1]], "kept"
     return True
 
 
-def _command(record: RunRecord, settings: SweepSettings) -> list[str]:
-    """The ``udf train`` command line of a run."""
-    folder, stage = record.folder, settings.stage
-    cmd = [sys.executable, "-m", "udf_lib.cli", "train", "--stage", str(stage),
-           "--config", str((folder / "recipe.json").resolve()),
-           "--data", str(Path(settings.data).resolve()), "--out", str(folder.resolve()),
-           "--no-progress"]
-    cmd += ["--no-val"] if settings.val is None else ["--val", str(Path(settings.val).resolve())]
-    if settings.init is not None:
+def _command(record: RunRecord, settings: SweepSettings, stage: int | None = None
+             ) -> list[str]:
+    """The ``udf train`` command line of a run's ``stage`` (default the sweep's); the sweep's
+    ``init`` is given to the run's first stage alone, a later one starts from the previous
+    stage's ``best.pt`` in the folder (``udf train``'s default)."""
+    folder, run = record.folder, record.run
+    stage = settings.stage if stage is None else stage
+    data = settings.data if run.data is None else run.data
+    val = settings.val if run.val is None else run.val
+    cmd = list(run.entry) or [sys.executable, "-m", "udf_lib.cli"]
+    cmd += ["train", "--stage", str(stage), "--config", str((folder / "recipe.json").resolve()),
+            "--data", str(Path(data).resolve()), "--out", str(folder.resolve()),
+            "--no-progress"]
+    cmd += ["--no-val"] if val is None else ["--val", str(Path(val).resolve())]
+    if settings.init is not None and stage == run_stages(run, settings)[0]:
         cmd += ["--init", str(Path(settings.init).resolve())]
     if settings.device is not None:
         cmd += ["--device", settings.device]
@@ -153,41 +190,50 @@ def _command(record: RunRecord, settings: SweepSettings) -> list[str]:
     return cmd + (["--resume"] if resumable else ["--overwrite"])
 
 
-def _start(record: RunRecord, settings: SweepSettings, env: dict[str, str]
+def _start(record: RunRecord, settings: SweepSettings, env: dict[str, str], stage: int
            ) -> tuple[subprocess.Popen, Any, float]:
-    """Write the run's recipe and start its ``udf train``; the process, its log file and the
-    start time."""
+    """Write the run's recipe and start the ``udf train`` of its ``stage``; the process, its
+    log file and the start time."""
     record.folder.mkdir(parents=True, exist_ok=True)
     atomic_write_text(record.folder / "recipe.json",
                       json.dumps(config_to_dict(record.run.config), indent=1) + "\n")
     log = open(record.log, "a")
-    cmd = _command(record, settings)
+    cmd = _command(record, settings, stage)
     log.write("+ " + " ".join(cmd) + "\n")
     log.flush()
     proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env)
     return proc, log, time.monotonic()
 
 
-def _finish(record: RunRecord, settings: SweepSettings, returncode: int, wall: float) -> None:
-    """Record a run whose command ended: its summary and ``sweep_run.json`` on success."""
-    record.returncode, record.wall_s = returncode, round(wall, 2)
+def _finish(record: RunRecord, settings: SweepSettings, stage: int, returncode: int,
+            wall: float) -> None:
+    """Record a run's ``stage`` whose command ended: on success its summary and
+    ``sweep_run.json`` (the run ``"trained"`` after its last stage; still ``"pending"``
+    before)."""
+    record.returncode, record.wall_s = returncode, round((record.wall_s or 0.0) + wall, 2)
     if returncode != 0:
         record.status = "failed"
         return
-    record.summary = run_summary(record.folder / f"stage{settings.stage}", settings.stage)
-    record.status = "trained"
+    record.summaries[stage] = record.summary = run_summary(record.folder / f"stage{stage}",
+                                                           stage)
+    record.stages_left.remove(stage)
+    if not record.stages_left:
+        record.status = "trained"
     saved = {"identity": _identity(record.run, settings), "label": record.run.label,
              "settings": [list(s) for s in record.run.settings], "summary": record.summary,
+             "summaries": {str(k): v for k, v in sorted(record.summaries.items())},
              "wall_s": record.wall_s}
     atomic_write_text(record.folder / RUN_RECORD, json.dumps(saved, indent=1) + "\n")
 
 
-def _child_env(jobs: int) -> dict[str, str]:
-    """The environment of the runs: with several ``jobs``, each gets its share of the cores."""
+def _child_env(jobs: int, threads: int | None = None) -> dict[str, str]:
+    """The environment of the runs: ``threads`` each when given, else with several ``jobs``
+    each gets its share of the cores."""
     env = dict(os.environ)
-    if jobs > 1:
-        threads = str(max(1, (os.cpu_count() or 1) // jobs))
-        env.update(OMP_NUM_THREADS=threads, MKL_NUM_THREADS=threads)
+    if threads is None and jobs > 1:
+        threads = max(1, (os.cpu_count() or 1) // jobs)
+    if threads is not None:
+        env.update(OMP_NUM_THREADS=str(threads), MKL_NUM_THREADS=str(threads))
     return env
 
 
@@ -224,8 +270,8 @@ def run_sweep(runs: Sequence[SweepRun], settings: SweepSettings, out: PathLike, 
     if len(pending) < len(records):
         log(f"udf sweep: {len(records) - len(pending)} of {len(records)} runs finished "
             f"before, kept")
-    env = _child_env(settings.jobs)
-    running: list[tuple[RunRecord, subprocess.Popen, Any, float]] = []
+    env = _child_env(settings.jobs, settings.threads)
+    running: list[tuple[RunRecord, int, subprocess.Popen, Any, float]] = []
     bar = tqdm(total=len(records), initial=len(records) - len(pending), desc="sweep",
                unit="run", disable=not progress, dynamic_ncols=True)
     try:
@@ -233,14 +279,19 @@ def run_sweep(runs: Sequence[SweepRun], settings: SweepSettings, out: PathLike, 
             while pending and len(running) < max(1, settings.jobs):
                 record = pending.pop(0)
                 bar.set_postfix_str(record.run.label)
-                running.append((record, *_start(record, settings, env)))
+                stage = record.stages_left[0]
+                running.append((record, stage, *_start(record, settings, env, stage)))
             for item in list(running):
-                record, proc, handle, start = item
+                record, stage, proc, handle, start = item
                 if proc.poll() is None:
                     continue
                 running.remove(item)
                 handle.close()
-                _finish(record, settings, proc.returncode, time.monotonic() - start)
+                _finish(record, settings, stage, proc.returncode, time.monotonic() - start)
+                if record.status == "pending":   # its next stage, in the same slot
+                    stage = record.stages_left[0]
+                    running.append((record, stage, *_start(record, settings, env, stage)))
+                    continue
                 bar.update(1)
                 if record.status == "failed":
                     log(f"udf sweep: {record.run.label}: udf train failed (exit "
@@ -249,7 +300,7 @@ def run_sweep(runs: Sequence[SweepRun], settings: SweepSettings, out: PathLike, 
                     on_finished(record)
             time.sleep(0.2)
     finally:
-        for _, proc, handle, _ in running:   # interrupted: stop the runs still training
+        for _, _, proc, handle, _ in running:   # interrupted: stop the runs still training
             proc.terminate()
             proc.wait()
             handle.close()
