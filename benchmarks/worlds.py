@@ -42,6 +42,7 @@ import json
 import os
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -142,7 +143,7 @@ def sweep(out: Path, names: list[str], stages: list[int], configs: dict[str, Tra
 
 def train(runs, settings, out: Path, table_only: bool):
     """Train the runs' stages not trained yet (a finished one is kept) and write the sweep's
-    report or, with ``table_only``, read what is there: ``{run name: RunRecord}``.
+    report of stage 1 or, with ``table_only``, read what is there: ``{run name: RunRecord}``.
 
     Raises:
         SystemExit: a run's training failed (its log named).
@@ -152,7 +153,8 @@ def train(runs, settings, out: Path, table_only: bool):
     if table_only:
         return {r.run.name: r for r in load_records(runs, settings, out)}
     records = run_sweep(runs, settings, out)
-    write_report(records, 1, {"minutes": settings.minutes, "jobs": settings.jobs}, out)
+    stage1 = [replace(r, summary=r.summaries[1]) for r in records if 1 in r.summaries]
+    write_report(stage1, 1, {"minutes": settings.minutes, "jobs": settings.jobs}, out)
     failed = [r for r in records if r.status == "failed"]
     if failed:
         raise SystemExit(f"training failed ({failed[0].returncode}), see {failed[0].log}")

@@ -514,6 +514,9 @@ def test_worlds_train_stage_2_after_stage_1_in_one_run_folder(tmp_path, small_va
     assert "train --stage 1" in log and "train --stage 2" in log
     text = worlds.table(out, records, [1, 2], "tiny")
     assert "| kitti_like | 1 |" in text and "| kitti_like | 2 |" in text
+    report = json.loads((out / "sweep.json").read_text())   # of stage 1
+    assert report["score"] == "flow.epe_noc"
+    assert report["runs"][0]["curve"] == record.summaries[1]["curve"]
     runs, settings = worlds.sweep(out, ["kitti_like"], [1], configs, 5.0, 1, ["kitti_like"])
     again = worlds.train(runs, settings, out, False)
     assert again["kitti_like_tiny"].status == "kept"
