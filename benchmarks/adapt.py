@@ -23,6 +23,8 @@ has three consecutive frames ``PREFIX_0, _1, _2``.
     python benchmarks/adapt.py --worlds grey_fast --pairs 4 --seconds 30
     python benchmarks/adapt.py --real REAL_FRAMES_DIR       # also the real-frame rows
     python benchmarks/adapt.py --worlds "" --real DIR       # the real-frame rows alone
+    python benchmarks/adapt.py --set options.census_weight=1 --set options.stereo_census_weight=1
+                                                            # adapting with census terms
 
 Results accumulate in ``OUT/results.json`` (a world or the real rows measured again replace
 their entry).
@@ -48,7 +50,7 @@ import torch  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from udf_lib.adapt import AdaptConfig, adapt_networks  # noqa: E402
+from udf_lib.adapt import AdaptConfig, adapt_networks, adapted_config  # noqa: E402
 from udf_lib.checkpoints import load_checkpoint, networks_from_checkpoint  # noqa: E402
 from udf_lib.evaluate import evaluate_kitti, make_predictor, networks_predictor  # noqa: E402
 from udf_lib.evaluate.predictors import Predictor  # noqa: E402
@@ -124,6 +126,7 @@ class Adapting(Predictor):
 
     def predict(self, batch):
         nets, config = networks_from_checkpoint(self.ckpt)
+        config = adapted_config(config, ARGS.set)
         pair = {k: batch[k] for k in ("L1", "R1", "L2", "R2", "K", "baseline")}
         record = adapt_networks(nets, config, [pair], self.ckpt["trained"], self.cfg,
                                 progress=False)
@@ -148,7 +151,8 @@ def same_frame_twice(ckpt: dict, image: Path, cfg: AdaptConfig) -> tuple[float, 
     batch = pair_batch(FramePair("x", image, image), None, config.data.size, original)
     with torch.no_grad():
         before = float(nets.flow(batch["L1"], batch["L2"])[0].norm(dim=1).mean())
-    adapt_networks(nets, config, [batch], ckpt["trained"], cfg, progress=False)
+    adapt_networks(nets, adapted_config(config, ARGS.set), [batch], ckpt["trained"], cfg,
+                   progress=False)
     with torch.no_grad():
         after = float(nets.flow(batch["L1"], batch["L2"])[0].norm(dim=1).mean())
     return before, after
@@ -174,13 +178,18 @@ def video_row(out: Path, name: str) -> dict:
         ["--seconds", str(ARGS.video_seconds)]
     start = time.perf_counter()
     print(udf("adapt", str(video / "left.avi"), "--right", str(video / "right.avi"), "--calib",
-              str(video / "calib_cam_to_cam.txt"), *budget, "--out", str(adapted), "--overwrite",
-              "--no-progress"), end="")
+              str(video / "calib_cam_to_cam.txt"), *budget, *_settings(), "--out", str(adapted),
+              "--overwrite", "--no-progress"), end="")
     video_s = time.perf_counter() - start
     video_ckpt = load_checkpoint(adapted / "adapt" / "checkpoint.pt")
     row = score(networks_predictor(*_nets(video_ckpt)), pairs)
     row["adapt"] = {**video_ckpt["adapted"], "wall_s": video_s}
     return row
+
+
+def _settings() -> list[str]:
+    """``--set KEY=VALUE`` of every setting of this run, for ``udf adapt``."""
+    return [a for text in ARGS.set for a in ("--set", text)]
 
 
 def _nets(ckpt: dict):
@@ -215,7 +224,8 @@ def real_rows(folder: Path, ckpt: dict, cfg: AdaptConfig, out: Path) -> dict:
     for i, (label, inputs, scored) in enumerate(REAL_CASES):
         target = out / "real" / f"case{i}"
         args = [a if a.startswith("-") or a[0].isdigit() else str(folder / a) for a in inputs]
-        udf("adapt", *args, *budget, "--out", str(target), "--overwrite", "--no-progress")
+        udf("adapt", *args, *budget, *_settings(), "--out", str(target), "--overwrite",
+            "--no-progress")
         scratch = out / "real" / f"scored{i}"
         scratch.mkdir(parents=True, exist_ok=True)
         for name in scored:
@@ -336,13 +346,17 @@ def main() -> None:
     p.add_argument("--video-steps", type=int, default=None)
     p.add_argument("--lr", type=float, default=AdaptConfig().lr)
     p.add_argument("--real", type=Path, default=None, help="a folder of real frames")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="udf adapt --set for every adaptation (e.g. options.census_weight=1); "
+                        "results go to OUT/results_SETTINGS.json")
     p.add_argument("--table-only", action="store_true")
     p.add_argument("--video-only", action="store_true",
                    help="measure the video rows again (the other rows kept from results.json)")
     p.add_argument("--timing", action="store_true",
                    help="only the seconds per step of each input kind at three sizes")
     ARGS = p.parse_args()
-    path = ARGS.out / "results.json"
+    path = ARGS.out / ("results.json" if not ARGS.set else
+                       "results_" + "_".join(ARGS.set).replace("/", "-") + ".json")
     if ARGS.timing:
         rows = timing(load_checkpoint(SHIPPED))
         cpu = cpu_description()
