@@ -103,6 +103,17 @@ def parse_world(text: str) -> dict:
         raise argparse.ArgumentTypeError(str(e)) from None
 
 
+def parse_mix(text: str):
+    """An argparse type: a world mix (:func:`udf_lib.data.synthetic.mix.load_mix`), a built-in
+    mix's name or a mix file."""
+    from ..data.synthetic.mix import load_mix
+
+    try:
+        return load_mix(text)
+    except (OSError, ValueError, TypeError) as e:
+        raise argparse.ArgumentTypeError(error_line(e)) from None
+
+
 def predictor_from_args(args: argparse.Namespace, rigid: bool = True):
     from .. import evaluate
 

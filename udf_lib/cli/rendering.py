@@ -3,7 +3,27 @@ from __future__ import annotations
 
 import argparse
 
-from .args import MAX_SEED, int_range, parse_indices, parse_size, parse_world
+from .args import (MAX_SEED, int_range, parse_indices, parse_mix, parse_size,
+                   parse_world)
+
+
+def _raw_calib(drive_dirs: list, size: tuple[int, int]) -> list:
+    """The date's shared ``calib_cam_to_cam.txt`` where the render owns it (no drive but
+    ``drive_dirs`` uses it: written, and removed again if the render fails), else ``[]``
+    after checking that it is for this ``size``."""
+    from ..data.kitti import read_calib_cam_to_cam
+    from ..folders import FolderError
+
+    calib = drive_dirs[0].parent / "calib_cam_to_cam.txt"
+    others = [d for d in calib.parent.glob("*_drive_*_sync") if d not in drive_dirs]
+    if not others:
+        return [calib]
+    if calib.is_file() and read_calib_cam_to_cam(calib).size != tuple(size):
+        w, h = read_calib_cam_to_cam(calib).size or ("?", "?")
+        raise FolderError(f"{calib}: the calibration of {len(others)} other drive(s), for "
+                          f"{w}x{h} images; render this drive at --size {w}x{h} or into "
+                          f"another folder")
+    return []
 
 
 def _render_owned(args: argparse.Namespace) -> list:
@@ -11,21 +31,12 @@ def _render_owned(args: argparse.Namespace) -> list:
     writable. A raw date's calib_cam_to_cam.txt, shared by its drives, is the render's own
     while no other drive uses it, and must be for this --size while others do."""
     from ..data import layouts
-    from ..data.kitti import read_calib_cam_to_cam
-    from ..folders import FolderError, check_output_folder
+    from ..folders import check_output_folder
 
     out = check_output_folder(args.out, "OUT")
     owned = layouts.owned_paths(args.layout, out, args.drive, args.sequence)
     if args.layout == "raw":
-        calib = owned[0].parent / "calib_cam_to_cam.txt"
-        others = [d for d in calib.parent.glob("*_drive_*_sync") if d != owned[0]]
-        if calib.is_file() and not others:
-            owned.append(calib)
-        elif calib.is_file() and read_calib_cam_to_cam(calib).size != tuple(args.size):
-            w, h = read_calib_cam_to_cam(calib).size or ("?", "?")
-            raise FolderError(f"{calib}: the calibration of {len(others)} other drive(s), for "
-                              f"{w}x{h} images; render this drive at --size {w}x{h} or into "
-                              f"another folder")
+        owned += _raw_calib(owned[:1], args.size)
     return owned
 
 
@@ -36,6 +47,8 @@ def _cmd_render(args: argparse.Namespace) -> int:
     from ..data import layouts
     from ..folders import writing
 
+    if args.worlds is not None or args.drives is not None:
+        return _cmd_render_mix(args)
     defaults = {"raw": (0, 200), "kitti2015": (1, 20), "kitti2012": (1, 20),
                 "odometry": (2, 1000)}[args.layout]
     seed = defaults[0] if args.seed is None else args.seed
@@ -58,6 +71,76 @@ def _cmd_render(args: argparse.Namespace) -> int:
         else:
             out = layouts.write_odometry(args.out, sequence=args.sequence, **common)
     print(f"udf render {args.layout}: wrote {out}")
+    return 0
+
+
+#: The record of a mix render's worlds, one entry per drive, in its OUT.
+WORLDS_RECORD = "worlds.json"
+
+
+def _mix_plan(args: argparse.Namespace) -> tuple:
+    """``(mix, drives, owned)`` of ``udf render raw --worlds / --drives``, every input checked
+    before anything is written (:mod:`udf_lib.data.synthetic.mix`)."""
+    from ..data import layouts
+    from ..data.synthetic.mix import mix_drives, one_world_mix
+    from ..folders import FolderError, check_output_folder, read_marker
+
+    if args.layout != "raw":
+        raise ValueError(f"--worlds and --drives render KITTI raw drives, not {args.layout}; "
+                         f"use `udf render raw OUT --worlds MIX --drives N`")
+    if args.only is not None:
+        raise ValueError("--only re-renders some frames of one drive; it does not go with "
+                         "--worlds / --drives")
+    if args.worlds is not None and args.world is not None:
+        raise ValueError("--worlds gives each drive its world; --world goes without it (or put "
+                         "the overrides on the lines of a mix file)")
+    mix = args.worlds if args.worlds is not None else one_world_mix(args.world)
+    seed = 0 if args.seed is None else args.seed
+    drives = mix_drives(mix, 1 if args.drives is None else args.drives, seed, args.drive)
+    out = check_output_folder(args.out, "OUT")
+    marker = read_marker(out)
+    if marker is not None and marker.get("written_by") != MIX_COMMAND:
+        raise FolderError(f"{out}: a folder that {marker.get('written_by', 'udf')} wrote; "
+                          f"render the mix into another folder")
+    dirs = [layouts.owned_paths("raw", out, d.drive)[0] for d in drives]
+    return mix, drives, dirs + _raw_calib(dirs, args.size) + [out / WORLDS_RECORD]
+
+
+#: What a mix render's markers name as their writer.
+MIX_COMMAND = "udf render raw --worlds"
+
+
+def _cmd_render_mix(args: argparse.Namespace) -> int:
+    """``udf render raw OUT --worlds MIX --drives N``: drive ``d`` the world ``MIX[d %
+    len(MIX)]``, seed ``--seed + d``, number ``--drive + d``, under udf_lib.folders.writing
+    with OUT's marker (and ``OUT/worlds.json``) recording each drive's world, and each drive
+    folder marked complete with its own seed and world as ``udf render raw`` marks it."""
+    import json
+
+    from ..data import layouts
+    from ..fileio import atomic_write_text
+    from ..folders import mark_complete, mark_incomplete, writing
+
+    mix, drives, owned = _mix_plan(args)
+    count = 200 if args.count is None else args.count
+    record = [{"drive": owned[i].name, "index": d.index, "seed": d.seed, "world": d.world,
+               "text": d.text, "overrides": d.overrides} for i, d in enumerate(drives)]
+    info = dict(layout="raw", mix=mix.name, count=count, size=list(args.size))
+    with writing(args.out, owned, MIX_COMMAND, args.overwrite, args.out, **info,
+                 drives=record):
+        for d, entry in zip(drives, record):
+            own = dict(layout="raw", seed=d.seed, count=count, size=list(args.size),
+                       world=d.text, overrides=d.overrides, mix=mix.name)
+            folder = owned[d.index]
+            mark_incomplete(folder, MIX_COMMAND, **own)
+            layouts.write_raw(args.out, seed=d.seed, count=count, size=args.size,
+                              drive=d.drive, progress=not args.no_progress, world=d.overrides)
+            mark_complete(folder, MIX_COMMAND, **own)
+            print(f"udf render raw: drive {d.drive:04d}: seed {d.seed}, world {d.world} "
+                  f"({d.text or 'the defaults'})", flush=True)
+        atomic_write_text(owned[-1], json.dumps({**info, "drives": record}, indent=1) + "\n")
+    print(f"udf render raw: wrote {len(drives)} drive(s) of {len(mix)} world(s) of "
+          f"{mix.name} into {args.out} (each drive's world: {owned[-1]})")
     return 0
 
 
@@ -86,6 +169,15 @@ def add_render(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--world", type=parse_world, default=None, metavar="NAME=VALUE;...",
                    help="WorldConfig overrides, e.g. 'cruise_speed=1.5,2.8;texture_contrast=1.0' "
                         "(ranges as lo,hi; default: the KITTI-like defaults)")
+    p.add_argument("--worlds", type=parse_mix, default=None, metavar="MIX",
+                   help="raw: a world mix, drive d of --drives rendered with the mix's world "
+                        "d %% len(MIX) and seed --seed + d (numbered from --drive): a built-in "
+                        "mix (varied) or a file of one --world text per line ('#' comments); "
+                        "OUT/worlds.json records each drive's world")
+    p.add_argument("--drives", type=int_range(1, 10000), default=None, metavar="N",
+                   help="raw: render N drives (default 1) numbered from --drive, seeds --seed "
+                        "+ d; with --worlds each its world of the mix, without it every one "
+                        "the --world")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_render)
 
