@@ -41,7 +41,9 @@ def test_defaults_change_nothing(plain, furnished):
     """The fields at their defaults give the same bytes; switching the furniture on adds
     primitives after the others and leaves every other random draw as it was."""
     explicit = syn.make_world(seed=1, length=LENGTH, street_furniture=0.0,
-                              pair_exposure_jitter=0.0, **syn.IDEAL_CAMERA)
+                              pair_exposure_jitter=0.0, car_shape=False, car_palette="default",
+                              tree_crowns="sphere", asphalt_grain=0.0, sky_exposure=1.0,
+                              **syn.IDEAL_CAMERA)
     a, b = syn.render_sample(plain, 30, (160, 64)), syn.render_sample(explicit, 30, (160, 64))
     for name in GT_FIELDS + ("left1", "right1", "left2", "right2"):
         assert np.array_equal(getattr(a, name), getattr(b, name)), name

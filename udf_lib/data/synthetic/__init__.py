@@ -9,6 +9,9 @@ apart from how it is *rendered* (as in Kubric); one module per concept, every pa
 ``config``         :class:`WorldConfig`: every parameter, documented, with KITTI-like defaults
 ``layout``         the drive: road, lanes, cross streets, city / open-land zones, static objects
 ``furniture``      opt-in posts, signs with printed plates, street lamps, bollards by the kerbs
+``cars``           opt-in car silhouettes (lower body, bonnet, deck, glass cab, tyres)
+``trees``          opt-in tree crowns of clustered foliage with gaps and branches
+``presets``        named worlds: :data:`STREET_WORLD` (the street look, KITTI-like statistics)
 ``motion``         the camera's speed profile (0 to about 2 m/frame, stops) and the traffic
 ``texture``        band-limited noise, lines and cells on surface coordinates
 ``materials``      albedo of asphalt, paving, grass, facades, windows, cars, foliage, backdrop
@@ -39,9 +42,10 @@ from __future__ import annotations
 
 from .camera import IDEAL_CAMERA, KITTI_CX, KITTI_CY, KITTI_FULL_SIZE, KITTI_FX, kitti_intrinsics
 from .config import WorldConfig, world_overrides
+from .presets import STREET_WORLD, STREET_WORLD_TEXT, street_world
 from .render import Sample, render_sample, render_stereo
 from .world import World, make_world
 
 __all__ = ["WorldConfig", "world_overrides", "World", "Sample", "make_world", "render_sample", "render_stereo",
            "kitti_intrinsics", "IDEAL_CAMERA", "KITTI_FULL_SIZE", "KITTI_FX", "KITTI_CX",
-           "KITTI_CY"]
+           "KITTI_CY", "STREET_WORLD", "STREET_WORLD_TEXT", "street_world"]

@@ -64,6 +64,49 @@ class WorldConfig:
             the exact ground truth holds on them. They are drawn from a generator of their own
             (seeded by the world seed), so the rest of the world does not change with them.
 
+    Street look (all off by default; the default world is drawn exactly as without them):
+        car_shape: true (or 1) gives every car (parked, lane, lead and crossing) a real
+            silhouette (:mod:`.cars`): a lower body 0.15-0.8 m above the ground, a bonnet
+            lower than the cab, a rear deck or boot, a cab of window glass set back, and the
+            tyres below the body; sedans, hatchbacks and vans. Each car stays one rigid object
+            (its parts share the two ids of its body and cabin, and its object index).
+        car_palette: "default" (the original palette), "muted" (real traffic: mostly greys,
+            silvers, whites and blacks, dark blues and reds, few bright colours) or a number
+            in [0, 1], the fraction of cars painted from the muted palette ("muted" = 1). The
+            colours come from the same random draws as before, so nothing else changes.
+        tree_crowns: "sphere" (one crown sphere per tree) or "clusters": 5-12 smaller
+            jittered spheres (0.35-0.55 of the crown's radius) with gaps between them and 2-3
+            branch boxes from the trunk, in the crown's place, drawn from a generator of their
+            own (``default_rng([seed, TREE_STREAM])``, :mod:`.trees`).
+        asphalt_grain: in [0, 1]; 0 is the original cloudy asphalt, 1 replaces its large light
+            and dark blotches and repaired patches by fine, even grain (chippings of 2-16 cm,
+            low amplitude) with faint tyre tracks; in between a blend. Markings stay.
+        sky_exposure: factor on the sky's linear brightness (1 = as before, > 1 over-exposes
+            it towards white as real KITTI frames do; the hills of the backdrop keep theirs).
+
+    People and camera motion (all off by default; the default world is drawn exactly as
+    without them):
+        pedestrians: people per metre of sidewalk on each side (0.02-0.08 is a busy street;
+            at most 0.5): standing, walking the sidewalks at 0.1-0.17 m/frame, and crossing the
+            road at cross streets (:mod:`.people`). Each person is one rigid object (legs,
+            torso, arms and head are boxes and a sphere), never overlapping cars or other
+            people, with its own object index.
+        cyclists: cyclists per metre of road edge on each side (at most 0.1): a rider on a
+            bike (flat-box wheels, a tube frame) 0.38 m inside the road's edge at 0.3-0.6
+            m/frame, with the traffic of that side. People and cyclists are drawn from a
+            generator of their own (``default_rng([seed, PEOPLE_STREAM])``) after the traffic,
+            so the rest of the world does not change with them.
+        camera_creep: probability per stretch (``stretch_length``) that the camera creeps at
+            0.1-0.4 m/frame over its first 8-25 m (slow traffic: nearly static pairs).
+        lane_changes: probability per stretch that the camera changes to the neighbouring
+            lane and back (avenues only: two lanes per direction), each a smooth 35-50 m
+            transition; cars of that lane that would meet it are taken off the road.
+        parked_stretches: probability per stretch that the camera stands 20-60 frames at its
+            start (not near a cross street) while traffic and people move on.
+            The three camera-motion fields draw from a generator of their own
+            (``default_rng([seed, EGO_STREAM])``, :mod:`.ego`) and change nothing but the
+            camera's path (and the lead cars', which follow it).
+
     Materials and light:
         texture_contrast: scale of every stochastic texture amplitude (0 = flat colours; the
             default 1.4 matches real KITTI frames' gradient and detail statistics).
@@ -134,6 +177,16 @@ class WorldConfig:
     stereo_white_balance: float = 0.015
     street_furniture: float = 0.0
     pair_exposure_jitter: float = 0.0
+    pedestrians: float = 0.0
+    cyclists: float = 0.0
+    camera_creep: float = 0.0
+    lane_changes: float = 0.0
+    parked_stretches: float = 0.0
+    car_shape: bool = False
+    car_palette: str | float = "default"
+    tree_crowns: str = "sphere"
+    asphalt_grain: float = 0.0
+    sky_exposure: float = 1.0
 
     def __post_init__(self) -> None:
         for f in fields(self):                       # ranges given as lists become tuples
@@ -177,13 +230,50 @@ class WorldConfig:
                     or not 0.0 <= value <= hi:                 # NaN and inf fail too
                 raise ValueError(f"WorldConfig.{name} must be a number in [0, {hi}], got "
                                  f"{value!r}")
+        _check_street_look(self)
+        _check_people_and_motion(self)
 
+
+def _is_number(value, lo: float, hi: float) -> bool:
+    """Whether ``value`` is a real number (not a bool) in ``[lo, hi]`` (NaN and inf are not)."""
+    return not isinstance(value, bool) and isinstance(value, (int, float)) and lo <= value <= hi
+
+
+def _check_street_look(cfg: WorldConfig) -> None:
+    """Validate the street-look fields (``car_shape`` .. ``sky_exposure``) of ``cfg``."""
+    if cfg.car_shape not in (True, False) or not isinstance(cfg.car_shape, (bool, int)):
+        raise ValueError(f"WorldConfig.car_shape must be true/false (or 1/0), got "
+                         f"{cfg.car_shape!r}")
+    if not (cfg.car_palette in ("default", "muted") or _is_number(cfg.car_palette, 0.0, 1.0)):
+        raise ValueError("WorldConfig.car_palette must be 'default', 'muted' or a number in "
+                         f"[0, 1], got {cfg.car_palette!r}")
+    if cfg.tree_crowns not in ("sphere", "clusters"):
+        raise ValueError("WorldConfig.tree_crowns must be 'sphere' or 'clusters', got "
+                         f"{cfg.tree_crowns!r}")
+    if not _is_number(cfg.asphalt_grain, 0.0, 1.0):
+        raise ValueError(f"WorldConfig.asphalt_grain must be a number in [0, 1], got "
+                         f"{cfg.asphalt_grain!r}")
+    if not _is_number(cfg.sky_exposure, 0.1, 10.0):
+        raise ValueError(f"WorldConfig.sky_exposure must be a number in [0.1, 10], got "
+                         f"{cfg.sky_exposure!r}")
+
+
+
+def _check_people_and_motion(cfg: WorldConfig) -> None:
+    """Validate the people and camera-motion fields (``pedestrians`` .. ``parked_stretches``)."""
+    for name, hi in (("pedestrians", 0.5), ("cyclists", 0.1), ("camera_creep", 1.0),
+                     ("lane_changes", 1.0), ("parked_stretches", 1.0)):
+        value = getattr(cfg, name)
+        if isinstance(value, bool) or not isinstance(value, (int, float)) \
+                or not 0.0 <= value <= hi:                     # NaN and inf fail too
+            raise ValueError(f"WorldConfig.{name} must be a number in [0, {hi}], got {value!r}")
 
 def world_overrides(text: str) -> dict:
     """Parse ``"name=value;name=lo,hi;..."`` into :class:`WorldConfig` overrides (what
     ``udf render --world`` takes): a value with a comma is a tuple, ``true``/``false`` are bools,
-    numbers keep the type of the field's default (an int field takes an int). The seed is not
-    an override (``--seed``).
+    numbers keep the type of the field's default (an int field takes an int), a text field
+    (``car_palette``, ``tree_crowns``) takes a word or a number. The seed is not an override
+    (``--seed``).
 
     Raises:
         ValueError: an unknown field, a malformed item or a value the field refuses (the message
@@ -208,6 +298,11 @@ def world_overrides(text: str) -> dict:
                 if v.lower() not in ("true", "false", "1", "0"):
                     raise ValueError(f"world override {name}: {v!r} is not true/false")
                 return v.lower() in ("true", "1")
+            if isinstance(like, str):           # a word, or a number where the field takes one
+                try:
+                    return float(v)
+                except ValueError:
+                    return v.lower()
             try:
                 return int(v) if isinstance(like, int) else float(v)
             except ValueError:

@@ -29,6 +29,16 @@ BUILDING, CAR_BODY, CAR_CABIN, TRUNK, POLE, CROWN, HEDGE, SIGN, FIXTURE = range(
 _CAR_COLOURS = np.array([[0.75, 0.75, 0.78], [0.12, 0.13, 0.16], [0.6, 0.08, 0.08],
                          [0.1, 0.22, 0.5], [0.88, 0.88, 0.84], [0.38, 0.4, 0.43],
                          [0.18, 0.33, 0.22], [0.62, 0.5, 0.3], [0.9, 0.75, 0.15]])
+#: ``WorldConfig.car_palette = "muted"``: real traffic's paints (display values) and their
+#: shares: white and cream, silver, light and dark grey, black, dark blue, dark red, dark green,
+#: beige, and a few bright red, blue and yellow cars
+_MUTED_COLOURS = np.array([[0.88, 0.88, 0.86], [0.8, 0.79, 0.74], [0.68, 0.69, 0.71],
+                           [0.55, 0.56, 0.58], [0.3, 0.31, 0.33], [0.08, 0.085, 0.095],
+                           [0.1, 0.15, 0.3], [0.4, 0.07, 0.08], [0.12, 0.2, 0.15],
+                           [0.45, 0.38, 0.3], [0.7, 0.1, 0.08], [0.15, 0.3, 0.65],
+                           [0.85, 0.7, 0.15]])
+_MUTED_SHARES = np.cumsum([0.16, 0.04, 0.18, 0.08, 0.14, 0.16, 0.09, 0.06, 0.03, 0.03, 0.015,
+                           0.01, 0.005])
 #: (brick, plaster, concrete) facade colours; the material kind is param[2]
 _FACADES = (np.array([[0.55, 0.27, 0.2], [0.62, 0.36, 0.26], [0.45, 0.25, 0.22]]),
             np.array([[0.92, 0.88, 0.78], [0.85, 0.76, 0.66], [0.95, 0.94, 0.9], [0.78, 0.82, 0.8],
@@ -153,9 +163,25 @@ def car_parts(b: Builder, x: float, z: float, yaw: float, g: float, colour, obj:
           colour, obj=obj, gid=gid + 1 if gid >= 0 else -1)
 
 
-def car_colour(rng: np.random.Generator) -> np.ndarray:
-    """A car's paint, one of a palette with a small random tint."""
-    return np.clip(_CAR_COLOURS[rng.integers(len(_CAR_COLOURS))] * rng.uniform(0.9, 1.08), 0, 1)
+def car_colour(rng: np.random.Generator, palette: str | float = "default") -> np.ndarray:
+    """A car's paint, one of a palette with a small random tint (a factor 0.9-1.08).
+
+    ``palette`` (``WorldConfig.car_palette``): "default", "muted" or the fraction of muted
+    cars. Every palette makes the same two draws of ``rng`` (a palette index in [0, 9) and the
+    tint), so it changes no other random draw of the world: the muted colour is picked by the
+    uniform number ``q = (index + tint fraction) / 9`` that the two draws make together, and
+    a car is muted where ``frac(7919 q)`` is below the fraction.
+    """
+    i, tint = rng.integers(len(_CAR_COLOURS)), rng.uniform(0.9, 1.08)
+    share = {"default": 0.0, "muted": 1.0}.get(palette, palette)
+    q = (i + (tint - 0.9) / 0.18) / len(_CAR_COLOURS)
+    if share <= 0 or (q * 7919.0) % 1.0 >= share:
+        return np.clip(_CAR_COLOURS[i] * tint, 0, 1)
+    j = min(int(np.searchsorted(_MUTED_SHARES, q * _MUTED_SHARES[-1], side="right")),
+            len(_MUTED_COLOURS) - 1)
+    lo = _MUTED_SHARES[j - 1] if j else 0.0
+    w = (q * _MUTED_SHARES[-1] - lo) / (_MUTED_SHARES[j] - lo)       # position in the share
+    return np.clip(_MUTED_COLOURS[j] * (0.9 + 0.18 * w), 0, 1)
 
 
 class Layout:
@@ -325,6 +351,7 @@ class Layout:
             if rng.uniform() < busy and not self.near_intersection(s, 8.0):
                 x, z, psi = self.place(s, side * (self.road_edge + 1.05))
                 yaw = psi + (np.pi if rng.uniform() < 0.5 else 0.0)
-                car_parts(b, x, z, yaw, g, car_colour(rng), length=rng.uniform(3.8, 4.8),
+                car_parts(b, x, z, yaw, g, car_colour(rng, cfg.car_palette),
+                          length=rng.uniform(3.8, 4.8),
                           plate=rng.uniform(0, 1000))
             s += rng.uniform(5.4, 7.2)

@@ -8,13 +8,16 @@ far away. Values are display-referred albedos in [0, 1] (``(3, N)`` float32); th
 them linear and lights them (:mod:`.light`).
 
 * ground: asphalt with grain, blotches, repaired patches, cracks, tyre tracks and worn
-  markings; parking strip with bays; stone kerb; paving slabs with grout; grass with earth;
+  markings (``asphalt_grain``: fine, even grain instead of the blotches); parking strip with
+  bays; stone kerb; paving slabs with grout; grass with earth;
 * buildings: brick, plaster or concrete facades with window frames, glass with (view-
   independent) sky reflections and curtains, sills, shop fronts with signs, roofs;
 * cars: paint with dirt, panel seams, wheels with rims, lights, grille and number plates; cabin
-  glass; tree trunks with bark, foliage on crowns and hedges, metal poles;
+  glass (``car_shape``: the parts of :mod:`.cars`, tyres); tree trunks with bark, foliage on
+  crowns and hedges, metal poles;
 * street furniture: printed sign plates, bollards, banded posts, lamp heads (:mod:`.furniture`);
-* the backdrop: textured hills and a sky with clouds (self-lit, not shaded).
+* the backdrop: textured hills and a sky with clouds (self-lit, not shaded; ``sky_exposure``
+  scales the sky).
 """
 from __future__ import annotations
 
@@ -22,6 +25,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from .cars import BODY, STEP, TYRE
 from .furniture import fixture_albedo, sign_albedo
 from .layout import BUILDING, CAR_BODY, CAR_CABIN, FIXTURE, HEDGE, POLE, SIGN, TRUNK
 from .texture import cells, fbm, hash01, lines, value_noise
@@ -77,8 +81,12 @@ def _paved(world: "World", s, off, a, cross, rho) -> np.ndarray:
     crack = np.clip(1.0 - np.abs(crack_n - 0.5) / 0.012, 0, 1) * np.clip(2.0 - ra / 0.04, 0, 1)
     lane_pos = np.mod(aa, lw) - 0.5 * lw
     tracks = np.exp(-((np.abs(lane_pos) - 0.8) / 0.3) ** 2) * (aa < lay.road_edge)
-    t = world.asphalt_tone * (1 + tc * (0.5 * grain[asphalt] + 0.3 * blotch[asphalt]
-                                        - 0.2 * patch - 0.4 * crack - 0.12 * tracks))
+    if world.config.asphalt_grain > 0:
+        t = world.asphalt_tone * (1 + tc * _fine_asphalt(world, sa, oa, ra, grain[asphalt],
+                                                         blotch[asphalt], patch, crack, tracks))
+    else:
+        t = world.asphalt_tone * (1 + tc * (0.5 * grain[asphalt] + 0.3 * blotch[asphalt]
+                                            - 0.2 * patch - 0.4 * crack - 0.12 * tracks))
     marked = np.flatnonzero(~cross[asphalt])            # markings: not on the cross streets
     sm, om, am, rm = sa[marked], oa[marked], aa[marked], ra[marked]
     wear = np.clip(0.8 + tc * 0.6 * fbm(sm, om, rm, 1.2, 2, seed + 4), 0.2, 1.0)
@@ -101,6 +109,19 @@ def _paved(world: "World", s, off, a, cross, rho) -> np.ndarray:
                                              + 0.15 * blotch[w] - 0.5 * grout))
     warm = np.where(walk, _F(0.96), _F(1.0))
     return np.stack([tone, tone * warm, tone * warm * warm + 0.01]).astype(_F)
+
+
+def _fine_asphalt(world: "World", s, off, rho, grain, blotch, patch, crack, tracks):
+    """The asphalt's relative tone variation (before ``texture_contrast``) with
+    ``asphalt_grain = w`` in (0, 1]: the original mix (``grain`` 0.5 m and finer, ``blotch``
+    9 m, repaired ``patch`` es, ``crack`` s, tyre ``tracks``) weighted ``1 - w``, and fine even
+    grain (chippings of 16 cm down to 2 cm, low amplitude), a third of the cracks and faint
+    tyre tracks weighted ``w``."""
+    w = world.config.asphalt_grain
+    chips = fbm(s, off, rho, 0.16, 4, world.texture_seed + 9, gain=0.8)
+    old = 0.5 * grain + 0.3 * blotch - 0.2 * patch - 0.4 * crack - 0.12 * tracks
+    fine = 0.3 * chips + 0.08 * grain - 0.15 * crack - 0.05 * tracks
+    return (1 - w) * old + w * fine
 
 
 def _grass(world: "World", x, z, rho) -> np.ndarray:
@@ -215,6 +236,27 @@ def _car_body(la, lb, face, sign, lx, lz, half, col, param, rho, seed, tc):
     return np.where((plate & chars)[None], _rgb(0.08, 0.08, 0.1), out)
 
 
+def _shaped_car(mat, la, lb, face, sign, lx, lz, half, col, param, rho, seed, tc):
+    """Albedo of the parts of shaped cars (:mod:`.cars`; ``param[:, 1]`` the part's bottom
+    height above the ground, m, ``param[:, 2]`` its kind): the lower body as a two-box car's
+    body at the same heights above the ground, paint on the deck and the roof, tyres, and glass
+    with pillars at the cab's edges (0.07 m on the sides, 0.09 m at the front and back)."""
+    kind = param[:, 2]
+    if mat == CAR_CABIN:
+        hx, hz = half[:, 0], half[:, 2]
+        pillar = ((face == 0) & ((np.abs(lz) > hz - 0.07) | ((hz > 0.7) & (np.abs(lz) < 0.05)))) \
+            | ((face == 2) & (np.abs(lx) > hx - 0.09))
+        glass = ~pillar & ((face != 1) | (kind == STEP))
+        return np.where(glass[None], _glass(la, lb, rho, seed + 32, tc) * 0.7, col)
+    out = col * (1 + tc * 0.06 * fbm(la, lb, rho, 0.8, 3, seed + 37))[None]
+    out = np.where((kind == TYRE)[None], _rgb(0.06, 0.06, 0.065), out)
+    b = np.flatnonzero(kind == BODY)
+    if b.size:
+        out[:, b] = _car_body(la[b], lb[b] + param[b, 1].astype(_F), face[b], sign[b], lx[b],
+                              lz[b], half[b], col[:, b], param[b], rho[b], seed, tc)
+    return out
+
+
 def box_albedo(world: "World", mat: int, la, lb, face, sign, lx, lz, half, colour, param, gid,
                rho) -> np.ndarray:
     """Albedo ``(3, N)`` of box faces of one material. ``la, lb``: face coordinates (metres;
@@ -225,6 +267,8 @@ def box_albedo(world: "World", mat: int, la, lb, face, sign, lx, lz, half, colou
     col = colour.T.astype(_F)
     if mat == BUILDING:
         return _building(la, lb, face, half, col, param, gid, rho, seed, tc)
+    if mat in (CAR_BODY, CAR_CABIN) and world.config.car_shape:
+        return _shaped_car(mat, la, lb, face, sign, lx, lz, half, col, param, rho, seed, tc)
     if mat == CAR_BODY:
         return _car_body(la, lb, face, sign, lx, lz, half, col, param, rho, seed, tc)
     if mat == CAR_CABIN:
@@ -280,4 +324,6 @@ def backdrop_colour(world: "World", px: np.ndarray, py: np.ndarray, pz: np.ndarr
     cloud = np.clip(fbm(arc / 3.0, height, rho, 900.0, 3, world.texture_seed + 41) * 1.5
                     - 0.2, 0, 1) * world.cloudiness
     sky = _mix(sky, _rgb(0.95, 0.95, 0.96), cloud * (0.3 + 0.7 * tc))
+    if world.config.sky_exposure != 1.0:       # linear factor: display ** gamma is linear
+        sky = sky * _F(world.config.sky_exposure ** (1.0 / world.config.gamma))
     return np.where((height < ridge)[None], hills, sky)

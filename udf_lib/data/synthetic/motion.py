@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .config import WorldConfig
+from .ego import EgoPlan, clear_lane, ego_plan, min_lag_gap
 from .layout import Layout, rigid, yaw_matrix, car_colour
 
 __all__ = ["MovingCar", "Traffic", "speed_profile"]
@@ -48,14 +49,15 @@ class MovingCar:
     gid: int = 0          # gid of its body; its cabin has gid + 1
 
 
-def speed_profile(cfg: WorldConfig, rng: np.random.Generator, stops: np.ndarray
-                  ) -> tuple[np.ndarray, list[tuple[int, int]]]:
+def speed_profile(cfg: WorldConfig, rng: np.random.Generator, stops: np.ndarray,
+                  plan: EgoPlan | None = None) -> tuple[np.ndarray, list[tuple[int, int]]]:
     """The camera's road coordinate ``s`` per frame ``(n,)`` until it reaches ``cfg.length``,
     and the ``(first, last)`` standing frames of each stop.
 
     ``stops``: road coordinates where the camera stops (sorted). Each frame the speed moves
     towards the stretch's cruise speed, or the braking speed ``sqrt(2 a d)`` at distance ``d``
-    from the next stop, by at most ``acceleration`` / ``deceleration``.
+    from the next stop, by at most ``acceleration`` / ``deceleration``. ``plan``: the
+    camera-motion variety (:mod:`.ego`; creeping segments, parked stops), None by default.
     """
     lo, hi = cfg.stretch_length
     bounds, s = [], rng.uniform(lo, hi)
@@ -65,12 +67,16 @@ def speed_profile(cfg: WorldConfig, rng: np.random.Generator, stops: np.ndarray
     cruise = rng.uniform(*cfg.cruise_speed, len(bounds) + 1)
     bounds = np.array(bounds)
     stand = rng.integers(cfg.stop_frames[0], cfg.stop_frames[1] + 1, len(stops))
+    if plan is not None:               # opt-in variety, from the plan's own generator
+        bounds, cruise, stops, stand = plan.apply(bounds, cruise, stops, stand)
     s, v = 0.0, float(cruise[0])
     out, standing, nxt = [0.0], [], 0
     while s < cfg.length and len(out) < 100 * cfg.length:
         target = float(cruise[np.searchsorted(bounds, s)])
         d = stops[nxt] - s if nxt < len(stops) else np.inf
         target = min(target, np.sqrt(2.0 * cfg.deceleration * max(d, 0.0)))
+        if plan is not None:
+            target = plan.brake(s, target)
         v = float(np.clip(target, v - cfg.deceleration, v + cfg.acceleration))
         v = max(v, min(cfg.acceleration, d))    # creep up to the stop line, never backwards
         if v >= d:                               # reaches the stop: stand there
@@ -119,11 +125,14 @@ class Traffic:
         self.config = cfg
         go = rng.uniform(size=len(layout.intersections)) < cfg.stop_probability
         self.stops = layout.intersections[go] - _STOP_BACK
-        self.s_cam, self.standing = speed_profile(cfg, rng, self.stops)
+        self.plan = ego_plan(layout)        # None unless a camera-motion field is on
+        self.s_cam, self.standing = speed_profile(cfg, rng, self.stops, self.plan)
+        self.stop_s = self.stops if self.plan is None else self.plan.stop_s
         tail = max(self.s_cam[-1] - self.s_cam[-2], 0.5) if len(self.s_cam) > 1 else 1.0
         extra = np.arange(1, 2001)
         self._s_ext = np.concatenate([self.s_cam, self.s_cam[-1] + tail * extra])
         self.wobble_phase = rng.uniform(0, 2 * np.pi, 2)
+        self._lag_extra = 0.0 if self.plan is None else float(min_lag_gap(self._s_ext))
         self.first_gid = first_gid
         self.cars = self._draw_cars(rng)
         for i, c in enumerate(self.cars):
@@ -154,18 +163,21 @@ class Traffic:
             s, s_end = rel.min() - reach, rel.max() + reach
             s += rng.uniform(0, cfg.traffic_spacing)
             while s < s_end:
-                cars.append(MovingCar("lane", off, s, v, car_colour(rng), rng.uniform(0, 1000)))
+                cars.append(MovingCar("lane", off, s, v, car_colour(rng, cfg.car_palette),
+                                      rng.uniform(0, 1000)))
                 s += rng.exponential(cfg.traffic_spacing) + 9.0
         lag = rng.uniform(6.0, 25.0)
         for _ in range(int(rng.integers(cfg.lead_cars[0], cfg.lead_cars[1] + 1))):
-            cars.append(MovingCar("lead", lay.camera_offset, 0.0, 0.0, car_colour(rng),
+            cars.append(MovingCar("lead", lay.camera_offset, 0.0, 0.0,
+                                  car_colour(rng, cfg.car_palette),
                                   rng.uniform(0, 1000), lag=lag))
-            lag += cfg.stop_frames[1] + rng.uniform(30.0, 60.0)
+            lag += cfg.stop_frames[1] + rng.uniform(30.0, 60.0) + self._lag_extra
+        cars = clear_lane(self, cars, frames)      # lane changes: the camera's lane is free
         lane = np.array([(c.lane_off, c.v, c.s0) for c in cars if c.kind == "lane"]
                         ).reshape(-1, 3)
         lead = [(c.lane_off, lambda t, c=c: float(self.car_s(c, t))) for c in cars
                 if c.kind == "lead"]
-        stands = {round(float(self.stops[i]), 6): fr for i, fr in enumerate(self.standing)}
+        stands = {round(float(s), 6): fr for s, fr in zip(self.stop_s, self.standing)}
         for s_i in lay.intersections:
             arrive = float(np.interp(s_i - _STOP_BACK, self.s_cam, frames))
             stand = stands.get(round(float(s_i - _STOP_BACK), 6))
@@ -178,11 +190,19 @@ class Traffic:
                     t_pass = arrive - rng.uniform(14.0, 40.0)
                 for _ in range(12):           # find a gap in the traffic of every lane
                     if _lane_is_clear(lane, lead, s_i + lane_off, t_pass, v):
-                        cars.append(MovingCar("cross", lane_off, -v * t_pass, v, car_colour(rng),
+                        cars.append(MovingCar("cross", lane_off, -v * t_pass, v,
+                                              car_colour(rng, cfg.car_palette),
                                               rng.uniform(0, 1000), cross_s=float(s_i)))
                         break
                     t_pass -= rng.uniform(2.0, 6.0)
         return cars
+
+    def camera_off(self, s) -> np.ndarray:
+        """Lateral offset of the camera's path (and the lead cars') at road coordinates ``s``:
+        its lane's centre, plus the lane changes' shift (:mod:`.ego`)."""
+        s = np.asarray(s, dtype=np.float64)
+        base = np.full(s.shape, self.layout.camera_offset)
+        return base if self.plan is None else base + self.plan.shift(s)
 
     def car_s(self, car: MovingCar, frame) -> np.ndarray:
         """Road coordinate of a lane or lead car at (fractional) ``frame``."""
@@ -194,6 +214,9 @@ class Traffic:
         """Camera-to-world pose ``(4, 4)`` of the left camera at ``frame``."""
         cfg, s = self.config, float(self.s_cam[frame])
         x, z, psi = self.layout.place(s, self.layout.camera_offset)
+        if self.plan is not None:               # lane changes: off the lane centre, turned
+            x, z, psi = self.layout.place(s, float(self.camera_off(s)))
+            psi += float(self.plan.heading(s))
         phase = self.wobble_phase
         pitch = np.radians(cfg.wobble_pitch) * np.sin(2 * np.pi * s / 37.0 + phase[0])
         roll = np.radians(cfg.wobble_roll) * np.sin(2 * np.pi * s / 23.0 + phase[1])
@@ -213,6 +236,10 @@ class Traffic:
         else:
             x, z, psi = lay.place(float(self.car_s(car, frame)), car.lane_off)
             yaw = psi if car.lane_off > 0 else psi + np.pi
+            if car.kind == "lead" and self.plan is not None:    # it follows the camera's path
+                s = float(self.car_s(car, frame))
+                x, z, psi = lay.place(s, float(self.camera_off(s)))
+                yaw = psi + float(self.plan.heading(s))
         return rigid(yaw_matrix(yaw), np.array([x, lay.ground_y, z]))
 
     def road_s(self, car: MovingCar, frame: int) -> float:

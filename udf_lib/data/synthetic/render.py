@@ -359,6 +359,9 @@ def render_sample(world: World, frame: int, size: tuple[int, int] = (416, 128)) 
             @ np.linalg.inv(world.car_pose(car, frame)) @ pose1
         on = car_of == i
         x2[on] = x1[on] @ M[:3, :3].T + M[:3, 3]
+    for on, P1, P2 in world.people_motion(l1.gid, frame):     # pedestrians, cyclists (opt-in)
+        M = np.linalg.inv(pose2) @ P2 @ np.linalg.inv(P1) @ pose1
+        x2[on] = x1[on] @ M[:3, :3].T + M[:3, 3]
     z2 = x2[..., 2]
     zc = np.maximum(z2, 1e-3)
     u2, v2 = K[0, 0] * x2[..., 0] / zc + K[0, 2], K[1, 1] * x2[..., 1] / zc + K[1, 2]

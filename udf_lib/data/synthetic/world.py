@@ -3,18 +3,22 @@
 Everything random is drawn here, once, from ``numpy.random.default_rng(config.seed)``, in a
 fixed order; rendering is then a pure function of the world and the frame. Optional features
 draw from generators of their own (the street furniture: ``default_rng([seed,
-FURNITURE_STREAM])``), so switching one on leaves everything else as it was.
+FURNITURE_STREAM])``, clustered tree crowns: ``default_rng([seed, TREE_STREAM])``) or none
+(car shapes, the muted palette), so switching one on leaves everything else as it was.
 """
 from __future__ import annotations
 
 import numpy as np
 
 from .camera import draw_sensor
+from .cars import shape_cars
 from .config import WorldConfig
 from .furniture import street_furniture
 from .layout import Builder, Layout, Prims, car_parts
 from .light import draw_light
 from .motion import MovingCar, Traffic
+from .people import PEOPLE_GIDS, People
+from .trees import cluster_crowns
 
 __all__ = ["World", "make_world"]
 
@@ -27,6 +31,8 @@ class World:
         config: the :class:`WorldConfig`.
         layout: road, cross streets, zones and static primitives (:class:`.layout.Layout`).
         traffic: the camera's speed profile and the moving cars (:class:`.motion.Traffic`).
+        people: the pedestrians and cyclists (:class:`.people.People`), None unless
+            ``pedestrians`` or ``cyclists`` is on.
         light: the drive's sun and sky (:class:`.light.Light`).
         sensor: the drive's exposure and the stereo cameras' gains (:class:`.camera.Sensor`).
     """
@@ -47,11 +53,18 @@ class World:
         self.light = draw_light(cfg, rng)
         self.sensor = draw_sensor(cfg, rng)
         self.static = self.layout.static
+        if cfg.car_shape:               # the same ids and draws: nothing else changes
+            self.static = self.layout.static = shape_cars(self.static)
+        if cfg.tree_crowns == "clusters":
+            self.static = self.layout.static = cluster_crowns(self.static, cfg.seed)
         if cfg.street_furniture > 0:    # after the static primitives' ids, before the cars'
             first = int(self.static.gid.max(initial=1)) + 1
             extra = street_furniture(self.layout, cfg.seed, first)
             self.static = self.layout.static = Prims.concat([self.static, extra])
-        self.traffic = Traffic(self.layout, rng, int(self.static.gid.max(initial=1)) + 1)
+        first = int(self.static.gid.max(initial=1)) + 1
+        crowd = cfg.pedestrians > 0 or cfg.cyclists > 0     # people's gids before the cars'
+        self.traffic = Traffic(self.layout, rng, first + (PEOPLE_GIDS if crowd else 0))
+        self.people = People(self.layout, self.traffic, cfg.seed, first) if crowd else None
         self._static_radius = np.linalg.norm(self.static.half, axis=1)
         ends = np.stack(self.layout.road.frame_at(np.array([0.0, cfg.length / 2, cfg.length]),
                                                   np.zeros(3))[:2], axis=1)
@@ -88,6 +101,11 @@ class World:
         """Object-to-world pose ``(4, 4)`` of a moving car (origin: centre of its ground print)."""
         return self.traffic.car_pose(car, frame)
 
+    def people_motion(self, gid: np.ndarray, frame: int) -> list:
+        """For each person (pedestrian or cyclist, :mod:`.people`) on a gid map of ``frame``:
+        ``(pixels, pose at frame, pose at frame + 1)``; none when the world has no people."""
+        return [] if self.people is None else self.people.motion(gid, frame)
+
     def speed(self, frame: int) -> float:
         """Metres the camera drives from ``frame`` to ``frame + 1`` (0 while it stands)."""
         s = self.traffic.s_cam
@@ -107,7 +125,9 @@ class World:
             if np.hypot(*(M[[0, 2], 3] - centre)) < reach + 3.0:
                 car_parts(b, M[0, 3], M[2, 3], float(np.arctan2(M[0, 2], M[2, 2])),
                           self.ground_y, car.colour, obj=car.k, gid=car.gid, plate=car.plate)
-        parts.append(b.build())
+        parts.append(shape_cars(b.build()) if self.config.car_shape else b.build())
+        if self.people is not None:
+            parts.append(self.people.prims(frame, centre, reach))
         return Prims.concat(parts)
 
 
