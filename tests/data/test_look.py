@@ -35,6 +35,21 @@ def test_a_vertical_edge():
     assert set(REAL_KITTI) == set(s)
 
 
+def test_saturation_of_known_colours():
+    """HSV saturation is (max - min) / max on 0-255: pure red 255, a grey 0, (200, 100, 100)
+    127.5; a grey-camera image (2-D) 0."""
+    red = np.zeros((128, 416, 3), np.uint8)
+    red[..., 0] = 255
+    assert look_statistics([red])["sat"] == 255
+    assert look_statistics([np.full((64, 208, 3), 0.4, np.float32)])["sat"] == 0
+    pink = np.zeros((128, 416, 3), np.uint8)
+    pink[:] = (200, 100, 100)
+    assert abs(look_statistics([pink])["sat"] - 127.5) <= 1
+    half = np.concatenate([red[:, :208], pink[:, :208] * 0 + 128], axis=1)
+    assert abs(look_statistics([half])["sat"] - 127.5) <= 1
+    assert look_statistics([np.full((128, 416), 0.3, np.float32)])["sat"] == 0
+
+
 @pytest.mark.skipif(not REFERENCE.is_file(),
                     reason="the maintainers' reference script world_stats.py is not here (a "
                            "user's clone does not have it)")
@@ -58,3 +73,4 @@ def test_agrees_with_the_reference_script(tmp_path):
     assert abs(ours["grad"] - grad) < 0.001 and abs(ours["detail"] - detail) < 0.001
     assert abs(ours["grad208"] - coarse[208]) < 0.001
     assert abs(ours["grad104"] - coarse[104]) < 0.001
+    assert abs(ours["sat"] - ref.saturation(paths)) < 0.5

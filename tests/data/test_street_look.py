@@ -348,3 +348,15 @@ def test_street_preset_turns_the_look_on():
     assert 0.04 <= cfg.street_furniture <= 0.08 and cfg.pair_exposure_jitter > 0
     assert syn.world_overrides(STREET_WORLD_TEXT) == STREET_WORLD
     assert syn.STREET_WORLD is STREET_WORLD
+
+
+def test_a_named_world_expands_and_takes_fields_on_top():
+    from udf_lib.data.synthetic import STREET_WORLD
+    from udf_lib.data.synthetic.config import world_overrides
+
+    assert world_overrides("street") == STREET_WORLD
+    mixed = world_overrides("street;saturation=0.6")
+    assert mixed["saturation"] == 0.6 and mixed["car_shape"] is True
+    assert world_overrides("saturation=0.6;street")["saturation"] == STREET_WORLD["saturation"]
+    with pytest.raises(ValueError, match="named world"):
+        world_overrides("streets")

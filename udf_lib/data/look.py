@@ -9,7 +9,9 @@ weights, values in [0, 1]):
 * ``grad``: mean gradient magnitude, Sobel 3 x 3 divided by 8;
 * ``detail``: mean ``|g - GaussianBlur(g, sigma = 1)|``, the energy at the pixel scale;
 * ``grad208``, ``grad104``: the mean gradient after area-downsampling to 208 x 64 and 104 x 32
-  -- texture at coarse scales, which sensor noise cannot provide (it averages away).
+  -- texture at coarse scales, which sensor noise cannot provide (it averages away);
+* ``sat``: mean HSV saturation of the colour image at 416 x 128, on OpenCV's 0-255 scale (grey
+  cameras give 0) -- how colourful the world is.
 
 :data:`REAL_KITTI` holds these figures for nine real KITTI frames (measured with that script;
 the frames themselves are not part of udf).
@@ -21,23 +23,42 @@ from typing import Iterable
 import cv2
 import numpy as np
 
-__all__ = ["REAL_KITTI", "look_statistics"]
+__all__ = ["REAL_KITTI", "FIGURES", "look_statistics"]
 
 #: the figures of nine real KITTI frames (``world_stats.py`` on them)
 REAL_KITTI = {"flat": 0.102, "grad": 0.0523, "detail": 0.0332, "grad208": 0.0632,
-              "grad104": 0.0758}
+              "grad104": 0.0758, "sat": 55.3}
+#: the figures :func:`look_statistics` returns, in order
+FIGURES = ("flat", "grad", "detail", "grad208", "grad104", "sat")
+
+
+def _uint8(image: np.ndarray) -> np.ndarray:
+    """``(H, W[, 3])`` float in [0, 1] or uint8 -> uint8."""
+    img = np.asarray(image)
+    if img.dtype != np.uint8:
+        img = np.round(np.clip(img, 0, 1) * 255).astype(np.uint8)
+    return img
 
 
 def _grey(image: np.ndarray) -> np.ndarray:
     """``(H, W, 3)`` RGB float in [0, 1] or uint8 -> ``(128, 416)`` grey float32 in [0, 1]."""
-    img = np.asarray(image)
-    if img.dtype != np.uint8:
-        img = np.round(np.clip(img, 0, 1) * 255).astype(np.uint8)
+    img = _uint8(image)
     if img.ndim == 3:
         img = cv2.cvtColor(img, cv2.COLOR_RGB2GRAY)
     if img.shape != (128, 416):
         img = cv2.resize(img, (416, 128), interpolation=cv2.INTER_AREA)
     return img.astype(np.float32) / 255
+
+
+def _saturation(image: np.ndarray) -> float:
+    """Mean HSV saturation (0-255) of an ``(H, W, 3)`` RGB image resized to 416 x 128 (area);
+    0 for a grey image ``(H, W)``."""
+    img = _uint8(image)
+    if img.ndim == 2:
+        return 0.0
+    if img.shape[:2] != (128, 416):
+        img = cv2.resize(img, (416, 128), interpolation=cv2.INTER_AREA)
+    return float(cv2.cvtColor(img, cv2.COLOR_RGB2HSV)[..., 1].mean())
 
 
 def _gradient(g: np.ndarray) -> float:
@@ -48,7 +69,8 @@ def _gradient(g: np.ndarray) -> float:
 
 def look_statistics(images: Iterable[np.ndarray]) -> dict[str, float]:
     """The module's figures, averaged over ``images`` (each ``(H, W, 3)`` RGB, float in [0, 1]
-    or uint8, any size): ``{"flat", "grad", "detail", "grad208", "grad104"}``."""
+    or uint8, any size): ``{"flat", "grad", "detail", "grad208", "grad104", "sat"}``
+    (:data:`FIGURES`)."""
     rows = []
     for image in images:
         g = _grey(image)
@@ -57,8 +79,9 @@ def look_statistics(images: Iterable[np.ndarray]) -> dict[str, float]:
         coarse = [_gradient(cv2.resize(g, (w, w * 128 // 416), interpolation=cv2.INTER_AREA))
                   for w in (208, 104)]
         rows.append([float((s < 2 / 255).mean()), _gradient(g),
-                     float(np.abs(g - cv2.GaussianBlur(g, (0, 0), 1.0)).mean()), *coarse])
+                     float(np.abs(g - cv2.GaussianBlur(g, (0, 0), 1.0)).mean()), *coarse,
+                     _saturation(image)])
     if not rows:
         raise ValueError("look_statistics: no images")
     mean = np.mean(rows, axis=0)
-    return dict(zip(("flat", "grad", "detail", "grad208", "grad104"), mean.tolist()))
+    return dict(zip(FIGURES, mean.tolist()))

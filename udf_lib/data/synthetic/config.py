@@ -268,11 +268,18 @@ def _check_people_and_motion(cfg: WorldConfig) -> None:
                 or not 0.0 <= value <= hi:                     # NaN and inf fail too
             raise ValueError(f"WorldConfig.{name} must be a number in [0, {hi}], got {value!r}")
 
+def _preset_names() -> list[str]:
+    from .presets import PRESETS
+    return sorted(PRESETS)
+
+
 def world_overrides(text: str) -> dict:
     """Parse ``"name=value;name=lo,hi;..."`` into :class:`WorldConfig` overrides (what
     ``udf render --world`` takes): a value with a comma is a tuple, ``true``/``false`` are bools,
     numbers keep the type of the field's default (an int field takes an int), a text field
-    (``car_palette``, ``tree_crowns``) takes a word or a number. The seed is not an override
+    (``car_palette``, ``tree_crowns``) takes a word or a number. An item without ``=`` names a
+    world of :data:`udf_lib.data.synthetic.presets.PRESETS` (``street``): its overrides, with
+    the items after it on top (``"street;saturation=0.6"``). The seed is not an override
     (``--seed``).
 
     Raises:
@@ -287,9 +294,14 @@ def world_overrides(text: str) -> dict:
             continue
         name, sep, value = item.partition("=")
         name = name.strip()
+        if not sep:
+            from .presets import PRESETS       # presets builds on this module
+            if name in PRESETS:
+                out.update(PRESETS[name])
+                continue
         if not sep or name not in known:
             raise ValueError(f"world override {item!r}: expected NAME=VALUE with NAME one of "
-                             f"{sorted(known)}")
+                             f"{sorted(known)}, or a named world ({', '.join(_preset_names())})")
         default = getattr(defaults, name)
 
         def scalar(v: str, like):
