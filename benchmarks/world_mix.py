@@ -8,9 +8,12 @@ seeds ``TRAIN_SEED + d`` (drive ``d``), are rendered into ``OUT/train/``:
 * ``varied``: the built-in mix ``varied`` (``udf render raw DIR --worlds varied --drives K``:
   drive ``d`` the mix's world ``d % 5``, :mod:`udf_lib.data.synthetic.mix`; with fewer than 5
   drives only the first worlds of the mix are used). ``DIR/worlds.json`` names each drive's
-  world.
+  world;
+* ``street_varied``: the same five worlds on top of the street look (the named world
+  ``street``: shaped cars, clustered crowns, fine asphalt, people, camera variety).
 
-Each trains the same recipe (``--recipe``, default ``tutorial``) for ``--minutes`` per stage
+``--sets`` picks some of them. Each trains the same recipe (``--recipe``, default ``tutorial``)
+for ``--minutes`` (or ``--steps``: the same work on a busy machine) per stage
 (stage 1, and stage 2 after it with ``--stages 1,2``) through :mod:`udf_lib.sweep`, one run
 after the other, each given the whole machine (run it on an idle machine), into
 ``OUT/runs/SET/``. The runs have **no validation** (``udf train --no-val``): nothing of the
@@ -51,7 +54,8 @@ from udf_lib.machine import cpu_description  # noqa: E402
 from udf_lib.train_config import TrainConfig, load_config  # noqa: E402
 
 #: The two training sets: ``name -> udf render raw`` arguments beyond the shared ones.
-TRAINING_SETS: dict[str, tuple[str, ...]] = {"one_world": (), "varied": ("--worlds", "varied")}
+TRAINING_SETS: dict[str, tuple[str, ...]] = {"one_world": (), "varied": ("--worlds", "varied"),
+                                             "street_varied": ("--worlds", "street_varied")}
 #: Drive ``d`` of either training set has the world seed ``TRAIN_SEED + d``.
 TRAIN_SEED = 500
 #: The hidden worlds: ``name -> (udf render --world text, held-out seed)``; the texts of
@@ -120,14 +124,17 @@ def evaluate(data: Path, target: Path, *method: str) -> dict[str, float]:
     return json.loads(target.read_text())
 
 
-def sweep(out: Path, stages: tuple[int, ...], config: TrainConfig, minutes: float):
-    """``(runs, settings)``: one :mod:`udf_lib.sweep` run per training set, the same recipe,
-    ``stages`` one after the other, ``minutes`` each, no validation, one run at a time."""
+def sweep(out: Path, stages: tuple[int, ...], config: TrainConfig, minutes: float | None,
+          steps: int | None = None, sets: tuple[str, ...] = tuple(TRAINING_SETS)):
+    """``(runs, settings)``: one :mod:`udf_lib.sweep` run per training set of ``sets``, the same
+    recipe, ``stages`` one after the other, ``minutes`` or ``steps`` each (steps: the same work
+    on a shared machine), no validation, one run at a time."""
     from udf_lib.sweep import SweepRun, SweepSettings
 
     runs = [SweepRun(name, name, (), config.runtime.seed, config, stages=stages,
-                     data=out / "train" / name, val=None) for name in TRAINING_SETS]
-    return runs, SweepSettings(stage=stages[0], data=out / "train", val=None, minutes=minutes)
+                     data=out / "train" / name, val=None) for name in sets]
+    return runs, SweepSettings(stage=stages[0], data=out / "train", val=None,
+                               minutes=None if steps else minutes, max_steps=steps)
 
 
 def train(runs, settings, out: Path, table_only: bool) -> dict:
@@ -167,7 +174,7 @@ def score_all(out: Path, records: dict, stages: tuple[int, ...], rescore: bool) 
     rows: dict[str, dict] = {}
     methods = [("zero flow", "zero", ("--method", "zero")),
                ("OpenCV", "opencv", ("--method", "opencv"))]
-    for name in TRAINING_SETS:
+    for name in records:
         for stage in stages:
             if stage in records[name].summaries and checkpoint(out, name, stage).is_file():
                 methods.append((f"{name} stage {stage}", f"{name}_stage{stage}",
@@ -250,6 +257,10 @@ def main() -> int:
     p.add_argument("--frames", type=int, default=100, help="frames of each drive")
     p.add_argument("--pairs", type=int, default=10, help="held-out pairs per hidden world")
     p.add_argument("--stages", default="1", help="1 or 1,2")
+    p.add_argument("--steps", type=int, default=None,
+                   help="steps per stage instead of --minutes (the same work on a busy machine)")
+    p.add_argument("--sets", default=",".join(TRAINING_SETS),
+                   help=f"training sets, comma-separated (default {','.join(TRAINING_SETS)})")
     p.add_argument("--render-only", action="store_true", help="render and score the references")
     p.add_argument("--table-only", action="store_true", help="re-print from OUT/")
     args = p.parse_args()
@@ -260,13 +271,17 @@ def main() -> int:
         p.error("need --drives >= 1, --frames >= 2, --pairs >= 1 and --minutes > 0")
     if any(TRAIN_SEED <= seed < TRAIN_SEED + args.drives for _, seed in HIDDEN.values()):
         p.error("the hidden worlds' seeds fall among the training seeds; use fewer --drives")
+    sets = tuple(x for x in args.sets.split(",") if x)
+    if not sets or any(x not in TRAINING_SETS for x in sets):
+        p.error(f"--sets: choose among {', '.join(TRAINING_SETS)}, got {args.sets!r}")
     os.environ.setdefault("PYTHONUNBUFFERED", "1")
     if not args.table_only:
-        for name in TRAINING_SETS:
+        for name in sets:
             render_training_set(args.out, name, args.drives, args.frames)
         for name in HIDDEN:
             render_hidden(args.out, name, args.pairs)
-    runs, settings = sweep(args.out, stages, load_config(args.recipe), args.minutes)
+    runs, settings = sweep(args.out, stages, load_config(args.recipe), args.minutes, args.steps,
+                           sets)
     records = train(runs, settings, args.out, args.table_only or args.render_only)
     rows = score_all(args.out, records, stages, rescore=not args.table_only)
     print(table(args.out, records, rows, stages))

@@ -54,7 +54,7 @@ def test_a_bad_line_is_named_by_its_number(text, line, why):
 def test_a_mix_without_worlds_and_an_unknown_name_are_refused(tmp_path):
     with pytest.raises(ValueError, match="no world in the mix"):
         parse_mix("# only a comment\n\n", "empty.txt")
-    with pytest.raises(ValueError, match="not a built-in mix .built-in: varied"):
+    with pytest.raises(ValueError, match="not a built-in mix .built-in: street_varied, varied"):
         load_mix("no_such_mix")
     with pytest.raises(ValueError, match="a folder, not a mix file"):
         load_mix(str(tmp_path))
@@ -239,3 +239,12 @@ def test_the_benchmark_hides_worlds_that_are_not_in_the_mix():
     assert bench._cell(None, True) == "–"
     mean = bench._mean([result, {**result, "flow.epe_noc": 3.234, "disp.d1_all": 0.3}])
     assert mean["flow.epe_noc"] == pytest.approx(2.234) and mean["disp.d1_all"] == 0.2
+
+
+def test_street_varied_is_varied_on_top_of_the_street_look():
+    from udf_lib.data.synthetic import STREET_WORLD
+
+    street, varied = load_mix("street_varied"), load_mix("varied")
+    assert len(street) == len(varied)
+    for mine, plain in zip(street.overrides, varied.overrides):
+        assert mine == {**STREET_WORLD, **plain}

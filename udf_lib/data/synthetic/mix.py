@@ -47,6 +47,9 @@ BUILTIN_MIXES: dict[str, tuple[str, ...]] = {
         "lead_cars=0,1;street_furniture=0.08",
     ),
 }
+#: ``street_varied``: the five worlds of ``varied`` on top of the street look (the named world
+#: ``street``: shaped cars, clustered crowns, fine asphalt, people, camera variety, ...)
+BUILTIN_MIXES["street_varied"] = tuple("street;" + text for text in BUILTIN_MIXES["varied"])
 
 
 @dataclass(frozen=True)
