@@ -86,11 +86,40 @@ def test_the_guard_keeps_improvements_and_restores_them(pair):
 
 def test_the_scored_pixels_stay_those_of_the_start(pair):
     """A flow that pushes every sample out of frame 2 is scored on the start's pixels, each
-    costing the largest distance 1, instead of on none."""
+    costing what it cost at the start: not an improvement, so it is never kept."""
     nets = Nets(u=0.0)
     guard = Guard([pair], ["flow"])
     guard.begin(nets)
+    assert guard.start["flow"] > 0.1
     with torch.no_grad():
         nets.flow.u.fill_(500.0)
-    assert guard.scores(nets)["flow"] == pytest.approx(1.0)
-    assert guard.start["flow"] < 0.9
+    assert guard.scores(nets)["flow"] == pytest.approx(guard.start["flow"])
+    guard.check(nets, 5)
+    assert guard.kept["flow"] == 0
+    mask = guard.masks["flow"][0]
+    # without the start's distances a sample out of frame costs the largest distance, 1
+    assert flow_score(pair, torch.full((1, 2, H, W), 500.0), mask) == pytest.approx(1.0)
+
+
+def test_pixels_that_truly_leave_the_image_do_not_hide_a_better_flow():
+    """Fast motion on a texture that repeats every 8 px (plus noise): ``L1(x) = L2(x + 12)``,
+    so F12 = (12, 0), and the start's flow is 8 px short (it matches the repeat, not the noise).
+    The true flow sends the 8 border columns the short flow kept inside out of frame 2: scoring
+    them 1 ranks the true flow below the wrong one; costing them their start distance ranks it
+    first."""
+    width = 40
+    rng = np.random.default_rng(1)
+    x = np.arange(width + 12)
+    texture = 0.5 + 0.4 * np.sin(2 * np.pi * x / 8) + 0.05 * rng.standard_normal(
+        (1, 3, H, width + 12))
+    texture = torch.from_numpy(texture.astype(np.float32))
+    fast = {"L1": texture[..., 12:].contiguous(), "L2": texture[..., :width].contiguous()}
+    nets = Nets(u=4.0)
+    guard = Guard([fast], ["flow"])
+    guard.begin(nets)
+    true_flow = torch.tensor([12.0, 0.0]).view(1, 2, 1, 1).expand(1, 2, H, width)
+    assert flow_score(fast, true_flow, guard.masks["flow"][0]) > guard.start["flow"]
+    with torch.no_grad():
+        nets.flow.u.copy_(torch.tensor([12.0, 0.0]))
+    guard.check(nets, 5)
+    assert guard.kept["flow"] == 5 and guard.best["flow"] < 0.5 * guard.start["flow"]

@@ -6,8 +6,11 @@ part of a large motion as occluded pays nothing for it. The guard scores what th
 hide: the census distance (:func:`udf_lib.losses.census_distance`) of frame 1 against frame 2
 warped by ``F12``, and of the left image against the right one warped by ``(-d, 0)``, on a
 **fixed** set of pixels -- those where the networks' output *before* adapting stays inside the
-other image, away from the census band. A sample that leaves the image costs the largest
-distance, 1, so a flow pushed out of frame is scored too. Every ``guard_every`` steps the
+other image, away from the census band. A pixel whose sample has left the other image since
+costs what it cost before adapting: leaving is neither rewarded nor punished. (Punishing it
+with the largest distance, 1, rejects the right answer where it matters most: in fast driving
+the adapted flow grows and the pixels near the image border truly leave frame 2; on such a
+world the flow's EPE fell on every pair while that census rose.) Every ``guard_every`` steps the
 guard scores the networks on the guard pairs (the inputs themselves, not augmented) and keeps,
 per part (flow; disparity with the pose), the weights of the lowest score so far; at the end
 they are restored. A part whose score never falls below its start keeps its original weights:
@@ -26,7 +29,7 @@ from ..losses import census_distance
 from ..pipeline import Figure2Plan, run_figure2
 from ..warp import backward_warp
 
-__all__ = ["PARTS", "flow_score", "stereo_score", "Guard"]
+__all__ = ["PARTS", "census_map", "flow_score", "stereo_score", "Guard"]
 
 Batch = Mapping[str, Tensor]
 #: The parts the guard keeps apart, and the networks of each (the pose goes with the disparity:
@@ -34,13 +37,24 @@ Batch = Mapping[str, Tensor]
 PARTS = {"flow": ("flow",), "disp": ("disp", "pose")}
 
 
-def _census_on(target: Tensor, source: Tensor, flow: Tensor, mask: Tensor) -> float:
-    """Mean census distance of ``target`` against ``source`` warped by ``flow`` over ``mask``
-    (all ``(B, C, H, W)``; ``mask`` ``(B, 1, H, W)`` of 0/1); a pixel whose sample leaves
-    ``source`` costs 1, the largest distance."""
+def census_map(target: Tensor, source: Tensor, flow: Tensor) -> tuple[Tensor, Tensor]:
+    """``(distance, inside)``, both ``(B, 1, H, W)``: the census distance of ``target`` against
+    ``source`` warped by ``flow`` (images ``(B, C, H, W)``, flow ``(B, 2, H, W)`` px), and 1
+    where the sample lies inside ``source``."""
     recon, inside = backward_warp(source, flow)
     distance, _ = census_distance(target, recon)
-    distance = torch.where(inside > 0.5, distance, torch.ones_like(distance))
+    return distance, inside
+
+
+def _census_on(target: Tensor, source: Tensor, flow: Tensor, mask: Tensor,
+               base: Tensor | None = None) -> float:
+    """Mean census distance of ``target`` against ``source`` warped by ``flow`` over ``mask``
+    (all ``(B, C, H, W)``; ``mask`` ``(B, 1, H, W)`` of 0/1). A pixel whose sample leaves
+    ``source`` costs ``base`` there (``(B, 1, H, W)``: the distance before adapting), or the
+    largest distance 1 where ``base`` is None."""
+    distance, inside = census_map(target, source, flow)
+    fallback = torch.ones_like(distance) if base is None else base
+    distance = torch.where(inside > 0.5, distance, fallback)
     return float((distance * mask).sum().detach() / mask.sum().clamp_min(1.0))
 
 
@@ -57,15 +71,17 @@ def _scored(target: Tensor, source: Tensor, flow: Tensor) -> Tensor:
     return inside * interior
 
 
-def flow_score(batch: Batch, flow: Tensor, mask: Tensor) -> float:
-    """Census distance of ``L1`` against ``L2`` warped by ``flow`` ``(B, 2, H, W)`` on ``mask``."""
-    return _census_on(batch["L1"], batch["L2"], flow, mask)
+def flow_score(batch: Batch, flow: Tensor, mask: Tensor, base: Tensor | None = None) -> float:
+    """Census distance of ``L1`` against ``L2`` warped by ``flow`` ``(B, 2, H, W)`` on ``mask``;
+    a sample out of ``L2`` costs ``base`` (:func:`_census_on`)."""
+    return _census_on(batch["L1"], batch["L2"], flow, mask, base)
 
 
-def stereo_score(batch: Batch, disp: Tensor, mask: Tensor) -> float:
+def stereo_score(batch: Batch, disp: Tensor, mask: Tensor, base: Tensor | None = None
+                 ) -> float:
     """Census distance of ``L1`` against ``R1`` warped by the left disparity ``disp``
-    ``(B, 1, H, W)`` on ``mask``."""
-    return _census_on(batch["L1"], batch["R1"], _disparity_flow(disp), mask)
+    ``(B, 1, H, W)`` on ``mask``; a sample out of ``R1`` costs ``base``."""
+    return _census_on(batch["L1"], batch["R1"], _disparity_flow(disp), mask, base)
 
 
 def _outputs(nets, batch: Batch, parts: Sequence[str]) -> dict[str, Tensor]:
@@ -88,6 +104,8 @@ class Guard:
             W)`` at the networks' size.
         parts: ``"flow"`` and / or ``"disp"`` (:data:`PARTS`): the parts being adapted.
         masks: per part, one fixed ``(1, 1, H, W)`` mask per pair.
+        bases: per part, one ``(1, 1, H, W)`` census distance per pair before adapting (what a
+            pixel whose sample leaves the other image costs).
         start: per part, the score before adapting (mean over the pairs).
         best: per part, the lowest score so far; ``kept``: the step it was reached at (0: the
             original weights).
@@ -97,6 +115,7 @@ class Guard:
     pairs: Sequence[Batch]
     parts: Sequence[str]
     masks: dict[str, list[Tensor]] = field(default_factory=dict)
+    bases: dict[str, list[Tensor]] = field(default_factory=dict)
     start: dict[str, float] = field(default_factory=dict)
     best: dict[str, float] = field(default_factory=dict)
     kept: dict[str, int] = field(default_factory=dict)
@@ -106,13 +125,15 @@ class Guard:
     def begin(self, nets) -> None:
         """Fix the scored pixels from ``nets`` as they are, and take their scores as the start."""
         self.masks = {p: [] for p in self.parts}
+        self.bases = {p: [] for p in self.parts}
         for batch in self.pairs:
             out = _outputs(nets, batch, self.parts)
-            if "flow" in self.parts:
-                self.masks["flow"].append(_scored(batch["L1"], batch["L2"], out["flow"]))
-            if "disp" in self.parts:
-                self.masks["disp"].append(_scored(batch["L1"], batch["R1"],
-                                                  _disparity_flow(out["disp"])))
+            for part, source, flow in (("flow", "L2", out["flow"]),
+                                       ("disp", "R1", _disparity_flow(out["disp"])
+                                        if out["disp"] is not None else None)):
+                if part in self.parts:
+                    self.masks[part].append(_scored(batch["L1"], batch[source], flow))
+                    self.bases[part].append(census_map(batch["L1"], batch[source], flow)[0])
         scores = self.scores(nets)
         self.start, self.best = dict(scores), dict(scores)
         self.kept = {p: 0 for p in self.parts}
@@ -125,9 +146,11 @@ class Guard:
         for i, batch in enumerate(self.pairs):
             out = _outputs(nets, batch, self.parts)
             if "flow" in self.parts:
-                sums["flow"] += flow_score(batch, out["flow"], self.masks["flow"][i])
+                sums["flow"] += flow_score(batch, out["flow"], self.masks["flow"][i],
+                                           self.bases["flow"][i])
             if "disp" in self.parts:
-                sums["disp"] += stereo_score(batch, out["disp"], self.masks["disp"][i])
+                sums["disp"] += stereo_score(batch, out["disp"], self.masks["disp"][i],
+                                             self.bases["disp"][i])
         return {p: s / len(self.pairs) for p, s in sums.items()}
 
     def check(self, nets, step: int) -> dict[str, float]:
