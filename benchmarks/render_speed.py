@@ -6,13 +6,15 @@ each, object map, pose). Frames are spread over the drive. The target is at leas
 416x128 on one core.
 
 ``--before REV`` also times the renderer of git revision ``REV`` (the single-file
-``udf_lib/data/synthetic.py`` before the KITTI-like world; default ``d27606b``) in the same run,
+``udf_lib/data/synthetic.py`` before the KITTI-like world, default ``d27606b``; or the
+``synthetic/`` package of a later revision, e.g. ``--before HEAD``) in the same run,
 frame by frame in alternation, so that the ratio holds on a shared machine. Each frame's time is
 the best of ``--repeat`` runs, by this process's CPU time (what one core delivers when other jobs
 share the machine).
 
 ``--world 'name=value;...'`` renders a world with those :class:`WorldConfig` overrides (as ``udf
-render --world``; e.g. ``street_furniture=0.06``), for the current renderer only.
+render --world``; e.g. ``street_furniture=0.06``, or ``street`` for the street world), for the
+current renderer and a ``--before`` revision that has named worlds (not the single-file one).
 
 Usage: ``python benchmarks/render_speed.py [--pairs N] [--seed S] [--before REV] [--size WxH]
 [--world OVERRIDES]``
@@ -46,12 +48,23 @@ def cpu_line() -> str:
 
 
 def old_renderer(rev: str):
-    """The single-file renderer of git revision ``rev``, imported as a module."""
-    src = subprocess.run(["git", "-C", str(ROOT), "show", f"{rev}:udf_lib/data/synthetic.py"],
-                         capture_output=True, text=True, check=True).stdout
-    path = Path(tempfile.mkdtemp()) / "synthetic_before.py"
-    path.write_text(src)
-    spec = importlib.util.spec_from_file_location("synthetic_before", path)
+    """The renderer of git revision ``rev``, imported as a module: the single-file
+    ``udf_lib/data/synthetic.py`` of early revisions, else the ``udf_lib/data/synthetic/``
+    package (extracted with ``git archive``; the working tree is not touched)."""
+    tmp = Path(tempfile.mkdtemp())
+    single = subprocess.run(["git", "-C", str(ROOT), "show", f"{rev}:udf_lib/data/synthetic.py"],
+                            capture_output=True, text=True)
+    if single.returncode == 0:
+        path, search = tmp / "synthetic_before.py", None
+        path.write_text(single.stdout)
+    else:
+        archive = subprocess.run(["git", "-C", str(ROOT), "archive", rev,
+                                  "udf_lib/data/synthetic"], capture_output=True, check=True)
+        subprocess.run(["tar", "-x", "-C", str(tmp)], input=archive.stdout, check=True)
+        package = tmp / "udf_lib" / "data" / "synthetic"
+        path, search = package / "__init__.py", [str(package)]
+    spec = importlib.util.spec_from_file_location("synthetic_before", path,
+                                                  submodule_search_locations=search)
     module = importlib.util.module_from_spec(spec)
     sys.modules["synthetic_before"] = module
     spec.loader.exec_module(module)
@@ -81,7 +94,9 @@ def main() -> None:
     parser.add_argument("--before", nargs="?", const="d27606b", default=None,
                         help="also time the renderer of this git revision (default d27606b)")
     parser.add_argument("--world", default="",
-                        help="WorldConfig overrides 'name=value;...' of the current renderer")
+                        help="WorldConfig overrides 'name=value;...' or a named world "
+                        "('street'), of the current renderer (and of a --before package "
+                        "revision)")
     args = parser.parse_args()
     size = tuple(int(v) for v in args.size.split("x"))
     import torch
@@ -92,10 +107,13 @@ def main() -> None:
     if args.before:
         renderers.insert(0, (f"before ({args.before})", old_renderer(args.before)))
     overrides = synthetic.world_overrides(args.world)
-    worlds = {name: mod.make_world(seed=args.seed, **(overrides if mod is synthetic else {}))
-              for name, mod in renderers}
+    def world_of(mod):   # a --before package revision takes the same overrides
+        return mod.make_world(seed=args.seed, **(mod.world_overrides(args.world) if hasattr(
+            mod, "world_overrides") else {}))
+    worlds = {name: world_of(mod) for name, mod in renderers}
     if overrides:
-        print(f"world overrides of 'now': {overrides}")
+        print(f"world overrides: {overrides} (of " + ", ".join(
+            name for name, mod in renderers if hasattr(mod, "world_overrides")) + ")")
     for name, mod in renderers:
         mod.render_sample(worlds[name], 3, size)                    # warm-up
     frames = {name: frames_of(mod, worlds[name], args.pairs) for name, mod in renderers}

@@ -79,10 +79,18 @@ def render_tasks(part: str, chunk: int = 30) -> list[tuple[str, dict, int]]:
     raise ValueError(f"unknown data_samples part {part!r}; parts: {', '.join(PARTS)}")
 
 
+def _cores() -> int:
+    """The CPU cores this process may run on (its affinity where the platform tells it, else
+    ``os.cpu_count()``)."""
+    if hasattr(os, "sched_getaffinity"):
+        return max(1, len(os.sched_getaffinity(0)))
+    return os.cpu_count() or 1
+
+
 def _processes(part: str, workers: int | None) -> int:
-    """How many processes :func:`render_part` uses: ``workers`` (default one per core), at
-    most one per task."""
-    return max(1, min(workers or os.cpu_count() or 1, len(render_tasks(part))))
+    """How many processes :func:`render_part` uses: ``workers`` (default one per available
+    core), at most one per task."""
+    return max(1, min(workers or _cores(), len(render_tasks(part))))
 
 
 def render_estimate(part: str, workers: int | None = None) -> float:

@@ -23,6 +23,7 @@ None of this touches the ground truth: it is computed from the geometry alone.
 """
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -85,6 +86,16 @@ def pair_exposure(cfg: WorldConfig, frame: int) -> float:
     return float(np.exp(cfg.pair_exposure_jitter * rng.standard_normal()))
 
 
+@functools.lru_cache(maxsize=8)
+def _radius2(h: int, w: int) -> np.ndarray:
+    """``r^2`` of the vignetting at the pixels of an ``h x w`` image (1 in the corners), float32;
+    computed once per size (read-only)."""
+    v, u = np.mgrid[0:h, 0:w].astype(np.float32)
+    r2 = 0.5 * (((u - 0.5 * (w - 1)) / (0.5 * w)) ** 2 + ((v - 0.5 * (h - 1)) / (0.5 * h)) ** 2)
+    r2.flags.writeable = False
+    return r2
+
+
 def _blur(img: np.ndarray, sigma: float) -> np.ndarray:
     """Separable Gaussian blur of ``(H, W, 3)`` with edge replication."""
     radius = int(np.ceil(3 * sigma))
@@ -105,8 +116,7 @@ def develop(cfg: WorldConfig, sensor: Sensor, radiance: np.ndarray, camera: int,
     seen by ``camera`` (0 left, 1 right) at ``frame`` (module docstring, steps 1-6); ``gain``
     multiplies the drive's exposure (a pair's exposure change, :func:`pair_exposure`)."""
     h, w = radiance.shape[:2]
-    v, u = np.mgrid[0:h, 0:w].astype(np.float32)
-    r2 = 0.5 * (((u - 0.5 * (w - 1)) / (0.5 * w)) ** 2 + ((v - 0.5 * (h - 1)) / (0.5 * h)) ** 2)
+    r2 = _radius2(h, w)
     exposure = sensor.exposure if gain == 1.0 else sensor.exposure * gain
     img = radiance * (exposure * (1.0 - cfg.vignetting * r2))[..., None]
     img = _blur(img, cfg.blur_sigma * w / KITTI_FULL_SIZE[0])

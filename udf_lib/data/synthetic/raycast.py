@@ -4,7 +4,11 @@ Rays leave one camera centre; a primitive is tested only against the rays whose 
 its screen bounding box (boxes: slab test in the box frame; spheres: the quadratic), so a frame
 costs about one test per pixel and primitive it covers. The ground plane and the backdrop
 cylinder are hit analytically. Shadow rays start at the first hits and run towards the sun; a
-primitive is tested only against the hits inside its bounding rectangle seen from the sun.
+primitive is tested only against the hits inside its bounding rectangle seen from the sun
+(found strip by strip). What depends only on a frame's primitives and a camera pose (corners,
+screen boxes, float32 frames, sun-plane bounds) is computed once per primitive set
+(:func:`_memo`) and shared by a view's blocks, its anti-aliasing rays and the visibility rays
+of the ground truth.
 """
 from __future__ import annotations
 
@@ -36,7 +40,9 @@ class Rays:
     is a pair of slices. Scattered rays are 1-D, in the order of their pixel cells
     (:func:`scatter_order`), with ``cells[k]`` the index of the first ray of cell ``k`` (rows of
     ``W + 2`` cells, ``size = (W, H)``): a box's rays of one row are one contiguous range. The
-    ray parameter ``t`` of a hit is its depth (directions have camera z = 1).
+    ray parameter ``t`` of a hit is its depth (directions have camera z = 1). Rays made by
+    :meth:`rows` and :meth:`take` share their parent's ``iy`` and ``d2`` and find their cells
+    when first traced (:func:`_cells_of`).
     """
     dx: np.ndarray
     dy: np.ndarray
@@ -66,17 +72,25 @@ class Rays:
         """``d_cam``: ``(..., 3)`` camera-frame directions with z = 1 (ray parameter = depth);
         scattered rays (``grid=False``) in :func:`scatter_order`, with the image ``size``."""
         d = (d_cam @ R.T).astype(np.float32)
-        return Rays(d[..., 0], d[..., 1], d[..., 2], u, v, grid, size)
+        dx, dy, dz = (np.ascontiguousarray(d[..., i]) for i in range(3))   # fast to stream
+        return Rays(dx, dy, dz, u, v, grid, size)
+
+    def _part(self, sel, grid: bool) -> "Rays":
+        """The rays ``sel`` (a block of rows or increasing indices), with the parent's derived
+        arrays: the same values as a new :class:`Rays` of them, without recomputing."""
+        out = object.__new__(Rays)
+        out.dx, out.dy, out.dz, out.u, out.v, out.iy, out.d2 = (
+            x[sel] for x in (self.dx, self.dy, self.dz, self.u, self.v, self.iy, self.d2))
+        out.grid, out.size = grid, self.size
+        return out
 
     def rows(self, rows: slice) -> "Rays":
         """The grid rays of a block of rows."""
-        return Rays(self.dx[rows], self.dy[rows], self.dz[rows], self.u[rows], self.v[rows],
-                    True, self.size)
+        return self._part(rows, True)
 
     def take(self, idx: np.ndarray) -> "Rays":
         """The scattered rays ``idx`` (increasing), still in scatter order."""
-        return Rays(self.dx[idx], self.dy[idx], self.dz[idx], self.u[idx], self.v[idx], False,
-                    self.size)
+        return self._part(idx, False)
 
     def select(self, u0: float, u1: float, v0: float, v1: float):
         """Grid rays whose pixel lies in ``[u0, u1] x [v0, v1]`` (conservative): a pair of
@@ -85,6 +99,25 @@ class Rays:
         r0, r1 = max(int(np.floor(v0)), 0), min(int(np.ceil(v1)) + 1, rows)
         c0, c1 = max(int(np.floor(u0)), 0), min(int(np.ceil(u1)) + 1, cols)
         return (slice(r0, r1), slice(c0, c1)) if r0 < r1 and c0 < c1 else None
+
+
+def _cells_of(rays: Rays) -> np.ndarray:
+    """``rays.cells`` of scattered rays, found on first use for rays made by :meth:`Rays.take`."""
+    if "cells" not in rays.__dict__:
+        w, h = rays.size
+        rays.cells = np.searchsorted(_cell_key(rays.u, rays.v, rays.size),
+                                     np.arange((h + 2) * (w + 2) + 1))
+    return rays.cells
+
+
+def _memo(prims: Prims, key: tuple, make):
+    """``make()``, computed once per primitive set and ``key``: a frame's primitives do not
+    change while it is rendered, so its views, their anti-aliasing rays and the visibility rays
+    of its ground truth share their corners, screen boxes and float32 frames."""
+    cache = prims.__dict__.setdefault("_raycast_memo", {})
+    if key not in cache:
+        cache[key] = make()
+    return cache[key]
 
 
 def _cell_key(u: np.ndarray, v: np.ndarray, size: tuple[int, int]) -> np.ndarray:
@@ -115,8 +148,9 @@ def _scattered_pairs(rays: Rays, boxes: np.ndarray, ids: np.ndarray
     nrow = np.maximum(r1 - r0 + 1, 0)
     seg = np.repeat(np.arange(len(ids)), nrow)                     # (box, row) segments
     row = r0[seg] + np.arange(seg.size) - np.repeat(np.cumsum(nrow) - nrow, nrow)
-    start = rays.cells[row * cols + c0[seg]]
-    count = rays.cells[row * cols + c1[seg] + 1] - start
+    cells = _cells_of(rays)
+    start = cells[row * cols + c0[seg]]
+    count = cells[row * cols + c1[seg] + 1] - start
     rep = np.repeat(seg, count)
     ray = np.repeat(start, count) + np.arange(int(count.sum())) \
         - np.repeat(np.cumsum(count) - count, count)
@@ -131,7 +165,12 @@ def camera_directions(K: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray
 
 
 def _corners(prims: Prims) -> np.ndarray:
-    """World corners ``(N, 8, 3)`` of the primitives' boxes (a sphere's bounding cube)."""
+    """World corners ``(N, 8, 3)`` of the primitives' boxes (a sphere's bounding cube), computed
+    once per primitive set."""
+    return _memo(prims, ("corners",), lambda: _box_corners(prims))
+
+
+def _box_corners(prims: Prims) -> np.ndarray:
     half = prims.half.copy()
     sphere = prims.kind == SPHERE
     half[sphere] = prims.half[sphere, :1]
@@ -227,11 +266,12 @@ def _pairs(rays: Rays, boxes: np.ndarray, ids: np.ndarray):
 
 def _prim_frames(prims: Prims, origin: np.ndarray, prim: np.ndarray):
     """Per pair: cos, sin of the yaw, the origin relative to the centre, the half sizes
-    (float32), for the primitives ``prim``."""
+    (float32), for the primitives ``prim`` (the per-primitive arrays once per origin)."""
     f32 = np.float32
-    rel = (origin - prims.centre).astype(f32)[prim]
-    return (np.cos(prims.yaw).astype(f32)[prim], np.sin(prims.yaw).astype(f32)[prim],
-            rel, prims.half.astype(f32)[prim])
+    cs, sn, rel, half = _memo(prims, ("frames", origin.tobytes()), lambda: (
+        np.cos(prims.yaw).astype(f32), np.sin(prims.yaw).astype(f32),
+        (origin - prims.centre).astype(f32), prims.half.astype(f32)))
+    return cs[prim], sn[prim], np.take(rel, prim, axis=0), np.take(half, prim, axis=0)
 
 
 def _slabs(ox, oy, oz, dx, dy, dz, cs, sn, half, iy=None):
@@ -265,25 +305,28 @@ def trace(world: "World", prims: Prims, origin: np.ndarray, R: np.ndarray, K: np
     tg = (world.ground_y - origin[1]) * rays.iy
     ground = (rays.dy > 0) & (tg < t)
     t[ground], idx[ground] = tg[ground], GROUND
-    boxes = _screen_boxes(_corners(prims), _BOX_EDGES, origin, R, K)
+    boxes = _memo(prims, ("boxes", origin.tobytes(), R.tobytes(), K.tobytes()),
+                  lambda: _screen_boxes(_corners(prims), _BOX_EDGES, origin, R, K))
     big, small = _split(rays, boxes, _in_view(boxes, size))
     # Python floats are weak scalars for numpy: the per-ray arithmetic stays float32.
-    rel, half = (-(prims.centre - origin)).tolist(), prims.half.tolist()
-    cos, sin, kind = np.cos(prims.yaw).tolist(), np.sin(prims.yaw).tolist(), prims.kind.tolist()
-    for i in big.tolist():
+    # Per big primitive (the j-th of ``big``): position, half sizes, yaw and kind as floats.
+    rel, half = (-(prims.centre[big] - origin)).tolist(), prims.half[big].tolist()
+    cos, sin = np.cos(prims.yaw[big]).tolist(), np.sin(prims.yaw[big]).tolist()
+    kind = prims.kind[big].tolist()
+    for j, i in enumerate(big.tolist()):
         sel = rays.select(*boxes[i])
         if sel is None:
             continue
         ddx, ddy, ddz, tb = rays.dx[sel], rays.dy[sel], rays.dz[sel], t[sel]
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-            if kind[i] == BOX:
-                tn, tf = _slabs(*rel[i], ddx, ddy, ddz, cos[i], sin[i], half[i], rays.iy[sel])
+            if kind[j] == BOX:
+                tn, tf = _slabs(*rel[j], ddx, ddy, ddz, cos[j], sin[j], half[j], rays.iy[sel])
                 hit = (tn <= tf) & (tn > NEAR) & (tn < tb)
             else:
-                ocx, ocy, ocz = rel[i]
+                ocx, ocy, ocz = rel[j]
                 bb = ddx * ocx + ddy * ocy + ddz * ocz
                 aa = rays.d2[sel]
-                disc = bb * bb - aa * (ocx * ocx + ocy * ocy + ocz * ocz - half[i][0] ** 2)
+                disc = bb * bb - aa * (ocx * ocx + ocy * ocy + ocz * ocz - half[j][0] ** 2)
                 tn = (-bb - np.sqrt(np.maximum(disc, 0.0))) / aa
                 hit = (disc > 0) & (tn > NEAR) & (tn < tb)
         t[sel] = np.where(hit, tn, tb)
@@ -332,6 +375,49 @@ def _shadow_test(prims: Prims, origin: np.ndarray, L: np.ndarray, px, py, pz, ra
     return hit
 
 
+_STRIPS = 16   # strips of the sun plane's b axis: a primitive's shadow candidates by strip
+
+
+def _sun_bounds(prims: Prims, origin: np.ndarray, basis: np.ndarray):
+    """Bounds ``lo, hi`` ``(N, 3)`` of the primitives' corners in the sun basis (rows ``a, b,
+    c``), relative to ``origin``: once per primitive set and origin."""
+    def make():
+        corners = (_corners(prims) - origin) @ basis.T.astype(np.float64)   # (N, 8, 3)
+        return corners.min(1), corners.max(1)
+    return _memo(prims, ("sun", origin.tobytes(), basis.tobytes()), make)
+
+
+def _sun_ranges(abc: np.ndarray, lo: np.ndarray, hi: np.ndarray):
+    """Hits ``abc`` sorted by strip of ``b`` (:data:`_STRIPS` strips over their range), then by
+    ``a``: the order, and per (primitive, strip) whose ``b`` range meets the strip the primitive
+    and the range ``[i0, i1)`` of sorted hits with ``lo_a <= a <= hi_a``. A hit inside the
+    rectangle lies in one of these ranges (the strip of a value is monotonic in it)."""
+    b = abc[:, 1].astype(np.float64)
+    b0, b1 = float(b.min()), float(b.max())
+    scale = _STRIPS / max(b1 - b0, 1e-6)
+    strip = np.minimum(((b - b0) * scale).astype(np.int64), _STRIPS - 1)
+    order = np.lexsort((abc[:, 0], strip))
+    a = abc[order, 0]
+    bounds = np.searchsorted(strip[order], np.arange(_STRIPS + 1))
+    ok = (hi[:, 1] >= b0) & (lo[:, 1] <= b1)
+    s0 = np.clip(((lo[:, 1] - b0) * scale).astype(np.int64), 0, _STRIPS - 1)
+    s1 = np.clip(((hi[:, 1] - b0) * scale).astype(np.int64), 0, _STRIPS - 1)
+    prim, i0, i1 = [], [], []
+    for k in range(_STRIPS):
+        first, last = bounds[k], bounds[k + 1]
+        ps = np.flatnonzero(ok & (s0 <= k) & (s1 >= k))
+        if first == last or ps.size == 0:
+            continue
+        prim.append(ps)
+        i0.append(first + np.searchsorted(a[first:last], lo[ps, 0], side="left"))
+        i1.append(first + np.searchsorted(a[first:last], hi[ps, 0], side="right"))
+    if not prim:
+        return order, *(np.zeros(0, np.int64),) * 3
+    prim, i0, i1 = np.concatenate(prim), np.concatenate(i0), np.concatenate(i1)
+    live = i1 > i0
+    return order, prim[live], i0[live], i1[live]
+
+
 def shadowed(world: "World", prims: Prims, origin: np.ndarray, rays: Rays, t: np.ndarray,
              idx: np.ndarray, need: np.ndarray) -> np.ndarray:
     """Whether the first hits (``t``, ``idx`` of :func:`trace`) see the sun blocked by a
@@ -340,7 +426,8 @@ def shadowed(world: "World", prims: Prims, origin: np.ndarray, rays: Rays, t: np
 
     The hits are projected onto a plane perpendicular to the sun (coordinates ``a, b``) and
     along it (``c``); a primitive can only shade hits inside its projected bounding rectangle
-    and below it (``c`` less than its highest corner's), found by a sorted search on ``a``.
+    and below it (``c`` less than its highest corner's), found by sorted searches on ``a`` in
+    strips of ``b`` (:func:`_sun_ranges`).
     """
     out = np.zeros(t.shape, bool)
     todo = np.flatnonzero(need)
@@ -354,26 +441,21 @@ def shadowed(world: "World", prims: Prims, origin: np.ndarray, rays: Rays, t: np
     ft = t.ravel()[todo]
     hits = np.stack([ft * d.ravel()[todo] for d in (rays.dx, rays.dy, rays.dz)], 1)
     abc = hits @ basis.T                                            # (n, 3), relative to origin
-    order = np.argsort(abc[:, 0], kind="stable")
+    lo, hi = _sun_bounds(prims, origin, basis)
+    order, pid, i0, i1 = _sun_ranges(abc, lo, hi)
     todo, hits, abc = todo[order], hits[order], abc[order]
-    corners = (_corners(prims) - origin) @ basis.T.astype(np.float64)   # (N, 8, 3)
-    lo, hi = corners.min(1), corners.max(1)
-    i0 = np.searchsorted(abc[:, 0], lo[:, 0], side="left")
-    i1 = np.searchsorted(abc[:, 0], hi[:, 0], side="right")
-    n = np.maximum(i1 - i0, 0)
-    ids = np.flatnonzero(n)
+    n = i1 - i0
     fidx = idx.ravel()[todo]
     Lf = L.astype(np.float32)
     lit_out = out.ravel()
-    cuts = np.cumsum(n[ids])
+    cuts = np.cumsum(n)
     start = 0
-    while start < ids.size:                    # batches of (hit, primitive) pairs
+    while start < pid.size:                    # batches of (hit, primitive) pairs
         stop = max(int(np.searchsorted(cuts, (cuts[start - 1] if start else 0) + _MAX_PAIRS,
                                        side="right")), start + 1)
-        batch = ids[start:stop]
-        cnt = n[batch]
-        prim = np.repeat(batch, cnt)
-        ray = np.repeat(i0[batch], cnt) + np.arange(int(cnt.sum())) \
+        cnt = n[start:stop]
+        prim = np.repeat(pid[start:stop], cnt)
+        ray = np.repeat(i0[start:stop], cnt) + np.arange(int(cnt.sum())) \
             - np.repeat(np.cumsum(cnt) - cnt, cnt)
         keep = (abc[ray, 1] >= lo[prim, 1]) & (abc[ray, 1] <= hi[prim, 1]) \
             & (abc[ray, 2] < hi[prim, 2]) & (fidx[ray] != prim)

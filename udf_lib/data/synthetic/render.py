@@ -23,6 +23,7 @@
 """
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -215,14 +216,27 @@ def _gid_of(prims: Prims, idx: np.ndarray) -> np.ndarray:
                     np.where(idx == GROUND, _GID_GROUND, _GID_BACKDROP))
 
 
+@functools.lru_cache(maxsize=8)
+def _pixel_grid(size: tuple[int, int], K_bytes: bytes):
+    """Pixel-centre coordinates ``u, v`` ``(H, W)`` float64 and their camera directions ``(H, W,
+    3)`` for intrinsics ``K`` (as bytes): the same for every view of a size (read-only)."""
+    w, h = size
+    K = np.frombuffer(K_bytes).reshape(3, 3)
+    v, u = np.mgrid[0:h, 0:w].astype(np.float64)
+    out = (u, v, camera_directions(K, u, v))
+    for x in out:
+        x.flags.writeable = False
+    return out
+
+
 def _render_view(world: World, prims: Prims, pose: np.ndarray, K: np.ndarray,
                  size: tuple[int, int], camera: int, frame: int, gain: float = 1.0) -> _View:
     """One camera image (``camera`` 0 left, 1 right) with adaptive anti-aliasing, and its
     ground truth at pixel centres (module docstring); ``gain``: the relative exposure."""
     w, h = size
     R, origin = pose[:3, :3], pose[:3, 3]
-    v, u = np.mgrid[0:h, 0:w].astype(np.float64)
-    rays = Rays.from_camera(camera_directions(K, u, v), R, u, v, grid=True)
+    u, v, d_cam = _pixel_grid(size, K.tobytes())
+    rays = Rays.from_camera(d_cam, R, u, v, grid=True)
     t, idx = trace(world, prims, origin, R, K, size, rays)
     radiance, lit = np.empty((3, h, w), _F), np.empty((h, w), bool)
     step = max(1, _CHUNK // w)
