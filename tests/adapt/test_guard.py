@@ -123,3 +123,22 @@ def test_pixels_that_truly_leave_the_image_do_not_hide_a_better_flow():
         nets.flow.u.copy_(torch.tensor([12.0, 0.0]))
     guard.check(nets, 5)
     assert guard.kept["flow"] == 5 and guard.best["flow"] < 0.5 * guard.start["flow"]
+
+
+def test_a_fall_smaller_than_the_margin_keeps_the_original(pair):
+    """With a 50 % margin on the flow, a flow that lowers the score by less than half of the
+    start is not kept; the true flow (a score near 0) is."""
+    nets = Nets(u=0.0)
+    plain, strict = Guard([pair], ["flow"]), Guard([pair], ["flow"], {"flow": 0.5})
+    plain.begin(nets)
+    strict.begin(nets)
+    with torch.no_grad():
+        nets.flow.u.copy_(torch.tensor([-2.0, 0.0]))      # 1 px short: better, not by half
+    score = plain.check(nets, 5)["flow"]
+    strict.check(nets, 5)
+    assert 0.5 * plain.start["flow"] < score < plain.start["flow"]
+    assert plain.kept["flow"] == 5 and strict.kept["flow"] == 0
+    with torch.no_grad():
+        nets.flow.u.copy_(torch.tensor([-SHIFT, 0.0]))
+    strict.check(nets, 10)
+    assert strict.kept["flow"] == 10

@@ -12,9 +12,13 @@ with the largest distance, 1, rejects the right answer where it matters most: in
 the adapted flow grows and the pixels near the image border truly leave frame 2; on such a
 world the flow's EPE fell on every pair while that census rose.) Every ``guard_every`` steps the
 guard scores the networks on the guard pairs (the inputs themselves, not augmented) and keeps,
-per part (flow; disparity with the pose), the weights of the lowest score so far; at the end
-they are restored. A part whose score never falls below its start keeps its original weights:
-no input is made worse by this measure.
+per part (flow; disparity with the pose), the weights of the lowest score so far that is also
+below the start by a margin (``margins``, relative); at the end they are restored. A part whose
+score never falls below its start by that margin keeps its original weights: no input is made
+worse by this measure. The disparity has a margin (2 % by default,
+:class:`~udf_lib.adapt.loop.AdaptConfig`) because its census ranks small changes of the
+disparity less well than D1-all does: a disparity whose census fell by a little had as often a
+higher D1-all as a lower one (``benchmarks/README.md``, ``adapt.py``).
 """
 from __future__ import annotations
 
@@ -103,6 +107,8 @@ class Guard:
         pairs: the guard's batches, ``L1, L2`` (flow) and ``L1, R1`` (disparity), ``(1, 3, H,
             W)`` at the networks' size.
         parts: ``"flow"`` and / or ``"disp"`` (:data:`PARTS`): the parts being adapted.
+        margins: per part, how far below its start (a fraction of it) a score must fall to be
+            kept (a part not named: 0).
         masks: per part, one fixed ``(1, 1, H, W)`` mask per pair.
         bases: per part, one ``(1, 1, H, W)`` census distance per pair before adapting (what a
             pixel whose sample leaves the other image costs).
@@ -114,6 +120,7 @@ class Guard:
 
     pairs: Sequence[Batch]
     parts: Sequence[str]
+    margins: Mapping[str, float] = field(default_factory=dict)
     masks: dict[str, list[Tensor]] = field(default_factory=dict)
     bases: dict[str, list[Tensor]] = field(default_factory=dict)
     start: dict[str, float] = field(default_factory=dict)
@@ -158,7 +165,8 @@ class Guard:
         scores = self.scores(nets)
         self.history.append({"step": step, **scores})
         for part, score in scores.items():
-            if score < self.best[part]:
+            if score < self.best[part] and \
+                    score < self.start[part] * (1.0 - self.margins.get(part, 0.0)):
                 self.best[part], self.kept[part] = score, step
                 self._states[part] = self._copy(nets, part)
         return scores

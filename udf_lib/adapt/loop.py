@@ -59,6 +59,10 @@ class AdaptConfig:
         augment: the paper's mirror and time-order swaps.
         guard_every: steps between two checks of the guard.
         guard_pairs: how many input pairs (spread over the inputs) the guard scores.
+        flow_margin, disp_margin: how far (a fraction of the start) the guard's flow and
+            stereo scores must fall below their start for new weights to be kept
+            (:class:`~udf_lib.adapt.guard.Guard`); chosen on the pairs of two shifted worlds
+            (``benchmarks/adapt.py``).
         seed: seed of the draws and the augmentation.
     """
 
@@ -70,6 +74,8 @@ class AdaptConfig:
     augment: bool = True
     guard_every: int = 5
     guard_pairs: int = 4
+    flow_margin: float = 0.0
+    disp_margin: float = 0.02
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -85,6 +91,10 @@ class AdaptConfig:
             value = getattr(self, name)
             if value is not None and not (0 < value < float("inf")):
                 raise ValueError(f"AdaptConfig.{name} must be > 0, got {value}")
+        for name in ("flow_margin", "disp_margin"):
+            if not 0.0 <= getattr(self, name) < 1.0:
+                raise ValueError(f"AdaptConfig.{name} must be in [0, 1), got "
+                                 f"{getattr(self, name)}")
 
 
 @dataclass
@@ -235,7 +245,8 @@ def adapt_networks(nets: Networks, config: TrainConfig, pairs: Sequence[Batch],
     objective, names = adapt_objective(pairs[0], trained)
     record = AdaptRecord(objective, names)
     watched, pairs = guard_split(pairs, cfg.guard_pairs)
-    guard = Guard(watched, [p for p in PARTS if any(n in names for n in PARTS[p])])
+    guard = Guard(watched, [p for p in PARTS if any(n in names for n in PARTS[p])],
+                  {"flow": cfg.flow_margin, "disp": cfg.disp_margin})
     guard.begin(nets)
     params = []
     for name in ("flow", "disp", "pose"):
