@@ -52,7 +52,9 @@ def _adapt(args: argparse.Namespace, pairs, start: float) -> int:
     budget = f"{cfg.steps} steps" if cfg.steps is not None else f"{cfg.seconds:g} s"
     print(f"udf adapt: {len(pairs)} pair(s) ({kind}{', with a camera' if camera else ''}) from "
           f"{checkpoint}; Adam lr {cfg.lr:g} (PWC-Disp {cfg.disp_lr or cfg.lr:g}), batch {cfg.batch_size}, {budget}, the guard "
-          f"every {cfg.guard_every} steps on {min(len(pairs), cfg.guard_pairs)} pair(s)",
+          f"every {cfg.guard_every} steps on {min(len(pairs), cfg.guard_pairs)} pair(s), keeping "
+          f"weights {cfg.flow_margin:.0%} (flow) and {cfg.disp_margin:.0%} (disparity) below "
+          "their start",
           flush=True)
     summary = adapt.adapt_frames(checkpoint, pairs, args.out, camera, cfg,
                                  overwrite=args.overwrite, progress=not args.no_progress,
