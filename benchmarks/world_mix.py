@@ -208,12 +208,15 @@ def _mean(results: list[dict]) -> dict:
             if results and all(k in r for r in results)}
 
 
-def _minutes(folder: Path) -> str:
-    """The minutes per stage a run folder was trained with (its ``sweep_run.json``)."""
+def _budget(folder: Path) -> str:
+    """The budget per stage a run folder was trained with (its ``sweep_run.json``): ``"10
+    min"`` or ``"800 steps"``."""
     from udf_lib.sweep.runner import RUN_RECORD
 
-    saved = json.loads((folder / RUN_RECORD).read_text())
-    return f"{saved['identity']['minutes']:g}"
+    identity = json.loads((folder / RUN_RECORD).read_text())["identity"]
+    if identity.get("max_steps"):
+        return f"{identity['max_steps']} steps"
+    return f"{identity['minutes']:g} min"
 
 
 def table(out: Path, records: dict, rows: dict, stages: tuple[int, ...]) -> str:
@@ -229,8 +232,8 @@ def table(out: Path, records: dict, rows: dict, stages: tuple[int, ...]) -> str:
             worlds = "; ".join(f"{e['index']}: `{e['text'] or 'defaults'}`"
                                for e in saved["drives"])
             lines.append(f"| {name} | {len(saved['drives'])} | {saved['count']} | {worlds} |")
-    budgets = sorted({_minutes(r.folder) for r in records.values() if r.summaries})
-    lines += ["", f"Training: {' / '.join(budgets) or '–'} min per stage. Per hidden world: "
+    budgets = sorted({_budget(r.folder) for r in records.values() if r.summaries})
+    lines += ["", f"Training: {' / '.join(budgets) or '–'} per stage. Per hidden world: "
               "flow EPE-noc / EPE-all (px) / Fl-all, and D1-all of the references and from "
               "stage 2 (`udf evaluate`, no rigid alignment; each stage's `last.pt`).", "",
               "| training set | stage | steps | " + " | ".join(HIDDEN) + " | mean |",
