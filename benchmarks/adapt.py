@@ -21,15 +21,16 @@ has three consecutive frames ``PREFIX_0, _1, _2``.
 
     python benchmarks/adapt.py                              # every world, 60 s per pair
     python benchmarks/adapt.py --worlds grey_fast --pairs 4 --seconds 30
+    python benchmarks/adapt.py --no-video                   # every world, without the videos
     python benchmarks/adapt.py --real REAL_FRAMES_DIR       # also the real-frame rows
     python benchmarks/adapt.py --worlds "" --real DIR       # the real-frame rows alone
     python benchmarks/adapt.py --set options.census_weight=1 --set options.stereo_census_weight=1
                                                             # adapting with census terms
+    python benchmarks/adapt.py --table-only                 # re-print from OUT/results.json
+    python benchmarks/adapt.py --timing                     # seconds per step, three sizes
 
 Results accumulate in ``OUT/results.json`` (a world or the real rows measured again replace
 their entry).
-    python benchmarks/adapt.py --table-only                 # re-print from OUT/results.json
-    python benchmarks/adapt.py --timing                     # seconds per step, three sizes
 """
 from __future__ import annotations
 
@@ -162,7 +163,8 @@ def world_rows(out: Path, name: str, ckpt: dict, cfg: AdaptConfig) -> dict:
     pairs, _ = render(out, name)
     result = {"unadapted": score(networks_predictor(*_nets(ckpt)), pairs),
               "OpenCV": score(make_predictor("opencv"), pairs)}
-    result["adapted on the video"] = video_row(out, name)
+    if not ARGS.no_video:
+        result["adapted on the video"] = video_row(out, name)
     per_pair = Adapting(ckpt, cfg)
     result["adapted on each pair"] = score(per_pair, pairs)
     result["adapted on each pair"]["adapt"] = per_pair.records
@@ -261,6 +263,8 @@ def format_table(results: dict) -> str:
     for name, world in results["worlds"].items():
         base = world["unadapted"]["pairs"]
         for method in ("unadapted", "OpenCV", "adapted on the video", "adapted on each pair"):
+            if method not in world:             # --no-video
+                continue
             row = world[method]
             m = row["mean"]
             worse = ""
@@ -278,13 +282,14 @@ def format_table(results: dict) -> str:
               "|---|---|---|---|---|"]
     for name, world in results["worlds"].items():
         records = world["adapted on each pair"]["adapt"]
-        video = world["adapted on the video"]["adapt"]
+        video = world.get("adapted on the video", {}).get("adapt")
         kept = [f"{r['kept'].get('flow', '-')}/{r['kept'].get('disp', '-')}" for r in records]
         before, after = world["same frame twice"]
+        videos = (f"{video['pairs']}, {video['steps']}, {video['seconds']:.0f} s" if video
+                  else "not run")
         lines.append(f"| {name} | {np.mean([r['steps'] for r in records]):.0f}, "
-                     f"{np.mean([r['seconds'] for r in records]):.1f} s | {video['pairs']}, "
-                     f"{video['steps']}, {video['seconds']:.0f} s | {' '.join(kept)} | "
-                     f"{before:.2f} -> {after:.2f} px |")
+                     f"{np.mean([r['seconds'] for r in records]):.1f} s | {videos} | "
+                     f"{' '.join(kept)} | {before:.2f} -> {after:.2f} px |")
     if "real" in results:
         lines += ["", format_real(results["real"])]
     return "\n".join(lines)
@@ -350,6 +355,8 @@ def main() -> None:
                    help="udf adapt --set for every adaptation (e.g. options.census_weight=1); "
                         "results go to OUT/results_SETTINGS.json")
     p.add_argument("--table-only", action="store_true")
+    p.add_argument("--no-video", action="store_true",
+                   help="skip the adaptation on each world's video (its row is left out)")
     p.add_argument("--video-only", action="store_true",
                    help="measure the video rows again (the other rows kept from results.json)")
     p.add_argument("--timing", action="store_true",
