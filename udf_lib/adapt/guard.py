@@ -9,16 +9,17 @@ warped by ``F12``, and of the left image against the right one warped by ``(-d, 
 other image, away from the census band. A pixel whose sample has left the other image since
 costs what it cost before adapting: leaving is neither rewarded nor punished. (Punishing it
 with the largest distance, 1, rejects the right answer where it matters most: in fast driving
-the adapted flow grows and the pixels near the image border truly leave frame 2; on such a
-world the flow's EPE fell on every pair while that census rose.) Every ``guard_every`` steps the
+the adapted flow grows and the pixels near the image border truly leave frame 2, so that
+census rose while the EPE fell: ``benchmarks/README.md``, ``adapt.py``, ``grey_fast``.) Every
+``guard_every`` steps the
 guard scores the networks on the guard pairs (the inputs themselves, not augmented) and keeps,
 per part (flow; disparity with the pose), the weights of the lowest score so far that is also
 below the start by a margin (``margins``, relative); at the end they are restored. A part whose
 score never falls below its start by that margin keeps its original weights: no input is made
 worse by this measure. The disparity has a margin (2 % by default,
 :class:`~udf_lib.adapt.loop.AdaptConfig`) because its census ranks small changes of the
-disparity less well than D1-all does: a disparity whose census fell by a little had as often a
-higher D1-all as a lower one (``benchmarks/README.md``, ``adapt.py``).
+disparity less well than D1-all does: a disparity whose census fell by a little can have a
+higher D1-all (``benchmarks/README.md``, ``adapt.py``: pairs made worse in D1-all).
 """
 from __future__ import annotations
 
