@@ -11,8 +11,8 @@ costs what it cost before adapting: leaving is neither rewarded nor punished. (P
 with the largest distance, 1, rejects the right answer where it matters most: in fast driving
 the adapted flow grows and the pixels near the image border truly leave frame 2, so that
 census rose while the EPE fell: ``benchmarks/README.md``, ``adapt.py``, ``grey_fast``.) Every
-``guard_every`` steps the
-guard scores the networks on the guard pairs (the inputs themselves, not augmented) and keeps,
+``guard_every`` steps the guard scores the networks on the guard pairs (the inputs themselves,
+not augmented) and keeps,
 per part (flow; disparity with the pose), the weights of the lowest score so far that is also
 below the start by a margin (``margins``, relative); at the end they are restored. A part whose
 score never falls below its start by that margin keeps its original weights: no input is made
