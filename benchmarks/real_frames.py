@@ -17,6 +17,8 @@ method runs on those same images. For each pair and method it prints
 
 * flow: the census and SSIM reconstruction error of frame 1 from frame 2 warped by the flow,
   on the pixels where every method's flow stays inside frame 2 (so all score the same pixels);
+  the mean flow length, and the mean flow length when frame 1 is given as both frames (the
+  same frame twice: nothing moved, so every true flow is 0);
 * stereo: the same for the left image from the right one warped by the left disparity; the
   left-right consistency ``|d_L(x) - d_R(x - d_L(x))|`` (mean, px, and the share above 1 px;
   SGBM's right disparity from the mirrored pair); and the share of the left disparity's
@@ -316,6 +318,8 @@ def measure(folder: Path, checkpoints: list[Path], breakdown_regions: bool = Fal
         inside = inside_all(list(flows.values())) * (1.0 if valid is None else valid)
         rows = {name: {**reconstruction_error(t1, t2, f, inside),
                        "mean_flow_px": float(f.norm(dim=1).mean())} for name, f in flows.items()}
+        for name, f in _flows(nets_by_name, img1, img1).items():  # frame 1 given twice
+            rows[name]["same_twice_px"] = float(f.norm(dim=1).mean())
         entry = {"pair": f"{a.name} -> {b.name}", "methods": rows}
         if breakdown_regions:
             entry["regions"] = breakdown(t1, t2, flows, inside, first, "OpenCV DIS medium")
@@ -361,10 +365,12 @@ def format_tables(results: dict) -> str:
     if results["flow"]:
         lines += [f"Flow, {len(results['flow'])} pairs (means; census and SSIM error of frame 1 "
                   f"from frame 2 on the pixels every method keeps inside frame 2):", "",
-                  "| method | census | DSSIM | scored share | mean |F| (px) |", "|---|---|---|---|---|"]
+                  "| method | census | DSSIM | scored share | mean |F| (px) | mean |F|, frame 1 "
+                  "twice (px) |", "|---|---|---|---|---|---|"]
         for name, r in _mean_rows(results["flow"]).items():
+            twice = f"{r['same_twice_px']:.2f}" if "same_twice_px" in r else "–"
             lines.append(f"| {name} | {r['census']:.4f} | {r['dssim']:.4f} | {r['coverage']:.3f} "
-                         f"| {r['mean_flow_px']:.2f} |")
+                         f"| {r['mean_flow_px']:.2f} | {twice} |")
         lines.append("")
     if results["stereo"]:
         unmatched = np.mean([e["sgbm_unmatched"] for e in results["stereo"]])

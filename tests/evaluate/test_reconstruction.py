@@ -200,6 +200,10 @@ def test_the_real_frames_benchmark_finds_its_pairs_and_measures_every_method(tmp
     for name in ("OpenCV DIS medium", "udf stage3"):
         assert flows[name]["census"] < flows["zero"]["census"]
         assert flows[name]["coverage"] == flows["zero"]["coverage"]     # the same pixels
+    # the same frame twice: DIS finds (almost) no motion, less than between the two frames
+    assert flows["zero"]["same_twice_px"] == 0.0
+    assert flows["OpenCV DIS medium"]["same_twice_px"] < 0.05
+    assert flows["udf stage3"]["same_twice_px"] < flows["udf stage3"]["mean_flow_px"]
     stereo_rows = results["stereo"][0]["methods"]
     assert stereo_rows["OpenCV SGBM"]["census"] < stereo_rows["zero"]["census"]
     assert 0 <= stereo_rows["udf stage3"]["ramp_share"] <= 1
