@@ -244,11 +244,26 @@ def test_old_flat_values_map_to_the_options_now():
     assert not config_from_dict(without).networks.flow.normalize_features   # written before it
 
 
+#: the flat configs that checkpoints exported before the configuration's groups carry (those of
+#: four earlier shipped checkpoints, copied from them)
+FLAT_CHECKPOINT_CONFIGS = json.loads(
+    (ROOT / "tests" / "fixtures" / "flat_checkpoint_configs.json").read_text())
+
+
 @pytest.mark.parametrize("name", ["stage1", "stage2", "stage3", "stereo_only"])
-def test_the_shipped_checkpoints_flat_configs_load(name):
-    flat = load_checkpoint(SHIPPED / f"{name}.pt")["config"]
+def test_flat_checkpoint_configs_of_earlier_exports_load(name):
+    flat = FLAT_CHECKPOINT_CONFIGS[name]
     assert isinstance(flat["networks"], str)                 # written before the groups
     config = config_from_dict(flat)
+    assert config.data.size == (416, 128) and config.options.disp_from_flow
+    assert config.networks == NetworksConfig.preset("tutorial", normalize_features=True)
+    assert config_from_dict(json.loads(json.dumps(config_to_dict(config)))) == config
+
+
+@pytest.mark.parametrize("name", ["stage1", "stage2", "stage3", "stereo_only"])
+def test_the_shipped_checkpoints_configs_load_and_round_trip(name):
+    stored = load_checkpoint(SHIPPED / f"{name}.pt")["config"]
+    config = config_from_dict(stored)
     assert config.data.size == (416, 128) and config.options.disp_from_flow
     assert config_from_dict(json.loads(json.dumps(config_to_dict(config)))) == config
 

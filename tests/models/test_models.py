@@ -404,9 +404,9 @@ def test_normalize_features_reaches_each_pwc_network_and_old_checkpoints_stay_of
     """``networks.flow.normalize_features`` and ``networks.disp.normalize_features`` build each
     PWC with it (the tutorial preset: both); a flat checkpoint config written before the field
     existed (no key) loads with it off in both, the way it was trained."""
+    import json
     from pathlib import Path
 
-    from udf_lib.checkpoints import load_checkpoint
     from udf_lib.models.networks import build_networks
     from udf_lib.train_config import TrainConfig, config_from_dict
 
@@ -416,8 +416,8 @@ def test_normalize_features_reaches_each_pwc_network_and_old_checkpoints_stay_of
     flow_only = build_networks(config.set("networks.disp.normalize_features", False))
     assert flow_only.flow.config.normalize_features
     assert not flow_only.disp.config.normalize_features
-    shipped = Path(__file__).resolve().parents[2] / "data_samples" / "checkpoints" / "stage1.pt"
-    d = dict(load_checkpoint(shipped)["config"])           # a flat config of an older run
+    fixture = Path(__file__).resolve().parents[1] / "fixtures" / "flat_checkpoint_configs.json"
+    d = dict(json.loads(fixture.read_text())["stage1"])    # a flat config of an older export
     assert d.pop("normalize_features") is True
     assert config_from_dict({**d, "normalize_features": True}).networks.flow.normalize_features
     old = build_networks(config_from_dict(d))
