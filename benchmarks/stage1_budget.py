@@ -49,8 +49,7 @@ DATA: dict[str, list[list[str]] | None] = {
     "shipped": None,
     # the single 200-frame drive the project once shipped (seed 0)
     "drive200": [["--seed", "0", "--count", "200", "--drive", "1"]],
-    # 4 drives x 300 frames of the default world, seeds 10-13 (as large as the training set of
-    # experiments/full_cpu.sh, which mixes five street worlds)
+    # the training world of experiments/full_cpu.sh: 4 drives x 300 frames, seeds 10-13
     "world1200": [["--seed", str(10 + d), "--count", "300", "--drive", str(1 + d)]
                   for d in range(4)],
 }

@@ -1,23 +1,20 @@
 #!/usr/bin/env bash
-# The full CPU recipe of RESULTS.md: render a training set of five street worlds (the built-in
-# mix street_varied: the street look under five lights, colours, speeds and traffic), a
-# validation set and held-out test sets of the street world (seeds never used for training or
-# validation, here or in benchmarks/), then train the tutorial preset through the three stages
-# with the steps of experiments/full_cpu.json (no class-time plan), and a Stereo-only run.
+# The full CPU recipe of RESULTS.md: render a training
+# world larger than data_samples/ and held-out test sets (seeds never used for training or
+# validation, here or in benchmarks/worlds.py), then train the tutorial preset through the
+# three stages with the steps of experiments/full_cpu.json (no class-time plan), and a
+# Stereo-only run.
 #
-#   bash experiments/full_cpu.sh                 # about 1 h 45 min on a 2-core AVX2 CPU;
-#                                                # resumable
-#   bash experiments/full_cpu.sh --render-only   # the worlds alone: enough for
+#   bash experiments/full_cpu.sh            # 1 h 28 min on a 2-core AVX2 CPU; resumable
+#   bash experiments/full_cpu.sh --render-only   # the worlds alone (6.5 min): enough for
 #                                                # python experiments/results.py --shipped
 #
-# Output (git-ignored): runs/world/{raw,val_kitti2015,test_kitti2015,test_odometry},
-# runs/full/stage{1,2,3}, runs/stereo_only/stage2. The training drives 1-5 are seeds 10-14,
-# drive d the mix's world d (runs/world/raw/worlds.json); validation (best-checkpoint choice)
-# uses 40 pairs of the street world of seed 301; the test sets use seeds 201 (KITTI 2015
-# layout, 200 pairs) and 209, 210 (odometry sequences 09, 10), all of the street world
-# (data_samples/ uses seeds 0-9, benchmarks/ 101-123, 500-504 and 900-931). Afterwards: python
-# experiments/results.py (exports the checkpoints, evaluates every table row) and bash
-# experiments/ablations.sh.
+# Output (git-ignored): runs/world/{raw,test_kitti2015,test_odometry}, runs/full/stage{1,2,3},
+# runs/stereo_only/stage2. Validation (best-checkpoint choice) uses data_samples/kitti2015 (seed 1);
+# the test sets use seeds 201 (KITTI 2015 layout, 200 pairs) and 209, 210 (odometry sequences
+# 09, 10). The training drives are seeds 10-13 (data_samples/ uses 0-9, benchmarks/worlds.py
+# 101-123). Afterwards: python experiments/results.py (exports the checkpoints, evaluates every
+# table row) and bash experiments/ablations.sh.
 set -euo pipefail
 case "${1:-}" in
     ""|--render-only) ;;
@@ -38,14 +35,15 @@ render() {  # render LAYOUT OUT ARGS... unless OUT/.done exists (so a rerun skip
         touch "$out/.done-$layout-$*"
     fi
 }
-mkdir -p "$W/raw" "$W/val_kitti2015" "$W/test_kitti2015" "$W/test_odometry"
-# training set: 5 drives x 240 frames, seeds 10-14, one world of street_varied each;
-# validation and test sets: the street world, seeds 301, 201, 209, 210
-( render raw "$W/raw" --worlds street_varied --drives 5 --seed 10 --count 240 --drive 1 ) &
-( render kitti2015 "$W/val_kitti2015" --seed 301 --count 40 --world street
-  render kitti2015 "$W/test_kitti2015" --seed 201 --count 200 --world street
-  render odometry "$W/test_odometry" --seed 209 --count 500 --sequence 9 --world street
-  render odometry "$W/test_odometry" --seed 210 --count 500 --sequence 10 --world street ) &
+mkdir -p "$W/raw" "$W/test_kitti2015" "$W/test_odometry"
+# training world: 4 drives x 300 frames, seeds 10-13; test sets: seeds 201, 209, 210
+( render raw "$W/raw" --seed 10 --count 300 --drive 1
+  render raw "$W/raw" --seed 11 --count 300 --drive 2
+  render kitti2015 "$W/test_kitti2015" --seed 201 --count 200
+  render odometry "$W/test_odometry" --seed 209 --count 500 --sequence 9 ) &
+( render raw "$W/raw" --seed 12 --count 300 --drive 3
+  render raw "$W/raw" --seed 13 --count 300 --drive 4
+  render odometry "$W/test_odometry" --seed 210 --count 500 --sequence 10 ) &
 wait
 if [ "${1:-}" = --render-only ]; then
     echo "full_cpu.sh: rendered $W (--render-only: no training)"
@@ -55,10 +53,10 @@ fi
 # the three stages (PWC-only = stage1/best.pt, Ego-motion = stage2/best.pt, Full = stage3/best.pt)
 for stage in 1 2 3; do
     "$UDF" train --stage $stage --config experiments/full_cpu.json --data "$W/raw" \
-        --val "$W/val_kitti2015" --out runs/full --resume --no-progress
+        --val data_samples/kitti2015 --out runs/full --resume --no-progress
 done
 # Stereo-only (Table 2): stage 2 from the same stage-1 flow with lambda_rig = 0
 "$UDF" train --stage 2 --config experiments/stereo_only.json --data "$W/raw" \
-    --val "$W/val_kitti2015" --init runs/full/stage1/best.pt --out runs/stereo_only \
+    --val data_samples/kitti2015 --init runs/full/stage1/best.pt --out runs/stereo_only \
     --resume --no-progress
 echo "full_cpu.sh: done"
