@@ -28,6 +28,8 @@ has three consecutive frames ``PREFIX_0, _1, _2``.
                                                             # adapting with census terms
     python benchmarks/adapt.py --table-only                 # re-print from OUT/results.json
     python benchmarks/adapt.py --timing                     # seconds per step, three sizes
+    python benchmarks/adapt.py --own-size 832x256 --steps 50 --own-steps 17
+                                # adapting at 416x128 or at 832x256, scored at 832x256
 
 Results accumulate in ``OUT/results.json`` (a world or the real rows measured again replace
 their entry).
@@ -94,15 +96,23 @@ def write_video(frames: list[Path], path: Path) -> None:
     writer.release()
 
 
+def render_pairs(out: Path, name: str, size: tuple[int, int] = SIZE) -> Path:
+    """The world's held-out pairs (kitti2015 layout, ground truth included) at ``size``."""
+    overrides, held_out, _ = WORLDS[name]
+    text = f"{size[0]}x{size[1]}"
+    pairs = out / name / ("kitti2015" if tuple(size) == SIZE else f"kitti2015_{text}")
+    if not (pairs / "pose").is_dir():
+        udf("render", "kitti2015", str(pairs), "--seed", str(held_out), "--count",
+            str(ARGS.pairs), "--size", text, "--world", overrides, "--no-progress")
+    return pairs
+
+
 def render(out: Path, name: str) -> tuple[Path, Path]:
     """The world's held-out pairs (kitti2015 layout) and its video folder (left.avi,
     right.avi, calib_cam_to_cam.txt)."""
-    overrides, held_out, video_seed = WORLDS[name]
-    pairs, video = out / name / "kitti2015", out / name / "video"
+    overrides, _, video_seed = WORLDS[name]
+    pairs, video = render_pairs(out, name), out / name / "video"
     size = f"{SIZE[0]}x{SIZE[1]}"
-    if not (pairs / "pose").is_dir():
-        udf("render", "kitti2015", str(pairs), "--seed", str(held_out), "--count",
-            str(ARGS.pairs), "--size", size, "--world", overrides, "--no-progress")
     if not (video / "right.avi").is_file():
         raw = out / name / "raw"
         udf("render", "raw", str(raw), "--seed", str(video_seed), "--count", str(VIDEO_FRAMES),
@@ -119,15 +129,16 @@ def render(out: Path, name: str) -> tuple[Path, Path]:
 class Adapting(Predictor):
     """Test-time training: each pair adapts a fresh copy of the checkpoint, then is predicted."""
 
-    def __init__(self, ckpt: dict, cfg: AdaptConfig) -> None:
+    def __init__(self, ckpt: dict, cfg: AdaptConfig, size: tuple[int, int] | None = None) -> None:
         nets, config = networks_from_checkpoint(ckpt)
         base = networks_predictor(nets, ckpt["trained"], config)
-        self.ckpt, self.cfg, self.size, self.outputs = ckpt, cfg, base.size, base.outputs
+        self.ckpt, self.cfg, self.outputs = ckpt, cfg, base.outputs
+        self.size = tuple(size) if size is not None else base.size      # the networks' (W, H)
         self.name, self.records = "adapted on the pair", []
 
     def predict(self, batch):
         nets, config = networks_from_checkpoint(self.ckpt)
-        config = adapted_config(config, ARGS.set)
+        config = adapted_config(config, ARGS.set).set("data.size", list(self.size))
         pair = {k: batch[k] for k in ("L1", "R1", "L2", "R2", "K", "baseline")}
         record = adapt_networks(nets, config, [pair], self.ckpt["trained"], self.cfg,
                                 progress=False)
@@ -136,10 +147,11 @@ class Adapting(Predictor):
         return networks_predictor(nets, self.ckpt["trained"], config).predict(batch)
 
 
-def score(predictor, pairs: Path) -> dict:
-    """Mean and per-pair EPE-all, Fl-all, D1-all of ``predictor`` on the held-out pairs."""
+def score(predictor, pairs: Path, size: tuple[int, int] | None = SIZE) -> dict:
+    """Mean and per-pair EPE-all, Fl-all, D1-all of ``predictor`` on the held-out pairs, its
+    input resized to ``size`` (None: the pairs' own), scored at the pairs' own size."""
     rows: list[dict] = []
-    means = evaluate_kitti(predictor, pairs, "kitti2015", SIZE, progress=False, per_image=rows)
+    means = evaluate_kitti(predictor, pairs, "kitti2015", size, progress=False, per_image=rows)
     return {"mean": {k: means[k] for k in KEYS},
             "pairs": [{k: r[k] for k in KEYS} for r in rows]}
 
@@ -170,6 +182,45 @@ def world_rows(out: Path, name: str, ckpt: dict, cfg: AdaptConfig) -> dict:
     result["adapted on each pair"]["adapt"] = per_pair.records
     result["same frame twice"] = same_frame_twice(ckpt, pairs / "image_2" / "000000_10.png", cfg)
     return result
+
+
+def own_size_rows(out: Path, name: str, ckpt: dict, cfg: AdaptConfig, own_cfg: AdaptConfig,
+                  size: tuple[int, int]) -> dict:
+    """``--own-size``: the world's held-out pairs rendered at ``size`` (their ground truth at
+    that size), predicted and adapted with the networks at 416 x 128 (input resized down, the
+    predictions up) and at ``size`` itself (``udf adapt --size``), all scored at ``size``."""
+    pairs = render_pairs(out, name, size)
+    nets, trained, config = _nets(ckpt)
+    at_size = networks_predictor(nets, trained, config.set("data.size", list(size)))
+    rows = {"OpenCV": score(make_predictor("opencv"), pairs, None),
+            "unadapted, networks at 416x128": score(networks_predictor(*_nets(ckpt)), pairs),
+            f"unadapted, networks at {size[0]}x{size[1]}": score(at_size, pairs, size)}
+    for label, adapting, at in (("416x128", Adapting(ckpt, cfg), SIZE),
+                                (f"{size[0]}x{size[1]}", Adapting(ckpt, own_cfg, size), size)):
+        rows[f"adapted on each pair, networks at {label}"] = score(adapting, pairs, at)
+        rows[f"adapted on each pair, networks at {label}"]["adapt"] = adapting.records
+    return rows
+
+
+def format_own_size(results: dict) -> str:
+    """The ``--own-size`` table: per world and method the means, and the pairs made worse than
+    the unadapted networks at 416 x 128."""
+    lines = ["| world | method | flow EPE-all | Fl-all | D1-all | steps, seconds per pair "
+             "(mean) | pairs worse than unadapted at 416x128 (EPE / D1) |",
+             "|---|---|---|---|---|---|---|"]
+    for name, world in results["worlds"].items():
+        base = world["unadapted, networks at 416x128"]["pairs"]
+        for method, row in world.items():
+            m, rec = row["mean"], row.get("adapt")
+            e = sum(r["flow.epe_all"] > b["flow.epe_all"] + 1e-9
+                    for r, b in zip(row["pairs"], base))
+            d = sum(r["disp.d1_all"] > b["disp.d1_all"] + 1e-9 for r, b in zip(row["pairs"], base))
+            steps = (f"{np.mean([r['steps'] for r in rec]):.0f}, "
+                     f"{np.mean([r['seconds'] for r in rec]):.0f} s" if rec else "–")
+            lines.append(f"| {name} | {method} | {m['flow.epe_all']:.2f} | "
+                         f"{100 * m['flow.fl_all']:.1f} % | {100 * m['disp.d1_all']:.1f} % | "
+                         f"{steps} | {e} / {d} of {len(base)} |")
+    return "\n".join(lines)
 
 
 def video_row(out: Path, name: str) -> dict:
@@ -361,6 +412,11 @@ def main() -> None:
                    help="measure the video rows again (the other rows kept from results.json)")
     p.add_argument("--timing", action="store_true",
                    help="only the seconds per step of each input kind at three sizes")
+    p.add_argument("--own-size", default=None, metavar="WxH",
+                   help="only this: the held-out pairs rendered at WxH, adapted with the "
+                        "networks at 416x128 and at WxH, scored at WxH (OUT/own_size_WxH.json)")
+    p.add_argument("--own-steps", type=int, default=None,
+                   help="--own-size: steps per pair with the networks at WxH (default --steps)")
     ARGS = p.parse_args()
     path = ARGS.out / ("results.json" if not ARGS.set else
                        "results_" + "_".join(ARGS.set).replace("/", "-") + ".json")
@@ -373,6 +429,9 @@ def main() -> None:
         for r in rows:
             print(f"| {r['size']} | {r['objective']} | {r['s_per_step']:.2f} | "
                   f"{int(60 // r['s_per_step'])} |")
+        return
+    if ARGS.own_size:
+        own_size_main()
         return
     if ARGS.table_only:
         print(format_table(json.loads(path.read_text())))
@@ -395,6 +454,38 @@ def main() -> None:
         path.write_text(json.dumps(_plain(results), indent=1))
         print(json.dumps(_plain(results["real"]), indent=1))
     print(format_table(results))
+
+
+def own_size_main() -> None:
+    """``--own-size WxH``: :func:`own_size_rows` per world of ``--worlds``, accumulated in
+    ``OUT/own_size_WxH.json`` (``--table-only`` re-prints it)."""
+    try:
+        w, h = (int(v) for v in ARGS.own_size.lower().split("x"))
+    except ValueError:
+        raise SystemExit(f"--own-size: expected WxH, e.g. 832x256, got {ARGS.own_size!r}")
+    if w % 8 or h % 8:
+        raise SystemExit(f"--own-size {w}x{h}: the networks need multiples of 8")
+    path = ARGS.out / f"own_size_{w}x{h}.json"
+    if ARGS.table_only:
+        print(format_own_size(json.loads(path.read_text())))
+        return
+    ARGS.out.mkdir(parents=True, exist_ok=True)
+    own_steps = ARGS.own_steps or ARGS.steps
+    cfg = AdaptConfig(seconds=None if ARGS.steps else ARGS.seconds, steps=ARGS.steps, lr=ARGS.lr)
+    own_cfg = AdaptConfig(seconds=None if own_steps else ARGS.seconds, steps=own_steps,
+                          lr=ARGS.lr)
+    ckpt = load_checkpoint(SHIPPED)
+    results = json.loads(path.read_text()) if path.is_file() else {"worlds": {}}
+    results.update(cpu=cpu_description(), threads=torch.get_num_threads(),
+                   budget=f"{ARGS.steps} steps at 416x128, {own_steps} at {w}x{h}"
+                   if ARGS.steps else f"{ARGS.seconds:g} s")
+    for name in [n for n in ARGS.worlds.split(",") if n]:
+        results["worlds"][name] = own_size_rows(ARGS.out, name, ckpt, cfg, own_cfg, (w, h))
+        path.write_text(json.dumps(_plain(results), indent=1))
+        print(format_own_size(results), flush=True)
+    cpu = results["cpu"]
+    print(f"CPU: {cpu['model']} ({cpu['torch_capability']}); torch threads "
+          f"{results['threads']}; per pair {results['budget']}")
 
 
 if __name__ == "__main__":

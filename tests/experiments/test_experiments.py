@@ -599,3 +599,32 @@ def test_the_adapt_benchmark_counts_the_pairs_adapting_made_worse():
     assert "| w | adapted on the video | 2.75 | 10.0 % | 10.0 % | 1 / 0 of 2 |" in text
     assert "| w | adapted on each pair | 1.50 | 10.0 % | 30.0 % | 0 / 2 of 2 |" in text
     assert "0.50 -> 0.10 px" in text
+
+
+def test_the_adapt_benchmark_own_size_table_counts_against_the_networks_at_416():
+    """benchmarks/adapt.py --own-size: every row (OpenCV, the networks at either size, unadapted
+    or adapted) is compared pair by pair with the unadapted networks at 416 x 128."""
+    spec = importlib.util.spec_from_file_location("adapt_bench", ROOT / "benchmarks" / "adapt.py")
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+
+    def row(pairs, adapt=None):
+        mean = {k: sum(p[k] for p in pairs) / len(pairs) for k in bench.KEYS}
+        return {"mean": mean, "pairs": pairs, **({"adapt": adapt} if adapt else {})}
+
+    def pair(epe, d1):
+        return {"flow.epe_all": epe, "flow.fl_all": 0.2, "disp.d1_all": d1}
+
+    records = [{"steps": 17, "seconds": 30.0, "kept": {}}, {"steps": 17, "seconds": 50.0,
+                                                          "kept": {}}]
+    world = {"unadapted, networks at 416x128": row([pair(2.0, 0.1), pair(3.0, 0.2)]),
+             "unadapted, networks at 832x256": row([pair(5.0, 0.1), pair(1.0, 0.3)]),
+             "adapted on each pair, networks at 832x256": row([pair(2.0, 0.05), pair(2.0, 0.2)],
+                                                              records)}
+    text = bench.format_own_size({"worlds": {"w": world}})
+    assert "| w | unadapted, networks at 416x128 | 2.50 | 20.0 % | 15.0 % | – | 0 / 0 of 2 |" \
+        in text
+    assert "| w | unadapted, networks at 832x256 | 3.00 | 20.0 % | 20.0 % | – | 1 / 1 of 2 |" \
+        in text
+    assert "| w | adapted on each pair, networks at 832x256 | 2.00 | 20.0 % | 12.5 % | 17, 40 s " \
+        "| 0 / 0 of 2 |" in text
