@@ -628,3 +628,32 @@ def test_the_adapt_benchmark_own_size_table_counts_against_the_networks_at_416()
         in text
     assert "| w | adapted on each pair, networks at 832x256 | 2.00 | 20.0 % | 12.5 % | 17, 40 s " \
         "| 0 / 0 of 2 |" in text
+
+
+def test_the_headline_table_reads_the_results_and_says_what_stage_3_costs(tmp_path, monkeypatch):
+    """experiments/headline.py: each cell from its JSON file, "–" where a file is missing; the
+    stage-3 table compares the Full model with the model each network starts from."""
+    headline = _experiment("headline")
+    monkeypatch.setattr(headline, "RESULTS", tmp_path)
+    (tmp_path / "kitti_stage3.json").write_text(json.dumps(
+        {"flow.epe_noc": 2.0, "flow.epe_all": 4.5, "flow.fl_all": 0.2, "disp.d1_all": 0.066,
+         "depth.abs_rel": 0.1, "mask.mean_iou": 0.61}))
+    (tmp_path / "odometry_09_stage3.json").write_text(json.dumps(
+        {"rigid_align.odometry.ate_mean": 0.019}))
+    real = {"flow": {"udf stage3": {"census": 0.25, "same_twice_px": 0.9},
+                     "udf stage1": {"census": 0.24, "same_twice_px": 1.2},
+                     "OpenCV DIS medium": {"census": 0.21, "same_twice_px": 0.0}},
+            "stereo": {"udf stage3": {"census": 0.23}, "udf stage2": {"census": 0.24},
+                       "OpenCV SGBM": {"census": 0.22}}}
+    text = headline.headline(real)
+    assert "| udf Full (stage 3; aligned pose) | 2.00 / 4.50 | 20.00 % | 6.60 % | 0.100 | " \
+           "0.019 / – | 0.61 | 0.2500 / 0.2300 | 0.90 |" in text
+    assert "| udf PWC-only (stage 1) | – / – | – | – | – | – | – | 0.2400 / – | 1.20 |" in text
+    assert "| OpenCV DIS medium + SGBM | – / – | – | – | – | – | – | 0.2100 / 0.2200 | 0.00 |" \
+        in text
+    costs = headline.stage3_costs(real)
+    assert "| flow census | 0.2500 | 0.2400 | PWC-only | yes (+0.0100) |" in costs
+    assert "| frame twice: mean flow length (px) | 0.9000 | 1.2000 | PWC-only | no (-0.3000) |" \
+        in costs
+    assert "| stereo census | 0.2300 | 0.2400 | Ego-motion (stage 2) | no (-0.0100) |" in costs
+    assert "real frames" not in headline.headline(None)
