@@ -365,8 +365,8 @@ def format_tables(results: dict) -> str:
     if results["flow"]:
         lines += [f"Flow, {len(results['flow'])} pairs (means; census and SSIM error of frame 1 "
                   f"from frame 2 on the pixels every method keeps inside frame 2):", "",
-                  "| method | census | DSSIM | scored share | mean |F| (px) | mean |F|, frame 1 "
-                  "twice (px) |", "|---|---|---|---|---|---|"]
+                  "| method | census | DSSIM | scored share | mean flow length (px) | the same, "
+                  "frame 1 given twice (px) |", "|---|---|---|---|---|---|"]
         for name, r in _mean_rows(results["flow"]).items():
             twice = f"{r['same_twice_px']:.2f}" if "same_twice_px" in r else "–"
             lines.append(f"| {name} | {r['census']:.4f} | {r['dssim']:.4f} | {r['coverage']:.3f} "
