@@ -287,7 +287,7 @@ def real_rows(folder: Path, ckpt: dict, cfg: AdaptConfig, out: Path) -> dict:
                 link.symlink_to((folder / name).resolve())
         measured = real_frames.measure(scratch, [SHIPPED, target / "adapt" / "checkpoint.pt"])
         kind = "flow" if label.startswith("flow") else "stereo"
-        rows[label] = real_frames._mean_rows(measured[kind])
+        rows[label] = real_frames.mean_rows(measured[kind])
     twice = {name: same_frame_twice(ckpt, folder / name, cfg)
              for name in ("seq_a_0.png", "pair_c_0.png", "stereo_b_left.png")}
     return {"cases": rows, "same frame twice": twice}

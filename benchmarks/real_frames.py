@@ -351,7 +351,8 @@ def measure(folder: Path, checkpoints: list[Path], breakdown_regions: bool = Fal
     return results
 
 
-def _mean_rows(entries: list[dict]) -> dict[str, dict[str, float]]:
+def mean_rows(entries: list[dict]) -> dict[str, dict[str, float]]:
+    """``method -> figure -> mean over the pairs`` of one kind of :func:`measure`'s entries."""
     names = entries[0]["methods"].keys()
     return {n: {k: float(np.mean([e["methods"][n][k] for e in entries]))
                 for k in entries[0]["methods"][n]} for n in names}
@@ -367,7 +368,7 @@ def format_tables(results: dict) -> str:
                   f"from frame 2 on the pixels every method keeps inside frame 2):", "",
                   "| method | census | DSSIM | scored share | mean flow length (px) | the same, "
                   "frame 1 given twice (px) |", "|---|---|---|---|---|---|"]
-        for name, r in _mean_rows(results["flow"]).items():
+        for name, r in mean_rows(results["flow"]).items():
             twice = f"{r['same_twice_px']:.2f}" if "same_twice_px" in r else "–"
             lines.append(f"| {name} | {r['census']:.4f} | {r['dssim']:.4f} | {r['coverage']:.3f} "
                          f"| {r['mean_flow_px']:.2f} | {twice} |")
@@ -378,7 +379,7 @@ def format_tables(results: dict) -> str:
                   f"{unmatched:.1%} of the pixels, filled):", "",
                   "| method | census | DSSIM | LR error (px) | LR > 1 px | ramp share | mean d (px) "
                   "| right-image use |", "|---|---|---|---|---|---|---|---|"]
-        for name, r in _mean_rows(results["stereo"]).items():
+        for name, r in mean_rows(results["stereo"]).items():
             extra = (f"{r['lr_error']:.2f} | {r['lr_outliers']:.3f} | {r['ramp_share']:.3f} | "
                      f"{r['mean_disp_px']:.2f} | {r['right_use']:.3f}" if "lr_error" in r
                      else "– | – | – | 0 | –")

@@ -50,7 +50,7 @@ def real_frames(folder: Path) -> dict:
     bench = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(bench)
     results = bench.measure(folder, [CKPT / f"{n}.pt" for n in REAL_CHECKPOINTS])
-    means = {kind: bench._mean_rows(results[kind]) if results[kind] else {}
+    means = {kind: bench.mean_rows(results[kind]) if results[kind] else {}
              for kind in ("flow", "stereo")}
     RESULTS.mkdir(parents=True, exist_ok=True)
     (RESULTS / "real_frames.json").write_text(json.dumps(means, indent=1) + "\n")
