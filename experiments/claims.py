@@ -43,7 +43,12 @@ EPC_MEAN_IOU = 0.52
 IOU_MARGIN = 0.05
 
 
-def _load(folder: Path, name: str) -> dict[str, Any] | None:
+def load_result(folder: Path, name: str) -> dict[str, Any] | None:
+    """``folder/NAME.json`` as a dict, None where it is missing.
+
+    Raises:
+        SystemExit: the file is not valid JSON (the message names it).
+    """
     path = folder / f"{name}.json"
     if not path.exists():
         return None
@@ -54,7 +59,7 @@ def _load(folder: Path, name: str) -> dict[str, Any] | None:
 
 
 def _need(folder: Path, name: str) -> dict[str, Any]:
-    data = _load(folder, name)
+    data = load_result(folder, name)
     if data is None:
         raise SystemExit(f"{folder / (name + '.json')}: missing; run python experiments/results.py")
     return data
@@ -71,7 +76,7 @@ def check(folder: Path = RESULTS, full_run: str = "stage3") -> list[dict[str, An
     k["stage3"] = _need(folder, f"kitti_{full_run}")
     # the paper's ungated stage 2 (experiments/ablations.sh), where it has run: claims 1 and 2
     # are checked for it too
-    ungated = _load(folder, "kitti_ungated")
+    ungated = load_result(folder, "kitti_ungated")
     names = {"stage2": "stage-2 model",
              "stage3": "Full model" if full_run == "stage3" else f"Full model, run {full_run}",
              "ungated": "the paper's ungated stage-2 model, ablation",
@@ -84,11 +89,11 @@ def check(folder: Path = RESULTS, full_run: str = "stage3") -> list[dict[str, An
              "flow_backward": "Full model, stage 3 also training the backward flow (lever)"}
     models: tuple[str, ...] = ("stage2", "stage3")
     for extra in list(names)[len(models):]:   # the ablations, where ablations.sh has run them
-        data = _load(folder, f"kitti_{extra}")
+        data = load_result(folder, f"kitti_{extra}")
         if data is not None:
             k[extra] = data
             models += (extra,)
-    odo = {(s, n): _load(folder, f"odometry_{s}_{full_run if n == 'stage3' else n}")
+    odo = {(s, n): load_result(folder, f"odometry_{s}_{full_run if n == 'stage3' else n}")
            for s in ("09", "10") for n in models}
     out: list[dict[str, Any]] = []
 
@@ -134,7 +139,7 @@ def check(folder: Path = RESULTS, full_run: str = "stage3") -> list[dict[str, An
                                       f"{100 * full['flow.fl_all']:.1f} %"}
     tests = [full["flow.epe_all"] < pwc["flow.epe_all"],
              full["flow.fl_all"] < pwc["flow.fl_all"]]
-    longer = _load(folder, "kitti_pwc_longer")
+    longer = load_result(folder, "kitti_pwc_longer")
     if longer is not None:
         rows["EPE-all / Fl-all, PWC-only trained as long (ablation)"] = (
             f"{longer['flow.epe_all']:.2f} / {100 * longer['flow.fl_all']:.1f} %")
@@ -167,8 +172,8 @@ def check(folder: Path = RESULTS, full_run: str = "stage3") -> list[dict[str, An
     if "flow_backward" in k:   # the lever: stage 3 also trains the backward flow
         depth_chain(" (lever: stage 3 also training the backward flow)",
                     steps[:2] + [("Full, backward flow trained (lever)", k["flow_backward"])])
-    region = _load(folder, f"region_r_{full_run}")
-    relative = _load(folder, f"region_r_{full_run}_relative")
+    region = load_result(folder, f"region_r_{full_run}")
+    relative = load_result(folder, f"region_r_{full_run}_relative")
     if region is None:   # udf evaluate's own figure (experiments/region_r.py adds the true flow)
         share = full["rigid_align.region.moving_fraction"]
         claim(5, "few moving pixels fall into region R (paper: 1.4 %)",
@@ -185,7 +190,7 @@ def check(folder: Path = RESULTS, full_run: str = "stage3") -> list[dict[str, An
             rows["moving pixels in R, ranked by distance / depth (lever)"] = (
                 f"{100 * relative['predicted flow']:.2f} % (true flow: "
                 f"{100 * relative['ground-truth flow']:.2f} %)")
-        lever = _load(folder, "region_r_align_iter")
+        lever = load_result(folder, "region_r_align_iter")
         if lever is not None:
             rows["moving pixels in R, stage 3 trained and evaluated with the region chosen 3 "
                  "times (lever)"] = (f"{100 * lever['predicted flow']:.2f} % (true flow: "
@@ -203,7 +208,7 @@ def check(folder: Path = RESULTS, full_run: str = "stage3") -> list[dict[str, An
     rows = {"mean IoU, all-static mask": f"{trivial:.3f}",
             "mean IoU, Ego+align (stage 2)": f"{k['stage2']['mask.mean_iou']:.3f}",
             "mean IoU, Full": f"{full['mask.mean_iou']:.3f}"}
-    moving = _load(folder, "kitti_moving")
+    moving = load_result(folder, "kitti_moving")
     if moving is not None:
         rows["mean IoU, Full + moving-region term (lever)"] = f"{moving['mask.mean_iou']:.3f}"
     claim(6, "the motion mask segments the moving objects (paper: 0.56, EPC 0.52)", rows,

@@ -23,6 +23,8 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "experiments"))
+from claims import load_result  # noqa: E402
 RESULTS = ROOT / "runs" / "results"
 CKPT = ROOT / "data_samples" / "checkpoints"
 #: the shipped checkpoints that the real-frame columns measure, by their label there
@@ -31,8 +33,8 @@ SEQUENCES = ("09", "10")
 
 
 def _load(name: str) -> dict | None:
-    path = RESULTS / f"{name}.json"
-    return json.loads(path.read_text()) if path.is_file() else None
+    """``RESULTS/NAME.json`` (None where missing), as ``experiments/claims.py`` reads it."""
+    return load_result(RESULTS, name)
 
 
 def _cell(d: dict | None, key: str, fmt: str, scale: float = 1.0) -> str:
