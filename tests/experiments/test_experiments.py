@@ -561,14 +561,14 @@ def test_results_refuses_without_the_rendered_test_sets(monkeypatch):
         results.main(["--shipped"])
 
 
-@pytest.mark.parametrize("script", ["full_cpu.sh", "ablations.sh"])
-def test_recipe_scripts_refuse_an_unknown_argument(script):
+@pytest.mark.parametrize("script, expected", [("full_cpu.sh", "--street, --render-only or nothing"),
+                                              ("ablations.sh", "nothing or --analyses-only")])
+def test_recipe_scripts_refuse_an_unknown_argument(script, expected):
     proc = subprocess.run(["bash", str(ROOT / "experiments" / script), "--bogus"],
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2
     assert proc.stderr.strip().splitlines() == [
-        f"{script}: error: unknown argument '--bogus' (expected nothing or "
-        f"{'--render-only' if script == 'full_cpu.sh' else '--analyses-only'})"]
+        f"{script}: error: unknown argument '--bogus' (expected {expected})"]
 
 
 def test_the_adapt_benchmark_counts_the_pairs_adapting_made_worse():
