@@ -28,6 +28,9 @@ has three consecutive frames ``PREFIX_0, _1, _2``.
                                                             # adapting with census terms
     python benchmarks/adapt.py --table-only                 # re-print from OUT/results.json
     python benchmarks/adapt.py --timing                     # seconds per step, three sizes
+    python benchmarks/adapt.py --checkpoint runs/street/full/stage3/best.pt --out runs/adapt_street
+                                                            # adapting another model (default:
+                                                            # the shipped Full model)
     python benchmarks/adapt.py --own-size 832x256 --steps 50 --own-steps 17
                                 # adapting at 416x128 or at 832x256, scored at 832x256
 
@@ -241,8 +244,9 @@ def video_row(out: Path, name: str) -> dict:
 
 
 def _settings() -> list[str]:
-    """``--set KEY=VALUE`` of every setting of this run, for ``udf adapt``."""
-    return [a for text in ARGS.set for a in ("--set", text)]
+    """``--checkpoint`` and ``--set KEY=VALUE`` of every setting of this run, for ``udf adapt``."""
+    return ["--checkpoint", str(ARGS.checkpoint)] + [a for text in ARGS.set
+                                                     for a in ("--set", text)]
 
 
 def _nets(ckpt: dict):
@@ -285,7 +289,8 @@ def real_rows(folder: Path, ckpt: dict, cfg: AdaptConfig, out: Path) -> dict:
             link = scratch / name
             if not link.exists():
                 link.symlink_to((folder / name).resolve())
-        measured = real_frames.measure(scratch, [SHIPPED, target / "adapt" / "checkpoint.pt"])
+        measured = real_frames.measure(scratch, [ARGS.checkpoint,
+                                                 target / "adapt" / "checkpoint.pt"])
         kind = "flow" if label.startswith("flow") else "stereo"
         rows[label] = real_frames.mean_rows(measured[kind])
     twice = {name: same_frame_twice(ckpt, folder / name, cfg)
@@ -402,6 +407,9 @@ def main() -> None:
     p.add_argument("--video-steps", type=int, default=None)
     p.add_argument("--lr", type=float, default=AdaptConfig().lr)
     p.add_argument("--real", type=Path, default=None, help="a folder of real frames")
+    p.add_argument("--checkpoint", type=Path, default=SHIPPED,
+                   help="the model that is scored unadapted and adapted (default: the shipped "
+                        "Full model)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="udf adapt --set for every adaptation (e.g. options.census_weight=1); "
                         "results go to OUT/results_SETTINGS.json")
@@ -421,7 +429,7 @@ def main() -> None:
     path = ARGS.out / ("results.json" if not ARGS.set else
                        "results_" + "_".join(ARGS.set).replace("/", "-") + ".json")
     if ARGS.timing:
-        rows = timing(load_checkpoint(SHIPPED))
+        rows = timing(load_checkpoint(ARGS.checkpoint))
         cpu = cpu_description()
         print(f"CPU: {cpu['model']} ({cpu['torch_capability']}); torch threads "
               f"{torch.get_num_threads()}")
@@ -438,7 +446,7 @@ def main() -> None:
         return
     ARGS.out.mkdir(parents=True, exist_ok=True)
     cfg = AdaptConfig(seconds=None if ARGS.steps else ARGS.seconds, steps=ARGS.steps, lr=ARGS.lr)
-    ckpt = load_checkpoint(SHIPPED)
+    ckpt = load_checkpoint(ARGS.checkpoint)
     results = json.loads(path.read_text()) if path.is_file() else {"worlds": {}}
     results.update(cpu=cpu_description(), threads=torch.get_num_threads(),
                    budget=f"{ARGS.steps} steps" if ARGS.steps else f"{ARGS.seconds:g} s")
@@ -474,7 +482,7 @@ def own_size_main() -> None:
     cfg = AdaptConfig(seconds=None if ARGS.steps else ARGS.seconds, steps=ARGS.steps, lr=ARGS.lr)
     own_cfg = AdaptConfig(seconds=None if own_steps else ARGS.seconds, steps=own_steps,
                           lr=ARGS.lr)
-    ckpt = load_checkpoint(SHIPPED)
+    ckpt = load_checkpoint(ARGS.checkpoint)
     results = json.loads(path.read_text()) if path.is_file() else {"worlds": {}}
     results.update(cpu=cpu_description(), threads=torch.get_num_threads(),
                    budget=f"{ARGS.steps} steps at 416x128, {own_steps} at {w}x{h}"
