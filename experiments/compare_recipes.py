@@ -26,6 +26,7 @@ twice (nothing moved: 0 is right), and stereo census, beside OpenCV's.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import importlib.util
 import json
 import sys
@@ -79,14 +80,21 @@ def gather_test_sets(pairs: int, hidden: Path = HIDDEN_OUT) -> dict[str, Path]:
     return sets
 
 
+def cache_name(ckpt: Path) -> str:
+    """The cache name of one checkpoint's scores: its file name and a digest of its resolved
+    path, so that two recipes' checkpoints never share a cached result."""
+    digest = hashlib.sha1(str(ckpt.resolve()).encode()).hexdigest()[:12]
+    return f"{ckpt.parent.name}_{ckpt.stem}_{digest}"
+
+
 def score(recipes: dict[str, Path], sets: dict[str, Path], out: Path) -> dict:
     """``{recipe: {stage: {test set: udf evaluate results}}}``."""
     scores: dict = {}
-    for r, (label, folder) in enumerate(recipes.items()):
+    for label, folder in recipes.items():
         for stage in STAGES:
             ckpt = stage_checkpoint(folder, stage)
             for name, data in sets.items():
-                target = out / "scores" / f"recipe{r}_stage{stage}_{name.replace(' ', '_')}.json"
+                target = out / "scores" / f"{cache_name(ckpt)}_{name.replace(' ', '_')}.json"
                 scores.setdefault(label, {}).setdefault(stage, {})[name] = world_mix.evaluate(
                     data, target, "--checkpoint", str(ckpt), "--no-align")
     return scores

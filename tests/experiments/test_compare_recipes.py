@@ -64,3 +64,9 @@ def test_the_real_frame_table_leaves_stereo_empty_for_stage_1():
 def test_a_recipe_argument_needs_a_label_and_a_folder():
     with pytest.raises(SystemExit):
         compare.main(["--recipe", "no_equals_sign"])
+
+
+def test_two_checkpoints_never_share_a_cached_score(tmp_path):
+    a, b = tmp_path / "a" / "stage1.pt", tmp_path / "b" / "stage1.pt"
+    assert compare.cache_name(a) != compare.cache_name(b)
+    assert compare.cache_name(a) == compare.cache_name(tmp_path / "a" / ".." / "a" / "stage1.pt")
