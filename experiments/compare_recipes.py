@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import argparse
 import hashlib
-import importlib.util
 import json
 import sys
 from pathlib import Path
@@ -35,6 +34,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
+import real_frames  # noqa: E402
 import world_mix  # noqa: E402
 
 #: the two recipes compared by default: label -> folder of their checkpoints
@@ -125,18 +125,14 @@ def table(scores: dict) -> str:
 def real_rows(folder: Path, recipes: dict[str, Path]) -> dict[str, dict[str, float]]:
     """``row -> figure`` on real frames: OpenCV, then each recipe's stages, by
     ``benchmarks/real_frames.py`` in one run (one set of scored pixels for all)."""
-    spec = importlib.util.spec_from_file_location("real_frames",
-                                                  ROOT / "benchmarks" / "real_frames.py")
-    bench = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(bench)
     keys = [(label, stage) for label in recipes for stage in STAGES]
     ckpts = [stage_checkpoint(recipes[label], stage) for label, stage in keys]
-    results = bench.measure(folder, ckpts)
-    flow, stereo = bench.mean_rows(results["flow"]), bench.mean_rows(results["stereo"])
+    results = real_frames.measure(folder, ckpts)
+    flow, stereo = real_frames.mean_rows(results["flow"]), real_frames.mean_rows(results["stereo"])
     rows = {"OpenCV DIS medium / SGBM": {"flow census": flow["OpenCV DIS medium"]["census"],
                                          "twice": flow["OpenCV DIS medium"]["same_twice_px"],
                                          "stereo census": stereo["OpenCV SGBM"]["census"]}}
-    for (label, stage), name in zip(keys, bench.checkpoint_labels(ckpts)):
+    for (label, stage), name in zip(keys, real_frames.checkpoint_labels(ckpts)):
         row = {"flow census": flow[name]["census"], "twice": flow[name]["same_twice_px"]}
         if stage >= 2:
             row["stereo census"] = stereo[name]["census"]

@@ -2,6 +2,7 @@
 and that its tables put every figure in its recipe's column."""
 from __future__ import annotations
 
+import argparse
 import importlib.util
 from pathlib import Path
 
@@ -61,9 +62,11 @@ def test_the_real_frame_table_leaves_stereo_empty_for_stage_1():
                           "| a, stage 1 | 0.2500 | 0.43 | – |"]
 
 
-def test_a_recipe_argument_needs_a_label_and_a_folder():
-    with pytest.raises(SystemExit):
-        compare.main(["--recipe", "no_equals_sign"])
+@pytest.mark.parametrize("text", ["no_equals_sign", "=folder", "label="])
+def test_a_recipe_argument_needs_a_label_and_a_folder(text):
+    with pytest.raises(argparse.ArgumentTypeError, match="expected LABEL=FOLDER"):
+        compare._recipe(text)
+    assert compare._recipe("a=runs/x") == ("a", Path("runs/x"))
 
 
 def test_two_checkpoints_never_share_a_cached_score(tmp_path):
