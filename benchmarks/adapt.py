@@ -26,6 +26,8 @@ has three consecutive frames ``PREFIX_0, _1, _2``.
     python benchmarks/adapt.py --worlds "" --real DIR       # the real-frame rows alone
     python benchmarks/adapt.py --set options.census_weight=1 --set options.stereo_census_weight=1
                                                             # adapting with census terms
+    python benchmarks/adapt.py --variational                # every row's outputs refined by
+                                                            # udf_lib.variational
     python benchmarks/adapt.py --table-only                 # re-print from OUT/results.json
     python benchmarks/adapt.py --timing                     # seconds per step, three sizes
     python benchmarks/adapt.py --checkpoint runs/street/full/stage3/best.pt --out runs/adapt_street
@@ -62,6 +64,7 @@ from udf_lib.evaluate import evaluate_kitti, make_predictor, networks_predictor 
 from udf_lib.evaluate.predictors import Predictor  # noqa: E402
 from udf_lib.machine import cpu_description  # noqa: E402
 from udf_lib.predict import FramePair, pair_batch  # noqa: E402
+from udf_lib.variational import refine_flow  # noqa: E402
 
 SHIPPED = ROOT / "data_samples" / "checkpoints" / "stage3.pt"
 SIZE = (416, 128)
@@ -147,7 +150,7 @@ class Adapting(Predictor):
                                 progress=False)
         self.records.append({"steps": record.steps, "seconds": record.seconds,
                              "kept": record.kept})
-        return networks_predictor(nets, self.ckpt["trained"], config).predict(batch)
+        return _predictor(nets, self.ckpt["trained"], config).predict(batch)
 
 
 def score(predictor, pairs: Path, size: tuple[int, int] | None = SIZE) -> dict:
@@ -159,24 +162,30 @@ def score(predictor, pairs: Path, size: tuple[int, int] | None = SIZE) -> dict:
             "pairs": [{k: r[k] for k in KEYS} for r in rows]}
 
 
+def _twice_flow(nets, batch) -> torch.Tensor:
+    """The finest ``F12`` of ``batch`` (refined where ``--variational``)."""
+    flow = nets.flow(batch["L1"], batch["L2"])[0]
+    return refine_flow(batch["L1"], batch["L2"], flow) if ARGS.variational else flow
+
+
 def same_frame_twice(ckpt: dict, image: Path, cfg: AdaptConfig) -> tuple[float, float]:
     """Mean |flow| (px at 416 x 128) of ``image`` given as both frames, before and after
-    adapting on that pair."""
+    adapting on that pair (refined where ``--variational``)."""
     nets, config = networks_from_checkpoint(ckpt)
     original = cv2.imread(str(image)).shape[1::-1]
     batch = pair_batch(FramePair("x", image, image), None, config.data.size, original)
     with torch.no_grad():
-        before = float(nets.flow(batch["L1"], batch["L2"])[0].norm(dim=1).mean())
+        before = float(_twice_flow(nets, batch).norm(dim=1).mean())
     adapt_networks(nets, adapted_config(config, ARGS.set), [batch], ckpt["trained"], cfg,
                    progress=False)
     with torch.no_grad():
-        after = float(nets.flow(batch["L1"], batch["L2"])[0].norm(dim=1).mean())
+        after = float(_twice_flow(nets, batch).norm(dim=1).mean())
     return before, after
 
 
 def world_rows(out: Path, name: str, ckpt: dict, cfg: AdaptConfig) -> dict:
     pairs, _ = render(out, name)
-    result = {"unadapted": score(networks_predictor(*_nets(ckpt)), pairs),
+    result = {"unadapted": score(_predictor(*_nets(ckpt)), pairs),
               "OpenCV": score(make_predictor("opencv"), pairs)}
     if not ARGS.no_video:
         result["adapted on the video"] = video_row(out, name)
@@ -194,9 +203,9 @@ def own_size_rows(out: Path, name: str, ckpt: dict, cfg: AdaptConfig, own_cfg: A
     predictions up) and at ``size`` itself (``udf adapt --size``), all scored at ``size``."""
     pairs = render_pairs(out, name, size)
     nets, trained, config = _nets(ckpt)
-    at_size = networks_predictor(nets, trained, config.set("data.size", list(size)))
+    at_size = _predictor(nets, trained, config.set("data.size", list(size)))
     rows = {"OpenCV": score(make_predictor("opencv"), pairs, None),
-            "unadapted, networks at 416x128": score(networks_predictor(*_nets(ckpt)), pairs),
+            "unadapted, networks at 416x128": score(_predictor(*_nets(ckpt)), pairs),
             f"unadapted, networks at {size[0]}x{size[1]}": score(at_size, pairs, size)}
     for label, adapting, at in (("416x128", Adapting(ckpt, cfg), SIZE),
                                 (f"{size[0]}x{size[1]}", Adapting(ckpt, own_cfg, size), size)):
@@ -238,7 +247,7 @@ def video_row(out: Path, name: str) -> dict:
               "--overwrite", "--no-progress"), end="")
     video_s = time.perf_counter() - start
     video_ckpt = load_checkpoint(adapted / "adapt" / "checkpoint.pt")
-    row = score(networks_predictor(*_nets(video_ckpt)), pairs)
+    row = score(_predictor(*_nets(video_ckpt)), pairs)
     row["adapt"] = {**video_ckpt["adapted"], "wall_s": video_s}
     return row
 
@@ -247,6 +256,12 @@ def _settings() -> list[str]:
     """``--checkpoint`` and ``--set KEY=VALUE`` of every setting of this run, for ``udf adapt``."""
     return ["--checkpoint", str(ARGS.checkpoint)] + [a for text in ARGS.set
                                                      for a in ("--set", text)]
+
+
+def _predictor(nets, trained, config):
+    """The predictor every row scores with (``--variational``: its outputs refined by
+    :mod:`udf_lib.variational`, as ``udf predict --variational``)."""
+    return networks_predictor(nets, trained, config, variational=ARGS.variational)
 
 
 def _nets(ckpt: dict):
@@ -290,7 +305,8 @@ def real_rows(folder: Path, ckpt: dict, cfg: AdaptConfig, out: Path) -> dict:
             if not link.exists():
                 link.symlink_to((folder / name).resolve())
         measured = real_frames.measure(scratch, [ARGS.checkpoint,
-                                                 target / "adapt" / "checkpoint.pt"])
+                                                 target / "adapt" / "checkpoint.pt"],
+                                       variational=ARGS.variational)
         kind = "flow" if label.startswith("flow") else "stereo"
         rows[label] = real_frames.mean_rows(measured[kind])
     twice = {name: same_frame_twice(ckpt, folder / name, cfg)
@@ -413,6 +429,10 @@ def main() -> None:
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="udf adapt --set for every adaptation (e.g. options.census_weight=1); "
                         "results go to OUT/results_SETTINGS.json")
+    p.add_argument("--variational", action="store_true",
+                   help="score every model with its outputs refined by udf_lib.variational "
+                        "(udf predict --variational; on real frames: beside the plain ones); "
+                        "results go to OUT/results_variational.json")
     p.add_argument("--table-only", action="store_true")
     p.add_argument("--no-video", action="store_true",
                    help="skip the adaptation on each world's video (its row is left out)")
@@ -426,8 +446,8 @@ def main() -> None:
     p.add_argument("--own-steps", type=int, default=None,
                    help="--own-size: steps per pair with the networks at WxH (default --steps)")
     ARGS = p.parse_args()
-    path = ARGS.out / ("results.json" if not ARGS.set else
-                       "results_" + "_".join(ARGS.set).replace("/", "-") + ".json")
+    stem = "_".join(ARGS.set + (["variational"] if ARGS.variational else []))
+    path = ARGS.out / ("results.json" if not stem else f"results_{stem.replace('/', '-')}.json")
     if ARGS.timing:
         rows = timing(load_checkpoint(ARGS.checkpoint))
         cpu = cpu_description()

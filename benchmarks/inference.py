@@ -8,6 +8,8 @@ Prints, at the tutorial resolution (416 x 128, batch 1, the threads torch uses h
   depend on the weights);
 * the whole evaluation predictor of the Full model (``udf evaluate``'s: both flow directions for
   the occlusion mask, both frames' disparities, MotionNet, the rigid alignment, the motion mask);
+* the same with the variational refinement of its flows and disparities (``udf evaluate
+  --variational``, :mod:`udf_lib.variational`), and one refinement alone;
 * OpenCV DIS (medium preset) and SGBM on the same images, and their sum.
 
 KITTI records at 10 frames per second: a method keeps up when its pairs/s is at least 10.
@@ -33,6 +35,7 @@ from udf_lib.models.networks import build_networks
 from udf_lib.data.datasets import Kitti2015Eval
 from udf_lib.evaluate import ModelPredictor
 from udf_lib.train_config import TrainConfig
+from udf_lib.variational import refine_flow
 
 ROOT = Path(__file__).resolve().parent.parent
 SAMPLES = ROOT / "data_samples"
@@ -101,6 +104,12 @@ def main() -> None:
     full = ModelPredictor(nets.flow, nets.disp, nets.pose, align=True, size=SIZE)
     row("udf evaluation predictor (Full + alignment + mask), fp32",
         best_time(lambda: full.predict(batch), max(3, args.reps // 4)))
+    refined = ModelPredictor(nets.flow, nets.disp, nets.pose, align=True, size=SIZE,
+                             variational=True)
+    row("udf evaluation predictor + variational refinement (--variational), fp32",
+        best_time(lambda: refined.predict(batch), max(3, args.reps // 4)))
+    t_ref = best_time(lambda: refine_flow(L1, L2, torch.zeros(1, 2, *L1.shape[-2:])), args.reps)
+    row("variational refinement of one flow or disparity", t_ref)
     img1, img2, right = (np.ascontiguousarray((x[0].permute(1, 2, 0).numpy() * 255).round()
                                               .astype(np.uint8)) for x in (L1, L2, R1))
     t_dis = best_time(lambda: opencv_flow(img1, img2, "dis_medium"), args.reps)

@@ -1,7 +1,7 @@
 """Real frames, numbers only: a trained model against OpenCV DIS and SGBM where no ground truth is.
 
 Usage: ``python benchmarks/real_frames.py FOLDER [--checkpoint CKPT ...] [--breakdown]
-[--limit N] [--json OUT]``, for instance on a folder of real KITTI frames (not shipped: their
+[--limit N] [--variational] [--json OUT]``, for instance on a folder of real KITTI frames (not shipped: their
 licence keeps them and every image made from them out of the project: this script writes
 numbers only).
 
@@ -42,6 +42,10 @@ OpenCV's, 1-3 px, beyond 3 px). Each region's row gives its share, every method'
 and the part of the gap between the first checkpoint and OpenCV that it holds (share x
 difference; the parts of a partition add up to the whole gap).
 
+``--variational`` adds every checkpoint refined by the variational energy of
+:mod:`udf_lib.variational` (``udf predict --variational``; both disparities refined, so that the
+left-right consistency compares refined with refined) as ``"LABEL + variational"``.
+
 ``--probes`` adds three flow rows that test two explanations of a census gap: OpenCV DIS's
 flow averaged over 4 x 4 blocks and upsampled bilinearly (the grid of PWC-Flow's finest output,
 which is upsampled x 4 the same way: does the output resolution cost that much?), and the first
@@ -76,6 +80,7 @@ from udf_lib.evaluate import (census_by_region, disparity_flow,  # noqa: E402
                               ramp_share, reconstruction_error, right_image_use)
 from udf_lib.machine import cpu_description  # noqa: E402
 from udf_lib.predict import read_frame  # noqa: E402
+from udf_lib.variational import refine_disparity, refine_flow  # noqa: E402
 
 DEFAULT_CHECKPOINT = ROOT / "data_samples" / "checkpoints" / "stage3.pt"
 FLOW_NAME = re.compile(r"^(?P<prefix>.+)_(?P<k>\d+)\.png$")
@@ -83,6 +88,8 @@ FLOW_NAME = re.compile(r"^(?P<prefix>.+)_(?P<k>\d+)\.png$")
 TRUTH_FOLDERS = ("image_2", "image_3", "flow_occ", "disp_occ_0")
 #: ``--probes``: the scale factors of the first checkpoint's flow.
 PROBE_SCALES = (0.95, 1.05)
+#: ``--variational``: the suffix of a checkpoint's method refined by udf_lib.variational.
+VARIATIONAL = " + variational"
 #: ``--breakdown``'s agreement bins (px): the first checkpoint against OpenCV.
 AGREEMENT_PX = (1.0, 3.0)
 
@@ -220,7 +227,8 @@ def _tensor(rgb: np.ndarray) -> torch.Tensor:
     return torch.from_numpy(np.ascontiguousarray(rgb.transpose(2, 0, 1)))[None]
 
 
-def _flows(nets_by_name: dict, img1: np.ndarray, img2: np.ndarray) -> dict[str, torch.Tensor]:
+def _flows(nets_by_name: dict, img1: np.ndarray, img2: np.ndarray,
+           variational: bool = False) -> dict[str, torch.Tensor]:
     t1, t2 = _tensor(img1), _tensor(img2)
     out = {"zero": torch.zeros(1, 2, *t1.shape[-2:])}
     out["OpenCV DIS medium"] = torch.from_numpy(opencv_flow(img1, img2, "dis_medium")
@@ -228,6 +236,8 @@ def _flows(nets_by_name: dict, img1: np.ndarray, img2: np.ndarray) -> dict[str, 
     with torch.no_grad():
         for name, nets in nets_by_name.items():
             out[name] = nets.flow(t1, t2)[0].float()
+            if variational:
+                out[name + VARIATIONAL] = refine_flow(t1, t2, out[name])
     return out
 
 
@@ -239,7 +249,16 @@ def _sgbm(left: np.ndarray, right: np.ndarray) -> tuple[np.ndarray, np.ndarray, 
     return fill_invalid_disparity(d_left), fill_invalid_disparity(d_right), unmatched
 
 
-def _disparities(nets_by_name: dict, left: np.ndarray, right: np.ndarray
+def _refined_pair(tl: torch.Tensor, tr: torch.Tensor, dl: torch.Tensor, dr: torch.Tensor
+                  ) -> tuple[torch.Tensor, torch.Tensor]:
+    """Both disparities refined (:mod:`udf_lib.variational`): the left one as the flow
+    ``(-d, 0)`` into the right image, the right one as ``(+d, 0)`` into the left image."""
+    right = refine_flow(tr, tl, torch.cat([dr, torch.zeros_like(dr)], dim=1))[:, :1]
+    return refine_disparity(tl, tr, dl), right.clamp_min(0.0)
+
+
+def _disparities(nets_by_name: dict, left: np.ndarray, right: np.ndarray,
+                 variational: bool = False
                  ) -> tuple[dict[str, tuple[torch.Tensor, torch.Tensor]], float]:
     d_left, d_right, unmatched = _sgbm(left, right)
     out = {"OpenCV SGBM": (torch.from_numpy(d_left)[None, None].float(),
@@ -249,10 +268,13 @@ def _disparities(nets_by_name: dict, left: np.ndarray, right: np.ndarray
         for name, nets in nets_by_name.items():
             both = nets.disp(tl, tr)[0].float()
             out[name] = (both[:, :1], both[:, 1:])
+            if variational:
+                out[name + VARIATIONAL] = _refined_pair(tl, tr, both[:, :1], both[:, 1:])
     return out, unmatched
 
 
-def _right_use(nets_by_name: dict, left: np.ndarray, disps: dict) -> dict[str, float]:
+def _right_use(nets_by_name: dict, left: np.ndarray, disps: dict,
+               variational: bool = False) -> dict[str, float]:
     """``disp.right_use`` of each method on one pair (``udf_lib.evaluate.diagnostics``): the mean
     change of the left disparity when the left image is given as the right one (every true
     disparity then 0), over its mean; about 1 for a matcher, about 0 for a layout painter."""
@@ -263,6 +285,8 @@ def _right_use(nets_by_name: dict, left: np.ndarray, disps: dict) -> dict[str, f
     with torch.no_grad():
         for name, nets in nets_by_name.items():
             same[name] = nets.disp(tl, tl)[0][:, :1].float()
+            if variational:
+                same[name + VARIATIONAL] = refine_disparity(tl, tl, same[name])
     return {name: right_image_use(disps[name][0], d) for name, d in same.items()}
 
 
@@ -286,9 +310,10 @@ def checkpoint_labels(checkpoints: list[Path]) -> list[str]:
 
 
 def measure(folder: Path, checkpoints: list[Path], breakdown_regions: bool = False,
-            limit: int | None = None, probes: bool = False) -> dict:
+            limit: int | None = None, probes: bool = False, variational: bool = False) -> dict:
     """Every figure of the module docstring, as a JSON-ready dict (the first ``limit`` pairs of
-    each kind where given)."""
+    each kind where given); ``variational`` adds each checkpoint refined by
+    :mod:`udf_lib.variational` as the method ``"LABEL + variational"``."""
     nets_by_name, size = {}, None
     for path, label in zip(checkpoints, checkpoint_labels(checkpoints)):
         ckpt = load_checkpoint(path)
@@ -306,7 +331,7 @@ def measure(folder: Path, checkpoints: list[Path], breakdown_regions: bool = Fal
                "truth": with_truth, "first": first, "flow": [], "stereo": []}
     for a, b in flow_pairs:
         img1, img2 = (_read(p, size) for p in (a, b))
-        flows = _flows(nets_by_name, img1, img2)
+        flows = _flows(nets_by_name, img1, img2, variational)
         if probes:
             flows["OpenCV DIS medium on a 1/4 grid"] = quarter_grid(flows["OpenCV DIS medium"])
             for factor in PROBE_SCALES:
@@ -318,7 +343,7 @@ def measure(folder: Path, checkpoints: list[Path], breakdown_regions: bool = Fal
         inside = inside_all(list(flows.values())) * (1.0 if valid is None else valid)
         rows = {name: {**reconstruction_error(t1, t2, f, inside),
                        "mean_flow_px": float(f.norm(dim=1).mean())} for name, f in flows.items()}
-        for name, f in _flows(nets_by_name, img1, img1).items():  # frame 1 given twice
+        for name, f in _flows(nets_by_name, img1, img1, variational).items():  # frame 1 twice
             rows[name]["same_twice_px"] = float(f.norm(dim=1).mean())
         entry = {"pair": f"{a.name} -> {b.name}", "methods": rows}
         if breakdown_regions:
@@ -326,8 +351,8 @@ def measure(folder: Path, checkpoints: list[Path], breakdown_regions: bool = Fal
         results["flow"].append(entry)
     for a, b in stereo_pairs:
         left, right = (_read(p, size) for p in (a, b))
-        disps, unmatched = _disparities(nets_by_name, left, right)
-        use = _right_use(nets_by_name, left, disps)
+        disps, unmatched = _disparities(nets_by_name, left, right, variational)
+        use = _right_use(nets_by_name, left, disps, variational)
         tl, tr = _tensor(left), _tensor(right)
         flows = {name: disparity_flow(dl) for name, (dl, _) in disps.items()}
         flows["zero"] = torch.zeros_like(next(iter(flows.values())))
@@ -431,6 +456,9 @@ def main() -> None:
     parser.add_argument("--probes", action="store_true",
                         help="also score DIS on PWC-Flow's 1/4 grid and the first checkpoint's "
                              "flow scaled by 0.95 and 1.05 (the module docstring)")
+    parser.add_argument("--variational", action="store_true",
+                        help="also each checkpoint refined by udf_lib.variational "
+                             "(udf predict --variational)")
     parser.add_argument("--limit", type=int, default=None,
                         help="measure only the first N pairs of each kind")
     args = parser.parse_args()
@@ -440,7 +468,8 @@ def main() -> None:
     for path in checkpoints:
         if not path.is_file():
             raise SystemExit(f"{path}: no such checkpoint file")
-    results = measure(args.folder, checkpoints, args.breakdown, args.limit, args.probes)
+    results = measure(args.folder, checkpoints, args.breakdown, args.limit, args.probes,
+                      args.variational)
     print(format_tables(results))
     if args.breakdown:
         print(format_breakdown(results))

@@ -4,11 +4,13 @@ and, with ``--real FOLDER``, the shipped models on real frames (``benchmarks/rea
     python experiments/headline.py                        # after python experiments/results.py
     python experiments/headline.py --real REAL_FRAMES_DIR # also the real-frame columns
 
-Rows: the Full model (stage 3; its odometry and mask with the aligned pose), PWC-only (stage 1)
-and OpenCV (DIS medium + SGBM), each from ``runs/results/kitti_NAME.json`` (the held-out test
-set) and, for the Full model, ``odometry_SS_stage3.json``. A missing file leaves its cells
-"–". With ``--real``, ``benchmarks/real_frames.py`` runs on the four shipped checkpoints
-(``runs/results/real_frames.json``; numbers only: the frames stay outside the project) and the
+Rows: the Full model (stage 3; its odometry and mask with the aligned pose), the same with its
+outputs refined by the variational energy (``udf evaluate --variational``, an option beyond the
+paper), PWC-only (stage 1) and OpenCV (DIS medium + SGBM), each from
+``runs/results/kitti_NAME.json`` (the held-out test set) and, for the Full model,
+``odometry_SS_stage3.json`` (``odometry_SS_stage3_variational.json``). A missing file leaves its cells
+"–". With ``--real``, ``benchmarks/real_frames.py`` runs on the four shipped checkpoints, each also
+refined (``--variational``; ``runs/results/real_frames.json``; numbers only: the frames stay outside the project) and the
 table gains three columns: the census error of the flow and of the stereo reconstruction, and
 the mean flow length when frame 1 is given twice (nothing moved: 0 is right). A second table
 says whether stage 3 costs the real frames anything: the Full model's flow census against
@@ -51,7 +53,8 @@ def real_frames(folder: Path) -> dict:
                                                   ROOT / "benchmarks" / "real_frames.py")
     bench = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(bench)
-    results = bench.measure(folder, [CKPT / f"{n}.pt" for n in REAL_CHECKPOINTS])
+    results = bench.measure(folder, [CKPT / f"{n}.pt" for n in REAL_CHECKPOINTS],
+                            variational=True)
     means = {kind: bench.mean_rows(results[kind]) if results[kind] else {}
              for kind in ("flow", "stereo")}
     RESULTS.mkdir(parents=True, exist_ok=True)
@@ -62,7 +65,9 @@ def real_frames(folder: Path) -> dict:
 def headline(real: dict | None) -> str:
     """The markdown summary table (module docstring)."""
     full, pwc, cv = _load("kitti_stage3"), _load("kitti_stage1"), _load("kitti_opencv")
+    refined = _load("kitti_stage3_variational")
     odo = {s: _load(f"odometry_{s}_stage3") for s in SEQUENCES}
+    odo_refined = {s: _load(f"odometry_{s}_stage3_variational") for s in SEQUENCES}
     cols = ["flow EPE-noc / EPE-all (px)", "Fl-all", "D1-all", "Abs Rel",
             "ATE seq 09 / 10 (m)", "mask mean IoU"]
     if real is not None:
@@ -70,16 +75,19 @@ def headline(real: dict | None) -> str:
     lines = ["| | " + " | ".join(cols) + " |", "|---|" + "---:|" * len(cols)]
     #: kind -> (label, evaluation, real-frame flow method, real-frame stereo method)
     rows = {"full": ("udf Full (stage 3; aligned pose)", full, "udf stage3", "udf stage3"),
+            "refined": ("udf Full + variational refinement (option)", refined,
+                        "udf stage3 + variational", "udf stage3 + variational"),
             "pwc": ("udf PWC-only (stage 1)", pwc, "udf stage1", None),
             "opencv": ("OpenCV DIS medium + SGBM", cv, "OpenCV DIS medium", "OpenCV SGBM")}
     for kind, (label, d, flow_name, stereo_name) in rows.items():
+        trajectory = {"full": odo, "refined": odo_refined}.get(kind)
         cells = [f"{_cell(d, 'flow.epe_noc', '.2f')} / {_cell(d, 'flow.epe_all', '.2f')}",
                  _cell(d, "flow.fl_all", ".2f", 100) + " %",
                  _cell(d, "disp.d1_all", ".2f", 100) + " %" if kind != "pwc" else "–",
                  _cell(d, "depth.abs_rel", ".3f") if kind != "pwc" else "–",
-                 " / ".join(_cell(odo[s], "rigid_align.odometry.ate_mean", ".3f")
-                            for s in SEQUENCES) if kind == "full" else "–",
-                 _cell(d, "mask.mean_iou", ".2f") if kind == "full" else "–"]
+                 " / ".join(_cell(trajectory[s], "rigid_align.odometry.ate_mean", ".3f")
+                            for s in SEQUENCES) if trajectory else "–",
+                 _cell(d, "mask.mean_iou", ".2f") if trajectory else "–"]
         if real is not None:
             flow_row = real["flow"].get(flow_name)
             stereo_row = real["stereo"].get(stereo_name) if stereo_name else None

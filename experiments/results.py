@@ -48,6 +48,8 @@ EXPORTS = {
     "stage3": "runs/full/stage3/best.pt",
     "stereo_only": "runs/stereo_only/stage2/best.pt",
 }
+#: how the rows of the variational refinement (udf evaluate --variational) are labelled
+_VAR = "+ variational refinement (option)"
 #: name -> (label in the tables, udf evaluate arguments)
 KITTI_ROWS = {
     "zero": ("Zero prediction", ["--method", "zero"]),
@@ -58,6 +60,16 @@ KITTI_ROWS = {
     "stage3": ("Full (stage 3)", ["--checkpoint", f"{CKPT}/stage3.pt"]),
     "stage3_fp32": ("Full (stage 3), float32 training checkpoint",
                     ["--checkpoint", EXPORTS["stage3"]]),
+    # the option beyond the paper: the networks' outputs refined by udf_lib.variational
+    "stage1_variational": (f"PWC-only {_VAR}", ["--checkpoint", f"{CKPT}/stage1.pt",
+                                                "--variational"]),
+    "stereo_only_variational": (f"Stereo-only {_VAR}", ["--checkpoint",
+                                                        f"{CKPT}/stereo_only.pt", "--no-align",
+                                                        "--variational"]),
+    "stage2_variational": (f"Ego-motion (stage 2) {_VAR}", ["--checkpoint", f"{CKPT}/stage2.pt",
+                                                            "--variational"]),
+    "stage3_variational": (f"Full (stage 3) {_VAR}", ["--checkpoint", f"{CKPT}/stage3.pt",
+                                                      "--variational"]),
 }
 #: how the rows of the earlier recipe with PWC-Disp started at random are labelled
 _S9 = "earlier recipe"
@@ -150,6 +162,10 @@ ODO_ABLATIONS = {
 ODO_ROWS = {
     "stage2": ("Ego-motion (stage 2)", ["--checkpoint", f"{CKPT}/stage2.pt"]),
     "stage3": ("Full (stage 3)", ["--checkpoint", f"{CKPT}/stage3.pt"]),
+    "stage2_variational": (KITTI_ROWS["stage2_variational"][0],
+                           ["--checkpoint", f"{CKPT}/stage2.pt", "--variational"]),
+    "stage3_variational": (KITTI_ROWS["stage3_variational"][0],
+                           ["--checkpoint", f"{CKPT}/stage3.pt", "--variational"]),
 }
 
 
@@ -253,6 +269,10 @@ def main(argv: list[str] | None = None) -> None:
                ("Full (optical flow, stage 3)", "stage3", ""),
                ("Full's rigid flow, Ego-motion", "stage3", "ego"),
                ("Full's rigid flow, Ego+align", "stage3", "align"),
+               (f"PWC-only {_VAR}", "stage1_variational", ""),
+               (f"Ego+align (rigid flow, stage 2) {_VAR}", "stage2_variational", "align"),
+               (f"Full (optical flow, stage 3) {_VAR}", "stage3_variational", ""),
+               (f"Full's rigid flow, Ego+align {_VAR}", "stage3_variational", "align"),
                (f"Ego+align (rigid flow), PWC-Disp started at random ({_S9})", "s9_stage2",
                 "align"),
                (ABLATIONS["s9_stage3"], "s9_stage3", ""),
@@ -283,6 +303,9 @@ def main(argv: list[str] | None = None) -> None:
                ("Stereo-only", "stereo_only", ""), ("Ego-motion (stage 2)", "stage2", ""),
                ("Full (stage 3)", "stage3", ""),
                ("Full (stage 3), float32 weights", "stage3_fp32", ""),
+               (f"Stereo-only {_VAR}", "stereo_only_variational", ""),
+               (f"Ego-motion (stage 2) {_VAR}", "stage2_variational", ""),
+               (f"Full (stage 3) {_VAR}", "stage3_variational", ""),
                (ABLATIONS["ungated"], "ungated", ""), (ABLATIONS["ungated_full"], "ungated_full", ""),
                (ABLATIONS["moving"], "moving", ""), (ABLATIONS["align_iter"], "align_iter", ""),
                (ABLATIONS["flow_backward"], "flow_backward", ""),
@@ -290,6 +313,8 @@ def main(argv: list[str] | None = None) -> None:
                *((ABLATIONS[n], n, "") for n in ("s9_stereo_only", "s9_stage2", "s9_stage3",
                                                  "s9_ungated", "s9_ungated_full", "s9_moving"))])
     t5 = pick([("Ego+align (stage 2 + alignment)", "stage2", ""), ("Full (stage 3)", "stage3", ""),
+               (f"Ego+align (stage 2 + alignment) {_VAR}", "stage2_variational", ""),
+               (f"Full (stage 3) {_VAR}", "stage3_variational", ""),
                (ABLATIONS["ungated_full"], "ungated_full", ""), (ABLATIONS["moving"], "moving", ""),
                (ABLATIONS["stage2_iter"], "stage2_iter", ""),
                (ABLATIONS["stage3_iter"], "stage3_iter", ""),
@@ -304,7 +329,11 @@ def main(argv: list[str] | None = None) -> None:
     for label, (name, row) in {"Ego-motion (stage 2, MotionNet)": ("stage2", "ego"),
                                "Ego+align (stage 2, aligned)": ("stage2", "align"),
                                "Full (stage 3, MotionNet)": ("stage3", "ego"),
-                               "Full (stage 3, aligned)": ("stage3", "align")}.items():
+                               "Full (stage 3, aligned)": ("stage3", "align"),
+                               f"Ego+align (stage 2, aligned) {_VAR}": ("stage2_variational",
+                                                                        "align"),
+                               f"Full (stage 3, aligned) {_VAR}": ("stage3_variational",
+                                                                   "align")}.items():
         prefix = f"{ODO_ROWS[name][0]} ({'Ego-motion' if row == 'ego' else 'Ego+align'})"
         if prefix in odo:
             odo_rows[label] = odo[prefix]

@@ -34,6 +34,7 @@ from .alignment import ALIGN_FRACTION, Selection, refine_pose
 from .geometry import disparity_to_depth, pose_vec_to_mat, rigid_flow
 from .losses.pyramids import depth_pyramid, intrinsics_pyramid
 from .motion_mask import PAPER_DELTA, VISIBLE_THRESHOLD, motion_mask
+from .variational import refine_disparity, refine_flow
 from .warp import occlusion_mask
 
 __all__ = ["Figure2Plan", "Figure2", "run_figure2", "align", "STAGE_PLANS"]
@@ -65,6 +66,9 @@ class Figure2Plan:
             pass). False runs the two directions as two calls, bit-identical to a one-direction
             call at any batch size (evaluation).
         bf16: run the networks under bfloat16 autocast; every output is cast to float32.
+        variational: refine the finest ``F12``, ``F21`` and left disparities by the variational
+            energy (:mod:`udf_lib.variational`, beyond the paper) before ``O1``, the depths
+            and the alignment are computed from them; prediction only (no gradient).
     """
 
     flows: Flows = "both"
@@ -78,9 +82,13 @@ class Figure2Plan:
     trainable: frozenset[str] = frozenset()
     shared_pyramid: bool = False
     bf16: bool = False
+    variational: bool = False
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "trainable", frozenset(self.trainable))
+        if self.variational and self.trainable:
+            raise ValueError("Figure2Plan: the variational refinement has no gradient; it is "
+                             "for prediction (trainable must be empty)")
         if self.align and not (self.flows == "both" and self.disparities != "none"
                                and self.depth2 and self.pose):
             raise ValueError("Figure2Plan: align needs flows='both', a disparity, depth2 and "
@@ -177,8 +185,12 @@ def _optical_flows(flow_net: nn.Module, L1: Tensor, L2: Tensor, plan: Figure2Pla
             f12 = flow_net(L1, L2) if plan.flows in ("both", "forward") else None
             f21 = flow_net(L2, L1) if plan.flows in ("both", "backward") else None
     out.flow12 = _floats(f12) if f12 is not None else None
+    if out.flow12 is not None and plan.variational:
+        out.flow12[0] = refine_flow(L1, L2, out.flow12[0])
     if f21 is not None:
         out.flow21 = _floats(f21)
+        if plan.variational:
+            out.flow21[0] = refine_flow(L2, L1, out.flow21[0])
         out.visible1 = [occlusion_mask(f.detach()) for f in out.flow21]
 
 
@@ -200,6 +212,9 @@ def _disparities(disp_net: nn.Module, batch: Mapping[str, Tensor], plan: Figure2
         disp1 = (disp_net(L1, R1) if plan.disparities == "both"
                  else _left_disparity(disp_net, L1, R1))
     out.disp1 = _floats(disp1)
+    if plan.variational:
+        d = out.disp1[0]
+        out.disp1[0] = torch.cat([refine_disparity(L1, R1, d[:, :1]), d[:, 1:]], dim=1)
     if "K" not in batch or "baseline" not in batch:
         return
     out.K = intrinsics_pyramid(batch["K"].to(L1.device, torch.float32), len(out.disp1))
@@ -208,6 +223,8 @@ def _disparities(disp_net: nn.Module, batch: Mapping[str, Tensor], plan: Figure2
     if plan.depth2:
         with _network_call(False, plan.bf16, L1.device):
             disp2 = _left_disparity(disp_net, batch["L2"], batch["R2"])[0].float()
+        if plan.variational:
+            disp2 = refine_disparity(batch["L2"], batch["R2"], disp2)
         out.depth2 = disparity_to_depth(disp2, out.K[0][:, 0, 0], out.baseline)
 
 

@@ -151,3 +151,27 @@ def test_the_method_and_size_help_say_what_each_command_does(capsys):
     for command in ("evaluate", "predict"):
         size = help_of(command, "--size SIZE", capsys)
         assert "832x256" not in size and "a checkpoint's training size" in size
+
+
+def test_variational_refines_a_checkpoint_and_is_refused_for_opencv(tmp_path, capsys):
+    """``--variational`` changes the shipped model's flow and disparity files; a method without
+    networks has nothing to refine and says so in one line, writing nothing."""
+    if not CHECKPOINT.is_file():
+        pytest.skip(f"{CHECKPOINT}: not shipped in this checkout")
+    drive = drive_copy(tmp_path)
+    refused = tmp_path / "refused"
+    assert main(["predict", str(drive), "--method", "dis_fast", "--variational", "--out",
+                 str(refused), "--no-progress"]) == 2
+    line = one_line(capsys.readouterr().err, "udf predict: error: --variational refines")
+    assert "--method dis_fast has none (give --checkpoint)" in line
+    assert not refused.exists()
+    outs = {}
+    for name, extra in (("plain", []), ("refined", ["--variational"])):
+        outs[name] = tmp_path / name
+        assert main(["predict", str(drive), *extra, "--out", str(outs[name]),
+                     "--no-progress"]) == 0
+    for kind in ("flow", "disp_0"):
+        plain = sorted((outs["plain"] / kind).iterdir())
+        refined = sorted((outs["refined"] / kind).iterdir())
+        assert [p.name for p in plain] == [p.name for p in refined] and plain
+        assert all(a.read_bytes() != b.read_bytes() for a, b in zip(plain, refined))

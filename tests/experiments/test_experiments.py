@@ -640,12 +640,21 @@ def test_the_headline_table_reads_the_results_and_says_what_stage_3_costs(tmp_pa
          "depth.abs_rel": 0.1, "mask.mean_iou": 0.61}))
     (tmp_path / "odometry_09_stage3.json").write_text(json.dumps(
         {"rigid_align.odometry.ate_mean": 0.019}))
+    (tmp_path / "kitti_stage3_variational.json").write_text(json.dumps(
+        {"flow.epe_noc": 1.9, "flow.epe_all": 4.4, "flow.fl_all": 0.19, "disp.d1_all": 0.064,
+         "depth.abs_rel": 0.09, "mask.mean_iou": 0.62}))
+    (tmp_path / "odometry_10_stage3_variational.json").write_text(json.dumps(
+        {"rigid_align.odometry.ate_mean": 0.021}))
     real = {"flow": {"udf stage3": {"census": 0.25, "same_twice_px": 0.9},
+                     "udf stage3 + variational": {"census": 0.2, "same_twice_px": 0.7},
                      "udf stage1": {"census": 0.24, "same_twice_px": 1.2},
                      "OpenCV DIS medium": {"census": 0.21, "same_twice_px": 0.0}},
             "stereo": {"udf stage3": {"census": 0.23}, "udf stage2": {"census": 0.24},
+                       "udf stage3 + variational": {"census": 0.21},
                        "OpenCV SGBM": {"census": 0.22}}}
     text = headline.headline(real)
+    assert "| udf Full + variational refinement (option) | 1.90 / 4.40 | 19.00 % | 6.40 % | " \
+           "0.090 | – / 0.021 | 0.62 | 0.2000 / 0.2100 | 0.70 |" in text
     assert "| udf Full (stage 3; aligned pose) | 2.00 / 4.50 | 20.00 % | 6.60 % | 0.100 | " \
            "0.019 / – | 0.61 | 0.2500 / 0.2300 | 0.90 |" in text
     assert "| udf PWC-only (stage 1) | – / – | – | – | – | – | – | 0.2400 / – | 1.20 |" in text

@@ -206,7 +206,7 @@ def adapt_frames(checkpoint: str | os.PathLike, pairs: Sequence[FramePair], out:
                  camera: StereoCalib | None = None, cfg: AdaptConfig = AdaptConfig(),
                  overwrite: bool = False, progress: bool = True,
                  size: tuple[int, int] | None = None,
-                 settings: Sequence[str] = ()) -> AdaptSummary:
+                 settings: Sequence[str] = (), variational: bool = False) -> AdaptSummary:
     """Adapt ``checkpoint`` to ``pairs`` (:func:`~udf_lib.adapt.loop.adapt_networks`), predict
     every pair with the adapted networks (:func:`udf_lib.predict.predict_frames`: the same files
     as ``udf predict``) and write ``OUT/adapt/`` (module docstring).
@@ -221,6 +221,8 @@ def adapt_frames(checkpoint: str | os.PathLike, pairs: Sequence[FramePair], out:
             (None: the checkpoint's ``data.size``, 416 x 128 for the tutorial preset).
         settings: ``KEY=VALUE`` changes of the checkpoint's loss, options and alignment for
             the adaptation (:func:`adapted_config`); the adapted checkpoint stores them.
+        variational: predict with the adapted networks' outputs refined by the variational
+            energy (:mod:`udf_lib.variational`, ``udf predict --variational``).
 
     Raises:
         PredictInputError: a bad input (named), before any step is taken.
@@ -250,7 +252,8 @@ def adapt_frames(checkpoint: str | os.PathLike, pairs: Sequence[FramePair], out:
     chosen, batches = _batches(pairs, camera, network_size, original)
     record = adapt_networks(nets, config, batches, ckpt["trained"], cfg, progress)
     predictor = networks_predictor(nets, ckpt["trained"], config, rigid=camera is not None,
-                                   name=f"udf {config.name} stage {ckpt['stage']} adapted")
+                                   name=f"udf {config.name} stage {ckpt['stage']} adapted",
+                                   variational=variational)
     predictor.size = network_size
     out.parent.mkdir(parents=True, exist_ok=True)
     stage = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.partial-"))

@@ -58,7 +58,8 @@ def _adapt(args: argparse.Namespace, pairs, start: float) -> int:
           flush=True)
     summary = adapt.adapt_frames(checkpoint, pairs, args.out, camera, cfg,
                                  overwrite=args.overwrite, progress=not args.no_progress,
-                                 size=args.size, settings=args.set or ())
+                                 size=args.size, settings=args.set or (),
+                                 variational=args.variational)
     rec = summary.record
     kept = ", ".join(f"{part} from step {step}" + (" (the original: no step improved it)"
                                                    if step == 0 else "")
@@ -122,6 +123,9 @@ def add_adapt(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--size", type=parse_size, default=None,
                    help="network input WxH while adapting and predicting, multiples of 8 "
                         "(default the checkpoint's, 416x128 for the shipped models)")
+    p.add_argument("--variational", action="store_true",
+                   help="predict with the adapted flow and disparity refined by a variational "
+                        "energy (udf predict --variational; beyond the paper)")
     p.add_argument("--seed", type=int_range(0, 2 ** 32 - 1), default=0,
                    help="seed of the pairs drawn and the augmentation")
     p.add_argument("--threads", type=int_range(1, 256), default=None,

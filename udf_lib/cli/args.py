@@ -120,7 +120,11 @@ def predictor_from_args(args: argparse.Namespace, rigid: bool = True):
     if args.checkpoint is not None:
         return evaluate.load_predictor(args.checkpoint, align=not args.no_align, rigid=rigid,
                                        iterations=getattr(args, "align_iterations", None),
-                                       selection=getattr(args, "align_selection", None))
+                                       selection=getattr(args, "align_selection", None),
+                                       variational=getattr(args, "variational", False))
+    if getattr(args, "variational", False):
+        raise ValueError(f"--variational refines a checkpoint's flow and disparity; --method "
+                         f"{args.method or 'opencv'} has none (give --checkpoint)")
     return evaluate.make_predictor(args.method or "opencv")
 
 
@@ -150,6 +154,10 @@ def add_method_args(p: argparse.ArgumentParser, data_required: bool = True,
                    default=None,
                    help="with --checkpoint: the rigid alignment's region rule (default: the "
                         "checkpoint's alignment.selection; 'paper' is the paper's)")
+    p.add_argument("--variational", action="store_true",
+                   help="with a checkpoint: refine its flow and disparity by a variational "
+                        "energy (brightness, gradient, smoothness; DIS's last step) before the "
+                        "depth, alignment and mask; beyond the paper")
     p.add_argument("--size", type=parse_size, default=None,
                    help="network input WxH (default: the method's own: a checkpoint's "
                         "training size, the original resolution for the others; another size "

@@ -142,6 +142,9 @@ class ModelPredictor(Predictor):
         rigid: compute the rows that need the camera (``rigid_ego``, ``rigid_align`` and the
             mask: they read ``K`` and ``baseline`` of the batch); False predicts only the main
             row's flow, disparity and MotionNet pose, for images without calibration.
+        variational: refine the networks' finest flows and left disparities by the
+            variational energy before the depths, the alignment and the mask
+            (:mod:`udf_lib.variational`; an option beyond the paper).
 
     Its ``networks`` (:class:`PredictorNetworks`) are what it runs Figure 2 with
     (:func:`udf_lib.pipeline.run_figure2`).
@@ -154,7 +157,8 @@ class ModelPredictor(Predictor):
                  pose_net: nn.Module | None = None, align: bool = False,
                  delta: float = PAPER_DELTA, selection: Selection = "paper",
                  size: Size | None = PAPER_SIZE, device: torch.device | str | None = None,
-                 name: str = "udf", rigid: bool = True, iterations: int = 1) -> None:
+                 name: str = "udf", rigid: bool = True, iterations: int = 1,
+                 variational: bool = False) -> None:
         if flow_net is None and disp_net is None and pose_net is None:
             raise ValueError("ModelPredictor needs at least one of flow_net, disp_net, pose_net")
         if align and (flow_net is None or disp_net is None or pose_net is None or not rigid):
@@ -170,6 +174,7 @@ class ModelPredictor(Predictor):
         check_iterations(iterations)
         self.iterations = iterations
         self.size, self.name, self.rigid = size, name, rigid
+        self.variational = bool(variational)
         if device is None:
             params = [p for n in (flow_net, disp_net, pose_net) if n is not None
                       for p in n.parameters()]
@@ -196,7 +201,7 @@ class ModelPredictor(Predictor):
         return Figure2Plan(flows=flows, disparities="left" if self.disp_net is not None
                            else "none", depth2=self.align, pose=self.pose_net is not None,
                            align=self.align, selection=self.selection,
-                           iterations=self.iterations)
+                           iterations=self.iterations, variational=self.variational)
 
     @torch.no_grad()
     def predict(self, batch: Mapping[str, Any]) -> dict[str, Prediction]:
@@ -420,14 +425,16 @@ def _size_text(size: Size | None) -> str:
 def networks_predictor(nets: Any, trained: Collection[str], config: Any, *, align: bool = True,
                        rigid: bool = True, device: torch.device | str | None = None,
                        name: str = "udf", iterations: int | None = None,
-                       selection: Selection | None = None) -> ModelPredictor:
+                       selection: Selection | None = None,
+                       variational: bool = False) -> ModelPredictor:
     """The :class:`ModelPredictor` of a training config's networks: the one factory of
     evaluation (:func:`load_predictor`) and validation (:func:`udf_lib.train.validation.validate`).
 
     Networks that flow only (``trained == {"flow"}``, stage 1) predict flow alone; otherwise all
     three, with the rigid alignment where ``align`` and ``rigid``. The motion threshold, the
     alignment's region rule and rounds and the input size are the config's (``iterations`` and
-    ``selection`` replace the last two where given).
+    ``selection`` replace the last two where given). ``variational`` refines the networks'
+    flow and disparities before the rest (:mod:`udf_lib.variational`, beyond the paper).
 
     Args:
         nets: ``flow``, ``disp``, ``pose`` networks (:class:`udf_lib.models.Networks`).
@@ -436,19 +443,21 @@ def networks_predictor(nets: Any, trained: Collection[str], config: Any, *, alig
     """
     if set(trained) == {"flow"}:
         return ModelPredictor(flow_net=nets.flow, size=config.data.size,
-                              delta=config.loss.delta, device=device, name=name)
+                              delta=config.loss.delta, device=device, name=name,
+                              variational=variational)
     return ModelPredictor(nets.flow, nets.disp, nets.pose, align=align and rigid,
                           delta=config.loss.delta,
                           selection=config.alignment.selection if selection is None
                           else selection, size=config.data.size, device=device, name=name,
                           rigid=rigid, iterations=config.alignment.iterations
-                          if iterations is None else iterations)
+                          if iterations is None else iterations, variational=variational)
 
 
 def load_predictor(checkpoint: PathLike, align: bool = True,
                    device: torch.device | str | None = None, rigid: bool = True,
                    iterations: int | None = None,
-                   selection: Selection | None = None) -> ModelPredictor:
+                   selection: Selection | None = None,
+                   variational: bool = False) -> ModelPredictor:
     """A :class:`ModelPredictor` from a training checkpoint (a run folder or a file).
 
     The networks are built from the checkpoint's config and loaded with
@@ -474,7 +483,8 @@ def load_predictor(checkpoint: PathLike, align: bool = True,
         nets.to(device)
     return networks_predictor(nets, ckpt["trained"], config, align=align, rigid=rigid,
                               name=f"udf {config.name} stage {ckpt['stage']}",
-                              iterations=iterations, selection=selection)
+                              iterations=iterations, selection=selection,
+                              variational=variational)
 
 
 def make_predictor(method: str) -> Predictor:

@@ -53,7 +53,8 @@ def restrict_predictor(predictor: Predictor, stereo: bool, camera: bool, motion:
                               delta=predictor.delta,
                               selection=predictor.selection, size=predictor.size,
                               device=predictor.device, name=predictor.name,
-                              rigid=camera, iterations=predictor.iterations)
+                              rigid=camera, iterations=predictor.iterations,
+                              variational=predictor.variational)
     if isinstance(predictor, OpenCVPredictor):
         flow_method = predictor.flow_method if motion else None
         stereo_method = predictor.stereo_method if stereo else None
