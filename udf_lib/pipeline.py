@@ -9,6 +9,11 @@
     D1, T12 --Eq. 5--> F_rig;   D1, T'12 --> F_rig'
     F12, F_rig', O1 --> M1 = 1(|F12 - F_rig'| > delta  and  O1)
 
+Beyond the paper, at prediction only, ``Figure2Plan.variational`` refines the finest ``F12``,
+``F21`` and left disparities by a variational energy (:mod:`udf_lib.variational`) right after
+the networks, so that ``O1``, the depths, the alignment and ``M1`` are computed from the refined
+ones.
+
 :func:`run_figure2` computes what a :class:`Figure2Plan` asks for and returns a
 :class:`Figure2`; training (:mod:`udf_lib.train.objective`), evaluation and validation
 (:class:`udf_lib.evaluate.ModelPredictor`) and the explorer (:mod:`udf_lib.widgets`) all consume
