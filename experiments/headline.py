@@ -99,20 +99,24 @@ def headline(real: dict | None) -> str:
 
 def stage3_costs(real: dict) -> str:
     """Does stage 3 cost the real frames anything? The Full model against the model it
-    starts from: flow census against PWC-only's, stereo census against stage 2's."""
+    starts from: flow census against PWC-only's, stereo census against stage 2's; where the
+    refined models were measured, the same for them ("..., both refined")."""
     flow, stereo = real["flow"], real["stereo"]
     rows = [("flow census", flow, "udf stage1", "PWC-only"),
             ("frame twice: mean flow length (px)", flow, "udf stage1", "PWC-only"),
             ("stereo census", stereo, "udf stage2", "Ego-motion (stage 2)")]
     lines = ["| real frames | Full (stage 3) | its start | start | stage 3 costs |",
              "|---|---:|---:|---|---|"]
-    for what, table, start, start_label in rows:
-        key = "same_twice_px" if "twice" in what else "census"
-        if "udf stage3" not in table or start not in table:
-            continue
-        a, b = table["udf stage3"][key], table[start][key]
-        lines.append(f"| {what} | {a:.4f} | {b:.4f} | {start_label} | "
-                     f"{'yes' if a > b else 'no'} ({a - b:+.4f}) |")
+    for suffix in ("", " + variational"):        # the plain models, then the refined ones
+        for what, table, start, start_label in rows:
+            key = "same_twice_px" if "twice" in what else "census"
+            full, start = "udf stage3" + suffix, start + suffix
+            if full not in table or start not in table:
+                continue
+            a, b = table[full][key], table[start][key]
+            label = f"{what}{', both refined' if suffix else ''}"
+            lines.append(f"| {label} | {a:.4f} | {b:.4f} | {start_label} | "
+                         f"{'yes' if a > b else 'no'} ({a - b:+.4f}) |")
     return "\n".join(lines)
 
 

@@ -665,4 +665,10 @@ def test_the_headline_table_reads_the_results_and_says_what_stage_3_costs(tmp_pa
     assert "| frame twice: mean flow length (px) | 0.9000 | 1.2000 | PWC-only | no (-0.3000) |" \
         in costs
     assert "| stereo census | 0.2300 | 0.2400 | Ego-motion (stage 2) | no (-0.0100) |" in costs
+    assert "both refined" not in costs        # no refined PWC-only in ``real``: no refined rows
+    real["flow"]["udf stage1 + variational"] = {"census": 0.19, "same_twice_px": 0.3}
+    costs = headline.stage3_costs(real)
+    assert "| flow census, both refined | 0.2000 | 0.1900 | PWC-only | yes (+0.0100) |" in costs
+    assert "| frame twice: mean flow length (px), both refined | 0.7000 | 0.3000 | PWC-only | " \
+        "yes (+0.4000) |" in costs
     assert "real frames" not in headline.headline(None)
