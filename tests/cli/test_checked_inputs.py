@@ -170,6 +170,8 @@ def test_variational_refines_a_checkpoint_and_is_refused_for_opencv(tmp_path, ca
         outs[name] = tmp_path / name
         assert main(["predict", str(drive), *extra, "--out", str(outs[name]),
                      "--no-progress"]) == 0
+        printed = capsys.readouterr().out
+        assert ("stage 3 + variational, 1 pair(s)" in printed) == bool(extra), printed
     for kind in ("flow", "disp_0"):
         plain = sorted((outs["plain"] / kind).iterdir())
         refined = sorted((outs["refined"] / kind).iterdir())

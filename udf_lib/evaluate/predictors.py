@@ -482,7 +482,8 @@ def load_predictor(checkpoint: PathLike, align: bool = True,
     if device is not None:
         nets.to(device)
     return networks_predictor(nets, ckpt["trained"], config, align=align, rigid=rigid,
-                              name=f"udf {config.name} stage {ckpt['stage']}",
+                              name=f"udf {config.name} stage {ckpt['stage']}"
+                              + (" + variational" if variational else ""),
                               iterations=iterations, selection=selection,
                               variational=variational)
 
