@@ -15,6 +15,7 @@ from udf_lib.data.synthetic import make_world, render_sample
 from udf_lib.evaluate import ModelPredictor
 from udf_lib.losses import LossConfig, stage3_loss
 from udf_lib.models import MotionNet, PWCDisp, PWCFlow
+from udf_lib.variational import refine_disparity, refine_flow
 from udf_lib.widgets import (
     ExplorerCache,
     ExplorerNoise,
@@ -316,6 +317,26 @@ def test_network_inputs_from_a_model_predictor(world_sample):
     assert np.isfinite(r.total) and r.alignment.region.sum() > 0
     with pytest.raises(ValueError, match="flow, disparity and pose"):
         network_inputs(ModelPredictor(PWCFlow()), _item(world_sample), "flow only")
+
+
+def test_network_inputs_refined_where_the_predictor_is_variational(world_sample):
+    """``ExplorerCache(variational=True)``'s predictor: the finest flows and left disparity are
+    the refined ones of the plain networks' outputs; the right disparity and coarser scales are
+    the networks' own."""
+    torch.manual_seed(0)
+    nets = (PWCFlow(), PWCDisp(), MotionNet())
+    plain = network_inputs(ModelPredictor(*nets, align=True), _item(world_sample), "plain").figure
+    refined = network_inputs(ModelPredictor(*nets, align=True, variational=True),
+                             _item(world_sample), "refined").figure
+    item = _item(world_sample)
+    assert torch.allclose(refined.flow12[0], refine_flow(item["L1"], item["L2"],
+                                                         plain.flow12[0]))
+    assert torch.allclose(refined.disp1[0][:, :1], refine_disparity(item["L1"], item["R1"],
+                                                                    plain.disp1[0][:, :1]))
+    assert torch.equal(refined.disp1[0][:, 1:], plain.disp1[0][:, 1:])
+    assert torch.equal(refined.flow12[1], plain.flow12[1])
+    assert np.isfinite(explore(network_inputs(ModelPredictor(*nets, align=True, variational=True),
+                                              item, "refined")).total)
 
 
 def test_find_shipped_checkpoint_prefers_stage3(tmp_path):

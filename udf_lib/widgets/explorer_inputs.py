@@ -4,7 +4,7 @@ imperfect in a controlled way."""
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -254,7 +254,9 @@ EXPLORER_PLAN = Figure2Plan(flows="both", disparities="both", depth2=True, pose=
 def network_inputs(predictor: ModelPredictor, item: Mapping[str, Any], source: str
                    ) -> ExplorerInputs:
     """The three networks' outputs on a pair: Figure 2 up to the rigid alignment
-    (:data:`EXPLORER_PLAN`), on CPU.
+    (:data:`EXPLORER_PLAN`), on CPU; with a ``predictor.variational`` predictor the finest flows
+    and left disparity refined (:mod:`udf_lib.variational`; the right disparity of the stereo
+    loss stays the network's).
 
     Args:
         predictor: a :class:`~udf_lib.evaluate.ModelPredictor` with all three networks
@@ -266,7 +268,8 @@ def network_inputs(predictor: ModelPredictor, item: Mapping[str, Any], source: s
     if any(n is None for n in nets):
         raise ValueError("the explorer needs a predictor with flow, disparity and pose networks")
     batch = {k: item[k].to(predictor.device) for k in ("L1", "R1", "L2", "R2", "K", "baseline")}
-    figure = run_figure2(predictor.networks, batch, EXPLORER_PLAN)
+    figure = run_figure2(predictor.networks, batch,
+                         replace(EXPLORER_PLAN, variational=predictor.variational))
     n = len(figure.flow12)
     return ExplorerInputs(
         source=source, frame_id=str(item["frame_id"]),
@@ -296,10 +299,13 @@ class ExplorerCache:
         checkpoint: ``"auto"``, a checkpoint path, or None (ground truth with noise).
         noise: the noise of the ground-truth fallback.
         verbose: print which source is used.
+        variational: the networks' outputs refined by :mod:`udf_lib.variational` (``udf
+            predict --variational``; beyond the paper).
     """
 
     def __init__(self, samples: PathLike | None = None, checkpoint: PathLike | None = "auto",
-                 noise: ExplorerNoise = ExplorerNoise(), verbose: bool = True) -> None:
+                 noise: ExplorerNoise = ExplorerNoise(), verbose: bool = True,
+                 variational: bool = False) -> None:
         self.samples = find_data_samples() if samples is None else Path(samples)
         self.root = self.samples / "kitti2015"
         self.noise = noise
@@ -311,8 +317,9 @@ class ExplorerCache:
             self.message = (f"no checkpoint ({' or '.join(CHECKPOINT_NAMES)}) in "
                             f"{self.samples / 'checkpoints'}")
         else:
-            self.predictor = load_predictor(path)
-            self.message = f"networks of {path}"
+            self.predictor = load_predictor(path, variational=variational)
+            self.message = f"networks of {path}" + (", refined (variational)" if variational
+                                                    else "")
         if verbose:
             print(f"explorer: {self.message}")
             if self.predictor is None:
