@@ -159,14 +159,9 @@ ODO_ABLATIONS = {
                    {"Ego-motion": f"Ego-motion ungated, MotionNet, PWC-Disp at random ({_S9})",
                     "Ego+align": f"Ego-motion ungated, aligned, PWC-Disp at random ({_S9})"}),
 }
-ODO_ROWS = {
-    "stage2": ("Ego-motion (stage 2)", ["--checkpoint", f"{CKPT}/stage2.pt"]),
-    "stage3": ("Full (stage 3)", ["--checkpoint", f"{CKPT}/stage3.pt"]),
-    "stage2_variational": (KITTI_ROWS["stage2_variational"][0],
-                           ["--checkpoint", f"{CKPT}/stage2.pt", "--variational"]),
-    "stage3_variational": (KITTI_ROWS["stage3_variational"][0],
-                           ["--checkpoint", f"{CKPT}/stage3.pt", "--variational"]),
-}
+#: the odometry rows: the KITTI rows of the models with a pose, with the same arguments
+ODO_ROWS = {name: KITTI_ROWS[name]
+            for name in ("stage2", "stage3", "stage2_variational", "stage3_variational")}
 
 
 def run(cmd: list[str]) -> str:

@@ -252,8 +252,7 @@ def adapt_frames(checkpoint: str | os.PathLike, pairs: Sequence[FramePair], out:
     chosen, batches = _batches(pairs, camera, network_size, original)
     record = adapt_networks(nets, config, batches, ckpt["trained"], cfg, progress)
     predictor = networks_predictor(nets, ckpt["trained"], config, rigid=camera is not None,
-                                   name=f"udf {config.name} stage {ckpt['stage']} adapted"
-                                   + (" + variational" if variational else ""),
+                                   name=f"udf {config.name} stage {ckpt['stage']} adapted",
                                    variational=variational)
     predictor.size = network_size
     out.parent.mkdir(parents=True, exist_ok=True)

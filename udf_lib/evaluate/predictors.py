@@ -434,13 +434,16 @@ def networks_predictor(nets: Any, trained: Collection[str], config: Any, *, alig
     three, with the rigid alignment where ``align`` and ``rigid``. The motion threshold, the
     alignment's region rule and rounds and the input size are the config's (``iterations`` and
     ``selection`` replace the last two where given). ``variational`` refines the networks'
-    flow and disparities before the rest (:mod:`udf_lib.variational`, beyond the paper).
+    flow and disparities before the rest (:mod:`udf_lib.variational`, beyond the paper), and
+    ``name`` then ends in ``" + variational"``.
 
     Args:
         nets: ``flow``, ``disp``, ``pose`` networks (:class:`udf_lib.models.Networks`).
         trained: the names of the networks trained so far.
         config: the run's :class:`udf_lib.train_config.TrainConfig`.
     """
+    if variational:
+        name = f"{name} + variational"
     if set(trained) == {"flow"}:
         return ModelPredictor(flow_net=nets.flow, size=config.data.size,
                               delta=config.loss.delta, device=device, name=name,
@@ -482,8 +485,7 @@ def load_predictor(checkpoint: PathLike, align: bool = True,
     if device is not None:
         nets.to(device)
     return networks_predictor(nets, ckpt["trained"], config, align=align, rigid=rigid,
-                              name=f"udf {config.name} stage {ckpt['stage']}"
-                              + (" + variational" if variational else ""),
+                              name=f"udf {config.name} stage {ckpt['stage']}",
                               iterations=iterations, selection=selection,
                               variational=variational)
 
