@@ -417,6 +417,43 @@ def test_odometry_ground_truth_file_gives_exactly_zero(odometry_dir):
     assert all(v == pytest.approx(0.0, abs=1e-9) for v in r.values())
 
 
+class _Refused(nn.Module):
+    """A network that must not run."""
+
+    def forward(self, *args):
+        raise AssertionError("this network was run")
+
+
+@pytest.mark.parametrize("align", [False, True])
+def test_odometry_runs_only_what_the_poses_need_and_scores_the_same(odometry_dir, align):
+    """Without alignment every pose is MotionNet's: predict_poses runs MotionNet alone (the
+    other networks refuse to run) and odometry scores exactly what the full prediction's poses
+    score, main and rigid_ego rows; with alignment the poses are those of predict()."""
+    from udf_lib.evaluate.predictors import Predictor
+    from udf_lib.models import MotionNet, PWCDisp, PWCFlow
+    torch.manual_seed(0)
+    nets = (PWCFlow("tutorial", width=0.25), PWCDisp("tutorial", width=0.25),
+            MotionNet("tutorial"))
+    full = ModelPredictor(*nets, align=align, size=(64, 32))
+    batch = {k: torch.rand(1, 3, 32, 64) for k in ("L1", "R1", "L2", "R2")}
+    batch.update(K=torch.tensor([[[40.0, 0, 32], [0, 40, 16], [0, 0, 1]]]),
+                 baseline=torch.tensor([0.54]))
+    want = {row: p.T12 for row, p in full.predict(batch).items() if p.T12 is not None}
+    got = full.predict_poses(batch)
+    assert set(got) == set(want) == ({"", "rigid_ego", "rigid_align"} if align
+                                     else {"", "rigid_ego"})
+    for row in want:
+        torch.testing.assert_close(got[row], want[row], rtol=0, atol=0)
+    if not align:
+        lean = ModelPredictor(_Refused(), _Refused(), nets[2], size=(64, 32))
+        assert set(lean.predict_poses(batch)) == {"", "rigid_ego"}
+        with pytest.raises(AssertionError, match="was run"):
+            lean.predict(batch)
+    r = evaluate_odometry(full, odometry_dir, 7, progress=False)
+    full.predict_poses = lambda b: Predictor.predict_poses(full, b)
+    assert evaluate_odometry(full, odometry_dir, 7, progress=False) == r
+
+
 def test_cli_odometry_predict_then_evaluate(odometry_dir, tmp_path, capsys):
     out = tmp_path / "pred"
     assert main(["predict", "--data", str(odometry_dir), "--layout", "odometry", "--sequence",

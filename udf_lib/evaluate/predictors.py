@@ -97,6 +97,12 @@ class Predictor(ABC):
         dataset's ground truth and ids, which only :class:`GroundTruthPredictor` and
         :class:`FilePredictor` read)."""
 
+    def predict_poses(self, batch: Mapping[str, Any]) -> dict[str, Tensor]:
+        """``{row: T12}``, each ``(B, 4, 4)`` (metres), of every row that predicts a pose for
+        ``batch``: what odometry reads (:func:`~udf_lib.evaluate.scoring.predict_trajectories`).
+        Here the poses of :meth:`predict`; a predictor may compute less to give the same."""
+        return {row: p.T12 for row, p in self.predict(batch).items() if p.T12 is not None}
+
     def check_data(self, dataset: Any) -> None:
         """Refuse an evaluation ``dataset`` this predictor cannot be scored on, before any
         work: none here; :class:`FilePredictor` refuses one that its files were not made
@@ -225,6 +231,20 @@ class ModelPredictor(Predictor):
             main.T12 = out.T12_refined
         main.mask = out.motion_mask(self.delta)
         return rows
+
+    @torch.no_grad()
+    def predict_poses(self, batch: Mapping[str, Any]) -> dict[str, Tensor]:
+        """The poses of :meth:`predict`, computing only what they need. Without ``align`` every
+        pose is MotionNet's ``T12`` from ``(L1, L2)`` (the main row, and ``rigid_ego`` where
+        :meth:`predict` has it): only MotionNet runs. With ``align`` the refined pose needs
+        all of Figure 2: :meth:`predict`."""
+        if self.align or self.pose_net is None:
+            return super().predict_poses(batch)
+        inputs = {k: batch[k].to(self.device) for k in ("L1", "L2")}
+        plan = Figure2Plan(flows="none", disparities="none", pose=True)
+        T12 = run_figure2(self.networks, inputs, plan).T12
+        rows = [MAIN_ROW] + (["rigid_ego"] if "rigid_ego" in self.outputs else [])
+        return {row: T12 for row in rows}
 
 
 @dataclass(frozen=True)

@@ -297,12 +297,11 @@ def predict_trajectories(predictor: Predictor, root: PathLike, sequence: int | s
     rel: dict[str, list[np.ndarray]] = {}
     indices: list[int] = []
     for batch in eval_batches(dataset, 1, None, progress, f"odometry {dataset.sequence}"):
-        rows = predictor.predict(batch)
-        check_rows(rows, predictor)
+        poses = predictor.predict_poses(batch)
+        check_rows({row: Prediction(T12=T12) for row, T12 in poses.items()}, predictor)
         indices += [int(i) for i in batch["index"]]
-        for row, pred in rows.items():
-            if pred.T12 is not None:
-                rel.setdefault(row, []).append(pred.T12.detach().cpu().double().numpy())
+        for row, T12 in poses.items():
+            rel.setdefault(row, []).append(T12.detach().cpu().double().numpy())
     if not rel:
         raise ValueError(f"{predictor.name} predicts no pose (T12) for odometry")
     first = indices[0]
