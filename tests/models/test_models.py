@@ -306,8 +306,9 @@ def test_pwc_flow_learns_constant_shifts():
 
 
 def test_motion_net_sees_an_input_off_the_multiple_at_its_fitted_size():
-    """Height bug, MotionNet: a 416 x 132 input left 2 rows at the last stride-2 level
-    (1 at 128), the second mostly padding; now it gets the pose of the input resized to 128."""
+    """MotionNet on a 416 x 132 input, off the multiple it is fitted to, gets the pose of the
+    input resized to 128 rows (run as it is, its last stride-2 level would hold 2 rows, the
+    second mostly padding, where 128 gives 1)."""
     net = MotionNet("tutorial").eval()
     img1, img2 = _images(2, 132, 416, seed=4)
     fitted = [F.interpolate(x, size=(128, 416), mode="bilinear", align_corners=False)
