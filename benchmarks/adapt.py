@@ -17,13 +17,17 @@ worse (flow EPE or D1-all above the unadapted); the **same frame twice** (frame 
 frames: mean |flow| before and after adapting on it). With ``--real FOLDER`` (real frames, never
 shipped: numbers only) also the photometric errors before and after adapting (as
 ``benchmarks/real_frames.py`` measures them), on frames not used for adapting where the folder
-has three consecutive frames ``PREFIX_0, _1, _2``.
+has three consecutive frames ``PREFIX_0, _1, _2``. With ``--kitti FOLDER`` (a KITTI 2015
+layout with ground truth: real KITTI 2015 training pairs, or any rendered set) its first
+``--pairs`` pairs are scored as a world without a video.
 
     python benchmarks/adapt.py                              # every world, 60 s per pair
     python benchmarks/adapt.py --worlds grey_fast --pairs 4 --seconds 30
     python benchmarks/adapt.py --no-video                   # every world, without the videos
     python benchmarks/adapt.py --real REAL_FRAMES_DIR       # also the real-frame rows
     python benchmarks/adapt.py --worlds "" --real DIR       # the real-frame rows alone
+    python benchmarks/adapt.py --worlds "" --kitti KITTI2015/training --pairs 20
+                                # scored against ground truth on a KITTI 2015 layout folder
     python benchmarks/adapt.py --set options.census_weight=1 --set options.stereo_census_weight=1
                                                             # adapting with census terms
     python benchmarks/adapt.py --variational                # every row's outputs refined by
@@ -184,16 +188,45 @@ def same_frame_twice(ckpt: dict, image: Path, cfg: AdaptConfig) -> tuple[float, 
 
 
 def world_rows(out: Path, name: str, ckpt: dict, cfg: AdaptConfig) -> dict:
+    """A world's rows: its held-out pairs (:func:`pair_rows`) and, unless ``--no-video``, the
+    adaptation on its video."""
     pairs, _ = render(out, name)
+    return pair_rows(pairs, ckpt, cfg, None if ARGS.no_video else video_row(out, name))
+
+
+def pair_rows(pairs: Path, ckpt: dict, cfg: AdaptConfig, video: dict | None = None) -> dict:
+    """Unadapted, OpenCV, adapted on each pair (and ``video``, a :func:`video_row`, where given)
+    on the kitti2015-layout folder ``pairs``, and the same frame twice on its first frame."""
     result = {"unadapted": score(_predictor(*_nets(ckpt)), pairs),
               "OpenCV": score(make_predictor("opencv"), pairs)}
-    if not ARGS.no_video:
-        result["adapted on the video"] = video_row(out, name)
+    if video is not None:
+        result["adapted on the video"] = video
     per_pair = Adapting(ckpt, cfg)
     result["adapted on each pair"] = score(per_pair, pairs)
     result["adapted on each pair"]["adapt"] = per_pair.records
-    result["same frame twice"] = same_frame_twice(ckpt, pairs / "image_2" / "000000_10.png", cfg)
+    first = sorted((pairs / "image_2").glob("*_10.png"))[0]
+    result["same frame twice"] = same_frame_twice(ckpt, first, cfg)
     return result
+
+
+def first_pairs(folder: Path, n: int, out: Path) -> Path:
+    """``folder`` (a KITTI 2015 layout with ground truth, e.g. KITTI 2015's ``training/``) as it
+    is when it has at most ``n`` pairs, else its first ``n`` pairs linked into ``out``: every
+    file of every sub-folder whose name starts with a chosen pair's id."""
+    ids = sorted(f.name[:-len("_10.png")] for f in (folder / "image_2").glob("*_10.png"))
+    if not ids:
+        raise SystemExit(f"{folder}: no image_2/*_10.png (--kitti wants a KITTI 2015 layout "
+                         f"folder with ground truth)")
+    if len(ids) <= n:
+        return folder
+    chosen = set(ids[:n])
+    for sub in (d for d in folder.iterdir() if d.is_dir()):
+        (out / sub.name).mkdir(parents=True, exist_ok=True)
+        for f in sub.iterdir():
+            link = out / sub.name / f.name
+            if f.name.split("_")[0].split(".")[0] in chosen and not link.exists():
+                link.symlink_to(f.resolve())
+    return out
 
 
 def own_size_rows(out: Path, name: str, ckpt: dict, cfg: AdaptConfig, own_cfg: AdaptConfig,
@@ -423,6 +456,11 @@ def main() -> None:
     p.add_argument("--video-steps", type=int, default=None)
     p.add_argument("--lr", type=float, default=AdaptConfig().lr)
     p.add_argument("--real", type=Path, default=None, help="a folder of real frames")
+    p.add_argument("--kitti", type=Path, action="append", default=[], metavar="FOLDER",
+                   help="also score a KITTI 2015 layout folder with ground truth (e.g. real "
+                        "KITTI 2015 training pairs; its first --pairs pairs): unadapted, "
+                        "OpenCV and adapted on each pair, as a world without a video; "
+                        "repeatable")
     p.add_argument("--checkpoint", type=Path, default=SHIPPED,
                    help="the model that is scored unadapted and adapted (default: the shipped "
                         "Full model)")
@@ -475,6 +513,12 @@ def main() -> None:
             results["worlds"][name]["adapted on the video"] = video_row(ARGS.out, name)
         else:
             results["worlds"][name] = world_rows(ARGS.out, name, ckpt, cfg)
+        path.write_text(json.dumps(_plain(results), indent=1))
+        print(format_table(results), flush=True)
+    for folder in ARGS.kitti:
+        name = f"folder {folder.resolve().name}"
+        pairs = first_pairs(folder, ARGS.pairs, ARGS.out / "folders" / folder.resolve().name)
+        results["worlds"][name] = pair_rows(pairs, ckpt, cfg)
         path.write_text(json.dumps(_plain(results), indent=1))
         print(format_table(results), flush=True)
     if ARGS.real is not None:

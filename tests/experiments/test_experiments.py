@@ -601,6 +601,33 @@ def test_the_adapt_benchmark_counts_the_pairs_adapting_made_worse():
     assert "0.50 -> 0.10 px" in text
 
 
+def test_the_adapt_benchmark_takes_the_first_pairs_of_a_kitti_folder(tmp_path):
+    """benchmarks/adapt.py --kitti: the first n pairs of a KITTI 2015 layout folder are linked,
+    every file of theirs in every sub-folder and nothing of the other pairs; a folder with at
+    most n pairs is used as it is; one without pairs is refused with its name."""
+    spec = importlib.util.spec_from_file_location("adapt_bench", ROOT / "benchmarks" / "adapt.py")
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    src = tmp_path / "training"
+    files = {"image_2": ["{i}_10.png", "{i}_11.png"], "image_3": ["{i}_10.png", "{i}_11.png"],
+             "flow_occ": ["{i}_10.png"], "calib_cam_to_cam": ["{i}.txt"]}
+    for i in ("000000", "000001", "000002"):
+        for sub, names in files.items():
+            (src / sub).mkdir(parents=True, exist_ok=True)
+            for n in names:
+                (src / sub / n.format(i=i)).write_text(f"{sub} {i}")
+    out = bench.first_pairs(src, 2, tmp_path / "subset")
+    assert out == tmp_path / "subset"
+    for sub, names in files.items():
+        assert sorted(f.name for f in (out / sub).iterdir()) == sorted(
+            n.format(i=i) for i in ("000000", "000001") for n in names)
+    assert (out / "calib_cam_to_cam" / "000001.txt").read_text() == "calib_cam_to_cam 000001"
+    assert bench.first_pairs(src, 3, tmp_path / "unused") == src
+    assert not (tmp_path / "unused").exists()
+    with pytest.raises(SystemExit, match="empty: no image_2"):
+        bench.first_pairs(tmp_path / "empty", 2, tmp_path / "x")
+
+
 def test_the_adapt_benchmark_own_size_table_counts_against_the_networks_at_416():
     """benchmarks/adapt.py --own-size: every row (OpenCV, the networks at either size, unadapted
     or adapted) is compared pair by pair with the unadapted networks at 416 x 128."""
