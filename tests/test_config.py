@@ -89,6 +89,7 @@ def test_set_reaches_the_objects_that_read_the_field():
     assert config.set("networks.flow.width", 0.5).networks.disp.width == 1.0
     assert config.set("options.census_weight", 1).options.census_weight == 1.0
     assert config.set("data.size", [416, 128]).data.size == (416, 128)      # lists as tuples
+    assert config.set("data.standing", 0.2).data.standing == 0.2
     group = config.set("alignment", {"selection": "relative", "iterations": 2})
     assert (group.alignment.selection, group.alignment.iterations) == ("relative", 2)
 
@@ -127,6 +128,7 @@ def test_a_path_below_a_value_is_one_line():
     ("data.size", [420, 128], "data.size must be multiples of 8"),
     ("alignment.selection", "nearest", "alignment.selection must be one of"),
     ("options.census_weight", -1.0, "options.census_weight must be >= 0"),
+    ("data.standing", 1.0, "data.standing must be a probability in [0, 1)"),
 ])
 def test_a_wrong_value_is_one_line_naming_the_key(path, value, message):
     config = TrainConfig.preset("tutorial")

@@ -77,6 +77,10 @@ class DataConfig:
         augment: the paper's left-right mirror swap and time-order swap, each with p = 0.5.
         time_swap_stages: the stages whose augmentation includes the time-order swap (paper:
             all).
+        standing: the share of training items made a standing camera in a static scene, the
+            second stereo pair a copy of the first (zero flow, pose and rigid flow;
+            :func:`~udf_lib.data.datasets.training.standing_pair`); udf's option beyond the
+            paper (0: off).
         calib: split ``"frames"``: the camera's KITTI calibration file (``calib_cam_to_cam.txt``
             or ``calib.txt``, at the frames' resolution; an absolute path), or None.
         fx: split ``"frames"``: instead of ``calib``, the focal length in pixels of the frames
@@ -88,6 +92,7 @@ class DataConfig:
     split: str = "all"
     augment: bool = True
     time_swap_stages: tuple[int, ...] = (1, 2, 3)
+    standing: float = 0.0
     calib: Optional[str] = None
     fx: Optional[float] = None
     baseline: Optional[float] = None
@@ -101,6 +106,9 @@ class DataConfig:
                            _stages(self.time_swap_stages, "data.time_swap_stages"))
         if self.split not in TRAIN_SPLITS:
             raise ValueError(f"data.split must be one of {TRAIN_SPLITS}, got {self.split!r}")
+        if not 0.0 <= self.standing < 1.0:
+            raise ValueError(f"data.standing must be a probability in [0, 1), got "
+                             f"{self.standing!r}")
         if self.calib is not None and not str(self.calib).strip():
             raise ValueError("data.calib must be a calibration file or null, got ''")
         for name in ("fx", "baseline"):

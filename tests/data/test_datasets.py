@@ -102,6 +102,38 @@ def test_gap_in_frame_numbers_breaks_pairs(raw_root: Path) -> None:
     assert len(RawPairs(raw_root, size=None)) == 2 + 1 + 1
 
 
+def test_a_standing_camera_repeats_the_first_pair_and_leaves_the_other_coins(raw_root: Path
+                                                                             ) -> None:
+    """data.standing: an item made a standing camera has (L2, R2) equal to (L1, R1) (with the
+    photometric augmentation: equal up to each image's own noise); every other item, and the
+    mirror and time-order coins of all, are those of the same dataset without it; the share of
+    standing items follows the probability; a probability outside [0, 1) is refused."""
+    kwargs = dict(size=(32, 16), augment=True, seed=3)
+    plain, standing = RawPairs(raw_root, **kwargs), RawPairs(raw_root, standing=0.5, **kwargs)
+    noisy = RawPairs(raw_root, standing=0.5, photometric=True, **kwargs)
+    count = total = 0
+    for epoch in range(12):
+        for ds in (plain, standing, noisy):
+            ds.set_epoch(epoch)
+        for i in range(len(plain)):
+            a, b, c = plain[i], standing[i], noisy[i]
+            assert not a["standing"] and bool(b["standing"]) == bool(c["standing"])
+            assert (a["mirrored"], a["time_swapped"]) == (b["mirrored"], b["time_swapped"])
+            total += 1
+            if not b["standing"]:
+                assert all(torch.equal(a[k], b[k]) for k in ("L1", "R1", "L2", "R2", "K"))
+                continue
+            count += 1
+            assert torch.equal(b["L1"], a["L1"]) and torch.equal(b["R1"], a["R1"])
+            assert torch.equal(b["L2"], b["L1"]) and torch.equal(b["R2"], b["R1"])
+            assert not torch.equal(c["L2"], c["L1"])                 # each its own noise
+            assert (c["L2"] - c["L1"]).abs().mean() < 0.05
+    assert 0.3 * total < count < 0.7 * total, (count, total)
+    for bad in (-0.1, 1.0):
+        with pytest.raises(ValueError, match="standing must be a probability"):
+            RawPairs(raw_root, standing=bad, **kwargs)
+
+
 def flags(ds: RawPairs) -> list[tuple[bool, bool]]:
     return [(bool(ds[i]["mirrored"]), bool(ds[i]["time_swapped"])) for i in range(len(ds))]
 

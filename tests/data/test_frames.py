@@ -51,9 +51,9 @@ def test_frame_pairs_equal_raw_pairs_of_the_same_frames(tmp_path, size):
     """A rendered drive copied into left/ right/ with its own calibration file gives the items
     RawPairs gives for that drive, tensor for tensor, augmentations (mirror, time order,
     photometric) and epochs included (drive 1 is the first of data_samples/raw: same
-    indices, same coin flips)."""
+    indices, same coin flips; standing cameras too)."""
     plain = plain_copy(tmp_path / "plain")
-    kwargs = dict(augment=True, seed=3, photometric=True)
+    kwargs = dict(augment=True, seed=3, photometric=True, standing=0.3)
     ours = FramePairs(plain, size, calib=CALIB, **kwargs)
     raw = RawPairs(RAW, size, **kwargs)
     assert len(ours) == 3 and ours.image_size == (416, 128)
@@ -64,7 +64,7 @@ def test_frame_pairs_equal_raw_pairs_of_the_same_frames(tmp_path, size):
         for i in range(len(ours)):
             a, b = ours[i], raw[i]
             assert a.keys() == b.keys() == {"L1", "R1", "L2", "R2", "K", "baseline",
-                                            "mirrored", "time_swapped"}
+                                            "mirrored", "time_swapped", "standing"}
             for key in a:
                 assert a[key].dtype == b[key].dtype and torch.equal(a[key], b[key]), (i, key)
             flips.add((bool(a["mirrored"]), bool(a["time_swapped"])))

@@ -329,6 +329,22 @@ def test_stream_is_a_permutation_per_epoch_and_reproducible():
     assert items != train.stream_items(10, 3, 2, 0, 25)
 
 
+def test_data_standing_makes_standing_cameras_of_the_training_batches():
+    """data.standing reaches the stage's datasets: with it near 1 nearly every item of a batch
+    repeats its first stereo pair; without it none does."""
+    from udf_lib.train.distributed import Distributed
+    from udf_lib.train.step import StageBatches
+    base = TrainConfig.preset("tutorial").set("data.size", [64, 32])
+    phase = base.stage(1).phases[-1]
+    phase = replace(phase, width=64, height=32, batch_size=6)
+    for standing, expected in ((0.0, 0), (0.99, 6)):
+        config = base.set("data.standing", standing)
+        dataset, batch = StageBatches(RAW, 1, config, Distributed()).batch(phase, 0)
+        assert dataset.standing == standing
+        same = [torch.equal(batch["L1"][i], batch["L2"][i]) for i in range(6)]
+        assert (sum(same) == 0) if expected == 0 else (sum(same) >= 5)
+
+
 def test_config_round_trip_and_presets():
     for name in ("paper", "tutorial"):
         config = TrainConfig.preset(name)

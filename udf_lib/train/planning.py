@@ -50,6 +50,7 @@ def measure_stage(nets: Networks, stage: int, config: TrainConfig, data: PathLik
                                      augment=config.data.augment, seed=config.runtime.seed,
                                      time_swap=stage in config.data.time_swap_stages,
                                      photometric=config.options.photometric_augment,
+                                     standing=config.data.standing,
                                      **config.data.camera())
             items = stream_items(len(dataset), config.runtime.seed + 1, stage, 0,
                                  phase.batch_size * (steps + 1))

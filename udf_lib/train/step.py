@@ -139,7 +139,8 @@ class StageBatches:
             self.datasets[size] = training_pairs(
                 self.data, config.data.split, size, augment=config.data.augment,
                 seed=config.runtime.seed, time_swap=self.stage in config.data.time_swap_stages,
-                photometric=config.options.photometric_augment, **config.data.camera())
+                photometric=config.options.photometric_augment,
+                standing=config.data.standing, **config.data.camera())
         dataset = self.datasets[size]
         items = stream_items(len(dataset), config.runtime.seed, self.stage, position,
                              phase.batch_size)

@@ -89,11 +89,11 @@ class FramePairs(RawPairs):
     :meth:`set_epoch`) and the image cache are :class:`RawPairs`'s: ``L1, R1, L2, R2`` float32
     ``(3, H, W)`` in ``[0, 1]`` at ``size = (W, H)``, ``K`` float32 ``(3, 3)`` (the camera of
     the images' own size ``(W0, H0)``, ``fx, cx`` times ``W / W0``, ``fy, cy`` times
-    ``H / H0``), ``baseline`` metres, ``mirrored``, ``time_swapped``.
+    ``H / H0``), ``baseline`` metres, ``mirrored``, ``time_swapped``, ``standing``.
 
     Args:
         root: the plain folder.
-        size, augment, seed, mirror_cx, time_swap, photometric, cache_bytes: as
+        size, augment, seed, mirror_cx, time_swap, photometric, cache_bytes, standing: as
             :class:`RawPairs`.
         calib: a KITTI ``calib_cam_to_cam.txt`` (``P_rect_02/03``) or ``calib.txt``
             (``P2/P3``) at the images' resolution.
@@ -111,14 +111,14 @@ class FramePairs(RawPairs):
 
     def __init__(self, root: PathLike, size: Size | None = PAPER_SIZE, augment: bool = False,
                  seed: int = 0, mirror_cx: bool = True, time_swap: bool = True,
-                 photometric: bool = False, cache_bytes: int = CACHE_BYTES, *,
-                 calib: PathLike | None = None, fx: float | None = None,
-                 baseline: float | None = None) -> None:
+                 photometric: bool = False, cache_bytes: int = CACHE_BYTES,
+                 standing: float = 0.0, *, calib: PathLike | None = None,
+                 fx: float | None = None, baseline: float | None = None) -> None:
         self.camera_given = (calib, fx, baseline)
         #: ``(W0, H0)`` of the frames (the first left one's).
         self.image_size: Size | None = None
         super().__init__(root, size, augment, seed, mirror_cx, time_swap,
-                         photometric=photometric, cache_bytes=cache_bytes)
+                         photometric=photometric, cache_bytes=cache_bytes, standing=standing)
 
     def _find_pairs(self) -> None:
         folders = frame_folders(self.root)

@@ -67,6 +67,15 @@ def time_order_swap(sample: dict[str, Tensor]) -> dict[str, Tensor]:
     return out
 
 
+def standing_pair(sample: dict[str, Tensor]) -> dict[str, Tensor]:
+    """A camera that stands in a static scene: ``(L2, R2)`` become copies of ``(L1, R1)``, so
+    that the true flow, pose and rigid flow between the frames are zero (udf's augmentation,
+    beyond the paper, against a network that paints motion where nothing moved)."""
+    out = dict(sample)
+    out["L2"], out["R2"] = sample["L1"].clone(), sample["R1"].clone()
+    return out
+
+
 # --------------------------------------------------------------------------------------------
 # Training: consecutive stereo pairs of raw drives
 
@@ -79,7 +88,7 @@ class RawPairs(Dataset):
     * ``L1, R1, L2, R2``: float32 ``(3, H, W)`` RGB in ``[0, 1]`` at ``size = (W, H)``.
     * ``K``: float32 ``(3, 3)`` intrinsics at ``size`` (mirrored with the images, see below).
     * ``baseline``: float32 scalar, metres.
-    * ``mirrored``, ``time_swapped``: bool scalars, the augmentations applied.
+    * ``mirrored``, ``time_swapped``, ``standing``: bool scalars, the augmentations applied.
 
     Augmentation (paper, Training Details; ``augment=True``): with probability 0.5 each,
     :func:`stereo_mirror_swap` and then :func:`time_order_swap`. The two coin flips of item
@@ -106,6 +115,10 @@ class RawPairs(Dataset):
         photometric: also apply :func:`~udf_lib.data.augment.photometric_augment` (the
             original code's commented-out brightness, gamma and colour, plus contrast and
             noise), drawn from the same generator after the coin flips.
+        standing: the probability that an item is made a standing camera in a static scene
+            (:func:`standing_pair`, after the swaps and before the photometric augmentation,
+            so each image keeps its own noise); its coin is drawn after the swaps' coins, and
+            only when ``standing > 0``.
         split: ``"all"`` drives of ``root``, or ``"paper"``: without the drives that hold a
             KITTI 2015 training frame (:data:`~udf_lib.data.splits.KITTI2015_TRAIN_DRIVES`;
             the ones left out are listed in :attr:`excluded`).
@@ -123,15 +136,18 @@ class RawPairs(Dataset):
     def __init__(self, root: PathLike, size: Size | None = PAPER_SIZE, augment: bool = False,
                  seed: int = 0, mirror_cx: bool = True, time_swap: bool = True,
                  split: str = "all", photometric: bool = False,
-                 cache_bytes: int = CACHE_BYTES) -> None:
+                 cache_bytes: int = CACHE_BYTES, standing: float = 0.0) -> None:
         if not isinstance(seed, (int, np.integer)) or seed < 0:
             raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+        if not 0.0 <= standing < 1.0:
+            raise ValueError(f"standing must be a probability in [0, 1), got {standing!r}")
         if split not in RAW_SPLITS:
             raise ValueError(f"unknown raw split {split!r}; expected one of {RAW_SPLITS}")
         self.root = Path(root)
         self.size = check_size(size)
         self.augment = augment
         self.photometric = photometric
+        self.standing = float(standing)
         self.time_swap = time_swap
         self.seed = int(seed)
         self.mirror_cx = mirror_cx
@@ -199,18 +215,22 @@ class RawPairs(Dataset):
         sample.update(self._stereo(calib_index, original, paths[0]))
         mirrored = time_swapped = False
         rng = np.random.default_rng((self.seed, self.epoch, index)) \
-            if self.augment or self.photometric else None
+            if self.augment or self.photometric or self.standing else None
         if self.augment:
             mirrored, time_swapped = bool(rng.random() < 0.5), bool(rng.random() < 0.5)
             time_swapped = time_swapped and self.time_swap
+        standing = bool(self.standing and rng.random() < self.standing)
         if mirrored:
             sample = stereo_mirror_swap(sample, self.mirror_cx)
         if time_swapped:
             sample = time_order_swap(sample)
+        if standing:
+            sample = standing_pair(sample)
         if self.photometric:      # after the coin flips: they stay what they were without it
             sample = photometric_augment(sample, rng)
         sample["mirrored"] = torch.tensor(mirrored)
         sample["time_swapped"] = torch.tensor(time_swapped)
+        sample["standing"] = torch.tensor(standing)
         return sample
 
 
@@ -229,10 +249,11 @@ class OdometryPairs(RawPairs):
     def __init__(self, root: PathLike, size: Size | None = PAPER_SIZE, augment: bool = False,
                  seed: int = 0, mirror_cx: bool = True, time_swap: bool = True,
                  sequences: Sequence[str | int] = ODOMETRY_TRAIN_SEQUENCES,
-                 photometric: bool = False, cache_bytes: int = CACHE_BYTES) -> None:
+                 photometric: bool = False, cache_bytes: int = CACHE_BYTES,
+                 standing: float = 0.0) -> None:
         self.sequences = [f"{int(s):02d}" if str(s).isdigit() else str(s) for s in sequences]
         super().__init__(root, size, augment, seed, mirror_cx, time_swap,
-                         photometric=photometric, cache_bytes=cache_bytes)
+                         photometric=photometric, cache_bytes=cache_bytes, standing=standing)
 
     def _find_pairs(self) -> None:
         for seq in self.sequences:
@@ -253,7 +274,8 @@ def training_pairs(root: PathLike, split: str = "all", size: Size | None = PAPER
     (:class:`OdometryPairs` of sequences 00-08 of an odometry ``root``) or ``"frames"``
     (:class:`~udf_lib.data.datasets.frames.FramePairs` of a plain folder of stereo frames, with
     the camera ``calib`` or ``fx`` pixels and ``baseline`` metres). ``kwargs`` go to the
-    Dataset (``augment``, ``seed``, ``mirror_cx``, ``time_swap``, ``photometric``).
+    Dataset (``augment``, ``seed``, ``mirror_cx``, ``time_swap``, ``photometric``,
+    ``standing``).
 
     Raises:
         DatasetError: what the Dataset refuses, or a camera given for a KITTI layout (which
