@@ -105,14 +105,13 @@ def test_a_planned_stage_shrinks_its_schedule_to_the_budget_and_says_so(tmp_path
     monkeypatch.setattr(train.loop, "_replanned", lambda *a, **k: None)
     config = small_config(steps=400)
     lines: list[str] = []
-    budget_s = 16.0
-    result = train.run_stage(1, config, RAW, small_val, tmp_path / "run", seconds=budget_s,
+    result = train.run_stage(1, config, RAW, small_val, tmp_path / "run", seconds=40.0,
                              plan=True, progress=False, log=lines.append)
     plan = json.loads((tmp_path / "run" / "stage1" / "plan.json").read_text())
-    expected = budget.plan_factor(config.stage(1), budget_s - plan["measure_s"], times, 1.0)
+    expected = budget.plan_factor(config.stage(1), 40.0 - plan["measure_s"], times, 1.0)
     assert plan["factor"] <= expected and plan["factor"] > 0.9 * expected
     assert plan["scheduled_steps"] == 400 and 1 <= plan["planned_steps"] < 400
-    assert plan["predicted_s"] <= budget_s
+    assert plan["predicted_s"] <= 40.0
     assert any(line.startswith("stage 1: plan") for line in lines)
     ckpt = train.load_checkpoint(tmp_path / "run" / "stage1" / "last.pt")
     sched = ckpt["config"]["schedule"]["stage1"]

@@ -14,10 +14,10 @@ import torch
 
 from .. import budget
 from ..models.networks import Networks
-from ..data.datasets import training_pairs
 from ..train_config import TrainConfig
 from .objective import StageObjective, set_trainable
-from .step import load_batch, make_optimizer, rng_state, set_rng_state, stream_items, train_step
+from .step import (load_batch, make_optimizer, rng_state, set_rng_state, stage_dataset,
+                   stream_items, train_step)
 from .validation import validate
 
 __all__ = ["measure_stage", "plan_stage"]
@@ -46,12 +46,7 @@ def measure_stage(nets: Networks, stage: int, config: TrainConfig, data: PathLik
             key = budget.phase_key(phase)
             if not n or key in times:
                 continue
-            dataset = training_pairs(data, config.data.split, (phase.width, phase.height),
-                                     augment=config.data.augment, seed=config.runtime.seed,
-                                     time_swap=stage in config.data.time_swap_stages,
-                                     photometric=config.options.photometric_augment,
-                                     standing=config.data.standing,
-                                     **config.data.camera())
+            dataset = stage_dataset(data, stage, config, (phase.width, phase.height))
             items = stream_items(len(dataset), config.runtime.seed + 1, stage, 0,
                                  phase.batch_size * (steps + 1))
             seconds = []

@@ -23,7 +23,7 @@ from ..train_config import Phase, TrainConfig
 from .distributed import Distributed
 
 __all__ = ["make_optimizer", "StepResult", "train_step", "stream_items", "load_batch",
-           "StageBatches", "rng_state", "set_rng_state"]
+           "stage_dataset", "StageBatches", "rng_state", "set_rng_state"]
 
 PathLike = Union[str, os.PathLike]
 
@@ -116,6 +116,19 @@ def load_batch(dataset: RawPairs, items: Sequence[tuple[int, int]],
     return batch
 
 
+def stage_dataset(data: PathLike, stage: int, config: TrainConfig, size: tuple[int, int]
+                  ) -> RawPairs:
+    """The training set of ``stage`` at ``size = (W, H)``: the folder ``data`` read by
+    :func:`~udf_lib.data.datasets.training_pairs` with the config's split, camera and
+    augmentations (the swaps, the time-order swap where the stage has it, the photometric
+    option, standing cameras)."""
+    return training_pairs(data, config.data.split, size, augment=config.data.augment,
+                          seed=config.runtime.seed,
+                          time_swap=stage in config.data.time_swap_stages,
+                          photometric=config.options.photometric_augment,
+                          standing=config.data.standing, **config.data.camera())
+
+
 class StageBatches:
     """The training data of stage ``stage``: one dataset of the folder ``data`` per curriculum
     size (kept, with its cache of decoded frames), and this process's share of each batch of
@@ -136,11 +149,7 @@ class StageBatches:
                              f"divisible by the {env.world_size} processes")
         size = (phase.width, phase.height)
         if size not in self.datasets:
-            self.datasets[size] = training_pairs(
-                self.data, config.data.split, size, augment=config.data.augment,
-                seed=config.runtime.seed, time_swap=self.stage in config.data.time_swap_stages,
-                photometric=config.options.photometric_augment,
-                standing=config.data.standing, **config.data.camera())
+            self.datasets[size] = stage_dataset(self.data, self.stage, config, size)
         dataset = self.datasets[size]
         items = stream_items(len(dataset), config.runtime.seed, self.stage, position,
                              phase.batch_size)
