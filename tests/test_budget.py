@@ -98,7 +98,7 @@ def test_a_planned_stage_shrinks_its_schedule_to_the_budget_and_says_so(tmp_path
     cool-down, scales them down, writes plan.json, and the run finishes its (shorter) schedule.
     The machine's times are stated (pessimistic ones: this test's steps take less), so that the
     plan is known and the run's clock never cuts it short on a loaded machine."""
-    times = {"64x32x2": 0.2, "128x32x2": 0.4}
+    times = {"64x32x2": 0.4, "128x32x2": 0.8}     # about twice this test's steps, idle
     monkeypatch.setattr(train.planning, "measure_stage", lambda *a, **k: (times, 1.0))
     # the run would find itself faster than these times and grow its plan: re-planning is
     # tested on its own below
