@@ -337,12 +337,12 @@ def test_data_standing_makes_standing_cameras_of_the_training_batches():
     base = TrainConfig.preset("tutorial").set("data.size", [64, 32])
     phase = base.stage(1).phases[-1]
     phase = replace(phase, width=64, height=32, batch_size=6)
-    for standing, expected in ((0.0, 0), (0.99, 6)):
+    for standing in (0.0, 0.99):
         config = base.set("data.standing", standing)
         dataset, batch = StageBatches(RAW, 1, config, Distributed()).batch(phase, 0)
         assert dataset.standing == standing
-        same = [torch.equal(batch["L1"][i], batch["L2"][i]) for i in range(6)]
-        assert (sum(same) == 0) if expected == 0 else (sum(same) >= 5)
+        same = sum(torch.equal(batch["L1"][i], batch["L2"][i]) for i in range(6))
+        assert same == 0 if standing == 0 else same >= 5
 
 
 def test_config_round_trip_and_presets():
