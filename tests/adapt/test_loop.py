@@ -114,3 +114,42 @@ def test_the_guard_watches_held_out_pairs_of_a_video():
     few = pairs[:5]                            # too few to hold any out: all are trained on
     watched, trained = guard_split(few, 4)
     assert [p["i"] for p in watched] == [0, 1, 3, 4] and trained == few
+
+
+def _disp_gradient(nets, loss) -> list[torch.Tensor]:
+    nets.zero_grad(set_to_none=True)
+    loss.backward()
+    return [torch.zeros_like(p) if p.grad is None else p.grad.clone()
+            for p in nets.disp.parameters()]
+
+
+@pytest.mark.parametrize("keys, objective", [
+    (("L1", "R1", "L2", "R2", "K", "baseline"), "stage 3"),
+    (("L1", "R1", "L2", "R2"), "stage 1 + stereo")])
+def test_two_stereo_pairs_teach_the_disparity_by_the_stereo_term_alone(shipped, keys, objective):
+    """With two stereo pairs, PWC-Disp's gradient is that of the stereo term of ``(L1, R1)`` as
+    :func:`stereo_objective` computes it: stage 3's rigid terms do not reach it."""
+    from udf_lib.adapt.loop import _loss
+    from udf_lib.predict import camera_for
+    from udf_lib.train.objective import stereo_objective
+
+    k15 = DATA_SAMPLES / "kitti2015"
+    pair = FramePair("x", k15 / "image_2" / "000003_10.png", k15 / "image_2" / "000003_11.png",
+                     k15 / "image_3" / "000003_10.png", k15 / "image_3" / "000003_11.png")
+    camera = camera_for((416, 128), k15 / "calib_cam_to_cam" / "000003.txt")
+    full = pair_batch(pair, camera, (416, 128), (416, 128))
+    batch = {k: full[k] for k in keys}
+    nets, config = networks_from_checkpoint(shipped)
+    # without the depth gate, whose gate is shut on this pair, the rigid terms would reach it
+    config = config.set("options.rigid_depth_gate", False)
+    for p in nets.parameters():
+        p.requires_grad_(True)
+    total, terms = _loss(nets, batch, config, objective)
+    adapted = _disp_gradient(nets, total)
+    stereo = _disp_gradient(nets, stereo_objective(nets, batch, config)[0])
+    assert all(torch.allclose(g, s, rtol=1e-3, atol=1e-7) for g, s in zip(adapted, stereo))
+    assert any(float(g.abs().sum()) > 0 for g in adapted)
+    assert torch.equal(terms["total"], total)
+    if objective == "stage 3":             # AdaptConfig.rigid_depth: the paper's stage 3
+        paper = _disp_gradient(nets, _loss(nets, batch, config, objective, rigid_depth=True)[0])
+        assert not all(torch.allclose(g, s, rtol=1e-3, atol=1e-7) for g, s in zip(paper, stereo))
