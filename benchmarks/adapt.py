@@ -286,11 +286,9 @@ def video_row(out: Path, name: str) -> dict:
 
 
 def _settings() -> list[str]:
-    """``--checkpoint``, ``--rigid-depth`` and ``--set KEY=VALUE`` of every setting of this
-    run, for ``udf adapt``."""
-    return (["--checkpoint", str(ARGS.checkpoint)] + (["--rigid-depth"] if ARGS.rigid_depth
-                                                      else [])
-            + [a for text in ARGS.set for a in ("--set", text)])
+    """``--checkpoint`` and ``--set KEY=VALUE`` of every setting of this run, for ``udf adapt``."""
+    return ["--checkpoint", str(ARGS.checkpoint)] + [a for text in ARGS.set
+                                                     for a in ("--set", text)]
 
 
 def _predictor(nets, trained, config):
@@ -473,10 +471,6 @@ def main() -> None:
                    help="score every model with its outputs refined by udf_lib.variational "
                         "(udf predict --variational; on real frames: beside the plain ones); "
                         "results go to OUT/results_variational.json")
-    p.add_argument("--rigid-depth", action="store_true",
-                   help="udf adapt --rigid-depth for every adaptation (stage 3's rigid terms "
-                        "train PWC-Disp too, as in the paper's stage 3); results go to "
-                        "OUT/results_rigid-depth.json")
     p.add_argument("--table-only", action="store_true")
     p.add_argument("--no-video", action="store_true",
                    help="skip the adaptation on each world's video (its row is left out)")
@@ -490,8 +484,7 @@ def main() -> None:
     p.add_argument("--own-steps", type=int, default=None,
                    help="--own-size: steps per pair with the networks at WxH (default --steps)")
     ARGS = p.parse_args()
-    stem = "_".join((["rigid-depth"] if ARGS.rigid_depth else []) + ARGS.set
-                    + (["variational"] if ARGS.variational else []))
+    stem = "_".join(ARGS.set + (["variational"] if ARGS.variational else []))
     path = ARGS.out / ("results.json" if not stem else f"results_{stem.replace('/', '-')}.json")
     if ARGS.timing:
         rows = timing(load_checkpoint(ARGS.checkpoint))
@@ -510,8 +503,7 @@ def main() -> None:
         print(format_table(json.loads(path.read_text())))
         return
     ARGS.out.mkdir(parents=True, exist_ok=True)
-    cfg = AdaptConfig(seconds=None if ARGS.steps else ARGS.seconds, steps=ARGS.steps, lr=ARGS.lr,
-                      rigid_depth=ARGS.rigid_depth)
+    cfg = AdaptConfig(seconds=None if ARGS.steps else ARGS.seconds, steps=ARGS.steps, lr=ARGS.lr)
     ckpt = load_checkpoint(ARGS.checkpoint)
     results = json.loads(path.read_text()) if path.is_file() else {"worlds": {}}
     results.update(cpu=cpu_description(), threads=torch.get_num_threads(),
@@ -551,10 +543,9 @@ def own_size_main() -> None:
         return
     ARGS.out.mkdir(parents=True, exist_ok=True)
     own_steps = ARGS.own_steps or ARGS.steps
-    cfg = AdaptConfig(seconds=None if ARGS.steps else ARGS.seconds, steps=ARGS.steps, lr=ARGS.lr,
-                      rigid_depth=ARGS.rigid_depth)
+    cfg = AdaptConfig(seconds=None if ARGS.steps else ARGS.seconds, steps=ARGS.steps, lr=ARGS.lr)
     own_cfg = AdaptConfig(seconds=None if own_steps else ARGS.seconds, steps=own_steps,
-                          lr=ARGS.lr, rigid_depth=ARGS.rigid_depth)
+                          lr=ARGS.lr)
     ckpt = load_checkpoint(ARGS.checkpoint)
     results = json.loads(path.read_text()) if path.is_file() else {"worlds": {}}
     results.update(cpu=cpu_description(), threads=torch.get_num_threads(),

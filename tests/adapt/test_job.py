@@ -100,18 +100,10 @@ def test_a_side_by_side_video_adapts_every_network_and_predicts_every_pair(tmp_p
     text = capsys.readouterr().out
     assert "2 pair(s) (two stereo pairs, with a camera)" in text
     assert "stage 3 terms on flow, disp, pose; 1 steps" in text
-    assert "PWC-Disp learns from the stereo term alone" in text
-    assert load_checkpoint(out / "adapt" / "checkpoint.pt")["adapted"]["rigid_depth"] is False
     assert sorted(p.name for p in (out / "flow").iterdir()) == ["0000000000.png",
                                                                  "0000000001.png"]
     assert len((out / "poses.txt").read_text().splitlines()) == 3
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]   # scratch removed
-    paper = tmp_path / "paper"                   # the paper's stage 3: rigid terms on the depth
-    assert main(["adapt", str(video), "--side-by-side", "--calib",
-                 str(drive.parent / "calib_cam_to_cam.txt"), "--steps", "1", "--rigid-depth",
-                 "--out", str(paper), "--no-progress"]) == 0
-    assert "stage 3's rigid terms train PWC-Disp too" in capsys.readouterr().out
-    assert load_checkpoint(paper / "adapt" / "checkpoint.pt")["adapted"]["rigid_depth"] is True
 
 
 def test_adapting_at_another_size_records_it_in_the_checkpoint(tmp_path, capsys):

@@ -154,35 +154,6 @@ def test_stage3_flow_backward_adds_stage1_loss_of_the_backward_flow():
                           expected)
 
 
-def _gradients(nets, loss) -> dict[str, list[torch.Tensor]]:
-    """Each network's parameter gradients of ``loss`` (zeros where none reaches it)."""
-    nets.zero_grad(set_to_none=True)
-    loss.backward()
-    return {n: [torch.zeros_like(p) if p.grad is None else p.grad.clone()
-                for p in getattr(nets, n).parameters()] for n in ("flow", "disp", "pose")}
-
-
-def test_stage3_with_the_depth_held_fixed_trains_the_disparity_by_the_stereo_term_alone():
-    """``stage3_objective(depth_gradient=False)`` (``udf adapt``): PWC-Disp's gradient is that
-    of ``lambda_st l_st`` alone, as :func:`stereo_objective` computes it on ``(L1, R1)``;
-    PWC-Flow's and MotionNet's are those of the paper's stage 3. With the depth's gradient (the
-    paper) the rigid term also reaches PWC-Disp."""
-    from udf_lib.train.objective import stage3_objective, stereo_objective
-    config = tiny_config(settings={"options.rigid_depth_gate": False})
-    torch.manual_seed(0)
-    nets = train.build_networks(config)
-    train.set_trainable(nets, 3)
-    batch = fixed_batch()
-    held = _gradients(nets, stage3_objective(nets, batch, config, depth_gradient=False)[0])
-    paper = _gradients(nets, stage3_objective(nets, batch, config)[0])
-    stereo = _gradients(nets, stereo_objective(nets, batch, config)[0])
-    close = lambda a, b: all(torch.allclose(x, y, rtol=1e-4, atol=1e-8) for x, y in zip(a, b))
-    assert close(held["disp"], stereo["disp"])
-    assert not close(paper["disp"], stereo["disp"])
-    assert close(held["flow"], paper["flow"]) and close(held["pose"], paper["pose"])
-    assert any(float(g.abs().sum()) > 0 for g in held["pose"])
-
-
 @pytest.mark.parametrize("stage", [2, 3])
 def test_stereo_census_reaches_the_stage_loss_and_trains_the_disparity_only(stage):
     """``options.stereo_census_weight`` adds its weighted term to stages 2 and 3 (logged as

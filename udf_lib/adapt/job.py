@@ -151,7 +151,6 @@ def _checkpoint(ckpt: dict, config: TrainConfig, nets, record: AdaptRecord, sour
                            getattr(nets, n).state_dict().items()}
                        for n in ("flow", "disp", "pose")},
                adapted={"objective": record.objective, "networks": list(record.networks),
-                        "rigid_depth": record.rigid_depth,
                         "steps": record.steps, "seconds": record.seconds, "pairs": pairs,
                         "kept": dict(record.kept), "guard_start": dict(record.start),
                         "guard_best": dict(record.best)})

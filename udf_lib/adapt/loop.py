@@ -10,17 +10,8 @@ frames                          terms                                       netw
 two frames                      stage 1: ``l_opt-ph + lambda_sm l_opt-sm``  PWC-Flow
 one stereo pair                 the stereo term ``lambda_st l_st``          PWC-Disp
 two stereo pairs, no camera     stage 1 + the stereo term                   PWC-Flow, PWC-Disp
-two stereo pairs with a camera  stage 3: every term of the paper, the depth all three
-                                held fixed in the rigid terms
+two stereo pairs with a camera  stage 3: every term of the paper            all three
 =============================== =========================================== ===================
-
-In stage 3 PWC-Disp learns from the stereo term alone: the depth is held fixed in the rigid and
-consistency terms (:func:`~udf_lib.train.objective.stage3_objective` with
-``depth_gradient=False``), which train PWC-Flow and MotionNet against it. In the paper's stage 3
-the rigid term also pulls the depth of the few frames adapted on towards whatever explains the
-optical flow of those frames; held fixed, D1-all falls further on the held-out pairs of shifted
-worlds, at the same cost per step, while the flow gains as much
-(``benchmarks/README.md``, ``adapt.py``).
 
 Each step takes ``batch_size`` pairs at random, applies the paper's augmentation (the stereo
 mirror swap and the time-order swap, each with p = 0.5) and takes one Adam step
@@ -68,8 +59,6 @@ class AdaptConfig:
         augment: the paper's mirror and time-order swaps.
         guard_every: steps between two checks of the guard.
         guard_pairs: how many input pairs (spread over the inputs) the guard scores.
-        rigid_depth: in stage 3, let the rigid terms train the depth too, as the paper's stage 3
-            does (default: the depth is held fixed in them; module docstring).
         flow_margin, disp_margin: how far (a fraction of the start) the guard's flow and
             stereo scores must fall below their start for new weights to be kept
             (:class:`~udf_lib.adapt.guard.Guard`); chosen on the pairs of two shifted worlds
@@ -85,7 +74,6 @@ class AdaptConfig:
     augment: bool = True
     guard_every: int = 5
     guard_pairs: int = 4
-    rigid_depth: bool = False
     flow_margin: float = 0.0
     disp_margin: float = 0.02
     seed: int = 0
@@ -116,7 +104,6 @@ class AdaptRecord:
     Attributes:
         objective: the terms' name (``"stage 1"``, ``"stereo"``, ``"stage 1 + stereo"``,
             ``"stage 3"``); networks: the networks adapted.
-        rigid_depth: whether stage 3's rigid terms trained the depth (:class:`AdaptConfig`).
         steps, seconds: steps taken and their wall time.
         losses: ``{"step", "total", ...terms}`` of every step.
         guard: the guard's checks ``{"step", "flow", "disp"}``; kept: per part the step whose
@@ -125,7 +112,6 @@ class AdaptRecord:
 
     objective: str
     networks: tuple[str, ...]
-    rigid_depth: bool = False
     steps: int = 0
     seconds: float = 0.0
     losses: list[dict[str, float]] = field(default_factory=list)
@@ -160,12 +146,10 @@ def adapt_objective(batch: Batch, trained: Sequence[str]) -> tuple[str, tuple[st
                      "adapt PWC-Flow, a stereo pair PWC-Disp of a stage-2 or stage-3 checkpoint)")
 
 
-def _loss(nets: Networks, batch: Batch, config: TrainConfig, objective: str,
-          rigid_depth: bool = False) -> tuple[Tensor, dict[str, Tensor]]:
-    """The adaptation loss of ``objective`` (module docstring); ``rigid_depth``: stage 3's
-    rigid terms train the depth too (:attr:`AdaptConfig.rigid_depth`)."""
+def _loss(nets: Networks, batch: Batch, config: TrainConfig, objective: str
+          ) -> tuple[Tensor, dict[str, Tensor]]:
     if objective == "stage 3":
-        return stage3_objective(nets, batch, config, depth_gradient=rigid_depth)
+        return stage3_objective(nets, batch, config)
     if objective == "stereo":
         return stereo_objective(nets, batch, config)
     total, terms = stage1_objective(nets, batch, config)
@@ -179,14 +163,12 @@ def _loss(nets: Networks, batch: Batch, config: TrainConfig, objective: str,
 class _Objective(nn.Module):
     """``forward(batch) -> (total, terms)`` of :func:`_loss`, for :func:`train_step`."""
 
-    def __init__(self, nets: Networks, config: TrainConfig, objective: str,
-                 rigid_depth: bool = False) -> None:
+    def __init__(self, nets: Networks, config: TrainConfig, objective: str) -> None:
         super().__init__()
         self.nets, self.config, self.objective = nets, config, objective
-        self.rigid_depth = rigid_depth
 
     def forward(self, batch: Batch) -> tuple[Tensor, dict[str, Tensor]]:
-        return _loss(self.nets, batch, self.config, self.objective, self.rigid_depth)
+        return _loss(self.nets, batch, self.config, self.objective)
 
 
 def augment(batch: Batch, rng: np.random.Generator) -> dict[str, Tensor]:
@@ -261,8 +243,7 @@ def adapt_networks(nets: Networks, config: TrainConfig, pairs: Sequence[Batch],
         cfg: budget, learning rate and guard.
     """
     objective, names = adapt_objective(pairs[0], trained)
-    record = AdaptRecord(objective, names,
-                         rigid_depth=objective == "stage 3" and cfg.rigid_depth)
+    record = AdaptRecord(objective, names)
     watched, pairs = guard_split(pairs, cfg.guard_pairs)
     guard = Guard(watched, [p for p in PARTS if any(n in names for n in PARTS[p])],
                   {"flow": cfg.flow_margin, "disp": cfg.disp_margin})
@@ -274,7 +255,7 @@ def adapt_networks(nets: Networks, config: TrainConfig, pairs: Sequence[Batch],
             if name in names:
                 params.append(p)
     optimizer = _optimizer(nets, names, cfg)
-    module = _Objective(nets, config, objective, cfg.rigid_depth)
+    module = _Objective(nets, config, objective)
     rng = np.random.default_rng(cfg.seed)
     start = time.perf_counter()
     bar = tqdm(total=cfg.steps, desc=f"adapt ({objective})", unit="step", disable=not progress)

@@ -45,7 +45,7 @@ def _adapt(args: argparse.Namespace, pairs, start: float) -> int:
     checkpoint = args.checkpoint or DATA_SAMPLES / "checkpoints" / "stage3.pt"
     cfg = adapt.AdaptConfig(seconds=None if args.steps is not None else args.seconds,
                             steps=args.steps, lr=args.lr, disp_lr=args.disp_lr,
-                            batch_size=args.batch_size, rigid_depth=args.rigid_depth,
+                            batch_size=args.batch_size,
                             seed=args.seed)
     kind = ("two stereo pairs" if pairs[0].stereo and pairs[0].motion else
             "one stereo pair" if pairs[0].stereo else "two frames")
@@ -54,9 +54,7 @@ def _adapt(args: argparse.Namespace, pairs, start: float) -> int:
           f"{checkpoint}; Adam lr {cfg.lr:g} (PWC-Disp {cfg.disp_lr or cfg.lr:g}), batch {cfg.batch_size}, {budget}, the guard "
           f"every {cfg.guard_every} steps on {min(len(pairs), cfg.guard_pairs)} pair(s), keeping "
           f"weights {cfg.flow_margin:.0%} (flow) and {cfg.disp_margin:.0%} (disparity) below "
-          "their start" + (("; stage 3's rigid terms train PWC-Disp too" if cfg.rigid_depth else
-                            "; PWC-Disp learns from the stereo term alone")
-                           if pairs[0].stereo and pairs[0].motion and camera else ""),
+          "their start",
           flush=True)
     summary = adapt.adapt_frames(checkpoint, pairs, args.out, camera, cfg,
                                  overwrite=args.overwrite, progress=not args.no_progress,
@@ -128,10 +126,6 @@ def add_adapt(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--variational", action="store_true",
                    help="predict with the adapted flow and disparity refined by a variational "
                         "energy (udf predict --variational; beyond the paper)")
-    p.add_argument("--rigid-depth", action="store_true",
-                   help="two stereo pairs with a camera: let stage 3's rigid terms train "
-                        "PWC-Disp too, as the paper's stage 3 does (default: PWC-Disp learns "
-                        "from the stereo term alone)")
     p.add_argument("--seed", type=int_range(0, 2 ** 32 - 1), default=0,
                    help="seed of the pairs drawn and the augmentation")
     p.add_argument("--threads", type=int_range(1, 256), default=None,

@@ -105,20 +105,13 @@ def stage2_objective(nets: Networks, batch: Batch, config: TrainConfig) -> tuple
     return add_option_terms(2, total, terms, out, img, depth1, config)
 
 
-def stage3_objective(nets: Networks, batch: Batch, config: TrainConfig, *,
-                     depth_gradient: bool = True) -> tuple[Tensor, Terms]:
+def stage3_objective(nets: Networks, batch: Batch, config: TrainConfig) -> tuple[Tensor, Terms]:
     """Stage 3, everything: ``l_opt-ph + lambda_sm l_opt-sm + lambda_st l_st + lambda_rig l_rig
     + lambda_con l_con`` with the refined pose ``T'12`` of the rigid alignment module and the
-    motion mask ``M1`` (:func:`udf_lib.losses.stage3_loss`).
-
-    ``depth_gradient=False`` holds the depth ``D1`` fixed in the rigid and consistency terms:
-    PWC-Disp then learns from ``l_st`` alone, while PWC-Flow and MotionNet still learn from
-    every term (``udf adapt``, :mod:`udf_lib.adapt.loop`)."""
+    motion mask ``M1`` (:func:`udf_lib.losses.stage3_loss`)."""
     out = run_figure2(nets, batch, stage_plan(3, config, batch["L1"].device))
     img = ImagePyramids.of(batch)
     depth1, gate = depth_gate(config, img, out, out.T12_refined)
-    if not depth_gradient:
-        depth1 = [d.detach() for d in depth1]
     total, terms = losses.stage3_loss(img.left1, img.right1, img.left2, out.flow12, out.disp1,
                                       depth1, out.K, out.T12, out.T12_refined, out.visible1,
                                       config.loss)
